@@ -1,0 +1,324 @@
+"""Occupancy grid, coordinate conversions and move rules (pure core: numpy + stdlib).
+
+Conventions, fixed once for the whole project:
+
+* ``(row, col)``: row 0 is the top row of the map as drawn (first line of a text map,
+  first image row of a PGM), col 0 the left column.
+* Metric map frame ``(x_m, y_m)``: x to the right, y **up**; ``origin_xy_m`` is the
+  lower-left corner of cell ``(rows - 1, 0)``, as ROS map_server defines ``origin``.
+  Cell ``(r, c)`` has its centre at
+  ``x = origin_x + (c + 0.5) * res``, ``y = origin_y + (rows - r - 0.5) * res``.
+* Paper cell numbers (Li & Wang 2020, Eq 1): ``L = r * cols + c + 1``, numbered
+  1..rows*cols left→right, top→bottom.  For a square N×N grid with unit resolution and
+  zero origin the centre is Eq 1's ``x = mod(L, N) - 0.5`` (``N - 0.5`` when that is
+  ``-0.5``), ``y = N + 0.5 - ceil(L / N)``; the same formulas generalise to non-square
+  grids with N replaced by ``cols`` for x and ``rows`` for y.
+* Move directions are indexed 0..7 clockwise from north (up): N, NE, E, SE, S, SW, W, NW.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from enum import Enum
+from typing import Iterable, Sequence
+
+import numpy as np
+
+SQRT2 = math.sqrt(2.0)
+
+#: (d_row, d_col) per direction index, clockwise from north (row decreases going up).
+DIRECTIONS: tuple[tuple[int, int], ...] = (
+    (-1, 0), (-1, 1), (0, 1), (1, 1), (1, 0), (1, -1), (0, -1), (-1, -1),
+)
+DIR_DROW = np.array([d[0] for d in DIRECTIONS], dtype=np.int64)
+DIR_DCOL = np.array([d[1] for d in DIRECTIONS], dtype=np.int64)
+#: Step length per direction in cells (1 or √2).
+DIR_COST = np.array([SQRT2 if (dr and dc) else 1.0 for dr, dc in DIRECTIONS])
+#: Index of the opposite direction.
+DIR_OPPOSITE = np.array([(k + 4) % 8 for k in range(8)], dtype=np.int64)
+
+
+class MoveRule(str, Enum):
+    """Which diagonal steps are legal (orthogonal steps need only a free target).
+
+    * ``cornercut``: any free target (MATLAB G2D.m convention; the paper's 28.6274 and
+      30.9706 are optima under this rule).
+    * ``nosqueeze``: diagonal unless both orthogonal neighbours are obstacles.
+    * ``strict``: diagonal only when both orthogonal neighbours are free (Moving AI rule;
+      the only one a real robot body survives, and the onboard default).
+    * ``4conn``: no diagonals.
+    """
+
+    CORNERCUT = "cornercut"
+    NOSQUEEZE = "nosqueeze"
+    STRICT = "strict"
+    FOUR = "4conn"
+
+    @classmethod
+    def parse(cls, value: "str | MoveRule") -> "MoveRule":
+        if isinstance(value, MoveRule):
+            return value
+        try:
+            return cls(str(value))
+        except ValueError:
+            names = ", ".join(m.value for m in cls)
+            raise ValueError(f"unknown move rule {value!r}; expected one of {names}") from None
+
+
+Cell = tuple[int, int]
+
+
+@dataclass(frozen=True)
+class OccupancyGrid:
+    """A 2-D occupancy grid: ``occupied[r, c]`` is True for an obstacle cell.
+
+    ``resolution_m`` is the cell edge length in metres; ``origin_xy_m`` the lower-left
+    corner of the map in the map frame (see module docstring).
+    """
+
+    occupied: np.ndarray
+    resolution_m: float = 1.0
+    origin_xy_m: tuple[float, float] = (0.0, 0.0)
+    name: str = field(default="", compare=False)
+
+    def __post_init__(self) -> None:
+        occ = np.asarray(self.occupied)
+        if occ.ndim != 2 or occ.shape[0] < 1 or occ.shape[1] < 1:
+            raise ValueError(f"occupancy must be a non-empty 2-D array, got shape {occ.shape}")
+        if not (math.isfinite(self.resolution_m) and self.resolution_m > 0):
+            raise ValueError(f"resolution_m must be a positive finite number, got {self.resolution_m}")
+        ox, oy = self.origin_xy_m
+        if not (math.isfinite(ox) and math.isfinite(oy)):
+            raise ValueError(f"origin_xy_m must be finite, got {self.origin_xy_m}")
+        occ = np.ascontiguousarray(occ, dtype=bool)
+        occ.setflags(write=False)
+        object.__setattr__(self, "occupied", occ)
+        object.__setattr__(self, "origin_xy_m", (float(ox), float(oy)))
+        object.__setattr__(self, "resolution_m", float(self.resolution_m))
+
+    # ------------------------------------------------------------------ shape
+    @property
+    def rows(self) -> int:
+        return int(self.occupied.shape[0])
+
+    @property
+    def cols(self) -> int:
+        return int(self.occupied.shape[1])
+
+    @property
+    def shape(self) -> tuple[int, int]:
+        return (self.rows, self.cols)
+
+    @property
+    def size_m(self) -> tuple[float, float]:
+        """(width, height) of the map in metres."""
+        return (self.cols * self.resolution_m, self.rows * self.resolution_m)
+
+    def in_bounds(self, cell: Cell) -> bool:
+        r, c = cell
+        return 0 <= r < self.rows and 0 <= c < self.cols
+
+    def is_free(self, cell: Cell) -> bool:
+        """True when the cell is inside the map and not an obstacle."""
+        return self.in_bounds(cell) and not bool(self.occupied[cell[0], cell[1]])
+
+    def with_occupied(self, occupied: np.ndarray) -> "OccupancyGrid":
+        """Same geometry, other occupancy (e.g. inflated)."""
+        return OccupancyGrid(occupied, self.resolution_m, self.origin_xy_m, self.name)
+
+    # ------------------------------------------------------------ conversions
+    def cell_number(self, cell: Cell) -> int:
+        """Paper cell number (Eq 1 numbering: 1-based, row-major from the top-left)."""
+        self._check(cell)
+        return cell[0] * self.cols + cell[1] + 1
+
+    def cell_from_number(self, number: int) -> Cell:
+        n = int(number)
+        if not 1 <= n <= self.rows * self.cols:
+            raise ValueError(f"cell number {number} outside 1..{self.rows * self.cols}")
+        return ((n - 1) // self.cols, (n - 1) % self.cols)
+
+    def cell_center_xy(self, cell: Cell) -> tuple[float, float]:
+        """Metric centre (x_m, y_m) of a cell (need not be in bounds)."""
+        r, c = cell
+        ox, oy = self.origin_xy_m
+        res = self.resolution_m
+        return (ox + (c + 0.5) * res, oy + (self.rows - r - 0.5) * res)
+
+    def cells_center_xy(self, cells: np.ndarray) -> np.ndarray:
+        """Vectorised :meth:`cell_center_xy` for an (n, 2) array of (row, col)."""
+        cells = np.asarray(cells, dtype=float).reshape(-1, 2)
+        ox, oy = self.origin_xy_m
+        res = self.resolution_m
+        x = ox + (cells[:, 1] + 0.5) * res
+        y = oy + (self.rows - cells[:, 0] - 0.5) * res
+        return np.stack([x, y], axis=1)
+
+    def xy_to_cell(self, x_m: float, y_m: float) -> Cell:
+        """The cell containing a metric point (may be out of bounds: check with in_bounds)."""
+        ox, oy = self.origin_xy_m
+        res = self.resolution_m
+        c = math.floor((x_m - ox) / res)
+        r = self.rows - 1 - math.floor((y_m - oy) / res)
+        return (int(r), int(c))
+
+    def number_center_xy(self, number: int) -> tuple[float, float]:
+        return self.cell_center_xy(self.cell_from_number(number))
+
+    def _check(self, cell: Cell) -> None:
+        if not self.in_bounds(cell):
+            raise ValueError(f"cell {tuple(cell)} outside the {self.rows}x{self.cols} grid")
+
+
+# ------------------------------------------------------------------ move rules
+def move_mask(occupied: np.ndarray, rule: "MoveRule | str") -> np.ndarray:
+    """Legal moves as a (rows, cols, 8) bool array: ``mask[r, c, k]`` when a step from
+    free cell (r, c) in direction k stays in bounds and obeys ``rule``.
+
+    Computed once per grid and rule so that planners never re-test neighbours.
+    """
+    rule = MoveRule.parse(rule)
+    occ = np.asarray(occupied, dtype=bool)
+    rows, cols = occ.shape
+    # Pad with obstacles so out-of-bounds behaves as blocked.
+    padded = np.ones((rows + 2, cols + 2), dtype=bool)
+    padded[1:-1, 1:-1] = occ
+    free = ~padded
+
+    def shifted(dr: int, dc: int) -> np.ndarray:
+        return free[1 + dr: 1 + dr + rows, 1 + dc: 1 + dc + cols]
+
+    here = ~occ
+    mask = np.zeros((rows, cols, 8), dtype=bool)
+    for k, (dr, dc) in enumerate(DIRECTIONS):
+        ok = here & shifted(dr, dc)
+        if dr and dc:
+            if rule is MoveRule.FOUR:
+                ok = np.zeros_like(ok)
+            elif rule is MoveRule.STRICT:
+                ok &= shifted(dr, 0) & shifted(0, dc)
+            elif rule is MoveRule.NOSQUEEZE:
+                ok &= shifted(dr, 0) | shifted(0, dc)
+        mask[:, :, k] = ok
+    return mask
+
+
+def step_allowed(grid: OccupancyGrid, a: Cell, b: Cell, rule: "MoveRule | str") -> bool:
+    """True when b is one legal step from a under ``rule``."""
+    rule = MoveRule.parse(rule)
+    dr, dc = b[0] - a[0], b[1] - a[1]
+    if (dr, dc) == (0, 0) or abs(dr) > 1 or abs(dc) > 1:
+        return False
+    if not (grid.is_free(a) and grid.is_free(b)):
+        return False
+    if dr and dc:
+        if rule is MoveRule.FOUR:
+            return False
+        side1 = grid.is_free((a[0] + dr, a[1]))
+        side2 = grid.is_free((a[0], a[1] + dc))
+        if rule is MoveRule.STRICT:
+            return side1 and side2
+        if rule is MoveRule.NOSQUEEZE:
+            return side1 or side2
+    return True
+
+
+def path_length_cells(path: Sequence[Cell]) -> float:
+    """Length of a cell path in cells (Euclidean between consecutive centres)."""
+    if len(path) < 2:
+        return 0.0
+    p = np.asarray(path, dtype=float)
+    return float(np.sum(np.hypot(np.diff(p[:, 0]), np.diff(p[:, 1]))))
+
+
+def validate_path(grid: OccupancyGrid, path: Sequence[Cell], rule: "MoveRule | str") -> str | None:
+    """Return None when ``path`` is a connected, obstacle-free chain of legal steps,
+    else a sentence saying where it breaks."""
+    if not path:
+        return "empty path"
+    for i, cell in enumerate(path):
+        if not grid.is_free(tuple(cell)):
+            return f"cell {i} {tuple(cell)} is occupied or out of bounds"
+    for i in range(len(path) - 1):
+        if not step_allowed(grid, tuple(path[i]), tuple(path[i + 1]), rule):
+            return f"step {i} {tuple(path[i])}->{tuple(path[i + 1])} is not a legal {MoveRule.parse(rule).value} move"
+    return None
+
+
+# ------------------------------------------------------------------ inflation
+def inflate(grid: OccupancyGrid, radius_m: float) -> OccupancyGrid:
+    """Puff obstacles by the robot radius (paper Section 2) so the robot is a point.
+
+    A free cell becomes occupied when its centre lies strictly closer than ``radius_m``
+    to any part of an occupied cell's square.  With a radius of half a cell (the paper's
+    Dr = 1 cell) nothing changes: the paper's grid is already puffed at that size.
+    """
+    if not (math.isfinite(radius_m) and radius_m >= 0):
+        raise ValueError(f"inflation radius_m must be finite and >= 0, got {radius_m}")
+    r_cells = radius_m / grid.resolution_m
+    reach = int(math.ceil(r_cells + 0.5))
+    occ = grid.occupied
+    out = occ.copy()
+    rows, cols = occ.shape
+    for dr in range(-reach, reach + 1):
+        for dc in range(-reach, reach + 1):
+            if dr == 0 and dc == 0:
+                continue
+            gap = math.hypot(max(0.0, abs(dr) - 0.5), max(0.0, abs(dc) - 0.5))
+            if gap >= r_cells:
+                continue
+            # out[r, c] |= occ[r + dr, c + dc] for in-bounds sources
+            r0, r1 = max(0, -dr), min(rows, rows - dr)
+            c0, c1 = max(0, -dc), min(cols, cols - dc)
+            if r0 >= r1 or c0 >= c1:
+                continue
+            out[r0:r1, c0:c1] |= occ[r0 + dr: r1 + dr, c0 + dc: c1 + dc]
+    return grid.with_occupied(out)
+
+
+# --------------------------------------------------------------- line of sight
+def supercover_cells(a: Cell, b: Cell) -> list[Cell]:
+    """Every cell the segment between the centres of a and b touches (including cells
+    it only grazes at a corner), in order from a to b."""
+    r0, c0 = a
+    r1, c1 = b
+    dr, dc = r1 - r0, c1 - c0
+    nr, nc = abs(dr), abs(dc)
+    sr = 1 if dr > 0 else -1
+    sc = 1 if dc > 0 else -1
+    r, c = r0, c0
+    out = [(r, c)]
+    ir = ic = 0
+    while ir < nr or ic < nc:
+        # compare (0.5 + ir) / nr with (0.5 + ic) / nc without division
+        lhs = (1 + 2 * ir) * nc
+        rhs = (1 + 2 * ic) * nr
+        if lhs == rhs:  # passes exactly through a corner: touch both side cells
+            out.append((r + sr, c))
+            out.append((r, c + sc))
+            r += sr
+            c += sc
+            ir += 1
+            ic += 1
+        elif lhs < rhs:
+            r += sr
+            ir += 1
+        else:
+            c += sc
+            ic += 1
+        out.append((r, c))
+    return out
+
+
+def line_of_sight(grid: OccupancyGrid, a: Cell, b: Cell) -> bool:
+    """True when the straight segment between the centres of a and b crosses only free
+    cells (corner contacts count as crossings: conservative, as a rover body needs)."""
+    for cell in supercover_cells(a, b):
+        if not grid.is_free(cell):
+            return False
+    return True
+
+
+def cells_to_array(cells: Iterable[Cell]) -> np.ndarray:
+    return np.asarray(list(cells), dtype=np.int64).reshape(-1, 2)
