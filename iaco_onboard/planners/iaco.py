@@ -1,0 +1,138 @@
+"""Improved Ant Colony Optimization of Li & Wang 2020 (MBE 17(6)), pure core: numpy + stdlib.
+
+Every mechanism of Sections 3.1 and 4 is a switch of :class:`IacoParams`, for ablation; the
+walk itself is the shared vectorised engine in :mod:`.colony`.  Lengths are in cells.
+
+How the paper's terse parts are read here
+-----------------------------------------
+* **Eq 6, adaptive volatility.**  ``rho(1) = rho_max`` (the paper: "set to a maximum value
+  in the initial time"; we take ``rho_max = 0.9`` = c x 1, one step of Eq 6 below the
+  degenerate rho = 1 that would erase all pheromone), then ``rho(t) = max(c rho(t-1),
+  rho_min)`` with c = 0.9, rho_min = 0.1: rho reaches its floor at iteration 22.
+* **Eq 7, state transition with fitness factor.**  At node i an ant draws its next node j
+  by roulette over the q candidate moves ("connecting lines", the ``ij`` sub-intervals:
+  the legal, not-yet-visited neighbours of i) with weight
+  ``tau_ij^alpha * eta_ij^beta * f_ij``.  eta_ij = 1 / d(j, E), d the Euclidean distance
+  in cells between cell centres.  ``f_ij = 1 / (d_ij + d(j, E))`` is the fitness of the
+  sub-interval solution "step to j, then straight to the end point" (d_ij = 1 or sqrt 2):
+  the shorter the best solution that this sub-interval still allows, the fitter.  The two
+  normalisations of Eq 7 (over the tabu-filtered neighbours and over the q sub-intervals)
+  are common to all candidates of one ant at one node, so the roulette over the product
+  is exactly the roulette over the raw weights.  The factor's effect: it separates
+  diagonal from orthogonal steps, which eta alone (a function of j only) does not.
+* **Eqs 8-10, rank-weighted update over sorted ants.**  Arrived ants are sorted,
+  ``L1 <= L2 <= ...``; with ``phi_w = (L_av - L_phi) / (L_av - L_1)`` clipped at 0 (1 for
+  the iteration best, falling linearly to 0 at the mean length; we read the paper's "L_k,
+  the k-th ant" as the best ant of the cycle, the only reading that keeps phi_w in [0, 1]),
+  ant phi deposits ``(1 + phi_w) * Q / L_phi`` on every move it made (``rank_bonus``, the
+  default: Eq 9 sums over all m ants, the better-than-average ones weigh up to twice).
+  ``rank_bonus = False`` is the stricter reading ``phi_w * Q / L_phi`` (only ants better
+  than the mean deposit); measured on the 20x20 maps it over-concentrates the colony
+  (30-60 % of seeds at the optimum instead of 85-100 %).  When ``L_av == L_1`` (every
+  arrived ant equally long) all phi_w are 1.
+* **Elite selection.**  Beyond the ranked deposits, the best-so-far path (an ant's or a
+  crossover child's) receives ``elite_weight * Q / L_best`` every iteration (elitist AS;
+  ``elite_weight = 0.5``: heavier elitism converges into the wrong corridor more often).
+* **Deadlocked ants (Section 3.1).**  An ant with no legal, unvisited neighbour (U-trap) is
+  discarded and counted (``IterationRecord.ants_discarded``).  With the flag off it
+  restarts from S with an empty tabu list (the colony pays the time instead).
+* **Node crossover (Section 4.4).**  The best-so-far path is crossed with each of the
+  ``crossover_paths`` (50) best distinct paths of the iteration: between consecutive shared
+  nodes the shorter sub-path is kept; loops are cut.  A shorter child becomes best-so-far.
+* **Crossover timing.**  Step 8 performs the crossover every iteration, Section 4.4 "when
+  the colony stagnates"; ``crossover_every_iteration`` (default True) picks Step 8.
+* **Initial pheromone** ``tau0`` is not given by the paper.  We use 1000 (deposits are
+  ~Q/L = 0.03): with rho starting at 0.9 the initial level is gone within ~10 iterations
+  anyway, and a high start delays the lock-in on the first corridor found (tau0 = 1 put
+  0-30 % of seeds at the optimum, tau0 = 1000 85-100 %).
+
+Beyond the paper (off by default): ``smooth`` (line-of-sight shortening, see
+:mod:`.smoothing`; the waypoints go to ``PlanResult.extras``), ``time_budget_s`` (status
+TIMEOUT with the best-so-far path) and ``stop_after_stagnant``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..config import require
+from ..grid import Cell, MoveRule, OccupancyGrid
+from . import colony
+from .base import PlanResult, Termination
+
+
+@dataclass(frozen=True)
+class IacoParams:
+    """IACO parameters; the defaults are the paper's Step 1 (M, alpha, beta, Q, N_max, c)."""
+
+    ants: int = 50
+    iterations: int = 100
+    alpha: float = 1.0
+    beta: float = 5.0
+    q: float = 1.0
+    tau0: float = 1000.0
+    c: float = 0.9
+    rho_max: float = 0.9
+    rho_min: float = 0.1
+    rho_fixed: float = 0.5          # used only when adaptive_rho is off
+    elite_weight: float = 0.5
+    rank_bonus: bool = True
+    crossover_paths: int = 50
+    crossover_every_iteration: bool = True
+    # mechanism switches (ablation)
+    adaptive_rho: bool = True
+    fitness_factor: bool = True
+    rank_weighting: bool = True
+    elite: bool = True
+    discard_deadlocked: bool = True
+    crossover: bool = True
+    # beyond the paper, off by default
+    smooth: bool = False
+    time_budget_s: float = 0.0      # 0 = no budget
+    stop_after_stagnant: int = 0    # 0 = off
+    seed: int | None = None
+
+    def validate(self) -> None:
+        require(self.ants >= 1, f"ants must be >= 1, got {self.ants}")
+        require(self.iterations >= 1, f"iterations must be >= 1, got {self.iterations}")
+        require(self.alpha >= 0 and self.beta >= 0, "alpha and beta must be >= 0")
+        require(self.q > 0 and self.tau0 > 0, "q and tau0 must be > 0")
+        require(0 < self.c < 1, f"c must be in (0, 1), got {self.c}")
+        require(0 < self.rho_min <= self.rho_max < 1, "need 0 < rho_min <= rho_max < 1")
+        require(0 < self.rho_fixed < 1, "rho_fixed must be in (0, 1)")
+        require(self.elite_weight >= 0, "elite_weight must be >= 0")
+        require(self.crossover_paths >= 1, "crossover_paths must be >= 1")
+        require(self.time_budget_s >= 0, "time_budget_s must be >= 0")
+        require(self.stop_after_stagnant >= 0, "stop_after_stagnant must be >= 0")
+
+    def settings(self) -> colony.ColonySettings:
+        return colony.ColonySettings(
+            ants=self.ants, iterations=self.iterations, alpha=self.alpha, beta=self.beta, q=self.q,
+            tau0=self.tau0, adaptive_rho=self.adaptive_rho, rho_max=self.rho_max, rho_min=self.rho_min,
+            c=self.c, rho=self.rho_fixed, fitness_factor=self.fitness_factor,
+            rank_weighting=self.rank_weighting, rank_bonus=self.rank_bonus, elite=self.elite, elite_weight=self.elite_weight,
+            discard_deadlocked=self.discard_deadlocked, crossover=self.crossover,
+            crossover_paths=self.crossover_paths, crossover_every_iteration=self.crossover_every_iteration, stop_after_stagnant=self.stop_after_stagnant,
+            name="iaco")
+
+
+#: The mechanism switches, for ablation loops.
+MECHANISMS = ("adaptive_rho", "fitness_factor", "rank_weighting", "elite", "discard_deadlocked", "crossover")
+
+
+def plan(grid: OccupancyGrid, start: Cell, goal: Cell, rule: "MoveRule | str" = MoveRule.CORNERCUT,
+         params: IacoParams = IacoParams(), rng: "np.random.Generator | int | None" = None,
+         termination: Termination | None = None) -> PlanResult:
+    """IACO start->goal path under ``rule``.  ``rng``: a Generator, a seed, or None (then
+    ``params.seed``).  ``termination`` (or ``params.time_budget_s``) bounds the wall time."""
+    params.validate()
+    gen = colony.make_rng(rng, params.seed)
+    if termination is None and params.time_budget_s > 0:
+        termination = Termination(budget_s=params.time_budget_s)
+    result = colony.run(grid, start, goal, rule, params.settings(), gen, termination)
+    if params.smooth:
+        from .smoothing import attach_waypoints
+        result = attach_waypoints(grid, result)
+    return result

@@ -1,0 +1,126 @@
+import math
+
+import numpy as np
+import pytest
+
+from iaco_onboard.grid import (DIRECTIONS, MoveRule, OccupancyGrid, inflate, line_of_sight, move_mask,
+                               step_allowed, validate_path)
+
+
+def ascii_grid(text: str) -> OccupancyGrid:
+    rows = [ln.strip() for ln in text.strip().splitlines()]
+    return OccupancyGrid(np.array([[ch == "#" for ch in r] for r in rows]))
+
+
+def test_cell_numbers_eq1_square_hand_worked():
+    g = OccupancyGrid(np.zeros((20, 20), bool))
+    # L = 1 is the top-left; Eq 1: x = mod(1,20)-0.5 = 0.5, y = 20+0.5-ceil(1/20) = 19.5
+    assert g.cell_number((0, 0)) == 1
+    assert g.cell_center_xy((0, 0)) == (0.5, 19.5)
+    # L = 400 bottom-right: mod(400,20)=0 -> x=-0.5 -> N-0.5 = 19.5; y = 20.5-20 = 0.5
+    assert g.cell_number((19, 19)) == 400
+    assert g.number_center_xy(400) == (19.5, 0.5)
+    # L = 21 is row 1, col 0: x = 0.5, y = 20.5 - 2 = 18.5
+    assert g.cell_from_number(21) == (1, 0)
+    assert g.number_center_xy(21) == (0.5, 18.5)
+    for L in (1, 20, 21, 37, 381, 400):
+        x = L % 20 - 0.5
+        x = 20 - 0.5 if x == -0.5 else x
+        y = 20 + 0.5 - math.ceil(L / 20)
+        assert g.number_center_xy(L) == (x, y)
+
+
+def test_cell_numbers_non_square():
+    g = OccupancyGrid(np.zeros((3, 5), bool))  # 3 rows, 5 cols
+    assert g.cell_number((0, 4)) == 5
+    assert g.cell_number((1, 0)) == 6
+    assert g.cell_number((2, 4)) == 15
+    # centre of cell 7 = (row 1, col 1): x = 1.5, y = rows - 1 - 0.5 = 1.5
+    assert g.number_center_xy(7) == (1.5, 1.5)
+    assert g.number_center_xy(15) == (4.5, 0.5)
+    with pytest.raises(ValueError):
+        g.cell_from_number(16)
+    with pytest.raises(ValueError):
+        g.cell_number((3, 0))
+
+
+def test_xy_cell_round_trip_with_resolution_and_origin():
+    g = OccupancyGrid(np.zeros((4, 7), bool), resolution_m=0.25, origin_xy_m=(-1.0, 2.0))
+    for r in range(4):
+        for c in range(7):
+            x, y = g.cell_center_xy((r, c))
+            assert g.xy_to_cell(x, y) == (r, c)
+    assert g.cell_center_xy((3, 0)) == (-1.0 + 0.125, 2.0 + 0.125)
+    assert np.allclose(g.cells_center_xy(np.array([[3, 0], [0, 6]])), [[-0.875, 2.125], [0.625, 2.875]])
+
+
+SQUEEZE = """
+.#.
+#..
+...
+"""
+
+
+@pytest.mark.parametrize("rule,expected", [
+    ("cornercut", True), ("nosqueeze", False), ("strict", False), ("4conn", False)])
+def test_diagonal_between_two_obstacles(rule, expected):
+    g = ascii_grid(SQUEEZE)
+    assert step_allowed(g, (0, 0), (1, 1), rule) is expected
+    assert bool(move_mask(g.occupied, rule)[0, 0, DIRECTIONS.index((1, 1))]) is expected
+
+
+ONE_SIDE = """
+.#.
+...
+...
+"""
+
+
+@pytest.mark.parametrize("rule,expected", [
+    ("cornercut", True), ("nosqueeze", True), ("strict", False), ("4conn", False)])
+def test_diagonal_past_one_obstacle(rule, expected):
+    g = ascii_grid(ONE_SIDE)
+    assert step_allowed(g, (0, 0), (1, 1), rule) is expected
+    assert bool(move_mask(g.occupied, rule)[0, 0, 3]) is expected
+
+
+@pytest.mark.parametrize("rule", [m.value for m in MoveRule])
+def test_orthogonal_and_bounds(rule):
+    g = ascii_grid(ONE_SIDE)
+    mask = move_mask(g.occupied, rule)
+    assert mask.shape == (3, 3, 8)
+    assert not mask[0, 0, 0]            # north of the top row: out of bounds
+    assert not mask[0, 0, 2]            # east into an obstacle
+    assert mask[0, 0, 4]                # south, free
+    assert not mask[0, 1].any()         # from an obstacle nothing is legal
+    assert validate_path(g, [(0, 0), (1, 0), (1, 1), (1, 2), (0, 2)], rule) is None
+    assert validate_path(g, [(0, 0), (0, 1)], rule) is not None
+    assert validate_path(g, [(0, 0), (2, 0)], rule) is not None
+
+
+def test_inflate():
+    occ = np.zeros((7, 7), bool)
+    occ[3, 3] = True
+    g = OccupancyGrid(occ)
+    assert (inflate(g, 0.5).occupied == occ).all()      # half a cell: unchanged
+    one = inflate(g, 1.0).occupied                       # orthogonal neighbours (gap 0.5 < 1)
+    assert one[2, 3] and one[3, 2] and one[4, 3] and one[3, 4]
+    assert one[2, 2]                                     # diagonal gap 0.707 < 1
+    assert not one[1, 3]                                 # gap 1.5
+    assert one.sum() == 9
+    with pytest.raises(ValueError):
+        inflate(g, -1.0)
+
+
+def test_line_of_sight():
+    g = ascii_grid("""
+....
+.#..
+....
+""")
+    assert line_of_sight(g, (0, 0), (0, 3))
+    assert not line_of_sight(g, (0, 0), (2, 2))          # through the obstacle's centre
+    assert not line_of_sight(g, (0, 0), (1, 1))
+    assert not line_of_sight(g, (0, 2), (2, 0))          # grazes the obstacle at a corner
+    assert line_of_sight(g, (2, 0), (2, 3))
+    assert not line_of_sight(g, (0, 0), (0, 4))          # out of bounds end
