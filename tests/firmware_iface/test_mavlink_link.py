@@ -1,0 +1,415 @@
+"""MAVLink specifics, against a raw pymavlink peer on loopback (acting as ArduPilot or a GCS)."""
+
+from __future__ import annotations
+
+import math
+import os
+import time
+
+os.environ.setdefault("MAVLINK20", "1")  # before mavutil is imported: raw peers speak MAVLink 2
+
+import pytest
+from hypothesis import HealthCheck, assume, given, settings
+from hypothesis import strategies as st
+from pymavlink import mavutil
+from pymavlink.dialects.v20 import ardupilotmega as mav2
+
+from firmware_iface import (CommandKind, CompanionHeartbeat, CompanionState, GoalRequest, GoalResponse,
+                            GoalSource, ObstacleScan, Pose, StatusText, VehicleCommand, VehicleMode,
+                            VehicleState, Velocity, VelocitySetpoint, open_link)
+from firmware_iface.mavlink_link import TYPE_MASK_VEL_YAW_RATE, _SafeMAVLink
+from pairs import drain, free_port, recv_type
+
+POS_ONLY_MASK = 0x0DF8  # x, y, z used; velocities, accelerations, yaw, yaw rate ignored
+
+
+def raw(url, sysid, compid, key=None, timestamp=None):
+    """A plain mavutil connection speaking MAVLink 2 (optionally signed)."""
+    c = mavutil.mavlink_connection(url, source_system=sysid, source_component=compid)
+    c.mav = mav2.MAVLink(c, srcSystem=sysid, srcComponent=compid)
+    c.mav.robust_parsing = True
+    c.first_byte = False
+    if key is not None:
+        c.mav.signing.secret_key = key
+        c.mav.signing.sign_outgoing = True
+        c.mav.signing.timestamp = timestamp if timestamp is not None else int((time.time() - 1420070400) * 1e5)
+    return c
+
+
+def raw_recv(c, mtype, timeout=2.0, where=None):
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        m = c.recv_match(type=mtype, blocking=True, timeout=0.05)
+        if m is not None and (where is None or where(m)):
+            return m
+    return None
+
+
+def raw_all(c, mtype, quiet=0.3):
+    out = []
+    while (m := c.recv_match(type=mtype, blocking=True, timeout=quiet)) is not None:
+        out.append(m)
+    return out
+
+
+def rover_heartbeat(c, mode=15, armed=True):
+    c.mav.heartbeat_send(mav2.MAV_TYPE_GROUND_ROVER, mav2.MAV_AUTOPILOT_ARDUPILOTMEGA,
+                         mav2.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | (128 if armed else 0), mode, 4)
+
+
+@pytest.fixture
+def companion_and_ardupilot():
+    port = free_port()
+    link = open_link(f"udp:127.0.0.1:{port}", "companion", peer_timeout_s=0.5)
+    ap = raw(f"udpout:127.0.0.1:{port}", 1, 1)
+    yield link, ap
+    link.close()
+    ap.close()
+
+
+@pytest.fixture
+def vehicle_and_peer():
+    port = free_port()
+    link = open_link(f"udpin:127.0.0.1:{port}", "vehicle", peer_timeout_s=0.5)
+    peer = raw(f"udpout:127.0.0.1:{port}", 1, 195)
+    yield link, peer
+    link.close()
+    peer.close()
+
+
+def test_setpoint_wire_format_and_rate_requests(companion_and_ardupilot):
+    link, ap = companion_and_ardupilot
+    rover_heartbeat(ap)
+    st_ = recv_type(link, VehicleState)
+    assert st_.mode is VehicleMode.GUIDED and st_.armed
+    reqs = {}
+    for _ in range(4):
+        m = raw_recv(ap, "COMMAND_LONG", where=lambda m: m.command == mav2.MAV_CMD_SET_MESSAGE_INTERVAL)
+        assert m is not None and (m.target_system, m.target_component) == (1, 1)
+        reqs[int(m.param1)] = m.param2
+        ap.mav.command_ack_send(m.command, 0, 0, 0, 1, 195)
+    assert reqs == {32: 20000, 30: 20000, 330: 100000, 1: 1000000}
+    link.send(VelocitySetpoint(5_000_000, 0.7, 0.4))
+    sp = raw_recv(ap, "SET_POSITION_TARGET_LOCAL_NED")
+    assert sp.type_mask == TYPE_MASK_VEL_YAW_RATE == 0x05E7
+    assert sp.coordinate_frame == mav2.MAV_FRAME_BODY_NED
+    assert (sp.target_system, sp.target_component, sp.get_srcComponent()) == (1, 1, 195)
+    assert sp.vx == pytest.approx(0.7) and sp.yaw_rate == pytest.approx(-0.4)  # FLU → FRD
+    assert sp.time_boot_ms == 5000
+    link.send(CompanionHeartbeat(0, CompanionState.DRIVING))
+    hb = raw_recv(ap, "HEARTBEAT")
+    assert (hb.type, hb.autopilot) == (mav2.MAV_TYPE_ONBOARD_CONTROLLER, mav2.MAV_AUTOPILOT_INVALID)
+    # a vehicle restart (clock goes back) triggers new rate requests
+    ap.mav.attitude_send(100_000, 0, 0, 0, 0, 0, 0)
+    ap.mav.attitude_send(500, 0, 0, 0, 0, 0, 0)
+    assert raw_recv(ap, "COMMAND_LONG", where=lambda m: m.command == 511) is not None
+
+
+def test_gcs_heartbeat_is_not_a_vehicle(companion_and_ardupilot):
+    link, ap = companion_and_ardupilot
+    gcs = raw(ap.address if False else f"udpout:{link.url[4:]}", 255, 190)
+    gcs.mav.heartbeat_send(mav2.MAV_TYPE_GCS, mav2.MAV_AUTOPILOT_INVALID, 0, 0, 0)
+    assert recv_type(link, VehicleState, 0.3) is None
+    gcs.close()
+
+
+def test_ned_map_transform(companion_and_ardupilot):
+    link, ap = companion_and_ardupilot
+    rover_heartbeat(ap)
+    assert recv_type(link, VehicleState)
+    ap.mav.attitude_send(7000, 0.0, 0.0, 0.3, 0.0, 0.0, 0.2)
+    ap.mav.local_position_ned_send(7000, 10.0, -4.0, 0.0, 1.0, 2.0, 0.0)
+    pose, vel = recv_type(link, Pose), recv_type(link, Velocity)
+    assert (pose.x_m, pose.y_m) == pytest.approx((-4.0, 10.0))  # x_map = east, y_map = north
+    assert pose.yaw_rad == pytest.approx(math.pi / 2 - 0.3, abs=1e-6)
+    assert pose.stamp_us == 7_000_000
+    assert (vel.vx_m_s, vel.vy_m_s, vel.yaw_rate_rad_s) == pytest.approx((2.0, 1.0, -0.2), abs=1e-6)
+    dist = [mav2.UINT16_MAX if False else 65535] * 72
+    dist[0], dist[18], dist[1] = 100, 200, 1001  # forward 1 m, right (90° CW) 2 m, 5° CW: nothing
+    ap.mav.obstacle_distance_send(7_000_000, 0, dist, 5, 10, 1000, 5.0, 0.0, mav2.MAV_FRAME_BODY_FRD)
+    scan = recv_type(link, ObstacleScan)
+    by_angle = {round(math.degrees(math.remainder(a, 2 * math.pi))): r
+                for a, r in zip(scan.sector_angles_rad(), scan.ranges_m)}
+    assert by_angle[0] == 1.0 and by_angle[-90] == 2.0 and math.isinf(by_angle[-5]) and math.isnan(by_angle[45])
+
+
+def test_vehicle_encodes_ned(vehicle_and_peer):
+    link, peer = vehicle_and_peer
+    peer.mav.heartbeat_send(mav2.MAV_TYPE_ONBOARD_CONTROLLER, mav2.MAV_AUTOPILOT_INVALID, 0, 0, 4)
+    assert recv_type(link, CompanionHeartbeat)
+    link.send(Velocity(2_000_000, 0.5, -1.5, 0.25))
+    link.send(Pose(2_000_000, 3.0, 7.0, 2.5))
+    att, lpn = raw_recv(peer, "ATTITUDE"), raw_recv(peer, "LOCAL_POSITION_NED")
+    assert (lpn.x, lpn.y, lpn.vx, lpn.vy) == pytest.approx((7.0, 3.0, -1.5, 0.5))
+    assert att.yaw == pytest.approx(math.remainder(math.pi / 2 - 2.5, 2 * math.pi), abs=1e-6)
+    assert att.yawspeed == pytest.approx(-0.25)
+    link.send(VehicleState(VehicleMode.GUIDED, True, 2_000_000))
+    hb = raw_recv(peer, "HEARTBEAT")
+    assert (hb.type, hb.autopilot, hb.custom_mode) == (mav2.MAV_TYPE_GROUND_ROVER, 3, 15) and hb.base_mode & 128
+
+
+def test_vehicle_scheduler_on_vehicle_clock(vehicle_and_peer):
+    link, peer = vehicle_and_peer
+    peer.mav.heartbeat_send(mav2.MAV_TYPE_ONBOARD_CONTROLLER, mav2.MAV_AUTOPILOT_INVALID, 0, 0, 4)
+    assert recv_type(link, CompanionHeartbeat)
+    for i in range(300):  # 3 s of vehicle time in a few ms of wall time
+        link.send(Pose(i * 10_000, 0.0, 0.0, 0.0))
+    assert len(raw_all(peer, "LOCAL_POSITION_NED")) == 3  # default 1 Hz: t = 0, 1, 2 s
+    peer.mav.command_long_send(1, 1, mav2.MAV_CMD_SET_MESSAGE_INTERVAL, 0, 32, 100_000, 0, 0, 0, 0, 0)
+    ack = raw_recv(peer, "COMMAND_ACK")
+    assert ack.command == 511 and ack.result == mav2.MAV_RESULT_ACCEPTED
+    cmd = recv_type(link, VehicleCommand)
+    assert cmd.kind is CommandKind.SET_MESSAGE_RATE and cmd.message == "LOCAL_POSITION_NED" and cmd.rate_hz == 10
+    for i in range(300, 500):  # 2 s more at 10 Hz
+        link.send(Pose(i * 10_000, 0.0, 0.0, 0.0))
+    assert len(raw_all(peer, "LOCAL_POSITION_NED")) == 20
+    assert link.stream_rates_hz()["LOCAL_POSITION_NED"] == 10
+
+
+def test_setpoint_without_accel_ignore_bits_dropped(vehicle_and_peer):
+    link, peer = vehicle_and_peer
+    peer.mav.set_position_target_local_ned_send(1000, 1, 1, mav2.MAV_FRAME_BODY_NED, 0x0407,
+                                                0, 0, 0, 1.0, 0, 0, 0, 0, 0, 0, 0.1)
+    assert recv_type(link, VelocitySetpoint, 0.3) is None
+    assert link.health().bad_frames == 1
+    txt = raw_recv(peer, "STATUSTEXT")
+    assert txt is not None and "accel" in txt.text
+    peer.mav.set_position_target_local_ned_send(2000, 1, 1, mav2.MAV_FRAME_BODY_NED, 0x05E7,
+                                                0, 0, 0, 1.0, 0, 0, 0, 0, 0, 0, 0.1)
+    sp = recv_type(link, VelocitySetpoint)
+    assert sp.speed_m_s == pytest.approx(1.0) and sp.yaw_rate_rad_s == pytest.approx(-0.1)
+    # LOCAL_NED velocity → body, with the heading of the last pose sent (facing east)
+    link.send(Pose(3_000_000, 0.0, 0.0, 0.0))
+    peer.mav.set_position_target_local_ned_send(3000, 1, 1, mav2.MAV_FRAME_LOCAL_NED, 0x05E7,
+                                                0, 0, 0, 0.0, 0.8, 0, 0, 0, 0, 0, 0)
+    assert recv_type(link, VelocitySetpoint).speed_m_s == pytest.approx(0.8, abs=1e-6)
+
+
+def test_seq_gaps_counted(vehicle_and_peer):
+    link, peer = vehicle_and_peer
+    for seq in (0, 1, 5, 6):
+        peer.mav.seq = seq
+        peer.mav.heartbeat_send(mav2.MAV_TYPE_ONBOARD_CONTROLLER, mav2.MAV_AUTOPILOT_INVALID, 0, 0, 4)
+    drain(link, 0.2)
+    assert link.health().dropped == 3
+
+
+def _upload(gcs, items):
+    gcs.mav.mission_count_send(1, 1, len(items), 0)
+    for _ in items:
+        req = raw_recv(gcs, "MISSION_REQUEST_INT")
+        assert req is not None
+        frame, x, y = items[req.seq]
+        gcs.mav.mission_item_int_send(1, 1, req.seq, frame, mav2.MAV_CMD_NAV_WAYPOINT, 0, 1,
+                                      0, 0, 0, 0, x, y, 0.0, 0)
+    ack = raw_recv(gcs, "MISSION_ACK")
+    assert ack is not None and ack.type == mav2.MAV_MISSION_ACCEPTED
+
+
+def test_mission_upload_read_back_as_goal():
+    port = free_port()
+    vehicle = open_link(f"udpin:127.0.0.1:{port}", "vehicle", peer_timeout_s=0.5)
+    companion = open_link(f"udpout:127.0.0.1:{port}", "companion", peer_timeout_s=0.5)
+    gcs = raw(f"udpout:127.0.0.1:{port}", 255, 190)
+    try:
+        companion.send(CompanionHeartbeat(0, CompanionState.IDLE))
+        assert recv_type(vehicle, CompanionHeartbeat)
+        vehicle.send(VehicleState(VehicleMode.HOLD, False, 1))
+        assert recv_type(companion, VehicleState)
+        gcs.mav.heartbeat_send(mav2.MAV_TYPE_GCS, mav2.MAV_AUTOPILOT_INVALID, 0, 0, 0)
+        home = (mav2.MAV_FRAME_GLOBAL, 473_977_420, 85_455_940)
+        _upload(gcs, [home, (mav2.MAV_FRAME_LOCAL_NED, 100_000, 50_000), (mav2.MAV_FRAME_LOCAL_NED, 200_000, -30_000)])
+        assert len(vehicle.mission()) == 3
+        goal = recv_type(companion, GoalRequest, 3.0)
+        assert goal is not None and goal.source is GoalSource.MISSION
+        assert (goal.x_m, goal.y_m) == pytest.approx((-3.0, 20.0))
+        companion.send(GoalResponse(goal.request_id, True))
+        # the verdict goes out as STATUSTEXT (an autopilot would route it on to the GCS)
+        assert recv_type(vehicle, StatusText, where=lambda t: "accepted" in t.text) is not None
+        # a mission whose only waypoint is global cannot become a goal without an origin
+        _upload(gcs, [home, (mav2.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, 473_977_000, 85_455_000)])
+        time.sleep(0.5)
+        companion.send(VehicleCommand(CommandKind.READ_MISSION))
+        ack = recv_type(companion, __import__("firmware_iface").CommandAck, 3.0,
+                        where=lambda a: a.kind is CommandKind.READ_MISSION)
+        assert ack is not None and not ack.accepted and "origin" in ack.reason
+        assert "origin" in companion.health().last_error
+        assert recv_type(companion, GoalRequest, 0.2) is None
+    finally:
+        gcs.close()
+        companion.close()
+        vehicle.close()
+
+
+def test_reposition_goal_accepted_and_denied(companion_and_ardupilot):
+    link, _ap = companion_and_ardupilot
+    gcs = raw(f"udpout:{link.url[4:]}", 255, 190)
+    try:
+        gcs.mav.command_int_send(1, 195, mav2.MAV_FRAME_LOCAL_NED, mav2.MAV_CMD_DO_REPOSITION, 0, 0,
+                                 -1, 0, 0, math.nan, 75_000, -20_000, 0.0)
+        goal = recv_type(link, GoalRequest)
+        assert goal.source is GoalSource.REPOSITION and (goal.x_m, goal.y_m) == pytest.approx((-2.0, 7.5))
+        link.send(GoalResponse(goal.request_id, True))
+        ack = raw_recv(gcs, "COMMAND_ACK")
+        assert (ack.command, ack.result, ack.target_system, ack.target_component) == (192, 0, 255, 190)
+        link.send(GoalResponse(goal.request_id + 0, False)) if False else None
+        # global frame, no origin → UNSUPPORTED straight from the backend
+        gcs.mav.command_int_send(1, 195, mav2.MAV_FRAME_GLOBAL_INT, mav2.MAV_CMD_DO_REPOSITION, 0, 0,
+                                 -1, 0, 0, math.nan, 473_977_420, 85_455_940, 10.0)
+        ack = raw_recv(gcs, "COMMAND_ACK")
+        assert ack.result == mav2.MAV_RESULT_UNSUPPORTED
+        bad = link.health().bad_frames
+        # NaN position target → rejected, counted, no goal
+        gcs.mav.set_position_target_local_ned_send(0, 1, 195, mav2.MAV_FRAME_LOCAL_NED, POS_ONLY_MASK,
+                                                   math.nan, 1.0, 0, 0, 0, 0, 0, 0, 0, 0, 0)
+        assert recv_type(link, GoalRequest, 0.3) is None and link.health().bad_frames == bad + 1
+        gcs.mav.set_position_target_local_ned_send(0, 1, 195, mav2.MAV_FRAME_LOCAL_NED, POS_ONLY_MASK,
+                                                   4.0, 1.0, 0, 0, 0, 0, 0, 0, 0, 0, 0)
+        g = recv_type(link, GoalRequest)
+        assert g.source is GoalSource.POSITION_TARGET and (g.x_m, g.y_m) == pytest.approx((1.0, 4.0))
+        link.send(GoalResponse(g.request_id, False, "goal in an obstacle"))
+        assert raw_recv(gcs, "STATUSTEXT", where=lambda t: "obstacle" in t.text) is not None
+    finally:
+        gcs.close()
+
+
+# ----------------------------------------------------------------------------- signing
+KEY = bytes(range(32))
+
+
+def test_signing_rejects_unsigned_and_survives_forged_future_timestamp(tmp_path):
+    keyfile = tmp_path / "mav.key"
+    keyfile.write_text(KEY.hex())
+    port = free_port()
+    vehicle = open_link(f"udpin:127.0.0.1:{port}", "vehicle", signing_key=str(keyfile))
+    genuine = raw(f"udpout:127.0.0.1:{port}", 1, 195, key=KEY)
+    spoof = raw(f"udpout:127.0.0.1:{port}", 1, 195)
+    forger = raw(f"udpout:127.0.0.1:{port}", 1, 195, key=b"\x13" * 32, timestamp=2 ** 47)
+    try:
+        def sp(c, ms):
+            c.mav.set_position_target_local_ned_send(ms, 1, 1, 8, 0x05E7, 0, 0, 0, 0.3, 0, 0, 0, 0, 0, 0, 0)
+        sp(genuine, 1000)
+        assert recv_type(vehicle, VelocitySetpoint).stamp_us == 1_000_000
+        sp(spoof, 2000)  # unsigned spoof
+        assert recv_type(vehicle, VelocitySetpoint, 0.3) is None
+        assert vehicle.health().rejected == 1
+        sp(forger, 3000)  # wrongly signed, timestamp far in the future, same stream id
+        assert recv_type(vehicle, VelocitySetpoint, 0.3) is None
+        assert vehicle.health().rejected == 2
+        sp(genuine, 4000)  # the genuine stream is not locked out
+        assert recv_type(vehicle, VelocitySetpoint).stamp_us == 4_000_000
+    finally:
+        for c in (genuine, spoof, forger):
+            c.close()
+        vehicle.close()
+
+
+def test_signed_pair_round_trip():
+    port = free_port()
+    with open_link(f"udp:127.0.0.1:{port}", "companion", signing_key=KEY) as c, \
+            open_link(f"udpout:127.0.0.1:{port}", "vehicle", signing_key=KEY) as v:
+        v.send(VehicleState(VehicleMode.GUIDED, True, 1))
+        assert recv_type(c, VehicleState)
+        c.send(VelocitySetpoint(1_000_000, 0.4, 0.1))
+        assert recv_type(v, VelocitySetpoint).speed_m_s == pytest.approx(0.4)
+        assert c.health().rejected == 0 and v.health().rejected == 0
+
+
+def test_stock_pymavlink_lockout_is_guarded():
+    """Documents why _SafeMAVLink exists: stock 2.4.50 is locked out, ours is not."""
+    def frames(key, ts):
+        m = mav2.MAVLink(None, 1, 195)
+        m.signing.secret_key, m.signing.sign_outgoing, m.signing.timestamp = key, True, ts
+        return m.heartbeat_encode(18, 8, 0, 0, 4).pack(m)
+    now = int((time.time() - 1420070400) * 1e5)
+    good1, forged, good2 = frames(KEY, now), frames(b"\x13" * 32, 2 ** 47), frames(KEY, now + 10)
+
+    def run(cls):
+        rx = cls(None, 0, 0)
+        rx.robust_parsing = True
+        rx.signing.secret_key, rx.signing.timestamp = KEY, now
+        return [rx.parse_char(f).get_type() for f in (good1, forged, good2)]
+    assert run(_SafeMAVLink) == ["HEARTBEAT", "BAD_DATA", "HEARTBEAT"]
+    stock = run(mav2.MAVLink)
+    if stock[2] == "HEARTBEAT":
+        pytest.skip("this pymavlink no longer has the lock-out bug")
+    assert stock == ["HEARTBEAT", "BAD_DATA", "BAD_DATA"]
+
+
+# ----------------------------------------------------------------------------- fuzz
+@pytest.fixture(scope="module")
+def fuzz_vehicle():
+    link = open_link(f"udpin:127.0.0.1:{free_port()}", "vehicle")
+    link.send(Pose(1, 0.0, 0.0, 0.0))  # so LOCAL_NED setpoints can be decoded too
+    yield link
+    link.close()
+
+
+def _valid_setpoint_frame(seq=0, **kw):
+    m = mav2.MAVLink(None, 1, 195)
+    m.seq = seq
+    f = dict(time_boot_ms=1000, target_system=1, target_component=1, coordinate_frame=8, type_mask=0x05E7,
+             x=0.0, y=0.0, z=0.0, vx=0.5, vy=0.0, vz=0.0, afx=0.0, afy=0.0, afz=0.0, yaw=0.0, yaw_rate=0.1)
+    f.update(kw)
+    return mav2.MAVLink_set_position_target_local_ned_message(**f).pack(m)
+
+
+def _feed(link, data):
+    link._handle_bytes(bytes(data), datagram=True)
+    out = []
+    while (m := link.recv(0)) is not None:
+        out.append(m)
+    return out
+
+
+FUZZ = settings(max_examples=150, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+
+
+@FUZZ
+@given(st.binary(max_size=600))
+def test_fuzz_random_bytes(fuzz_vehicle, data):
+    assert not any(isinstance(m, VelocitySetpoint) for m in _feed(fuzz_vehicle, data))
+
+
+@FUZZ
+@given(st.lists(st.tuples(st.integers(0, 200), st.integers(1, 255)), min_size=1, max_size=4),
+       st.binary(max_size=20))
+def test_fuzz_mutated_setpoint_frames(fuzz_vehicle, flips, tail):
+    original = _valid_setpoint_frame()
+    frame = bytearray(original)
+    for idx, x in flips:
+        frame[idx % len(frame)] ^= x
+    assume(bytes(frame) != original)
+    out = _feed(fuzz_vehicle, bytes(frame) + tail)
+    assert not any(isinstance(m, VelocitySetpoint) for m in out)
+
+
+finite_or_not = st.floats(allow_nan=True, allow_infinity=True, width=32)
+
+
+@FUZZ
+@given(vx=finite_or_not, vy=finite_or_not, yaw_rate=finite_or_not, mask=st.integers(0, 0xFFFF),
+       frame=st.sampled_from([1, 7, 8, 9, 12, 0, 255]))
+def test_fuzz_valid_crc_setpoints_are_sane(fuzz_vehicle, vx, vy, yaw_rate, mask, frame):
+    out = _feed(fuzz_vehicle, _valid_setpoint_frame(vx=vx, vy=vy, yaw_rate=yaw_rate, type_mask=mask,
+                                                    coordinate_frame=frame))
+    for m in out:
+        if isinstance(m, VelocitySetpoint):
+            assert mask & 0x1C0 == 0x1C0
+            assert math.isfinite(m.speed_m_s) and abs(m.speed_m_s) <= 50
+            assert math.isfinite(m.yaw_rate_rad_s) and abs(m.yaw_rate_rad_s) <= 20
+
+
+@FUZZ
+@given(msgid=st.sampled_from(sorted(mav2.mavlink_map)), payload=st.binary(max_size=255), signed=st.booleans())
+def test_fuzz_any_message_with_valid_crc(fuzz_vehicle, msgid, payload, signed):
+    """Well-formed frames of every known id with random payloads: never raises."""
+    import struct
+    cls = mav2.mavlink_map[msgid]
+    hdr = struct.pack("<BBBBBBBHB", 253, len(payload), 1 if signed else 0, 0, 0, 1, 195, msgid & 0xFFFF, msgid >> 16)
+    crc = mav2.x25crc(hdr[1:] + payload)
+    crc.accumulate(struct.pack("B", cls.crc_extra))
+    frame = hdr + payload + struct.pack("<H", crc.crc) + (bytes(13) if signed else b"")
+    for m in _feed(fuzz_vehicle, frame):
+        assert not isinstance(m, Pose)  # a vehicle never surfaces vehicle-side types
+    assert StatusText  # keep import used
