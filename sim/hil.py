@@ -1,0 +1,223 @@
+"""``iaco-hil``: the main job — sim and planner as two OS processes over a real link.
+
+Starts ``iaco-onboard`` (the companion, listening) and ``iaco-sim`` (the vehicle) on
+loopback, waits for the planner to finish, stops the sim (SIGTERM, so it still writes its
+report), and prints a short summary from the sim's ground-truth report and the planner's
+event log.  Nothing here imports the planner or the sim: it only starts them, exactly as a
+user would, so what passes here passes with two terminals.
+
+Links: ``--link udp`` (MAVLink over UDP: the planner listens on ``udp:127.0.0.1:PORT``, the
+sim sends to it with ``udpout:``) or ``--link can`` (CAN through a loopback-only
+python-can-remote hub started here; both sides join it with ``can:remote:127.0.0.1:PORT``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import signal
+import socket
+import subprocess
+import sys
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+REPO = Path(__file__).resolve().parent.parent
+DEFAULT_SCENARIO = REPO / "configs" / "scenarios" / "paper_combined.toml"
+
+
+def free_port(kind: int = socket.SOCK_DGRAM) -> int:
+    """A currently free port on 127.0.0.1 (UDP by default)."""
+    with socket.socket(socket.AF_INET, kind) as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+@dataclass
+class HilRun:
+    """Where one run's files are and how its processes ended."""
+
+    out_dir: Path
+    report_path: Path
+    events_path: Path
+    planner_rrd: Path
+    sim_rrd: Path
+    planner_rc: int | None = None
+    sim_rc: int | None = None
+    wall_s: float = 0.0
+    planner_log: Path | None = None
+    sim_log: Path | None = None
+
+    def report(self) -> dict:
+        try:
+            return json.loads(self.report_path.read_text())
+        except (OSError, ValueError):
+            return {}
+
+    def events(self) -> list[dict]:
+        out = []
+        try:
+            for line in self.events_path.read_text().splitlines():
+                if line.strip():
+                    out.append(json.loads(line))
+        except (OSError, ValueError):
+            pass
+        return out
+
+
+def _bin(name: str) -> list[str]:
+    """Run a console script with this interpreter, so a venv needs no activation."""
+    modules = {"iaco-onboard": "iaco_onboard.cli", "iaco-sim": "sim.cli", "iaco-can-hub": "firmware_iface.can_hub"}
+    return [sys.executable, "-m", modules[name]]
+
+
+def run_hil(scenario: Path, link: str = "udp", out_dir: Path | None = None, speed: str = "max",
+            timeout_s: float = 120.0, planner_args: list[str] | None = None, sim_args: list[str] | None = None,
+            rerun: bool = True, seed: int | None = None, env: dict | None = None) -> HilRun:
+    """Run one HIL mission and return where its outputs are (does not print)."""
+    stamp = time.strftime("%Y%m%d-%H%M%S")
+    out_dir = Path(out_dir) if out_dir else REPO / "logs" / f"hil-{scenario.stem}-{link}-{stamp}"
+    out_dir.mkdir(parents=True, exist_ok=True)
+    run = HilRun(out_dir, out_dir / "report.json", out_dir / "events.jsonl",
+                 out_dir / "planner.rrd", out_dir / "sim.rrd",
+                 planner_log=out_dir / "planner.log", sim_log=out_dir / "sim.log")
+    procs: list[subprocess.Popen] = []
+    hub = None
+    penv = dict(os.environ if env is None else env)
+    penv.setdefault("PYTHONUNBUFFERED", "1")
+    t0 = time.monotonic()
+    try:
+        if link == "udp":
+            port = free_port()
+            planner_link, sim_link = f"udp:127.0.0.1:{port}", f"udpout:127.0.0.1:{port}"
+        elif link == "can":
+            port = free_port(socket.SOCK_STREAM)
+            hub = subprocess.Popen(_bin("iaco-can-hub") + ["--host", "127.0.0.1", "--port", str(port)],
+                                   stdout=subprocess.DEVNULL, stderr=open(out_dir / "hub.log", "w"), env=penv)
+            procs.append(hub)
+            _wait_tcp(port, 10.0)
+            planner_link = sim_link = f"can:remote:127.0.0.1:{port}"
+        else:
+            raise ValueError(f"unknown link kind {link!r}; expected udp or can")
+        p_cmd = _bin("iaco-onboard") + ["--link", planner_link, "--scenario", str(scenario), "--engage",
+                                        "--events", str(run.events_path)]
+        s_cmd = _bin("iaco-sim") + ["--scenario", str(scenario), "--link", sim_link, "--speed", speed,
+                                    "--report", str(run.report_path)]
+        if rerun:
+            p_cmd += ["--rerun", str(run.planner_rrd)]
+            s_cmd += ["--rerun", str(run.sim_rrd)]
+        if seed is not None:
+            s_cmd += ["--seed", str(seed)]
+        p_cmd += planner_args or []
+        s_cmd += sim_args or []
+        planner = subprocess.Popen(p_cmd, stdout=open(run.planner_log, "w"), stderr=subprocess.STDOUT, env=penv)
+        procs.append(planner)
+        time.sleep(0.2)  # let the listener bind before the sim starts sending
+        sim = subprocess.Popen(s_cmd, stdout=open(run.sim_log, "w"), stderr=subprocess.STDOUT, env=penv)
+        procs.append(sim)
+        deadline = t0 + timeout_s
+        while time.monotonic() < deadline:
+            if planner.poll() is not None:
+                break
+            if sim.poll() is not None and planner.poll() is None:
+                # sim ended first (duration or goal): give the planner a moment to notice
+                try:
+                    planner.wait(timeout=5.0)
+                except subprocess.TimeoutExpired:
+                    pass
+                break
+            time.sleep(0.02)
+        run.planner_rc = _stop(planner, 5.0)
+        run.sim_rc = _stop(sim, 10.0)
+    finally:
+        for p in procs:
+            _stop(p, 2.0)
+    run.wall_s = time.monotonic() - t0
+    return run
+
+
+def _wait_tcp(port: int, timeout_s: float) -> None:
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        try:
+            with socket.create_connection(("127.0.0.1", port), timeout=0.2):
+                return
+        except OSError:
+            time.sleep(0.05)
+    raise RuntimeError(f"CAN hub did not open 127.0.0.1:{port} within {timeout_s} s")
+
+
+def _stop(p: subprocess.Popen, grace_s: float) -> int | None:
+    """SIGTERM, wait ``grace_s``, then SIGKILL; returns the exit code."""
+    if p.poll() is None:
+        p.send_signal(signal.SIGTERM)
+        try:
+            p.wait(timeout=grace_s)
+        except subprocess.TimeoutExpired:
+            p.kill()
+            p.wait()
+    return p.returncode
+
+
+def summarize(run: HilRun) -> str:
+    """The short human summary the README promises."""
+    rep = run.report()
+    events = run.events()
+    lines = []
+    reached = rep.get("reached_goal")
+    collisions = rep.get("collisions", [])
+    lines.append(f"goal reached: {'yes' if reached else 'NO'}   contacts: {len(collisions)}   "
+                 f"time to goal: {_fmt(rep.get('time_to_goal_s'), 's')}   distance: {_fmt(rep.get('distance_m'), 'm')}")
+    mc = rep.get("min_clearance_m")
+    if isinstance(mc, dict) and mc:
+        parts = []
+        for name, v in mc.items():
+            val = v.get("clearance_m") if isinstance(v, dict) else v
+            parts.append(f"{name} {_fmt(val, 'm')}")
+        lines.append("min clearance beyond (Dr+Do)/2: " + ", ".join(parts))
+    decisions = [e for e in events if e.get("kind") == "decision"]
+    if decisions:
+        lines.append(f"decisions ({len(decisions)}):")
+        for e in decisions[:20]:
+            lines.append(f"  t={e.get('t_s', 0):7.2f} s  {e.get('reason', e)}")
+        if len(decisions) > 20:
+            lines.append(f"  … {len(decisions) - 20} more in {run.events_path}")
+    summary = [e for e in events if e.get("kind") == "summary"]
+    if summary:
+        lines.append(f"planner: {summary[-1].get('text')}")
+    lines.append(f"planner exit {run.planner_rc}, sim exit {run.sim_rc}, wall time {run.wall_s:.1f} s")
+    lines.append(f"logs: {run.out_dir}")
+    if run.planner_rrd.exists() or run.sim_rrd.exists():
+        lines.append(f"replay: rerun {run.planner_rrd} {run.sim_rrd}")
+    return "\n".join(lines)
+
+
+def _fmt(v, unit: str) -> str:
+    return f"{v:.2f} {unit}" if isinstance(v, (int, float)) else "n/a"
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(prog="iaco-hil", description=__doc__.splitlines()[0])
+    ap.add_argument("--scenario", type=Path, default=DEFAULT_SCENARIO)
+    ap.add_argument("--link", choices=("udp", "can"), default="udp")
+    ap.add_argument("--speed", default="max", help="sim pacing: a factor of real time, or max")
+    ap.add_argument("--seed", type=int, default=None)
+    ap.add_argument("--out-dir", type=Path, default=None)
+    ap.add_argument("--timeout-s", type=float, default=120.0)
+    ap.add_argument("--no-rerun", action="store_true", help="skip the .rrd logs")
+    args = ap.parse_args(argv)
+    if not args.scenario.is_file():
+        print(f"iaco-hil: scenario {args.scenario} not found", file=sys.stderr)
+        return 2
+    run = run_hil(args.scenario, args.link, args.out_dir, args.speed, args.timeout_s,
+                  rerun=not args.no_rerun, seed=args.seed)
+    print(summarize(run))
+    rep = run.report()
+    ok = bool(rep.get("reached_goal")) and not rep.get("collisions") and run.planner_rc == 0
+    return 0 if ok else 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())
