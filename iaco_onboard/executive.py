@@ -1,0 +1,719 @@
+"""The paper's collision executive (Li & Wang 2020, Section 3.2), pure core: numpy + stdlib.
+
+Called on every scan with the rover's remaining path and the confirmed tracks, it returns
+one :class:`Decision`: CONTINUE, WAIT, DETOUR or STOP, with the paper's quantities.
+
+Definitions (what the paper leaves to the reader)
+-------------------------------------------------
+* **R_s** — the cells along the remaining path polyline ``[rover, path[0], path[1], ...]``:
+  :func:`grid.supercover_cells` between the cells holding consecutive vertices; each cell
+  gets ``s``, the arc length (m, from the rover) of its centre projected on its segment.
+* **DO_s** — the cells of the obstacle's predicted route: the learned reciprocating route
+  ``(A, B)`` when known, else the straight segment from the obstacle to where its velocity
+  takes it in ``unknown_route_horizon_s``.  Each cell gets ``u``, its arc length along the
+  route from A.
+* **Intersection points** — the shared cells ``R_s ∩ DO_s`` sorted by ``s`` and split into
+  maximal runs wherever consecutive shared cells are more than ``group_gap_m`` apart along
+  the path.  A run is a **stretch** (the route runs along the path: the paper's C1..C2)
+  when it is at least ``along_min_m`` long along the path and the path and route
+  directions over it differ by at most ``along_max_angle_deg``; otherwise it is one
+  **crossing** point C: the exact intersection of the path and route segments when they
+  meet inside the run, else the shared cell centre closest to both.
+* **Case 1** no shared cell → CONTINUE.  **Case 2** only crossings → each gets the
+  side-collision test.  **Case 3** at least one stretch → frontal test (a)–(c) on it
+  (crossings of the same track still get the Case 2 test; the most restrictive wins).
+
+Case 2, side collision (Eqs 2–5): ``L_RC`` is the path length (m) from the rover to C,
+``T_RC = L_RC / V_R`` (Eq 2), ``L_DOC = V_DO T_RC`` (Eq 3), the obstacle's position after
+``T_RC`` on its reciprocating route by Eq 4's folding (:func:`fold_route_position`),
+``C_DOC`` its distance to C; collision when ``C_DOC <= (Dr + Do) / 2``.  Beyond the paper
+(``window_test``, on by default): the paper tests one instant, but the rover occupies C's
+clearance disc for ``(Dr + Do) / V_R`` seconds, so we also collide when the obstacle comes
+within the clearance of C at any time in ``[T_RC - w, T_RC + w]``, ``w = (Dr + Do) / (2 V_R)``
+(conservative: it bounds the obstacle-to-C, not the obstacle-to-rover distance).  On a
+collision the rover WAITs ``T_RW = max(Dr / V_R, Do / V_DO)`` (Eq 5); the wait is a state
+held until ``until_s`` and the situation is re-checked when it ends (possibly another wait).
+
+Case 3, frontal collision (a)–(c): both predicted motions are sampled every
+``sim_step_s`` while the rover is within the clearance of the stretch
+(``s in [s_C1 - clr, s_C2 + clr]``).  No sample closer than the clearance → no collision,
+reported as (a) when the obstacle stays clear of C2 until the rover has passed it, else
+(b).  The first sample within the clearance with the two moving in opposite directions
+(rover tangent · obstacle velocity < 0) is (c), a frontal collision → DETOUR: a local
+sub-goal path planned by the injected planner on the grid with the obstacle's swept route
+cells (and its current cell) blocked and inflated by ``(Dr + Do) / 2 + detour_margin_m``,
+from the rover's cell to the first free path cell past C2; it returns the detour waypoints
+and the index of the remaining path where it rejoins.  No free sub-goal or no detour →
+WAIT (the reason says why).  Beyond the paper: a conflict with the obstacle moving the
+*same* way (it is ahead and we would catch it) → WAIT ``T_RW`` (follow at a distance).
+
+Beyond the paper too: an obstacle already within the clearance ahead of the rover → STOP
+(re-evaluated every scan); a *stationary* track (speed below ``min_obstacle_speed_m_s``)
+within the clearance of the path is a new static obstacle → DETOUR around it.
+Decisions only act when the conflict is near: a WAIT when ``T_RC <= side_act_within_s``,
+a DETOUR when the meeting time is ``<= detour_act_within_s``; farther conflicts are
+CONTINUE with the prediction in the reason (re-checked on every scan).
+With several tracks the most restrictive decision wins (STOP > DETOUR > WAIT > CONTINUE),
+ties to the earliest predicted conflict.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field, replace
+from typing import Callable, Sequence
+
+import numpy as np
+
+from .config import require
+from .grid import Cell, OccupancyGrid, inflate, supercover_cells
+from .planners.base import PlanResult
+from .planners.smoothing import shorten
+from .safety import Action
+from .tracker import Track
+
+XY = tuple[float, float]
+#: ``planner(grid, start_cell, goal_cell) -> PlanResult``; e.g.
+#: ``lambda g, s, e: astar.plan(g, s, e, "strict")`` or a functools.partial of iaco.plan.
+DetourPlanner = Callable[[OccupancyGrid, Cell, Cell], PlanResult]
+
+
+@dataclass(frozen=True)
+class ExecutiveParams:
+    """Executive tuning; defaults suit the paper's Dr = Do = 1 m, V_R = V_DO = 1 m/s, 1 m cells."""
+
+    rover_diameter_m: float = 1.0          # Dr
+    rover_speed_m_s: float = 1.0           # V_R: the cruise speed the rover drives at
+    min_obstacle_diameter_m: float = 1.0   # Do = max(track estimate, this)
+    window_test: bool = True               # conservative Case 2 window (beyond the paper)
+    group_gap_m: float = 1.5               # shared cells farther apart along the path: new point
+    along_min_m: float = 1.0               # a run this long (and parallel) is a Case 3 stretch
+    along_max_angle_deg: float = 30.0
+    side_act_within_s: float = 2.0         # WAIT only when the rover is this close (time) to C
+    detour_act_within_s: float = 8.0       # DETOUR only when the meeting is this close
+    min_obstacle_speed_m_s: float = 0.15   # slower tracks are stationary
+    unknown_route_horizon_s: float = 5.0   # straight-line prediction length before a route is learned
+    route_stale_m: float = 1.0             # track farther than this from its route: route ignored
+    sim_step_s: float = 0.05               # sampling of the window / frontal tests
+    detour_margin_m: float = 0.0           # extra inflation of the blocked conflict area
+
+    def validate(self) -> None:
+        require(self.rover_diameter_m > 0, f"rover_diameter_m must be > 0, got {self.rover_diameter_m}")
+        require(self.rover_speed_m_s > 0, f"rover_speed_m_s must be > 0, got {self.rover_speed_m_s}")
+        require(self.min_obstacle_diameter_m > 0, "min_obstacle_diameter_m must be > 0")
+        require(self.group_gap_m > 0, "group_gap_m must be > 0")
+        require(self.along_min_m > 0, "along_min_m must be > 0")
+        require(0 <= self.along_max_angle_deg < 90, "along_max_angle_deg must be in [0, 90)")
+        require(self.side_act_within_s * self.rover_speed_m_s >= 0.5 * (self.rover_diameter_m + self.min_obstacle_diameter_m),
+                "side_act_within_s * rover_speed_m_s must cover the clearance (Dr + Do) / 2, "
+                "or the rover would enter the conflict before deciding to wait")
+        require(self.detour_act_within_s >= self.side_act_within_s, "detour_act_within_s must be >= side_act_within_s")
+        require(self.min_obstacle_speed_m_s >= 0, "min_obstacle_speed_m_s must be >= 0")
+        require(self.unknown_route_horizon_s > 0, "unknown_route_horizon_s must be > 0")
+        require(self.route_stale_m > 0, "route_stale_m must be > 0")
+        require(0 < self.sim_step_s <= 0.5, "sim_step_s must be in (0, 0.5]")
+        require(self.detour_margin_m >= 0, "detour_margin_m must be >= 0")
+
+
+# ---------------------------------------------------------------- Eq 4 folding
+def fold_route_position(l_doc_m: float, l_do_m: float) -> tuple[float, bool]:
+    """Eq 4: where an obstacle is after travelling ``l_doc_m`` from the start A of a
+    one-way route of length ``l_do_m`` (reciprocating).  Returns (distance from A, True
+    when moving forward A→B).  E.g. L_DO = 8, L_DOC = 19 → (3.0, True)."""
+    if l_do_m <= 0:
+        return 0.0, True
+    n = math.floor(l_doc_m / l_do_m)
+    rem = l_doc_m - n * l_do_m
+    if n % 2 == 0:
+        return rem, True
+    return l_do_m - rem, False
+
+
+@dataclass(frozen=True)
+class ObstacleMotion:
+    """Predicted obstacle motion, map frame.  ``kind``: ``"reciprocating"`` on segment
+    a→b (position ``u0_m`` from a, heading to b when ``forward``), ``"linear"`` from a
+    along a→b at ``speed_m_s`` (not folded), or ``"stationary"`` at a."""
+
+    kind: str
+    a: XY
+    b: XY
+    u0_m: float
+    forward: bool
+    speed_m_s: float
+
+    @property
+    def length_m(self) -> float:
+        return math.dist(self.a, self.b)
+
+    def _dir(self) -> np.ndarray:
+        d = np.subtract(self.b, self.a)
+        n = float(np.hypot(*d))
+        return d / n if n > 0 else np.zeros(2)
+
+    def _fold(self, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        length = self.length_m
+        w0 = self.u0_m if self.forward else 2 * length - self.u0_m
+        m = np.mod(w0 + self.speed_m_s * t, 2 * length)
+        u = np.where(m <= length, m, 2 * length - m)
+        sign = np.where(m < length, 1.0, -1.0)
+        return u, sign
+
+    def positions(self, t) -> np.ndarray:
+        """(n, 2) positions at times ``t`` (s from now)."""
+        t = np.atleast_1d(np.asarray(t, dtype=float))
+        a, d = np.asarray(self.a, dtype=float), self._dir()
+        if self.kind == "stationary" or self.speed_m_s <= 0:
+            return np.repeat(a[None, :], len(t), axis=0)
+        if self.kind == "linear" or self.length_m <= 0:
+            return a[None, :] + (self.speed_m_s * t)[:, None] * d[None, :]
+        u, _ = self._fold(t)
+        return a[None, :] + u[:, None] * d[None, :]
+
+    def velocities(self, t) -> np.ndarray:
+        t = np.atleast_1d(np.asarray(t, dtype=float))
+        d = self._dir()
+        if self.kind == "stationary" or self.speed_m_s <= 0:
+            return np.zeros((len(t), 2))
+        if self.kind == "linear" or self.length_m <= 0:
+            return np.repeat((self.speed_m_s * d)[None, :], len(t), axis=0)
+        _, sign = self._fold(t)
+        return (sign * self.speed_m_s)[:, None] * d[None, :]
+
+    def time_to_u(self, u_m: float) -> float:
+        """Earliest time (s) the obstacle is at route position ``u_m`` (inf: never)."""
+        if self.kind == "stationary" or self.speed_m_s <= 0:
+            return 0.0 if abs(u_m - self.u0_m) < 1e-9 else math.inf
+        if self.kind == "linear" or self.length_m <= 0:
+            return u_m / self.speed_m_s if u_m >= 0 else math.inf
+        length = self.length_m
+        w0 = self.u0_m if self.forward else 2 * length - self.u0_m
+        return min(((target - w0) % (2 * length)) / self.speed_m_s for target in (u_m, 2 * length - u_m))
+
+    def swept_segment(self) -> tuple[XY, XY]:
+        return (self.a, self.b)
+
+
+def motion_from_track(track: Track, params: ExecutiveParams) -> ObstacleMotion:
+    """The executive's motion model of a track (see the module docstring for DO_s)."""
+    pos = (float(track.x_m), float(track.y_m))
+    speed = float(track.speed_m_s)
+    v = np.array([track.vx_m_s, track.vy_m_s], dtype=float)
+    if track.route is not None:
+        a, b = (tuple(map(float, track.route[0])), tuple(map(float, track.route[1])))
+        ab = np.subtract(b, a)
+        length = float(np.hypot(*ab))
+        if length > 1e-6:
+            rel = np.subtract(pos, a)
+            u0 = float(np.dot(rel, ab) / length)
+            perp = abs(float(ab[0] * rel[1] - ab[1] * rel[0])) / length
+            vdo = max(speed, float(track.cruise_speed_m_s))
+            if perp <= params.route_stale_m and vdo >= params.min_obstacle_speed_m_s:
+                # at a reversal the speed dips: by the tracker's convention it heads to A then
+                forward = bool(np.dot(v, ab) > 0) if speed >= params.min_obstacle_speed_m_s else False
+                return ObstacleMotion("reciprocating", a, b, min(max(u0, 0.0), length), forward, vdo)
+    if speed >= params.min_obstacle_speed_m_s:
+        end = (pos[0] + v[0] * params.unknown_route_horizon_s, pos[1] + v[1] * params.unknown_route_horizon_s)
+        return ObstacleMotion("linear", pos, end, 0.0, True, speed)
+    return ObstacleMotion("stationary", pos, pos, 0.0, True, 0.0)
+
+
+# ------------------------------------------------------------------ geometry
+class Polyline:
+    """A map-frame polyline with arc-length queries (m)."""
+
+    def __init__(self, points: np.ndarray):
+        p = np.asarray(points, dtype=float).reshape(-1, 2)
+        if len(p) == 0:
+            raise ValueError("empty polyline")
+        self.p = p
+        seg = np.diff(p, axis=0)
+        self.seg = seg
+        self.seg_len = np.hypot(seg[:, 0], seg[:, 1]) if len(seg) else np.zeros(0)
+        self.cum = np.concatenate([[0.0], np.cumsum(self.seg_len)])
+        self.total = float(self.cum[-1])
+
+    def _index(self, s: np.ndarray) -> np.ndarray:
+        if len(self.seg) == 0:
+            return np.zeros(len(s), dtype=np.int64)
+        i = np.searchsorted(self.cum, s, side="right") - 1
+        return np.clip(i, 0, len(self.seg) - 1)
+
+    def point_at(self, s) -> np.ndarray:
+        s = np.clip(np.atleast_1d(np.asarray(s, dtype=float)), 0.0, self.total)
+        if len(self.seg) == 0:
+            return np.repeat(self.p[:1], len(s), axis=0)
+        i = self._index(s)
+        ln = self.seg_len[i]
+        frac = np.where(ln > 0, (s - self.cum[i]) / np.where(ln > 0, ln, 1.0), 0.0)
+        return self.p[i] + frac[:, None] * self.seg[i]
+
+    def tangent_at(self, s) -> np.ndarray:
+        s = np.clip(np.atleast_1d(np.asarray(s, dtype=float)), 0.0, self.total)
+        if len(self.seg) == 0:
+            return np.zeros((len(s), 2))
+        i = self._index(s)
+        # skip zero-length segments by falling back to the next non-degenerate one
+        out = np.zeros((len(s), 2))
+        for k, ik in enumerate(i):
+            j = int(ik)
+            while j < len(self.seg) - 1 and self.seg_len[j] <= 0:
+                j += 1
+            if self.seg_len[j] > 0:
+                out[k] = self.seg[j] / self.seg_len[j]
+        return out
+
+    def project(self, xy) -> tuple[float, float]:
+        """(arc length of the closest point, distance to it)."""
+        q = np.asarray(xy, dtype=float)
+        if len(self.seg) == 0:
+            return 0.0, float(np.hypot(*(q - self.p[0])))
+        rel = q[None, :] - self.p[:-1]
+        ln2 = np.maximum(self.seg_len ** 2, 1e-18)
+        t = np.clip(np.sum(rel * self.seg, axis=1) / ln2, 0.0, 1.0)
+        closest = self.p[:-1] + t[:, None] * self.seg
+        d = np.hypot(*(q[None, :] - closest).T)
+        k = int(np.argmin(d))
+        return float(self.cum[k] + t[k] * self.seg_len[k]), float(d[k])
+
+
+def path_cells(grid: OccupancyGrid, poly: Polyline) -> list[tuple[Cell, float, bool]]:
+    """R_s: (cell, s, core) in path order, first occurrence kept; ``core`` when the cell
+    centre is within half a cell of the path (the cells the path really runs through,
+    not the corner contacts of the supercover)."""
+    out: dict[Cell, tuple[float, bool]] = {}
+    half = 0.5 * grid.resolution_m + 1e-9
+    for i in range(max(1, len(poly.p) - 1)):
+        a = poly.p[i]
+        b = poly.p[min(i + 1, len(poly.p) - 1)]
+        ca, cb = grid.xy_to_cell(*a), grid.xy_to_cell(*b)
+        seg = b - a
+        ln = float(np.hypot(*seg))
+        u = seg / ln if ln > 0 else np.zeros(2)
+        for cell in supercover_cells(ca, cb):
+            c = np.asarray(grid.cell_center_xy(cell))
+            t = min(max(float(np.dot(c - a, u)), 0.0), ln)
+            dist = float(np.hypot(*(c - (a + t * u))))
+            s = float(poly.cum[i] + t)
+            if cell not in out:
+                out[cell] = (s, dist <= half)
+            elif dist <= half and not out[cell][1]:
+                out[cell] = (out[cell][0], True)
+    return sorted(((c, s, core) for c, (s, core) in out.items()), key=lambda x: x[1])
+
+
+def route_cells(grid: OccupancyGrid, a: XY, b: XY) -> dict[Cell, float]:
+    """DO_s: supercover cells of the route segment, each with u (m from a)."""
+    ca, cb = grid.xy_to_cell(*a), grid.xy_to_cell(*b)
+    ab = np.subtract(b, a)
+    ln = float(np.hypot(*ab))
+    u = ab / ln if ln > 0 else np.zeros(2)
+    out = {}
+    for cell in supercover_cells(ca, cb):
+        c = np.subtract(grid.cell_center_xy(cell), a)
+        out[cell] = min(max(float(np.dot(c, u)), 0.0), ln)
+    return out
+
+
+@dataclass(frozen=True)
+class Intersection:
+    """One intersection point (``kind="crossing"``, C) or stretch (``"along"``, C1..C2).
+
+    ``cells``: shared cells in path order (row, col); ``s_*`` arc lengths along the path
+    (m from the rover), ``u_*`` along the route (m from A); for a crossing
+    ``s_start == s_end == s_c``."""
+
+    kind: str
+    cells: tuple[Cell, ...]
+    s_start_m: float
+    s_end_m: float
+    u_start_m: float
+    u_end_m: float
+    c_xy: tuple[XY, ...]        # (C,) or (C1, C2)
+    angle_deg: float
+
+
+def _segment_intersection(p, q, a, b) -> tuple[float, float] | None:
+    """Parameters (t on p→q, v on a→b) of the intersection of two segments, or None
+    (parallel or apart); endpoints included."""
+    r = q - p
+    s = b - a
+    den = r[0] * s[1] - r[1] * s[0]
+    if abs(den) < 1e-12:
+        return None
+    d = a - p
+    t = (d[0] * s[1] - d[1] * s[0]) / den
+    v = (d[0] * r[1] - d[1] * r[0]) / den
+    eps = 1e-9
+    if -eps <= t <= 1 + eps and -eps <= v <= 1 + eps:
+        return min(max(t, 0.0), 1.0), min(max(v, 0.0), 1.0)
+    return None
+
+
+def find_intersections(grid: OccupancyGrid, poly: Polyline, a: XY, b: XY, params: ExecutiveParams,
+                       rs: list | None = None) -> list[Intersection]:
+    """Group R_s ∩ DO_s into intersection points / stretches (module docstring)."""
+    rs = path_cells(grid, poly) if rs is None else rs
+    do = route_cells(grid, a, b)
+    shared = [(c, s) for c, s, _ in rs if c in do]
+    if not shared:
+        return []
+    groups: list[list[tuple[Cell, float]]] = [[shared[0]]]
+    for item in shared[1:]:
+        if item[1] - groups[-1][-1][1] > params.group_gap_m:
+            groups.append([item])
+        else:
+            groups[-1].append(item)
+    A = np.asarray(a, dtype=float)
+    B = np.asarray(b, dtype=float)
+    ab = B - A
+    ab_len = float(np.hypot(*ab))
+    route_dir = ab / ab_len if ab_len > 0 else np.zeros(2)
+    out = []
+    for g in groups:
+        cells = tuple(c for c, _ in g)
+        s0, s1 = g[0][1], g[-1][1]
+        us = [do[c] for c in cells]
+        if s1 - s0 > 1e-9:
+            chord = poly.point_at(s1)[0] - poly.point_at(s0)[0]
+            pdir = chord / max(float(np.hypot(*chord)), 1e-12)
+        else:
+            pdir = poly.tangent_at(s0)[0]
+        cosang = abs(float(np.dot(pdir, route_dir))) if ab_len > 0 else 0.0
+        angle = math.degrees(math.acos(min(1.0, cosang))) if ab_len > 0 else 90.0
+        if s1 - s0 >= params.along_min_m and angle <= params.along_max_angle_deg:
+            c1, c2 = poly.point_at(s0)[0], poly.point_at(s1)[0]
+            out.append(Intersection("along", cells, s0, s1, do[cells[0]], do[cells[-1]],
+                                    ((float(c1[0]), float(c1[1])), (float(c2[0]), float(c2[1]))), angle))
+            continue
+        # crossing: exact segment intersection inside the run (with a cell of slack), else best cell
+        best = None
+        lo, hi = s0 - grid.resolution_m, s1 + grid.resolution_m
+        if ab_len > 0:
+            for i in range(len(poly.seg)):
+                if poly.cum[i + 1] < lo or poly.cum[i] > hi:
+                    continue
+                hit = _segment_intersection(poly.p[i], poly.p[i + 1], A, B)
+                if hit is not None:
+                    s_c = float(poly.cum[i] + hit[0] * poly.seg_len[i])
+                    best = (s_c, hit[1] * ab_len, poly.p[i] + hit[0] * poly.seg[i])
+                    break
+        if best is None:
+            scores = []
+            for c, s in g:
+                cxy = np.asarray(grid.cell_center_xy(c))
+                _, dpath = poly.project(cxy)
+                rel = cxy - A
+                t = min(max(float(np.dot(rel, route_dir)), 0.0), ab_len)
+                droute = float(np.hypot(*(cxy - (A + t * route_dir))))
+                scores.append((dpath + droute, s, do[c], cxy))
+            _, s_c, u_c, cxy = min(scores, key=lambda x: (x[0], x[1]))
+            s_c, _ = poly.project(cxy)
+            best = (s_c, u_c, cxy)
+        s_c, u_c, cxy = best
+        out.append(Intersection("crossing", cells, s_c, s_c, u_c, u_c, ((float(cxy[0]), float(cxy[1])),), angle))
+    return out
+
+
+# ------------------------------------------------------------------ decisions
+@dataclass(frozen=True)
+class Decision:
+    """One executive decision (all times s, distances m, map frame, vehicle clock).
+
+    ``conflict_cells`` are paper cell numbers: (C,) for Case 2, (C1, C2) for Case 3;
+    ``intersection_cells`` every shared cell of the deciding intersection.  ``detour_xy``
+    are waypoints from the rover's cell to the sub-goal; the runtime follows
+    ``detour_xy + path[rejoin_index:]``."""
+
+    action: Action
+    case: int
+    reason: str
+    stamp_s: float
+    track_id: int | None = None
+    conflict_cells: tuple[int, ...] = ()
+    intersection_cells: tuple[int, ...] = ()
+    intersection_xy: tuple[XY, ...] = ()
+    l_rc_m: float | None = None
+    t_rc_s: float | None = None              # rover's time to the conflict (C or the meeting)
+    t_obstacle_s: float | None = None        # obstacle's time to C / C2
+    l_doc_m: float | None = None
+    c_doc_m: float | None = None
+    wait_s: float = 0.0
+    until_s: float | None = None
+    detour_xy: tuple[XY, ...] = ()
+    rejoin_index: int | None = None
+    subgoal_xy: XY | None = None
+    detour_time_s: float | None = None
+    test: str = ""                           # "instant", "window", "(a)", "(b)", "(c)", "same-direction", ...
+    others: tuple[tuple, ...] = field(default=(), compare=False)  # (track_id, action, case, reason) of the rest
+
+    @property
+    def conflict_time_s(self) -> float:
+        return self.t_rc_s if self.t_rc_s is not None else math.inf
+
+    def as_dict(self) -> dict:
+        def r(v):
+            if v is None:
+                return None
+            return round(float(v), 4) if math.isfinite(v) else None
+        return {
+            "stamp_s": r(self.stamp_s), "action": self.action.value, "case": self.case,
+            "track_id": self.track_id, "reason": self.reason, "test": self.test,
+            "conflict_cells": list(self.conflict_cells), "intersection_cells": list(self.intersection_cells),
+            "intersection_xy": [[r(v) for v in p] for p in self.intersection_xy],
+            "l_rc_m": r(self.l_rc_m), "t_rc_s": r(self.t_rc_s), "t_obstacle_s": r(self.t_obstacle_s),
+            "l_doc_m": r(self.l_doc_m), "c_doc_m": r(self.c_doc_m), "wait_s": r(self.wait_s),
+            "until_s": r(self.until_s), "detour_xy": [[r(v) for v in p] for p in self.detour_xy],
+            "rejoin_index": self.rejoin_index,
+            "subgoal_xy": None if self.subgoal_xy is None else [r(v) for v in self.subgoal_xy],
+            "detour_time_s": r(self.detour_time_s),
+            "others": [{"track_id": o[0], "action": o[1], "case": o[2], "reason": o[3]} for o in self.others],
+        }
+
+
+def most_restrictive(decisions: Sequence[Decision]) -> Decision:
+    """STOP > DETOUR > WAIT > CONTINUE; ties to the earliest predicted conflict."""
+    if not decisions:
+        raise ValueError("no decisions")
+    return min(decisions, key=lambda d: (-d.action.severity, d.conflict_time_s))
+
+
+class CollisionExecutive:
+    """Stateful wrapper (the WAIT hold) around the per-track tests.
+
+    ``detour_planner(grid, start_cell, goal_cell) -> PlanResult`` plans Case 3 detours;
+    None disables detours (frontal conflicts then WAIT)."""
+
+    def __init__(self, params: ExecutiveParams | None = None, detour_planner: DetourPlanner | None = None):
+        self.params = params or ExecutiveParams()
+        self.params.validate()
+        self.detour_planner = detour_planner
+        self._hold: Decision | None = None
+
+    def reset(self) -> None:
+        self._hold = None
+
+    @property
+    def holding(self) -> Decision | None:
+        return self._hold
+
+    def step(self, now_s: float, rover_x_m: float, rover_y_m: float, path_xy, grid: OccupancyGrid,
+             tracks: Sequence[Track], rover_speed_m_s: float | None = None) -> Decision:
+        """Decide for this scan.  ``path_xy``: (n, 2) remaining waypoints ahead of the rover
+        (map frame, m), ``grid``: the planning grid (static map inflated by the rover
+        radius), ``tracks``: the tracker's output (unconfirmed ones are ignored),
+        ``rover_speed_m_s``: V_R, the speed the rover will drive at (default the params'
+        cruise speed; never the measured speed, which is 0 while waiting)."""
+        p = self.params
+        v_r = p.rover_speed_m_s if rover_speed_m_s is None else float(rover_speed_m_s)
+        if not (v_r > 0 and math.isfinite(v_r)):
+            raise ValueError(f"rover speed must be > 0, got {rover_speed_m_s}")
+        rover = (float(rover_x_m), float(rover_y_m))
+        pts = np.asarray(path_xy, dtype=float).reshape(-1, 2)
+        poly = Polyline(np.vstack([np.asarray(rover)[None, :], pts]))
+        confirmed = [t for t in tracks if t.confirmed]
+        rs = path_cells(grid, poly)
+        evals = [self._evaluate(now_s, rover, poly, rs, pts, grid, t, v_r) for t in confirmed]
+        if evals:
+            best = most_restrictive(evals)
+            others = tuple((d.track_id, d.action.value, d.case, d.reason) for d in evals if d is not best)
+            best = replace(best, others=others)
+        else:
+            best = Decision(Action.CONTINUE, 0, "no confirmed track", now_s)
+        # the WAIT hold: only a STOP overrides it; at its end the situation is re-checked
+        if self._hold is not None:
+            until = self._hold.until_s if self._hold.until_s is not None else now_s
+            if now_s < until and best.action is not Action.STOP:
+                return replace(self._hold, stamp_s=now_s, wait_s=until - now_s)
+            self._hold = None
+        if best.action is Action.WAIT:
+            best = replace(best, until_s=now_s + best.wait_s)
+            self._hold = best
+        return best
+
+    # ---------------------------------------------------------------- per track
+    def _evaluate(self, now, rover, poly, rs, pts, grid, track: Track, v_r: float) -> Decision:
+        p = self.params
+        do = max(float(track.diameter_m), p.min_obstacle_diameter_m)
+        clr = 0.5 * (p.rover_diameter_m + do)
+        rover_cell = grid.xy_to_cell(*rover)
+        at = self._cell_label(grid, rover_cell)
+        # already too close, ahead of us: STOP (re-evaluated every scan)
+        off = np.array([track.x_m - rover[0], track.y_m - rover[1]])
+        d_now = float(np.hypot(*off))
+        tan0 = poly.tangent_at(0.0)[0]
+        if d_now <= clr and float(np.dot(off, tan0)) > 0:
+            return Decision(Action.STOP, 0, f"track {track.id} is {d_now:.2f} m ahead, inside the {clr:.2f} m "
+                            f"clearance: stop at {at}", now, track.id, t_rc_s=0.0, test="clearance")
+        motion = motion_from_track(track, p)
+        if motion.kind == "stationary":
+            return self._stationary(now, rover, poly, rs, pts, grid, track, motion, clr, v_r, at)
+        inters = find_intersections(grid, poly, motion.a, motion.b, p, rs)
+        if not inters:
+            return Decision(Action.CONTINUE, 1, f"no intersection with track {track.id}'s {motion.kind} route: continue",
+                            now, track.id, test="none")
+        case = 3 if any(i.kind == "along" for i in inters) else 2
+        ds = []
+        for it in inters:
+            if it.kind == "crossing":
+                ds.append(self._side(now, poly, grid, track, motion, it, do, clr, v_r, at))
+            else:
+                ds.append(self._frontal(now, rover, poly, rs, pts, grid, track, motion, it, do, clr, v_r, at))
+        best = most_restrictive(ds)
+        return best if best.action is not Action.CONTINUE else replace(best, case=case)
+
+    @staticmethod
+    def _cell_label(grid: OccupancyGrid, cell: Cell) -> str:
+        return f"cell {grid.cell_number(cell)}" if grid.in_bounds(cell) else f"cell {cell}"
+
+    def _side(self, now, poly, grid, track, motion: ObstacleMotion, it: Intersection, do, clr, v_r, at) -> Decision:
+        """Case 2: Eqs 2–4 at T_RC (+ the optional window), Eq 5 wait."""
+        p = self.params
+        c = np.asarray(it.c_xy[0])
+        c_cell = grid.xy_to_cell(*c)
+        c_num = (grid.cell_number(c_cell),) if grid.in_bounds(c_cell) else ()
+        l_rc = it.s_start_m                              # path length to C
+        t_rc = l_rc / v_r                                # Eq 2
+        l_doc = motion.speed_m_s * t_rc                  # Eq 3
+        pos = motion.positions(t_rc)[0]                  # Eq 4 folding inside positions()
+        c_doc = float(np.hypot(*(pos - c)))
+        t_obs = motion.time_to_u(it.u_start_m)
+        hit, test = c_doc <= clr, "instant"
+        if not hit and p.window_test:
+            w = clr / v_r
+            n = max(3, int(math.ceil(2 * w / p.sim_step_s)) + 1)
+            ts = np.linspace(max(0.0, t_rc - w), t_rc + w, n)
+            dmin = float(np.min(np.hypot(*(motion.positions(ts) - c[None, :]).T)))
+            if dmin <= clr:
+                hit, test = True, "window"
+        cells = tuple(grid.cell_number(x) for x in it.cells if grid.in_bounds(x))
+        common = dict(stamp_s=now, track_id=track.id, conflict_cells=c_num, intersection_cells=cells,
+                      intersection_xy=(tuple(map(float, c)),), l_rc_m=l_rc, t_rc_s=t_rc,
+                      t_obstacle_s=t_obs if math.isfinite(t_obs) else None, l_doc_m=l_doc, c_doc_m=c_doc, test=test)
+        cname = f"cell {c_num[0]}" if c_num else "C"
+        if not hit:
+            return Decision(Action.CONTINUE, 2, f"no side collision with track {track.id} at {cname}: C_DOC "
+                            f"{c_doc:.2f} m > {clr:.2f} m: continue", **common)
+        if t_rc > p.side_act_within_s:
+            return Decision(Action.CONTINUE, 2, f"side collision with track {track.id} predicted at {cname} in "
+                            f"{t_rc:.1f} s ({test} test): continue, re-checked every scan", **common)
+        t_rw = max(p.rover_diameter_m / v_r, do / motion.speed_m_s if motion.speed_m_s > 0 else 0.0)  # Eq 5
+        return Decision(Action.WAIT, 2, f"side collision with track {track.id} at {cname} ({test} test, C_DOC "
+                        f"{c_doc:.2f} m <= {clr:.2f} m): wait {t_rw:.1f} s at {at}", wait_s=t_rw, **common)
+
+    def _frontal(self, now, rover, poly, rs, pts, grid, track, motion: ObstacleMotion, it: Intersection,
+                 do, clr, v_r, at) -> Decision:
+        """Case 3: sample both motions over the rover's passage of C1..C2, tests (a)–(c)."""
+        p = self.params
+        s1, s2 = it.s_start_m, it.s_end_m
+        t_in = max(0.0, (s1 - clr) / v_r)
+        t_out = (s2 + clr) / v_r
+        ts = np.arange(t_in, t_out + p.sim_step_s, p.sim_step_s)
+        rov = poly.point_at(v_r * ts)
+        obs = motion.positions(ts)
+        d = np.hypot(*(rov - obs).T)
+        c1_cell, c2_cell = grid.xy_to_cell(*it.c_xy[0]), grid.xy_to_cell(*it.c_xy[1])
+        nums = tuple(grid.cell_number(x) for x in (c1_cell, c2_cell) if grid.in_bounds(x))
+        cells = tuple(grid.cell_number(x) for x in it.cells if grid.in_bounds(x))
+        t2 = s2 / v_r
+        c2 = np.asarray(it.c_xy[1])
+        t_obs_c2 = motion.time_to_u(it.u_end_m)
+        common = dict(stamp_s=now, track_id=track.id, conflict_cells=nums, intersection_cells=cells,
+                      intersection_xy=it.c_xy, l_rc_m=s1,
+                      t_obstacle_s=t_obs_c2 if math.isfinite(t_obs_c2) else None)
+        span = f"cells {nums[0]}..{nums[-1]}" if nums else "C1..C2"
+        hits = np.nonzero(d <= clr)[0]
+        if len(hits) == 0:
+            tt = np.arange(0.0, t2 + p.sim_step_s, p.sim_step_s)
+            clear_of_c2 = bool(np.all(np.hypot(*(motion.positions(tt) - c2[None, :]).T) > clr))
+            test = "(a)" if clear_of_c2 else "(b)"
+            why = ("the rover passes C2 before the obstacle reaches it" if clear_of_c2
+                   else "the obstacle has left past C2 before the rover gets there")
+            return Decision(Action.CONTINUE, 3, f"no frontal collision with track {track.id} on {span}: {test} {why}: continue",
+                            t_rc_s=t2, c_doc_m=float(d.min()) if len(d) else None, test=test, **common)
+        k = int(hits[0])
+        t_meet = float(ts[k])
+        s_meet = v_r * t_meet
+        rel = float(np.dot(poly.tangent_at(s_meet)[0], motion.velocities(t_meet)[0]))
+        common.update(t_rc_s=t_meet, c_doc_m=float(d[k]), l_doc_m=motion.speed_m_s * t_meet)
+        t_rw = max(p.rover_diameter_m / v_r, do / motion.speed_m_s if motion.speed_m_s > 0 else 0.0)
+        if rel >= 0:  # beyond the paper: it moves our way ahead of us — follow by waiting
+            if t_meet > p.side_act_within_s:
+                return Decision(Action.CONTINUE, 3, f"track {track.id} ahead on {span} moving the same way, closing in "
+                                f"{t_meet:.1f} s: continue, re-checked every scan", test="same-direction", **common)
+            return Decision(Action.WAIT, 3, f"track {track.id} ahead on {span} moving the same way: wait "
+                            f"{t_rw:.1f} s at {at} to keep the clearance", wait_s=t_rw, test="same-direction", **common)
+        if t_meet > p.detour_act_within_s:
+            return Decision(Action.CONTINUE, 3, f"frontal collision with track {track.id} predicted on {span} in "
+                            f"{t_meet:.1f} s: continue, re-checked every scan", test="(c)", **common)
+        return self._detour_or_wait(now, rover, poly, rs, pts, grid, track, motion, s2, clr, t_rw, at,
+                                    f"frontal collision with track {track.id} on {span} in {t_meet:.1f} s",
+                                    3, "(c)", common)
+
+    def _stationary(self, now, rover, poly, rs, pts, grid, track, motion, clr, v_r, at) -> Decision:
+        """Beyond the paper: a parked obstacle near the path is a new static obstacle."""
+        p = self.params
+        s, dist = poly.project(motion.a)
+        if dist > clr:
+            return Decision(Action.CONTINUE, 1, f"stationary track {track.id} is {dist:.2f} m from the path: continue",
+                            now, track.id, test="stationary")
+        t = s / v_r
+        cell = grid.xy_to_cell(*motion.a)
+        nums = (grid.cell_number(cell),) if grid.in_bounds(cell) else ()
+        common = dict(stamp_s=now, track_id=track.id, conflict_cells=nums, intersection_cells=nums,
+                      intersection_xy=(motion.a,), l_rc_m=s, t_rc_s=t, c_doc_m=dist)
+        if t > p.detour_act_within_s:
+            return Decision(Action.CONTINUE, 0, f"stationary track {track.id} on the path in {t:.1f} s: continue, "
+                            "re-checked every scan", test="stationary", **common)
+        t_rw = p.rover_diameter_m / v_r
+        return self._detour_or_wait(now, rover, poly, rs, pts, grid, track, motion, s, clr, t_rw, at,
+                                    f"stationary track {track.id} blocks the path {dist:.2f} m from it", 0,
+                                    "stationary", common)
+
+    # ------------------------------------------------------------------ detour
+    def _detour_or_wait(self, now, rover, poly, rs, pts, grid: OccupancyGrid, track, motion: ObstacleMotion,
+                        s_end, clr, t_rw, at, what, case, test, common) -> Decision:
+        plan, why = self._plan_detour(rover, poly, rs, pts, grid, motion, s_end, clr)
+        if plan is None:
+            return Decision(Action.WAIT, case, f"{what}: no detour ({why}): wait {t_rw:.1f} s at {at}",
+                            wait_s=t_rw, test=test, **common)
+        detour_xy, rejoin, sub, dt = plan
+        return Decision(Action.DETOUR, case, f"{what}: detour of {len(detour_xy)} waypoints from {at}, rejoining the "
+                        f"path at waypoint {rejoin}", detour_xy=detour_xy, rejoin_index=rejoin, subgoal_xy=sub,
+                        detour_time_s=dt, test=test, **common)
+
+    def _plan_detour(self, rover, poly: Polyline, rs, pts, grid: OccupancyGrid, motion: ObstacleMotion, s_end, clr):
+        p = self.params
+        if self.detour_planner is None:
+            return None, "no detour planner configured"
+        t0 = time.perf_counter()
+        blocked = np.zeros(grid.shape, dtype=bool)
+        a, b = motion.swept_segment()
+        for cell in list(supercover_cells(grid.xy_to_cell(*a), grid.xy_to_cell(*b))) + [grid.xy_to_cell(*motion.a)]:
+            if grid.in_bounds(cell):
+                blocked[cell] = True
+        area = inflate(grid.with_occupied(blocked), clr + p.detour_margin_m).occupied
+        combined = grid.occupied | area
+        start = grid.xy_to_cell(*rover)
+        if not grid.is_free(start):
+            return None, f"the rover's cell {start} is not free in the static grid"
+        combined[start] = False
+        sub = None
+        for cell, s, core in rs:
+            if core and s > s_end and grid.in_bounds(cell) and not combined[cell]:
+                sub = (cell, s)
+                break
+        if sub is None:
+            return None, "no free path cell past the conflict area for a sub-goal"
+        g2 = grid.with_occupied(combined)
+        res = self.detour_planner(g2, start, sub[0])
+        if not res.ok or not res.path:
+            return None, f"the planner found none: {res.message or res.status.value}"
+        wps = shorten(g2, list(res.path))
+        detour_xy = tuple(tuple(map(float, grid.cell_center_xy(c))) for c in wps)
+        s_sub = poly.project(grid.cell_center_xy(sub[0]))[0]
+        # path_xy[i] sits at arc length cum[i + 1] of the polyline [rover] + path_xy
+        rejoin = int(np.searchsorted(poly.cum[1:], s_sub + 1e-6, side="left"))
+        rejoin = min(rejoin, len(pts))
+        return (detour_xy, rejoin, detour_xy[-1], time.perf_counter() - t0), ""

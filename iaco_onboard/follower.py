@@ -1,0 +1,193 @@
+"""Pure-pursuit path follower for a differential-drive rover (pure core: numpy + stdlib).
+
+:meth:`PathFollower.command` maps the rover pose and a map-frame polyline to a (forward
+speed m/s, yaw rate rad/s CCW) setpoint.  It is stateless apart from ``progress_m``, the
+arc length (m) along the path already covered, which the caller passes back each cycle
+(start at 0; restart at 0 when the path changes).
+
+* **Progress** is the projection of the rover on the path, searched in
+  ``[progress - 0.5, progress + progress_window_m]`` and never decreasing, so a zig-zag
+  path whose legs pass close to each other is not short-cut.
+* **Corners.**  Vertices turning by more than ``corner_angle_rad`` are driven *to*: the
+  lookahead point is not allowed past them and the speed ramps down for them as for the
+  goal; once within ``corner_tolerance_m`` the corner is released (progress jumps to it).
+  Gentler vertices are cut smoothly by pure pursuit.
+* **Pure pursuit.**  Lookahead point at ``progress + lookahead_m`` (clamped as above);
+  heading error ``alpha`` to it; curvature ``2 sin(alpha) / L_d``; yaw rate ``v * kappa``.
+  When ``|alpha| > turn_in_place_rad`` the rover turns in place (speed 0, yaw rate
+  ``yaw_gain_per_s * alpha``).
+* **Speed.**  ``min(max_speed, sqrt(2 max_accel d_stop), max_yaw_rate / |kappa|)``, at
+  least ``min_speed_m_s`` while moving, with ``d_stop`` the path distance to the next
+  corner or the goal; always within ``[0, max_speed]`` and ``|yaw rate| <= max_yaw_rate``.
+* **Goal.**  ``reached`` when within ``goal_tolerance_m`` of the last point with no corner
+  left: the command is then zero.  Non-finite input → a zero command (mode ``"invalid"``),
+  never NaN.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from .config import require
+
+
+@dataclass(frozen=True)
+class FollowerParams:
+    """Follower tuning; defaults suit a 1 m rover at 1 m/s on 1 m grid paths, 10 Hz."""
+
+    lookahead_m: float = 0.6
+    max_speed_m_s: float = 1.0
+    min_speed_m_s: float = 0.1
+    max_yaw_rate_rad_s: float = 1.5
+    max_accel_m_s2: float = 0.5
+    turn_in_place_rad: float = 0.9
+    yaw_gain_per_s: float = 2.5
+    goal_tolerance_m: float = 0.15
+    corner_angle_rad: float = 1.0
+    corner_tolerance_m: float = 0.15
+    progress_window_m: float = 2.0
+
+    def validate(self) -> None:
+        require(self.lookahead_m > 0, f"lookahead_m must be > 0, got {self.lookahead_m}")
+        require(self.max_speed_m_s > 0, f"max_speed_m_s must be > 0, got {self.max_speed_m_s}")
+        require(0 <= self.min_speed_m_s <= self.max_speed_m_s, "need 0 <= min_speed_m_s <= max_speed_m_s")
+        require(self.max_yaw_rate_rad_s > 0, "max_yaw_rate_rad_s must be > 0")
+        require(self.max_accel_m_s2 > 0, "max_accel_m_s2 must be > 0")
+        require(0 < self.turn_in_place_rad <= math.pi, "turn_in_place_rad must be in (0, pi]")
+        require(self.yaw_gain_per_s > 0, "yaw_gain_per_s must be > 0")
+        require(self.goal_tolerance_m > 0, "goal_tolerance_m must be > 0")
+        require(0 < self.corner_angle_rad <= math.pi, "corner_angle_rad must be in (0, pi]")
+        require(self.corner_tolerance_m > 0, "corner_tolerance_m must be > 0")
+        require(self.progress_window_m > 0, "progress_window_m must be > 0")
+
+
+@dataclass(frozen=True)
+class FollowerCommand:
+    """A setpoint plus the follower's bookkeeping (``progress_m`` goes back in next cycle)."""
+
+    speed_m_s: float
+    yaw_rate_rad_s: float
+    progress_m: float
+    reached: bool
+    mode: str = "track"                      # track, turn, reached, stop, invalid
+    target_xy: tuple[float, float] | None = None
+
+    def as_dict(self) -> dict:
+        return {"speed_m_s": round(self.speed_m_s, 4), "yaw_rate_rad_s": round(self.yaw_rate_rad_s, 4),
+                "progress_m": round(self.progress_m, 4), "reached": self.reached, "mode": self.mode,
+                "target_xy": None if self.target_xy is None else [round(v, 3) for v in self.target_xy]}
+
+
+def stop_command(progress_m: float = 0.0, mode: str = "stop") -> FollowerCommand:
+    """Zero speed and yaw rate (while waiting, stopped, or on bad input)."""
+    p = progress_m if math.isfinite(progress_m) else 0.0
+    return FollowerCommand(0.0, 0.0, p, False, mode)
+
+
+def _wrap(a: float) -> float:
+    return (a + math.pi) % (2 * math.pi) - math.pi
+
+
+class PathFollower:
+    """See the module docstring."""
+
+    def __init__(self, params: FollowerParams | None = None):
+        self.params = params or FollowerParams()
+        self.params.validate()
+
+    stop = staticmethod(stop_command)
+
+    def command(self, x_m: float, y_m: float, yaw_rad: float, path, progress_m: float = 0.0) -> FollowerCommand:
+        """One setpoint for pose (x, y, yaw) on ``path`` ((n, 2) map-frame waypoints, m)."""
+        p = self.params
+        if not all(math.isfinite(v) for v in (x_m, y_m, yaw_rad, progress_m)):
+            return stop_command(progress_m, "invalid")
+        pts = np.asarray(path, dtype=float).reshape(-1, 2)
+        if len(pts) == 0 or not np.all(np.isfinite(pts)):
+            return stop_command(progress_m, "invalid")
+        # drop repeated points so every segment has a direction
+        keep = np.concatenate([[True], np.hypot(*np.diff(pts, axis=0).T) > 1e-9])
+        pts = pts[keep]
+        rover = np.array([x_m, y_m])
+        goal = pts[-1]
+        if len(pts) == 1:
+            return self._toward(rover, yaw_rad, goal, float(np.hypot(*(goal - rover))), 0.0, progress_m, True)
+        seg = np.diff(pts, axis=0)
+        ln = np.hypot(seg[:, 0], seg[:, 1])
+        cum = np.concatenate([[0.0], np.cumsum(ln)])
+        total = float(cum[-1])
+        progress = min(max(progress_m, 0.0), total)
+        # sharp corners (arc lengths)
+        corners = []
+        for i in range(1, len(pts) - 1):
+            a, b = seg[i - 1] / ln[i - 1], seg[i] / ln[i]
+            turn = math.acos(max(-1.0, min(1.0, float(np.dot(a, b)))))
+            if turn > p.corner_angle_rad:
+                corners.append(float(cum[i]))
+        # progress: projection in a window, monotone
+        lo, hi = progress - 0.5, progress + p.progress_window_m
+        nxt = next((c for c in corners if c > progress + 1e-9), None)
+        if nxt is not None:
+            hi = min(hi, nxt)  # never project past an unreleased corner
+        best = (math.inf, progress)
+        for i in range(len(seg)):
+            if cum[i + 1] < lo or cum[i] > hi:
+                continue
+            t = float(np.dot(rover - pts[i], seg[i]) / (ln[i] ** 2))
+            s = cum[i] + min(max(t, 0.0), 1.0) * ln[i]
+            s = min(max(s, lo), hi)
+            q = self._point(pts, seg, ln, cum, s)
+            d = float(np.hypot(*(rover - q)))
+            if d < best[0]:
+                best = (d, s)
+        progress = max(progress, best[1])
+        # release the next corner once close to it
+        while nxt is not None:
+            cxy = self._point(pts, seg, ln, cum, nxt)
+            if float(np.hypot(*(rover - cxy))) <= p.corner_tolerance_m:
+                progress = max(progress, nxt)
+                nxt = next((c for c in corners if c > progress + 1e-9), None)
+            else:
+                break
+        stop_s = nxt if nxt is not None else total
+        d_goal = float(np.hypot(*(goal - rover)))
+        if nxt is None and d_goal <= p.goal_tolerance_m:
+            return FollowerCommand(0.0, 0.0, total, True, "reached", (float(goal[0]), float(goal[1])))
+        s_target = min(progress + p.lookahead_m, stop_s)
+        target = self._point(pts, seg, ln, cum, s_target)
+        d_stop = max(stop_s - progress, float(np.hypot(*(self._point(pts, seg, ln, cum, stop_s) - rover))))
+        return self._toward(rover, yaw_rad, target, d_stop, progress, progress, False)
+
+    # ---------------------------------------------------------------- helpers
+    @staticmethod
+    def _point(pts, seg, ln, cum, s: float) -> np.ndarray:
+        i = int(np.clip(np.searchsorted(cum, s, side="right") - 1, 0, len(seg) - 1))
+        return pts[i] + (min(max(s - cum[i], 0.0), ln[i]) / ln[i]) * seg[i]
+
+    def _toward(self, rover, yaw, target, d_stop, progress, progress_out, single) -> FollowerCommand:
+        p = self.params
+        d = target - rover
+        ld = float(np.hypot(*d))
+        tgt = (float(target[0]), float(target[1]))
+        if single and ld <= p.goal_tolerance_m:
+            return FollowerCommand(0.0, 0.0, progress_out, True, "reached", tgt)
+        if ld < 1e-9:  # on the target point: nothing to steer at
+            return FollowerCommand(0.0, 0.0, progress_out, False, "track", tgt)
+        alpha = _wrap(math.atan2(d[1], d[0]) - yaw)
+        wmax = p.max_yaw_rate_rad_s
+        if abs(alpha) > p.turn_in_place_rad:
+            w = max(-wmax, min(wmax, p.yaw_gain_per_s * alpha))
+            return FollowerCommand(0.0, w, progress_out, False, "turn", tgt)
+        kappa = 2.0 * math.sin(alpha) / ld
+        if single:
+            d_stop = ld
+        v = min(p.max_speed_m_s, math.sqrt(2.0 * p.max_accel_m_s2 * max(d_stop, 0.0)))
+        if abs(kappa) > 1e-9:
+            v = min(v, wmax / abs(kappa))
+        v = max(v, p.min_speed_m_s)
+        v = min(v, p.max_speed_m_s)
+        w = max(-wmax, min(wmax, v * kappa))
+        return FollowerCommand(float(v), float(w), progress_out, False, "track", tgt)

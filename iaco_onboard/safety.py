@@ -1,0 +1,192 @@
+"""The safety layer under everything, and action arbitration (pure core: numpy + stdlib).
+
+Whatever the collision executive decided, :class:`SafetyMonitor` stops the rover when a
+return comes too close in the direction of travel (after Nav2's collision monitor "stop
+zone").  Two rules, both on map-frame scan points:
+
+* **Moving-obstacle rule.**  A return *not explained by the static map* (the tracker's
+  static test) that lies ahead of the rover in the direction of the commanded motion, in a
+  corridor of half-width ``clearance`` and closer than the stop distance
+  ``clearance + margin_m + v * reaction_time_s + v^2 / (2 decel_m_s2)`` → STOP, where
+  ``clearance = (Dr + Do) / 2`` (paper Section 3.2).  Static returns are ignored here on
+  purpose: the global path is planned on the map inflated by the rover radius and
+  legitimately runs within a clearance of walls.
+* **Contact rule.**  *Any* return (static or not, any direction) inside the rover's own
+  radius plus ``contact_margin_m`` → STOP: something is touching the body, or the map is
+  wrong.  (This can hold the rover until an operator intervenes; that is intended.)
+
+A turn in place (|speed| below ``moving_speed_m_s``) moves no point of a round rover
+forward, so only the contact rule applies then.
+
+:func:`arbitrate` picks among :class:`ActionRequest` values: most restrictive wins
+(STOP > DETOUR > WAIT > CONTINUE), ties go to the earliest predicted conflict, and the
+winner carries what triggered it (``source`` and ``reason``).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from enum import Enum
+from typing import Iterable
+
+import numpy as np
+
+from .config import require
+
+
+class Action(str, Enum):
+    """What the rover should do next, ordered by :attr:`severity` (higher wins)."""
+
+    CONTINUE = "continue"
+    WAIT = "wait"
+    DETOUR = "detour"
+    STOP = "stop"
+
+    @property
+    def severity(self) -> int:
+        return _SEVERITY[self]
+
+
+_SEVERITY = {Action.CONTINUE: 0, Action.WAIT: 1, Action.DETOUR: 2, Action.STOP: 3}
+
+
+@dataclass(frozen=True)
+class ActionRequest:
+    """One layer's wish: ``action`` plus who asked (``source``) and why (``reason``).
+
+    ``conflict_time_s`` is the predicted time (s from now) of the conflict that caused it,
+    used to break ties between equally restrictive requests (``inf`` when unknown).
+    ``payload`` carries the source's own record (e.g. an executive Decision)."""
+
+    action: Action
+    source: str
+    reason: str
+    conflict_time_s: float = math.inf
+    payload: object = field(default=None, compare=False)
+
+    def as_dict(self) -> dict:
+        t = self.conflict_time_s
+        return {"action": self.action.value, "source": self.source, "reason": self.reason,
+                "conflict_time_s": round(t, 4) if math.isfinite(t) else None}
+
+
+def arbitrate(requests: Iterable[ActionRequest]) -> ActionRequest:
+    """The most restrictive request; ties to the earliest conflict, then to the first given.
+    With no request at all: CONTINUE from source ``"none"``."""
+    best: ActionRequest | None = None
+    for req in requests:
+        if best is None:
+            best = req
+            continue
+        if req.action.severity > best.action.severity or (
+                req.action.severity == best.action.severity and req.conflict_time_s < best.conflict_time_s):
+            best = req
+    return best if best is not None else ActionRequest(Action.CONTINUE, "none", "no request")
+
+
+@dataclass(frozen=True)
+class SafetyParams:
+    """Stop-zone geometry; defaults suit Dr = Do = 1 m, 1 m/s, 10 Hz scans."""
+
+    rover_diameter_m: float = 1.0        # Dr
+    obstacle_diameter_m: float = 1.0     # Do (the clearance is (Dr + Do) / 2)
+    margin_m: float = 0.2                # added to the clearance ahead
+    contact_margin_m: float = 0.05       # added to the rover radius for the contact rule
+    reaction_time_s: float = 0.15        # scan-to-setpoint latency budget
+    decel_m_s2: float = 1.0              # braking the vehicle can do
+    moving_speed_m_s: float = 0.02       # |speed| below this counts as not translating
+
+    def validate(self) -> None:
+        require(self.rover_diameter_m > 0, f"rover_diameter_m must be > 0, got {self.rover_diameter_m}")
+        require(self.obstacle_diameter_m > 0, f"obstacle_diameter_m must be > 0, got {self.obstacle_diameter_m}")
+        require(self.margin_m >= 0, f"margin_m must be >= 0, got {self.margin_m}")
+        require(self.contact_margin_m >= 0, f"contact_margin_m must be >= 0, got {self.contact_margin_m}")
+        require(self.reaction_time_s >= 0, f"reaction_time_s must be >= 0, got {self.reaction_time_s}")
+        require(self.decel_m_s2 > 0, f"decel_m_s2 must be > 0, got {self.decel_m_s2}")
+        require(self.moving_speed_m_s >= 0, f"moving_speed_m_s must be >= 0, got {self.moving_speed_m_s}")
+
+    @property
+    def clearance_m(self) -> float:
+        return 0.5 * (self.rover_diameter_m + self.obstacle_diameter_m)
+
+
+@dataclass(frozen=True)
+class SafetyResult:
+    """STOP or CONTINUE, the triggering point (map frame) and its distance from the rover."""
+
+    action: Action
+    reason: str
+    rule: str = ""                       # "contact", "ahead" or "" when clear
+    point_xy: tuple[float, float] | None = None
+    distance_m: float = math.inf
+    stop_distance_m: float = 0.0
+
+    def as_request(self) -> ActionRequest:
+        t = 0.0 if self.action is Action.STOP else math.inf
+        return ActionRequest(self.action, "safety", self.reason, t, payload=self)
+
+    def as_dict(self) -> dict:
+        return {"action": self.action.value, "reason": self.reason, "rule": self.rule,
+                "point_xy": None if self.point_xy is None else [round(v, 3) for v in self.point_xy],
+                "distance_m": round(self.distance_m, 3) if math.isfinite(self.distance_m) else None,
+                "stop_distance_m": round(self.stop_distance_m, 3)}
+
+
+class SafetyMonitor:
+    """Stateless stop-zone check; see the module docstring for the two rules."""
+
+    def __init__(self, params: SafetyParams | None = None):
+        self.params = params or SafetyParams()
+        self.params.validate()
+
+    def stop_distance_m(self, speed_m_s: float) -> float:
+        """Distance ahead (m, from the rover centre) inside which a moving return stops us."""
+        p = self.params
+        v = abs(speed_m_s) if math.isfinite(speed_m_s) else 0.0
+        return p.clearance_m + p.margin_m + v * p.reaction_time_s + v * v / (2.0 * p.decel_m_s2)
+
+    def check(self, rover_x_m: float, rover_y_m: float, rover_yaw_rad: float,
+              speed_m_s: float, yaw_rate_rad_s: float,
+              points_xy: np.ndarray, static_mask: np.ndarray | None = None) -> SafetyResult:
+        """Check a commanded (speed, yaw rate) against scan returns.
+
+        ``points_xy``: (n, 2) valid returns in the map frame (m); ``static_mask``: (n,)
+        True where the static map explains the return (None: treat all as unexplained).
+        A non-finite pose or command is itself a reason to stop."""
+        p = self.params
+        if not all(math.isfinite(v) for v in (rover_x_m, rover_y_m, rover_yaw_rad, speed_m_s, yaw_rate_rad_s)):
+            return SafetyResult(Action.STOP, "non-finite pose or command: stop", "invalid")
+        pts = np.asarray(points_xy, dtype=float).reshape(-1, 2)
+        ok = np.all(np.isfinite(pts), axis=1)
+        static = np.zeros(len(pts), dtype=bool) if static_mask is None else np.asarray(static_mask, dtype=bool).reshape(-1)
+        if static.shape[0] != pts.shape[0]:
+            raise ValueError(f"static_mask has {static.shape[0]} entries for {pts.shape[0]} points")
+        pts, static = pts[ok], static[ok]
+        stop_d = self.stop_distance_m(speed_m_s)
+        if len(pts) == 0:
+            return SafetyResult(Action.CONTINUE, "no returns", stop_distance_m=stop_d)
+        d = pts - np.array([rover_x_m, rover_y_m])
+        dist = np.hypot(d[:, 0], d[:, 1])
+        # contact rule: anything inside the body radius (+ margin)
+        contact = dist <= 0.5 * p.rover_diameter_m + p.contact_margin_m
+        if np.any(contact):
+            i = int(np.argmin(np.where(contact, dist, np.inf)))
+            return SafetyResult(Action.STOP, f"return {dist[i]:.2f} m from the rover centre, inside its "
+                                f"{0.5 * p.rover_diameter_m:.2f} m radius: stop", "contact",
+                                (float(pts[i, 0]), float(pts[i, 1])), float(dist[i]), stop_d)
+        if abs(speed_m_s) < p.moving_speed_m_s:
+            return SafetyResult(Action.CONTINUE, "not translating", stop_distance_m=stop_d)
+        # body frame: along = forward component in the direction of travel, lat = sideways
+        c, s = math.cos(rover_yaw_rad), math.sin(rover_yaw_rad)
+        sign = 1.0 if speed_m_s > 0 else -1.0
+        along = sign * (c * d[:, 0] + s * d[:, 1])
+        lat = -s * d[:, 0] + c * d[:, 1]
+        ahead = (~static) & (along > 0) & (np.abs(lat) <= p.clearance_m) & (dist <= stop_d)
+        if np.any(ahead):
+            i = int(np.argmin(np.where(ahead, dist, np.inf)))
+            way = "ahead" if sign > 0 else "behind (reversing)"
+            return SafetyResult(Action.STOP, f"unmapped return {dist[i]:.2f} m {way}, inside the "
+                                f"{stop_d:.2f} m stop distance: stop", "ahead",
+                                (float(pts[i, 0]), float(pts[i, 1])), float(dist[i]), stop_d)
+        return SafetyResult(Action.CONTINUE, "clear", stop_distance_m=stop_d)

@@ -1,0 +1,451 @@
+"""Moving-obstacle tracking from sector scans (pure core: numpy + stdlib).
+
+Pipeline per scan (:meth:`ObstacleTracker.update`):
+
+1. **Points.**  Each valid return (finite, ``>= min_range_m``; ``inf`` = nothing, ``nan`` =
+   invalid) becomes a map-frame point ``rover + r * (cos(yaw + a), sin(yaw + a))``.
+2. **Static test.**  A return is *static* (explained by the map) when it lies within
+   ``static_tolerance_m + static_tolerance_per_m * range`` of the square of an occupied cell
+   of the **un-inflated** map, or outside the map.  The range term absorbs the bearing
+   error of a sector scan (a sector's minimum is reported at its centre angle: up to
+   ``r * tan(increment / 2)`` sideways).  Default 0.5 m + 0.03 m per metre of range: a
+   wall return sits on a cell edge (distance 0), while a 1 m obstacle centred in a free
+   cell next to a wall still shows its near side 0.5 m or more from that wall.
+3. **Clusters.**  Non-static returns in angular order form one cluster while consecutive
+   points are within ``cluster_gap_m + cluster_gap_beams * r * increment`` (adaptive
+   breakpoint: neighbouring sectors of one surface at range r lie ``r * increment``
+   apart, 0.9 m at 10 m for 5-degree sectors); a static return breaks a cluster
+   (occlusion boundary); invalid returns do not.  A full-turn scan wraps around.
+4. **Observation.**  Diameter ``D = chord(first, last) + r_near * increment`` (the chord
+   of the visible arc underestimates by about one beam), clamped to
+   ``[min_diameter_m, max_diameter_m]``; clusters with a chord over ``reject_chord_m`` are
+   unmapped structure, not an obstacle, and are not tracked.  Centre: at ``r_near + D / 2``
+   along the cluster's bearing (the nearest return is the surface point facing the rover;
+   the centre is half a diameter behind it).  The bearing is refined below the sector
+   width: each sector reports the *minimum* range over its span, and for a circle of
+   radius D/2 at distance ``r_near + D/2`` that minimum is a known function of the angle
+   between the span's nearest edge and the centre bearing; the bearing (searched within
+   the cluster's span, one sector either side) that best explains the reported ranges
+   wins.  Without it a 5-degree sector scan quantises a 10 m bearing to ~0.9 m.
+5. **Association.**  Tracks are predicted to the scan time with constant velocity; greedy
+   nearest pairs within ``gate_m + 0.5 * max_speed_m_s * dt``; unmatched observations
+   start tentative tracks; a track is *confirmed* after ``confirm_hits`` hits and expires
+   when unseen for ``expiry_s``.
+6. **Velocity.**  Least-squares line fit of the observed centres over the last
+   ``velocity_window_s``; the position is the fit at the newest stamp (smoothed).
+7. **Route (reciprocating motion, paper Hypothesis 4).**  Once the track moves
+   (speed >= ``min_speed_m_s``) its motion axis is fixed; the projection of each observed
+   centre on that axis is followed, and when it falls back by ``reverse_min_m`` from its
+   running extreme while the fitted velocity along the axis has turned round (noise on a
+   single centre cannot fake both), that extreme is a *turning point*.  With two turning points the route
+   is the segment between the last two, ``(A, B)`` with ``B`` the newer (so between
+   reversals the obstacle moves from B towards A).  Before that ``route`` is None and the
+   executive predicts along the velocity for a horizon.
+"""
+
+from __future__ import annotations
+
+import math
+from collections import deque
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .config import require
+from .grid import OccupancyGrid
+
+XY = tuple[float, float]
+
+
+@dataclass(frozen=True)
+class TrackerParams:
+    """Tracker tuning; defaults suit Do = 1 m obstacles at <= 2 m/s, 1 m cells, 10 Hz scans."""
+
+    static_tolerance_m: float = 0.5
+    static_tolerance_per_m: float = 0.03
+    min_range_m: float = 0.05
+    cluster_gap_m: float = 0.4
+    cluster_gap_beams: float = 1.5
+    min_cluster_points: int = 1
+    min_diameter_m: float = 0.2
+    max_diameter_m: float = 2.0
+    reject_chord_m: float = 3.0
+    gate_m: float = 1.0
+    max_speed_m_s: float = 2.0
+    velocity_window_s: float = 1.0
+    min_speed_m_s: float = 0.15
+    reverse_min_m: float = 0.3
+    confirm_hits: int = 3
+    expiry_s: float = 1.0
+    cruise_speed_gain: float = 0.1      # EMA gain of the moving speed (route speed)
+
+    def validate(self) -> None:
+        require(self.static_tolerance_m >= 0, f"static_tolerance_m must be >= 0, got {self.static_tolerance_m}")
+        require(self.static_tolerance_per_m >= 0, "static_tolerance_per_m must be >= 0")
+        require(self.min_range_m >= 0, f"min_range_m must be >= 0, got {self.min_range_m}")
+        require(self.cluster_gap_m > 0, f"cluster_gap_m must be > 0, got {self.cluster_gap_m}")
+        require(self.cluster_gap_beams >= 0, "cluster_gap_beams must be >= 0")
+        require(self.min_cluster_points >= 1, "min_cluster_points must be >= 1")
+        require(0 < self.min_diameter_m <= self.max_diameter_m,
+                f"need 0 < min_diameter_m <= max_diameter_m, got {self.min_diameter_m}, {self.max_diameter_m}")
+        require(self.reject_chord_m > 0, "reject_chord_m must be > 0")
+        require(self.gate_m > 0, f"gate_m must be > 0, got {self.gate_m}")
+        require(self.max_speed_m_s > 0, "max_speed_m_s must be > 0")
+        require(self.velocity_window_s > 0, "velocity_window_s must be > 0")
+        require(self.min_speed_m_s >= 0, "min_speed_m_s must be >= 0")
+        require(self.reverse_min_m > 0, "reverse_min_m must be > 0")
+        require(self.confirm_hits >= 1, "confirm_hits must be >= 1")
+        require(self.expiry_s > 0, f"expiry_s must be > 0, got {self.expiry_s}")
+        require(0 < self.cruise_speed_gain <= 1, "cruise_speed_gain must be in (0, 1]")
+
+
+@dataclass(frozen=True)
+class Track:
+    """A snapshot of one tracked obstacle, map frame (m, m/s), vehicle clock (s).
+
+    ``route`` is ``(A, B)``: the segment between the last two turning points, ``B`` the
+    newer one, or None until two reversals were seen.  ``cruise_speed_m_s`` is a slow
+    average of the moving speed (the speed does not dip at reversals like ``speed_m_s``)."""
+
+    id: int
+    x_m: float
+    y_m: float
+    vx_m_s: float
+    vy_m_s: float
+    diameter_m: float
+    speed_m_s: float
+    last_seen_s: float
+    hits: int
+    route: tuple[XY, XY] | None
+    confirmed: bool
+    first_seen_s: float = 0.0
+    cruise_speed_m_s: float = 0.0
+    turning_points: tuple[XY, ...] = ()
+
+    def predicted_segment(self, horizon_s: float) -> tuple[XY, XY]:
+        """Straight-line prediction: from now to ``horizon_s`` ahead at constant velocity."""
+        return ((self.x_m, self.y_m), (self.x_m + self.vx_m_s * horizon_s, self.y_m + self.vy_m_s * horizon_s))
+
+    def as_dict(self) -> dict:
+        r = lambda v: round(float(v), 3)  # noqa: E731
+        return {"id": self.id, "x_m": r(self.x_m), "y_m": r(self.y_m), "vx_m_s": r(self.vx_m_s),
+                "vy_m_s": r(self.vy_m_s), "diameter_m": r(self.diameter_m), "speed_m_s": r(self.speed_m_s),
+                "last_seen_s": r(self.last_seen_s), "hits": self.hits, "confirmed": self.confirmed,
+                "route": None if self.route is None else [[r(v) for v in p] for p in self.route]}
+
+
+@dataclass(frozen=True)
+class Observation:
+    """One cluster turned into an obstacle estimate (map frame, m)."""
+
+    x_m: float
+    y_m: float
+    diameter_m: float
+    n_points: int
+    chord_m: float
+
+
+@dataclass(frozen=True)
+class ScanPoints:
+    """The last scan in the map frame: valid points, their ranges and the static test."""
+
+    points_xy: np.ndarray     # (n, 2)
+    ranges_m: np.ndarray      # (n,)
+    angles_rad: np.ndarray    # (n,) world bearing
+    static: np.ndarray        # (n,) bool
+
+
+def scan_to_points(rover_x_m: float, rover_y_m: float, rover_yaw_rad: float, angles_rad, ranges_m,
+                   min_range_m: float = 0.0) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Valid returns as map-frame points.  Returns (points (n,2), ranges, world angles,
+    index of each point in the input arrays)."""
+    a = np.asarray(angles_rad, dtype=float).reshape(-1)
+    r = np.asarray(ranges_m, dtype=float).reshape(-1)
+    if a.shape != r.shape:
+        raise ValueError(f"{a.size} angles for {r.size} ranges")
+    valid = np.isfinite(r) & np.isfinite(a) & (r >= min_range_m)
+    idx = np.nonzero(valid)[0]
+    world = rover_yaw_rad + a[idx]
+    pts = np.stack([rover_x_m + r[idx] * np.cos(world), rover_y_m + r[idx] * np.sin(world)], axis=1)
+    return pts, r[idx], world, idx
+
+
+class StaticMapTest:
+    """Which map-frame points the un-inflated static map explains (see module docstring)."""
+
+    def __init__(self, grid: OccupancyGrid, tolerance_m: float, tolerance_per_m: float = 0.0,
+                 max_range_m: float = 30.0):
+        self.grid = grid
+        self.tolerance_m = float(tolerance_m)
+        self.tolerance_per_m = float(tolerance_per_m)
+        reach = self.tolerance_m + self.tolerance_per_m * max_range_m
+        self._k = int(math.ceil(reach / grid.resolution_m)) + 1
+
+    def explains(self, points_xy: np.ndarray, ranges_m: np.ndarray | None = None) -> np.ndarray:
+        """(n,) bool: True when a point is within tolerance of an occupied cell square or
+        outside the map."""
+        g = self.grid
+        pts = np.asarray(points_xy, dtype=float).reshape(-1, 2)
+        n = len(pts)
+        if n == 0:
+            return np.zeros(0, dtype=bool)
+        rng = np.zeros(n) if ranges_m is None else np.asarray(ranges_m, dtype=float).reshape(-1)
+        tol = self.tolerance_m + self.tolerance_per_m * rng
+        res = g.resolution_m
+        ox, oy = g.origin_xy_m
+        col = np.floor((pts[:, 0] - ox) / res).astype(np.int64)
+        row = (g.rows - 1 - np.floor((pts[:, 1] - oy) / res)).astype(np.int64)
+        out = (row < 0) | (row >= g.rows) | (col < 0) | (col >= g.cols)
+        k = min(self._k, max(1, int(math.ceil(float(tol.max()) / res)) + 1))
+        offs = np.arange(-k, k + 1)
+        dr, dc = np.meshgrid(offs, offs, indexing="ij")
+        dr, dc = dr.reshape(-1), dc.reshape(-1)
+        rr = row[:, None] + dr[None, :]
+        cc = col[:, None] + dc[None, :]
+        inb = (rr >= 0) & (rr < g.rows) & (cc >= 0) & (cc < g.cols)
+        occ = np.ones_like(inb)  # outside the map counts as occupied
+        occ[inb] = g.occupied[rr[inb], cc[inb]]
+        cx = ox + (cc + 0.5) * res
+        cy = oy + (g.rows - rr - 0.5) * res
+        gx = np.maximum(np.abs(pts[:, 0:1] - cx) - 0.5 * res, 0.0)
+        gy = np.maximum(np.abs(pts[:, 1:2] - cy) - 0.5 * res, 0.0)
+        near = occ & (np.hypot(gx, gy) <= tol[:, None])
+        return out | np.any(near, axis=1)
+
+
+@dataclass
+class _TrackState:
+    id: int
+    first_seen_s: float
+    last_seen_s: float
+    x: float
+    y: float
+    vx: float = 0.0
+    vy: float = 0.0
+    hits: int = 1
+    history: deque = field(default_factory=deque)   # (t, x, y, d)
+    cruise: float = 0.0
+    axis: np.ndarray | None = None
+    sign: int = 0
+    ext_q: float = 0.0
+    ext_p: XY = (0.0, 0.0)
+    turning: list = field(default_factory=list)
+
+    def predict(self, t: float) -> XY:
+        dt = t - self.last_seen_s
+        return (self.x + self.vx * dt, self.y + self.vy * dt)
+
+
+class ObstacleTracker:
+    """Scan-to-track pipeline; ``static_grid`` is the **un-inflated** map."""
+
+    def __init__(self, static_grid: OccupancyGrid, params: TrackerParams | None = None):
+        self.params = params or TrackerParams()
+        self.params.validate()
+        self.grid = static_grid
+        self.static_test = StaticMapTest(static_grid, self.params.static_tolerance_m,
+                                         self.params.static_tolerance_per_m)
+        self._tracks: list[_TrackState] = []
+        self._next_id = 1
+        self._radii = np.linspace(0.5 * self.params.min_diameter_m, 0.5 * self.params.max_diameter_m, 10)
+        self.last_scan: ScanPoints | None = None
+        self.last_observations: list[Observation] = []
+
+    # ------------------------------------------------------------------ public
+    def reset(self) -> None:
+        self._tracks.clear()
+        self.last_scan = None
+        self.last_observations = []
+
+    @property
+    def tracks(self) -> list[Track]:
+        return [self._snapshot(t) for t in self._tracks]
+
+    def update(self, stamp_s: float, rover_x_m: float, rover_y_m: float, rover_yaw_rad: float,
+               angles_rad, ranges_m) -> list[Track]:
+        """Ingest one scan (body angles CCW from forward, ranges in m; inf = nothing, nan =
+        invalid) taken at ``stamp_s`` from the given pose; return all live tracks."""
+        p = self.params
+        if not all(math.isfinite(v) for v in (stamp_s, rover_x_m, rover_y_m, rover_yaw_rad)):
+            raise ValueError("update() needs a finite stamp and pose")
+        pts, rng, world, _ = scan_to_points(rover_x_m, rover_y_m, rover_yaw_rad, angles_rad, ranges_m, p.min_range_m)
+        static = self.static_test.explains(pts, rng)
+        self.last_scan = ScanPoints(pts, rng, world, static)
+        increment = _angular_increment(np.asarray(angles_rad, dtype=float).reshape(-1))
+        obs = self._observations(np.array([rover_x_m, rover_y_m]), pts, rng, world, static, increment)
+        self.last_observations = obs
+        self._associate(stamp_s, obs)
+        self._tracks = [t for t in self._tracks if stamp_s - t.last_seen_s <= p.expiry_s]
+        return self.tracks
+
+    # ------------------------------------------------------------ clustering
+    def _observations(self, rover: np.ndarray, pts, rng, world, static, increment: float) -> list[Observation]:
+        p = self.params
+        n = len(pts)
+        if n == 0:
+            return []
+        order = np.argsort(np.mod(world, 2 * math.pi), kind="stable")
+
+        def near(i: int, j: int) -> bool:
+            gap = p.cluster_gap_m + p.cluster_gap_beams * min(rng[i], rng[j]) * increment
+            return math.dist(pts[i], pts[j]) <= gap
+        clusters: list[list[int]] = []
+        cur: list[int] = []
+        for i in order:
+            if static[i]:
+                if cur:
+                    clusters.append(cur)
+                cur = []
+                continue
+            if cur and not near(cur[-1], int(i)):
+                clusters.append(cur)
+                cur = []
+            cur.append(int(i))
+        if cur:
+            clusters.append(cur)
+        # full-turn wrap: merge the last cluster into the first when they touch
+        if len(clusters) >= 2 and not static[order[0]] and not static[order[-1]]:
+            first, last = clusters[0], clusters[-1]
+            if first[0] == order[0] and last[-1] == order[-1] and near(last[-1], first[0]):
+                clusters[0] = last + first
+                clusters.pop()
+        out = []
+        for cl in clusters:
+            if len(cl) < p.min_cluster_points:
+                continue
+            cp = pts[cl]
+            chord = float(math.dist(cp[0], cp[-1]))
+            if len(cl) > 2:  # the chord of the whole visible arc: farthest pair of ends
+                chord = max(chord, float(np.max(np.hypot(*(cp - cp[0]).T))), float(np.max(np.hypot(*(cp - cp[-1]).T))))
+            if chord > p.reject_chord_m:
+                continue
+            r_near = float(np.min(rng[cl]))
+            d = min(max(chord + 0.5 * r_near * increment, p.min_diameter_m), p.max_diameter_m)
+            wa = world[cl]
+            bearing = math.atan2(float(np.mean(np.sin(wa))), float(np.mean(np.cos(wa))))
+            if increment > 0 and len(cl) >= 2:
+                # the radius is only observable with 3+ sectors; with 2 keep the chord estimate
+                radii = self._radii if len(cl) >= 3 else np.array([0.5 * d])
+                bearing, radius = _fit_circle(wa, rng[cl], increment, r_near, radii, bearing)
+                d = 2.0 * radius
+            reach = r_near + 0.5 * d
+            out.append(Observation(float(rover[0] + reach * math.cos(bearing)),
+                                   float(rover[1] + reach * math.sin(bearing)), d, len(cl), chord))
+        return out
+
+    # ----------------------------------------------------------- association
+    def _associate(self, t: float, obs: list[Observation]) -> None:
+        p = self.params
+        pairs = []
+        for ti, tr in enumerate(self._tracks):
+            dt = max(0.0, t - tr.last_seen_s)
+            gate = p.gate_m + 0.5 * p.max_speed_m_s * dt
+            px, py = tr.predict(t)
+            for oi, o in enumerate(obs):
+                dist = math.hypot(o.x_m - px, o.y_m - py)
+                if dist <= gate:
+                    pairs.append((dist, ti, oi))
+        pairs.sort()
+        used_t, used_o = set(), set()
+        for _, ti, oi in pairs:
+            if ti in used_t or oi in used_o:
+                continue
+            used_t.add(ti)
+            used_o.add(oi)
+            self._correct(self._tracks[ti], t, obs[oi])
+        for oi, o in enumerate(obs):
+            if oi not in used_o:
+                tr = _TrackState(self._next_id, t, t, o.x_m, o.y_m)
+                tr.history.append((t, o.x_m, o.y_m, o.diameter_m))
+                self._next_id += 1
+                self._tracks.append(tr)
+
+    def _correct(self, tr: _TrackState, t: float, o: Observation) -> None:
+        p = self.params
+        if t <= tr.last_seen_s:  # duplicate / out-of-order stamp: ignore
+            return
+        tr.history.append((t, o.x_m, o.y_m, o.diameter_m))
+        while tr.history and tr.history[0][0] < t - p.velocity_window_s - 1e-9:
+            tr.history.popleft()
+        h = np.asarray(tr.history, dtype=float)
+        ts = h[:, 0] - t
+        if len(h) >= 2 and ts[-1] - ts[0] > 1e-3:
+            tm = ts.mean()
+            den = float(np.sum((ts - tm) ** 2))
+            vx = float(np.sum((ts - tm) * (h[:, 1] - h[:, 1].mean())) / den)
+            vy = float(np.sum((ts - tm) * (h[:, 2] - h[:, 2].mean())) / den)
+            if len(h) >= 3:  # fitted line at the newest stamp (ts = 0)
+                tr.x = float(h[:, 1].mean() - vx * tm)
+                tr.y = float(h[:, 2].mean() - vy * tm)
+            else:
+                tr.x, tr.y = o.x_m, o.y_m
+            tr.vx, tr.vy = vx, vy
+        else:
+            tr.x, tr.y = o.x_m, o.y_m
+        tr.last_seen_s = t
+        tr.hits += 1
+        speed = math.hypot(tr.vx, tr.vy)
+        if speed >= p.min_speed_m_s and len(h) >= 3:
+            tr.cruise = speed if tr.cruise == 0.0 else tr.cruise + p.cruise_speed_gain * (speed - tr.cruise)
+        self._route(tr, (o.x_m, o.y_m), speed, len(h))
+
+    def _route(self, tr: _TrackState, pos: XY, speed: float, n_hist: int) -> None:
+        p = self.params
+        if tr.axis is None:
+            if speed >= p.min_speed_m_s and n_hist >= 3:
+                tr.axis = np.array([tr.vx, tr.vy]) / speed
+                tr.sign = 1
+                tr.ext_q = float(np.dot(pos, tr.axis))
+                tr.ext_p = pos
+            return
+        q = float(np.dot(pos, tr.axis))
+        if (q - tr.ext_q) * tr.sign > 0:          # still going: new extreme
+            tr.ext_q, tr.ext_p = q, pos
+        elif (tr.ext_q - q) * tr.sign >= p.reverse_min_m and (tr.vx * tr.axis[0] + tr.vy * tr.axis[1]) * tr.sign < 0:
+            # fell back *and* the fitted velocity turned round: the extreme was a turn
+            tr.turning.append(tr.ext_p)
+            if len(tr.turning) > 4:
+                tr.turning.pop(0)
+            tr.sign = -tr.sign
+            tr.ext_q, tr.ext_p = q, pos
+
+    def _snapshot(self, tr: _TrackState) -> Track:
+        p = self.params
+        d = float(np.median([h[3] for h in tr.history])) if tr.history else p.min_diameter_m
+        route = None
+        if len(tr.turning) >= 2:
+            a, b = tr.turning[-2], tr.turning[-1]
+            route = ((float(a[0]), float(a[1])), (float(b[0]), float(b[1])))
+        return Track(tr.id, tr.x, tr.y, tr.vx, tr.vy, d, math.hypot(tr.vx, tr.vy), tr.last_seen_s, tr.hits,
+                     route, tr.hits >= p.confirm_hits, tr.first_seen_s, tr.cruise,
+                     tuple((float(a), float(b)) for a, b in tr.turning))
+
+
+def _fit_circle(world: np.ndarray, ranges: np.ndarray, increment: float, r_near: float,
+                radii: np.ndarray, guess: float) -> tuple[float, float]:
+    """(centre bearing rad, radius m) of the circle, nearest point ``r_near`` away, whose
+    sector-minimum ranges best match ``ranges`` (least squares over a candidate grid)."""
+    rel = np.arctan2(np.sin(world - guess), np.cos(world - guess))  # sector centres around the guess
+    cand = np.linspace(float(rel.min()) - 0.5 * increment, float(rel.max()) + 0.5 * increment, 41)
+    R = radii[:, None, None]
+    dist = r_near + R
+    # angular offset of each sector span from each candidate bearing: 0 when it contains it
+    phi = np.maximum(np.abs(rel[None, None, :] - cand[None, :, None]) - 0.5 * increment, 0.0)
+    sin_phi = dist * np.sin(phi)
+    visible = (sin_phi <= R) & (phi < 0.5 * math.pi)
+    pred = dist * np.cos(phi) - np.sqrt(np.maximum(R * R - sin_phi ** 2, 0.0))
+    err = np.where(visible, (pred - ranges[None, None, :]) ** 2, 1.0 + 4.0 * R * R)
+    cost = err.sum(axis=2)                        # (radii, bearings)
+    i, j = np.unravel_index(int(np.argmin(cost)), cost.shape)
+    ties = cost[i] <= cost[i, j] + 1e-12
+    return float(guess + np.mean(cand[ties])), float(radii[i])
+
+
+def _angular_increment(angles: np.ndarray) -> float:
+    """Typical spacing (rad) of the scan's sector angles (0 for a single beam)."""
+    a = angles[np.isfinite(angles)]
+    if a.size < 2:
+        return 0.0
+    d = np.diff(np.sort(np.mod(a, 2 * math.pi)))
+    d = d[d > 1e-9]
+    return float(np.median(d)) if d.size else 0.0

@@ -1,0 +1,294 @@
+"""Collision executive (paper Section 3.2) on hand-built paths and routes, paper numbers.
+
+The paper's 20x20 grid, 1 m cells: cell 212 = (row 10, col 11), 233 = (11, 12); DO_S1
+reciprocates on P1 = 229..237 (row 11, cols 8..16, L_DO = 8 m); DO_S2 on
+P2 = 170, 191, 212, 233 (the diagonal the rover drives).  Dr = Do = 1, V_R = V_DO = 1.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from iaco_onboard.executive import (CollisionExecutive, Decision, ExecutiveParams, ObstacleMotion, Polyline,
+                                    find_intersections, fold_route_position, most_restrictive, path_cells)
+from iaco_onboard.grid import OccupancyGrid, supercover_cells
+from iaco_onboard.planners import astar
+from iaco_onboard.safety import Action
+from iaco_onboard.tracker import Track
+
+G = OccupancyGrid(np.zeros((20, 20), dtype=bool))
+SQ2 = math.sqrt(2.0)
+
+
+def c(n: int) -> tuple[float, float]:
+    return G.number_center_xy(n)
+
+
+def planner(grid, start, goal):
+    return astar.plan(grid, start, goal, "strict")
+
+
+def track(tid, xy, v, route=None, confirmed=True, diameter=1.0) -> Track:
+    speed = math.hypot(*v)
+    return Track(tid, xy[0], xy[1], v[0], v[1], diameter, speed, 0.0, 10, route, confirmed, 0.0, speed)
+
+
+P1 = (c(229), c(237))
+DIAG = [128, 149, 170, 191, 212, 233, 254, 275, 296, 317]  # (6,7) .. (15,16), heading SE
+
+
+def do_s1(u: float, forward: bool, tid: int = 1) -> Track:
+    """DO_S1 at u metres from 229 along P1, heading to 237 when forward."""
+    return track(tid, (P1[0][0] + u, P1[0][1]), (1.0 if forward else -1.0, 0.0), P1)
+
+
+def path_from(number: int) -> list:
+    return [c(n) for n in DIAG[DIAG.index(number) + 1:]]
+
+
+# ----------------------------------------------------------------- Eq 4
+def test_eq4_folding_hand_worked():
+    assert fold_route_position(19.0, 8.0) == (3.0, True)     # n = 2: 19 - 16 = 3 from the start, forward
+    assert fold_route_position(11.0, 8.0) == (5.0, False)    # n = 1: 8 - (11 - 8) = 5, coming back
+    assert fold_route_position(5.0, 8.0) == (5.0, True)      # L_DOC <= L_DO: directly
+    m = ObstacleMotion("reciprocating", (0.0, 0.0), (8.0, 0.0), 0.0, True, 1.0)
+    for l_doc in (0.0, 3.0, 8.0, 11.0, 19.0, 30.5):
+        pos, fwd = fold_route_position(l_doc, 8.0)
+        assert m.positions(l_doc)[0] == pytest.approx([pos, 0.0])
+        if l_doc % 8:
+            assert (m.velocities(l_doc)[0][0] > 0) == fwd
+
+
+# ----------------------------------------------------------- intersections
+def test_intersection_definitions():
+    poly = Polyline(np.array([c(212)] + path_from(212)))
+    side = find_intersections(G, poly, *P1, ExecutiveParams())
+    assert [i.kind for i in side] == ["crossing"]
+    assert G.cell_number(G.xy_to_cell(*side[0].c_xy[0])) == 233
+    assert side[0].s_start_m == pytest.approx(SQ2)
+    poly = Polyline(np.array([c(128)] + path_from(128)))
+    front = find_intersections(G, poly, c(170), c(233), ExecutiveParams())
+    assert [i.kind for i in front] == ["along"]
+    ends = [G.cell_number(G.xy_to_cell(*p)) for p in front[0].c_xy]
+    assert ends == [170, 233]
+
+
+# ------------------------------------------------------------------ Case 1
+def test_case1_no_intersection_continues():
+    ex = CollisionExecutive(detour_planner=planner)
+    far = track(1, c(45), (1.0, 0.0), (c(42), c(49)))  # row 2, far from the diagonal
+    d = ex.step(0.0, *c(212), path_from(212), G, [far])
+    assert (d.action, d.case) == (Action.CONTINUE, 1)
+
+
+# ------------------------------------------------------------------ Case 2
+def test_case2_paper_robot_waits_at_212_while_do_s1_passes_233():
+    ex = CollisionExecutive(detour_planner=planner)
+    # DO_S1 reaches 233 (u = 4) exactly when the rover would: T_RC = sqrt(2)
+    d = ex.step(10.0, *c(212), path_from(212), G, [do_s1(4.0 - SQ2, True)])
+    assert (d.action, d.case, d.track_id) == (Action.WAIT, 2, 1)
+    assert d.conflict_cells == (233,)
+    assert d.wait_s == pytest.approx(1.0)                      # Eq 5: max(1/1, 1/1)
+    assert d.until_s == pytest.approx(11.0)
+    assert d.t_rc_s == pytest.approx(SQ2) and d.l_rc_m == pytest.approx(SQ2)
+    assert d.c_doc_m == pytest.approx(0.0, abs=1e-9)
+    assert "233" in d.reason and "212" in d.reason and "wait 1.0 s" in d.reason
+    assert d.as_dict()["action"] == "wait"
+
+
+def test_case2_no_collision_when_timing_is_clear():
+    ex = CollisionExecutive(detour_planner=planner)
+    # at 229 heading to 237: only 1.41 m along when the rover is at 233
+    d = ex.step(0.0, *c(212), path_from(212), G, [do_s1(0.0, True)])
+    assert (d.action, d.case) == (Action.CONTINUE, 2)
+    assert d.c_doc_m == pytest.approx(4.0 - SQ2)
+    # it passed 233 going towards 237 long ago
+    d = ex.step(0.0, *c(212), path_from(212), G, [do_s1(7.0, True)])
+    assert d.action is Action.CONTINUE
+
+
+def test_case2_window_test_is_more_conservative_than_the_instant():
+    # the obstacle reaches 233 1.5 s after the rover: instant C_DOC = 1.5 > 1, but within
+    # the rover's passage window it comes to 0.5 m of C
+    tr = do_s1(4.0 - SQ2 - 1.5, True)
+    paper = CollisionExecutive(ExecutiveParams(window_test=False), planner)
+    d = paper.step(0.0, *c(212), path_from(212), G, [tr])
+    assert d.action is Action.CONTINUE and d.c_doc_m == pytest.approx(1.5)
+    ours = CollisionExecutive(ExecutiveParams(window_test=True), planner)
+    d = ours.step(0.0, *c(212), path_from(212), G, [tr])
+    assert (d.action, d.test) == (Action.WAIT, "window")
+
+
+def test_case2_far_conflict_is_reported_but_not_acted_on():
+    ex = CollisionExecutive(detour_planner=planner)
+    # rover at 149: C is 4 * sqrt 2 = 5.66 m away, beyond side_act_within_s = 2 s
+    # timed to be at 233 when the rover would be: 1.66 m from 229 heading back to it first
+    d = ex.step(0.0, *c(149), path_from(149), G, [do_s1(4 * SQ2 - 4.0, False)])
+    assert d.action is Action.CONTINUE and d.case == 2
+    assert "predicted" in d.reason and d.t_rc_s == pytest.approx(4 * SQ2)
+
+
+def test_wait_is_held_until_until_s_then_rechecked():
+    ex = CollisionExecutive(detour_planner=planner)
+    d = ex.step(0.0, *c(212), path_from(212), G, [do_s1(4.0 - SQ2, True)])
+    assert d.action is Action.WAIT and d.until_s == pytest.approx(1.0)
+    # mid-wait: held even though we pass a track that would be clear
+    d = ex.step(0.5, *c(212), path_from(212), G, [do_s1(7.9, False)])
+    assert d.action is Action.WAIT and d.wait_s == pytest.approx(0.5)
+    # at the end: re-checked with where the obstacle is now (passed 233, 1 m beyond)
+    d = ex.step(1.0, *c(212), path_from(212), G, [do_s1(4.0 - SQ2 + 1.0, True)])
+    assert d.action is Action.WAIT  # 0.59 + 1.41 ... still within the window
+    d = ex.step(2.0, *c(212), path_from(212), G, [do_s1(4.0 - SQ2 + 2.0, True)])
+    d = ex.step(3.0, *c(212), path_from(212), G, [do_s1(4.0 - SQ2 + 3.0, True)])
+    assert d.action is Action.CONTINUE
+
+
+def test_closed_loop_paper_7_2_rover_waits_then_passes_without_contact():
+    """Rover drives the diagonal at 1 m/s; DO_S1 reciprocates on P1 timed to meet it at
+    233.  With the executive the rover waits (first at or before 212) and never comes
+    within the clearance; without it, it would."""
+    dt, clr = 0.05, 1.0
+    start = c(128)
+    poly = Polyline(np.array([start] + [c(n) for n in DIAG[1:]]))
+    s_212 = poly.project(c(212))[0]
+    s_233 = poly.project(c(233))[0]
+    u_start = (4.0 - s_233) % 16.0  # unfolded phase so that it is at 233 when the rover would be
+
+    def obstacle(t):
+        m = ObstacleMotion("reciprocating", P1[0], P1[1], *((u_start, True) if u_start <= 8 else (16 - u_start, False)), 1.0)
+        return m.positions(t)[0], m.velocities(t)[0]
+
+    def run(use_executive: bool):
+        ex = CollisionExecutive(detour_planner=planner)
+        s, t, waits, dmin = 0.0, 0.0, [], math.inf
+        while s < poly.total - 1e-6 and t < 40:
+            pos = poly.point_at(s)[0]
+            o, v = obstacle(t)
+            dmin = min(dmin, float(np.hypot(*(pos - o))))
+            moving = True
+            if use_executive:
+                ahead = [xy for xy, cum in zip(poly.p[1:], poly.cum[1:]) if cum > s + 1e-9]
+                d = ex.step(t, pos[0], pos[1], ahead, G, [track(1, o, v, P1)])
+                if d.action is not Action.CONTINUE:
+                    moving = False
+                    waits.append((s, d))
+            if moving:
+                s += 1.0 * dt
+            t += dt
+        return waits, dmin
+
+    waits, dmin = run(True)
+    assert waits, "the rover never waited"
+    assert waits[0][0] <= s_212 + 1e-6 and waits[0][1].conflict_cells == (233,)
+    assert waits[0][1].wait_s == pytest.approx(1.0)
+    assert dmin > clr
+    _, dmin_blind = run(False)
+    assert dmin_blind < clr
+
+
+# ------------------------------------------------------------------ Case 3
+def test_case3_frontal_collision_detours_and_rejoins():
+    ex = CollisionExecutive(detour_planner=planner)
+    path = path_from(128)
+    do_s2 = track(2, c(233), (-1 / SQ2, 1 / SQ2), (c(170), c(233)))  # at 233 coming against the rover
+    d = ex.step(0.0, *c(128), path, G, [do_s2])
+    assert (d.action, d.case, d.track_id, d.test) == (Action.DETOUR, 3, 2, "(c)")
+    assert d.conflict_cells == (170, 233)
+    assert d.detour_xy[0] == pytest.approx(c(128))
+    # the detour's cells (segments included) avoid the conflict cells, inflated by 1 m
+    conflict = {G.xy_to_cell(*c(n)) for n in (170, 191, 212, 233)}
+    cells = set()
+    for a, b in zip(d.detour_xy, d.detour_xy[1:]):
+        cells.update(supercover_cells(G.xy_to_cell(*a), G.xy_to_cell(*b)))
+    assert not cells & conflict
+    assert all(min(math.dist(G.cell_center_xy(x), G.cell_center_xy(y)) for y in conflict) > 1.0 for x in cells
+               if x != G.xy_to_cell(*c(128)))
+    # it rejoins the global path past C2 and the rest of the path follows on
+    assert d.subgoal_xy in [tuple(p) for p in path]
+    k = [tuple(p) for p in path].index(d.subgoal_xy)
+    assert d.rejoin_index == k + 1
+    assert poly_s(path, d.subgoal_xy) > poly_s(path, c(233))
+
+
+def poly_s(path, xy):
+    return Polyline(np.array([c(128)] + list(path))).project(xy)[0]
+
+
+def test_case3_no_detour_possible_falls_back_to_wait():
+    # a corridor one cell wide along the diagonal is impossible; use walls around the path
+    occ = np.ones((20, 20), dtype=bool)
+    for n in DIAG:
+        r, cc = G.cell_from_number(n)
+        occ[r, cc] = False
+        occ[r, cc + 1] = False  # a staircase corridor so strict diagonal moves are legal
+    g = OccupancyGrid(occ)
+    ex = CollisionExecutive(detour_planner=planner)
+    d = ex.step(0.0, *c(128), path_from(128), g, [track(2, c(233), (-1 / SQ2, 1 / SQ2), (c(170), c(233)))])
+    assert (d.action, d.case) == (Action.WAIT, 3)
+    assert "no detour" in d.reason
+
+
+def test_case3_a_rover_passes_before_the_obstacle_arrives():
+    # rover from 170 runs the diagonal to 233 then turns east; the route continues the
+    # diagonal far to the SE and the obstacle is at its far end coming back slowly
+    path = [c(191), c(212), c(233), c(234), c(235), c(236), c(237), c(238)]
+    far = G.number_center_xy(19 * 20 + 20)  # (19, 19)
+    tr = track(3, far, (-0.3 / SQ2, 0.3 / SQ2), (c(149), far))
+    d = CollisionExecutive(detour_planner=planner).step(0.0, *c(170), path, G, [tr])
+    assert (d.action, d.case, d.test) == (Action.CONTINUE, 3, "(a)")
+
+
+def test_same_direction_obstacle_ahead_makes_the_rover_wait():
+    # the obstacle is ahead on the diagonal moving the same way, slower: we would catch it
+    tr = track(4, c(191), (0.2 / SQ2, -0.2 / SQ2), None)
+    d = CollisionExecutive(detour_planner=planner).step(0.0, *c(170), path_from(170), G, [tr])
+    assert (d.action, d.test) == (Action.WAIT, "same-direction")
+
+
+def test_stop_when_already_inside_the_clearance_ahead():
+    tr = track(5, (c(212)[0] + 0.6, c(212)[1] - 0.6), (0.0, 1.0), None)
+    d = CollisionExecutive(detour_planner=planner).step(0.0, *c(212), path_from(212), G, [tr])
+    assert d.action is Action.STOP
+
+
+def test_stationary_obstacle_on_the_path_is_detoured():
+    tr = track(6, c(254), (0.0, 0.0), None)
+    d = CollisionExecutive(detour_planner=planner).step(0.0, *c(191), path_from(191), G, [tr])
+    assert d.action is Action.DETOUR
+    assert all(math.dist(p, c(254)) > 1.0 for p in d.detour_xy)
+
+
+def test_unconfirmed_tracks_are_ignored():
+    tr = track(1, (P1[0][0] + 4.0 - SQ2, P1[0][1]), (1.0, 0.0), P1, confirmed=False)
+    d = CollisionExecutive(detour_planner=planner).step(0.0, *c(212), path_from(212), G, [tr])
+    assert (d.action, d.case) == (Action.CONTINUE, 0)
+
+
+# ------------------------------------------------------------ arbitration
+def test_most_restrictive_decision_wins_ties_to_earliest():
+    ex = CollisionExecutive(detour_planner=planner)
+    side = do_s1(4.0 - SQ2, True, tid=1)                                   # WAIT
+    front = track(2, c(275), (-1 / SQ2, 1 / SQ2), (c(233), c(275)))        # frontal on 233..275
+    d = ex.step(0.0, *c(212), path_from(212), G, [side, front])
+    assert (d.action, d.track_id) == (Action.DETOUR, 2)
+    assert [o[0] for o in d.others] == [1]
+    mk = lambda a, t: Decision(a, 2, "x", 0.0, t_rc_s=t)  # noqa: E731
+    assert most_restrictive([mk(Action.WAIT, 3.0), mk(Action.WAIT, 1.0), mk(Action.CONTINUE, 0.1)]).t_rc_s == 1.0
+    assert most_restrictive([mk(Action.WAIT, 0.1), mk(Action.STOP, 9.0)]).action is Action.STOP
+
+
+def test_path_cells_are_the_supercover_in_path_order():
+    poly = Polyline(np.array([c(212), c(233)]))
+    cells = [G.cell_number(x) for x, _, _ in path_cells(G, poly)]
+    assert cells[0] == 212 and cells[-1] == 233 and set(cells) == {212, 213, 232, 233}
+    core = [G.cell_number(x) for x, _, k in path_cells(G, poly) if k]
+    assert core == [212, 233]
+
+
+def test_params_validate():
+    with pytest.raises(ValueError):
+        ExecutiveParams(side_act_within_s=0.5).validate()  # would enter the conflict before deciding
+    ExecutiveParams().validate()

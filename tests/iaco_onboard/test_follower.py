@@ -1,0 +1,88 @@
+"""Path follower driving a kinematic unicycle (10 Hz) along grid-like paths."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from iaco_onboard.follower import FollowerParams, PathFollower, stop_command
+
+P = FollowerParams()
+
+
+def drive(path, pose, params=P, dt=0.1, t_max=120.0):
+    f = PathFollower(params)
+    x, y, yaw = pose
+    progress, traj, cmds = 0.0, [(x, y)], []
+    for _ in range(int(t_max / dt)):
+        cmd = f.command(x, y, yaw, path, progress)
+        cmds.append(cmd)
+        progress = cmd.progress_m
+        if cmd.reached:
+            break
+        x += cmd.speed_m_s * math.cos(yaw) * dt
+        y += cmd.speed_m_s * math.sin(yaw) * dt
+        yaw += cmd.yaw_rate_rad_s * dt
+        traj.append((x, y))
+    return np.array(traj), cmds, f, (x, y, yaw), progress
+
+
+def check_run(path, pose, waypoint_tol=0.12):
+    traj, cmds, f, end, progress = drive(path, pose)
+    assert cmds[-1].reached, "goal not reached"
+    assert math.dist(end[:2], path[-1]) <= P.goal_tolerance_m + 1e-9
+    for wp in path[1:-1]:  # the goal itself is checked against goal_tolerance_m above
+        assert np.min(np.hypot(*(traj - np.asarray(wp)).T)) <= waypoint_tol, f"missed waypoint {wp}"
+    for cmd in cmds:
+        assert math.isfinite(cmd.speed_m_s) and math.isfinite(cmd.yaw_rate_rad_s)
+        assert 0.0 <= cmd.speed_m_s <= P.max_speed_m_s + 1e-12
+        assert abs(cmd.yaw_rate_rad_s) <= P.max_yaw_rate_rad_s + 1e-12
+    # it stays stopped at the goal
+    again = f.command(*end, path, progress)
+    assert again.reached and again.speed_m_s == 0.0 and again.yaw_rate_rad_s == 0.0
+    return traj, cmds
+
+
+def test_l_shaped_path():
+    path = [(0.5, 0.5), (6.5, 0.5), (6.5, 5.5)]
+    traj, cmds = check_run(path, (0.5, 0.5, 0.0))
+    assert max(c.speed_m_s for c in cmds) == pytest.approx(P.max_speed_m_s)  # it does cruise
+    assert any(c.mode == "turn" for c in cmds)                                # turns in place at the corner
+
+
+def test_zig_zag_path_from_a_bad_heading():
+    path = [(0.5, 0.5), (2.5, 2.5), (4.5, 0.5), (6.5, 2.5), (8.5, 0.5), (8.5, 3.5)]
+    traj, cmds = check_run(path, (0.5, 0.5, math.pi))  # starts facing away
+    assert cmds[0].mode == "turn" and cmds[0].speed_m_s == 0.0
+
+
+def test_gentle_bend_is_not_stopped_at():
+    path = [(0.0, 0.0), (4.0, 0.0), (8.0, 1.5)]  # a ~20 degree bend
+    traj, cmds = check_run(path, (0.0, 0.0, 0.0), waypoint_tol=0.3)
+    assert not any(c.mode == "turn" for c in cmds[5:])
+
+
+def test_slows_down_before_the_goal():
+    traj, cmds, *_ = drive([(0.0, 0.0), (5.0, 0.0)], (0.0, 0.0, 0.0))
+    speeds = [c.speed_m_s for c in cmds if not c.reached]
+    assert speeds[-1] < 0.5 * P.max_speed_m_s
+    # braking profile: v <= sqrt(2 a d) + min speed near the end
+    assert speeds[-1] <= math.sqrt(2 * P.max_accel_m_s2 * 0.3) + P.min_speed_m_s
+
+
+def test_bad_input_gives_a_zero_command_never_nan():
+    f = PathFollower()
+    for args in [(math.nan, 0.0, 0.0, [(1.0, 0.0)], 0.0), (0.0, 0.0, 0.0, [(math.inf, 0.0)], 0.0),
+                 (0.0, 0.0, 0.0, [], 0.0), (0.0, 0.0, 0.0, [(0.0, 0.0), (0.0, 0.0)], 0.0)]:
+        cmd = f.command(*args)
+        assert math.isfinite(cmd.speed_m_s) and math.isfinite(cmd.yaw_rate_rad_s)
+        assert cmd.speed_m_s == 0.0
+    s = stop_command(2.0)
+    assert (s.speed_m_s, s.yaw_rate_rad_s, s.progress_m, s.mode) == (0.0, 0.0, 2.0, "stop")
+
+
+def test_params_validate():
+    with pytest.raises(ValueError):
+        FollowerParams(min_speed_m_s=2.0).validate()

@@ -1,0 +1,75 @@
+"""Safety layer stop rules and action arbitration."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from iaco_onboard.config import ConfigError, from_dict
+from iaco_onboard.safety import Action, ActionRequest, SafetyMonitor, SafetyParams, arbitrate
+
+M = SafetyMonitor()  # Dr = Do = 1: clearance 1.0 m, stop distance at 1 m/s = 1.2 + 0.15 + 0.5 = 1.85 m
+
+
+def test_unmapped_return_ahead_stops_a_moving_rover():
+    r = M.check(0.0, 0.0, 0.0, 1.0, 0.0, np.array([[1.5, 0.2]]), np.array([False]))
+    assert r.action is Action.STOP and r.rule == "ahead"
+    assert r.distance_m == pytest.approx(math.hypot(1.5, 0.2))
+    assert r.as_request().source == "safety"
+
+
+def test_same_return_is_ignored_when_behind_beside_or_far():
+    for pt in ([-1.5, 0.2], [0.3, 1.3], [2.5, 0.0]):
+        r = M.check(0.0, 0.0, 0.0, 1.0, 0.0, np.array([pt]), np.array([False]))
+        assert r.action is Action.CONTINUE, pt
+
+
+def test_stop_distance_grows_with_speed():
+    pt, unmapped = np.array([[1.6, 0.0]]), np.array([False])
+    assert M.check(0.0, 0.0, 0.0, 0.2, 0.0, pt, unmapped).action is Action.CONTINUE
+    assert M.check(0.0, 0.0, 0.0, 1.0, 0.0, pt, unmapped).action is Action.STOP
+
+
+def test_walls_the_path_passes_near_do_not_stop_it():
+    r = M.check(0.0, 0.0, 0.0, 1.0, 0.0, np.array([[0.9, 0.0]]), np.array([True]))
+    assert r.action is Action.CONTINUE
+
+
+def test_anything_inside_the_rover_radius_stops_it():
+    r = M.check(0.0, 0.0, 0.0, 0.0, 0.5, np.array([[0.0, -0.5]]), np.array([True]))
+    assert r.action is Action.STOP and r.rule == "contact"
+
+
+def test_turn_in_place_and_reversing():
+    pt = np.array([[1.2, 0.0]])
+    assert M.check(0.0, 0.0, 0.0, 0.0, 1.0, pt, np.array([False])).action is Action.CONTINUE
+    assert M.check(0.0, 0.0, math.pi, -0.5, 0.0, pt, np.array([False])).action is Action.STOP  # backing into it
+
+
+def test_rotated_pose_and_bad_input():
+    # facing +y: a return at +y is ahead
+    assert M.check(5.0, 5.0, math.pi / 2, 1.0, 0.0, np.array([[5.0, 6.2]]), None).action is Action.STOP
+    assert M.check(math.nan, 0.0, 0.0, 1.0, 0.0, np.zeros((0, 2)), None).action is Action.STOP
+    assert M.check(0.0, 0.0, 0.0, 1.0, 0.0, np.zeros((0, 2)), None).action is Action.CONTINUE
+    with pytest.raises(ValueError):
+        M.check(0.0, 0.0, 0.0, 1.0, 0.0, np.zeros((2, 2)), np.array([True]))
+
+
+def test_arbitration_most_restrictive_wins_and_says_why():
+    reqs = [ActionRequest(Action.WAIT, "executive", "side collision", 1.0),
+            ActionRequest(Action.STOP, "safety", "return ahead", 0.0),
+            ActionRequest(Action.DETOUR, "executive", "frontal", 2.0)]
+    win = arbitrate(reqs)
+    assert (win.action, win.source, win.reason) == (Action.STOP, "safety", "return ahead")
+    tie = arbitrate([ActionRequest(Action.WAIT, "a", "late", 5.0), ActionRequest(Action.WAIT, "b", "early", 1.0)])
+    assert tie.source == "b"
+    assert arbitrate([]).action is Action.CONTINUE
+    assert [a.severity for a in (Action.CONTINUE, Action.WAIT, Action.DETOUR, Action.STOP)] == [0, 1, 2, 3]
+
+
+def test_params_from_config():
+    assert from_dict(SafetyParams, {"margin_m": 0.3}).margin_m == 0.3
+    with pytest.raises(ConfigError):
+        from_dict(SafetyParams, {"decel_m_s2": 0.0})

@@ -1,0 +1,180 @@
+"""ObstacleTracker on synthetic scans: ray-cast circles in a small known map, no sim."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from iaco_onboard.config import ConfigError, from_dict
+from iaco_onboard.grid import OccupancyGrid
+from iaco_onboard.tracker import ObstacleTracker, StaticMapTest, TrackerParams, scan_to_points
+
+MAX_RANGE = 12.0
+
+
+def walled_grid(n: int = 20, blocks=((5, 5),)) -> OccupancyGrid:
+    occ = np.zeros((n, n), dtype=bool)
+    occ[0, :] = occ[-1, :] = occ[:, 0] = occ[:, -1] = True
+    for r, c in blocks:
+        occ[r, c] = True
+    return OccupancyGrid(occ)
+
+
+def raycast(grid: OccupancyGrid, pose, circles, n_sectors=72, sub_rays=5, rng=None, noise_m=0.0):
+    """Sector scan (min range per sector, MAVLink OBSTACLE_DISTANCE style) from pose
+    (x, y, yaw) against the grid's occupied cells and circles [(cx, cy, radius)].
+    Returns (body angles, ranges) with inf where nothing is within MAX_RANGE."""
+    x, y, yaw = pose
+    inc = 2 * math.pi / n_sectors
+    angles = np.arange(n_sectors) * inc
+    sub = angles[:, None] + (np.arange(sub_rays) + 0.5) / sub_rays * inc - 0.5 * inc
+    world = (yaw + sub).reshape(-1)
+    d = np.stack([np.cos(world), np.sin(world)], axis=1)
+    ts = np.arange(0.0, MAX_RANGE, 0.01)
+    px = x + d[:, 0:1] * ts[None, :]
+    py = y + d[:, 1:2] * ts[None, :]
+    col = np.floor(px / grid.resolution_m).astype(int)
+    row = grid.rows - 1 - np.floor(py / grid.resolution_m).astype(int)
+    inb = (row >= 0) & (row < grid.rows) & (col >= 0) & (col < grid.cols)
+    hit = np.ones_like(inb)
+    hit[inb] = grid.occupied[row[inb], col[inb]]
+    first = np.where(hit.any(axis=1), ts[np.argmax(hit, axis=1)], np.inf)
+    for cx, cy, rad in circles:  # analytic ray-circle
+        oc = np.array([x - cx, y - cy])
+        b = d @ oc
+        c = oc @ oc - rad * rad
+        disc = b * b - c
+        t = np.where(disc >= 0, -b - np.sqrt(np.maximum(disc, 0)), np.inf)
+        t = np.where(t > 0, t, np.inf)
+        first = np.minimum(first, t)
+    ranges = first.reshape(n_sectors, sub_rays).min(axis=1)
+    if rng is not None and noise_m > 0:
+        ranges = ranges + rng.normal(0.0, noise_m, ranges.shape)
+    ranges = np.where(ranges < MAX_RANGE, ranges, np.inf)
+    return angles, ranges
+
+
+def run(tracker, grid, pose_fn, circles_fn, t_end, dt=0.1, **kw):
+    tracks = []
+    for k in range(int(round(t_end / dt)) + 1):
+        t = k * dt
+        pose = pose_fn(t)
+        a, r = raycast(grid, pose, circles_fn(t), **kw)
+        tracks = tracker.update(t, pose[0], pose[1], pose[2], a, r)
+    return tracks
+
+
+def test_static_test_explains_wall_returns_not_free_space():
+    g = walled_grid()
+    st = StaticMapTest(g, 0.5)
+    pts = np.array([[1.0, 10.0],    # on the face of the left wall (cells col 0 end at x = 1)
+                    [1.4, 10.0],    # 0.4 m off the wall: within tolerance
+                    [10.0, 10.0],   # open space
+                    [-3.0, 4.0]])   # outside the map
+    assert st.explains(pts).tolist() == [True, True, False, True]
+
+
+def test_static_only_scans_make_no_track():
+    g = walled_grid(blocks=((5, 5), (12, 14), (13, 14)))
+    tr = ObstacleTracker(g)
+    rng = np.random.default_rng(1)
+    # the rover drives across the map while scanning walls and blocks
+    tracks = run(tr, g, lambda t: (3.5 + 0.8 * t, 9.5 + 0.3 * t, 0.2 * t), lambda t: [], 10.0,
+                 rng=rng, noise_m=0.02)
+    assert tracks == []
+    assert tr.last_scan is not None and tr.last_scan.static.all()
+
+
+def test_one_crossing_obstacle_gives_one_track_with_its_velocity():
+    g = walled_grid()
+    tr = ObstacleTracker(g)
+    rng = np.random.default_rng(2)
+    circle = lambda t: [(10.0, 4.0 + 1.0 * t, 0.5)]  # noqa: E731  crossing upwards at 1 m/s
+    tracks = run(tr, g, lambda t: (3.5, 10.5, 0.0), circle, 8.0, rng=rng, noise_m=0.02)
+    confirmed = [t for t in tracks if t.confirmed]
+    assert len(confirmed) == 1
+    t = confirmed[0]
+    assert abs(t.vx_m_s - 0.0) < 0.2 and abs(t.vy_m_s - 1.0) < 0.2, (t.vx_m_s, t.vy_m_s)
+    assert math.hypot(t.x_m - 10.0, t.y_m - 12.0) < 0.35
+    assert 0.6 <= t.diameter_m <= 1.6
+    assert t.route is None  # it never reversed
+
+
+def test_two_obstacles_give_two_tracks():
+    g = walled_grid()
+    tr = ObstacleTracker(g)
+    circles = lambda t: [(12.0, 5.0 + t, 0.5), (8.0, 15.0 - 0.5 * t, 0.5)]  # noqa: E731
+    tracks = run(tr, g, lambda t: (3.5, 10.5, 0.0), circles, 4.0)
+    confirmed = sorted((t for t in tracks if t.confirmed), key=lambda t: t.x_m)
+    assert len(confirmed) == 2
+    slow, fast = confirmed
+    assert abs(slow.vy_m_s + 0.5) < 0.2 and abs(fast.vy_m_s - 1.0) < 0.2
+    assert math.hypot(fast.x_m - 12.0, fast.y_m - 9.0) < 0.4
+    assert math.hypot(slow.x_m - 8.0, slow.y_m - 13.0) < 0.4
+    assert slow.id != fast.id
+
+
+def triangle(t: float, a: float, b: float, speed: float) -> float:
+    """Reciprocating coordinate between a and b starting at a."""
+    length = b - a
+    m = (speed * t) % (2 * length)
+    return a + (m if m <= length else 2 * length - m)
+
+
+def test_reversing_obstacle_learns_its_route():
+    g = walled_grid()
+    tr = ObstacleTracker(g)
+    rng = np.random.default_rng(3)
+    circles = lambda t: [(triangle(t, 7.0, 12.0, 1.0), 14.0, 0.5)]  # noqa: E731  x in 7..12 at y=14
+    tracks = run(tr, g, lambda t: (9.5, 6.5, 1.57), lambda t: circles(t), 6.5, rng=rng, noise_m=0.02)
+    assert len(tracks) == 1 and tracks[0].route is None  # one reversal (x = 12 at t = 5) so far
+    assert len(tracks[0].turning_points) == 1
+    assert abs(tracks[0].turning_points[0][0] - 12.0) < 0.4
+    for k in range(66, 121):  # continue to t = 12 s: second reversal at t = 10 (x = 7)
+        t = k * 0.1
+        a, r = raycast(g, (9.5, 6.5, 1.57), circles(t), rng=rng, noise_m=0.02)
+        tracks = tr.update(t, 9.5, 6.5, 1.57, a, r)
+    assert len(tracks) == 1
+    route = tracks[0].route
+    assert route is not None
+    (ax, ay), (bx, by) = route
+    assert abs(ax - 12.0) < 0.4 and abs(bx - 7.0) < 0.4  # A = older turn (12), B = newer (7)
+    assert abs(ay - 14.0) < 0.4 and abs(by - 14.0) < 0.4
+    assert tracks[0].cruise_speed_m_s == pytest.approx(1.0, abs=0.25)
+
+
+def test_track_expires_when_unseen():
+    g = walled_grid()
+    p = TrackerParams(expiry_s=1.0)
+    tr = ObstacleTracker(g, p)
+    circle = lambda t: [(10.0, 6.0 + t, 0.5)] if t < 2.0 else []  # noqa: E731  vanishes at t = 2
+    tracks = run(tr, g, lambda t: (3.5, 10.5, 0.0), circle, 2.5)
+    assert len(tracks) == 1  # unseen for 0.6 s: still alive
+    tracks = run(tr, g, lambda t: (3.5, 10.5, 0.0), lambda t: [], 0.0)  # stamp 0 < last: just re-scan
+    a, r = raycast(g, (3.5, 10.5, 0.0), [])
+    assert len(tr.update(3.05, 3.5, 10.5, 0.0, a, r)) == 0  # unseen for 1.15 s: gone
+
+
+def test_confirmation_needs_hits():
+    g = walled_grid()
+    tr = ObstacleTracker(g, TrackerParams(confirm_hits=3))
+    a, r = raycast(g, (3.5, 10.5, 0.0), [(10.0, 10.0, 0.5)])
+    assert [t.confirmed for t in tr.update(0.0, 3.5, 10.5, 0.0, a, r)] == [False]
+    tr.update(0.1, 3.5, 10.5, 0.0, a, r)
+    assert [t.confirmed for t in tr.update(0.2, 3.5, 10.5, 0.0, a, r)] == [True]
+
+
+def test_scan_points_skip_invalid_returns():
+    pts, rng, world, idx = scan_to_points(1.0, 2.0, math.pi / 2, [0.0, 0.5, 1.0], [2.0, math.nan, math.inf])
+    assert idx.tolist() == [0]
+    assert pts[0] == pytest.approx([1.0, 4.0])
+
+
+def test_params_are_strict():
+    with pytest.raises(ConfigError):
+        from_dict(TrackerParams, {"gate": 1.0})
+    with pytest.raises(ConfigError):
+        from_dict(TrackerParams, {"expiry_s": -1.0})
+    assert from_dict(TrackerParams, {"expiry_s": 2.0}).expiry_s == 2.0
