@@ -67,7 +67,7 @@ from typing import Callable, Sequence
 import numpy as np
 
 from .config import require
-from .grid import Cell, OccupancyGrid, inflate, supercover_cells
+from .grid import Cell, OccupancyGrid, inflate, shorten_with_clearance, supercover_cells
 from .planners.base import PlanResult
 from .planners.smoothing import shorten
 from .safety import Action
@@ -97,6 +97,7 @@ class ExecutiveParams:
     route_stale_m: float = 1.0             # track farther than this from its route: route ignored
     sim_step_s: float = 0.05               # sampling of the window / frontal tests
     detour_margin_m: float = 0.0           # extra inflation of the blocked conflict area
+    detour_body_clearance_m: float = 0.0   # > 0: shortened detour segments keep this off obstacles
 
     def validate(self) -> None:
         require(self.rover_diameter_m > 0, f"rover_diameter_m must be > 0, got {self.rover_diameter_m}")
@@ -114,6 +115,7 @@ class ExecutiveParams:
         require(self.route_stale_m > 0, "route_stale_m must be > 0")
         require(0 < self.sim_step_s <= 0.5, "sim_step_s must be in (0, 0.5]")
         require(self.detour_margin_m >= 0, "detour_margin_m must be >= 0")
+        require(self.detour_body_clearance_m >= 0, "detour_body_clearance_m must be >= 0")
 
 
 # ---------------------------------------------------------------- Eq 4 folding
@@ -710,7 +712,10 @@ class CollisionExecutive:
         res = self.detour_planner(g2, start, sub[0])
         if not res.ok or not res.path:
             return None, f"the planner found none: {res.message or res.status.value}"
-        wps = shorten(g2, list(res.path))
+        if p.detour_body_clearance_m > 0:  # a round body, not a point, must fit the shortcut
+            wps = shorten_with_clearance(g2, list(res.path), p.detour_body_clearance_m)
+        else:
+            wps = shorten(g2, list(res.path))
         detour_xy = tuple(tuple(map(float, grid.cell_center_xy(c))) for c in wps)
         s_sub = poly.project(grid.cell_center_xy(sub[0]))[0]
         # path_xy[i] sits at arc length cum[i + 1] of the polyline [rover] + path_xy

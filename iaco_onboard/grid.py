@@ -322,3 +322,88 @@ def line_of_sight(grid: OccupancyGrid, a: Cell, b: Cell) -> bool:
 
 def cells_to_array(cells: Iterable[Cell]) -> np.ndarray:
     return np.asarray(list(cells), dtype=np.int64).reshape(-1, 2)
+
+
+# ------------------------------------------------------------ body clearance
+def segment_clearance_m(grid: OccupancyGrid, a_xy: Sequence[float], b_xy: Sequence[float],
+                        search_m: float = 2.0) -> float:
+    """Smallest distance (m) from the segment a→b (map frame) to any occupied cell's square,
+    looking at most ``search_m`` around the segment (returns ``search_m`` when nothing is
+    that close, 0 when the segment enters an obstacle cell).
+
+    Exact: two disjoint convex sets are closest at a vertex of one of them, so the distance
+    is the least of the endpoint-to-box and box-corner-to-segment distances, after a slab
+    test for crossings.  A point robot's line of sight (:func:`line_of_sight`) is not
+    enough for a round body: a segment through free cells may graze an obstacle's corner.
+    """
+    ax, ay = float(a_xy[0]), float(a_xy[1])
+    bx, by = float(b_xy[0]), float(b_xy[1])
+    res = grid.resolution_m
+    ox, oy = grid.origin_xy_m
+    # candidate cells in the segment's bounding box grown by search_m
+    c0 = max(0, int(math.floor((min(ax, bx) - search_m - ox) / res)))
+    c1 = min(grid.cols - 1, int(math.floor((max(ax, bx) + search_m - ox) / res)))
+    rlo = grid.rows - 1 - int(math.floor((max(ay, by) + search_m - oy) / res))
+    rhi = grid.rows - 1 - int(math.floor((min(ay, by) - search_m - oy) / res))
+    r0, r1 = max(0, rlo), min(grid.rows - 1, rhi)
+    if c0 > c1 or r0 > r1:
+        return search_m
+    sub = grid.occupied[r0:r1 + 1, c0:c1 + 1]
+    rr, cc = np.nonzero(sub)
+    if len(rr) == 0:
+        return search_m
+    rr = rr + r0
+    cc = cc + c0
+    x0 = ox + cc * res
+    x1 = x0 + res
+    y0 = oy + (grid.rows - 1 - rr) * res
+    y1 = y0 + res
+    dx, dy = bx - ax, by - ay
+    # slab test: does the segment enter a box?
+    def slab(a0, d, lo_edge, hi_edge):
+        if d != 0:
+            t0, t1 = (lo_edge - a0) / d, (hi_edge - a0) / d
+            return np.minimum(t0, t1), np.maximum(t0, t1)
+        inside = (a0 >= lo_edge) & (a0 <= hi_edge)
+        return np.where(inside, -np.inf, np.inf), np.where(inside, np.inf, -np.inf)
+
+    lx, hx = slab(ax, dx, x0, x1)
+    ly, hy = slab(ay, dy, y0, y1)
+    tmin = np.maximum(np.maximum(lx, ly), 0.0)
+    tmax = np.minimum(np.minimum(hx, hy), 1.0)
+    if np.any(tmin <= tmax):
+        return 0.0
+
+    def point_box(px, py):
+        ddx = np.maximum(np.maximum(x0 - px, 0.0), px - x1)
+        ddy = np.maximum(np.maximum(y0 - py, 0.0), py - y1)
+        return np.hypot(ddx, ddy)
+
+    best = np.minimum(point_box(ax, ay), point_box(bx, by))
+    seg2 = dx * dx + dy * dy
+    for cx, cy in ((x0, y0), (x0, y1), (x1, y0), (x1, y1)):
+        if seg2 > 0:
+            t = np.clip(((cx - ax) * dx + (cy - ay) * dy) / seg2, 0.0, 1.0)
+        else:
+            t = np.zeros_like(cx)
+        best = np.minimum(best, np.hypot(ax + t * dx - cx, ay + t * dy - cy))
+    return float(min(search_m, best.min()))
+
+
+def shorten_with_clearance(grid: OccupancyGrid, path: Sequence[Cell], clearance_m: float) -> list[Cell]:
+    """Greedy string-pulling of a cell path where every new segment keeps a round body of
+    radius ``clearance_m`` off every obstacle of ``grid`` (see :func:`segment_clearance_m`).
+    Consecutive raw cells are always kept, so the result is never worse than the input."""
+    pts = [(int(r), int(c)) for r, c in path]
+    if len(pts) <= 2:
+        return pts
+    xy = grid.cells_center_xy(np.asarray(pts))
+    out = [pts[0]]
+    i = 0
+    while i < len(pts) - 1:
+        j = len(pts) - 1
+        while j > i + 1 and segment_clearance_m(grid, xy[i], xy[j], search_m=clearance_m + grid.resolution_m) < clearance_m:
+            j -= 1
+        out.append(pts[j])
+        i = j
+    return out

@@ -11,8 +11,11 @@ zone").  Two rules, both on map-frame scan points:
   ``clearance = (Dr + Do) / 2`` (paper Section 3.2).  Static returns are ignored here on
   purpose: the global path is planned on the map inflated by the rover radius and
   legitimately runs within a clearance of walls.
-* **Contact rule.**  *Any* return (static or not, any direction) inside the rover's own
-  radius plus ``contact_margin_m`` → STOP: something is touching the body, or the map is
+* **Contact rule.**  An unmapped return (any direction) inside the rover's own radius plus
+  ``contact_margin_m`` → STOP: something is touching the body.  A *mapped* return counts
+  only when it is ``static_contact_slack_m`` inside the radius: a Dr = 1 cell rover's edge
+  legitimately touches the walls of a one-cell corridor, and range noise puts those
+  returns just under the radius; deeper than the slack means the map or the pose is
   wrong.  (This can hold the rover until an operator intervenes; that is intended.)
 
 A turn in place (|speed| below ``moving_speed_m_s``) moves no point of a round rover
@@ -93,6 +96,7 @@ class SafetyParams:
     obstacle_diameter_m: float = 1.0     # Do (the clearance is (Dr + Do) / 2)
     margin_m: float = 0.2                # added to the clearance ahead
     contact_margin_m: float = 0.05       # added to the rover radius for the contact rule
+    static_contact_slack_m: float = 0.15  # mapped returns count as contact only this far inside the radius
     reaction_time_s: float = 0.15        # scan-to-setpoint latency budget
     decel_m_s2: float = 1.0              # braking the vehicle can do
     moving_speed_m_s: float = 0.02       # |speed| below this counts as not translating
@@ -102,6 +106,8 @@ class SafetyParams:
         require(self.obstacle_diameter_m > 0, f"obstacle_diameter_m must be > 0, got {self.obstacle_diameter_m}")
         require(self.margin_m >= 0, f"margin_m must be >= 0, got {self.margin_m}")
         require(self.contact_margin_m >= 0, f"contact_margin_m must be >= 0, got {self.contact_margin_m}")
+        require(0 <= self.static_contact_slack_m < 0.5 * self.rover_diameter_m,
+                "static_contact_slack_m must be in [0, rover radius)")
         require(self.reaction_time_s >= 0, f"reaction_time_s must be >= 0, got {self.reaction_time_s}")
         require(self.decel_m_s2 > 0, f"decel_m_s2 must be > 0, got {self.decel_m_s2}")
         require(self.moving_speed_m_s >= 0, f"moving_speed_m_s must be >= 0, got {self.moving_speed_m_s}")
@@ -168,8 +174,11 @@ class SafetyMonitor:
             return SafetyResult(Action.CONTINUE, "no returns", stop_distance_m=stop_d)
         d = pts - np.array([rover_x_m, rover_y_m])
         dist = np.hypot(d[:, 0], d[:, 1])
-        # contact rule: anything inside the body radius (+ margin)
-        contact = dist <= 0.5 * p.rover_diameter_m + p.contact_margin_m
+        # contact rule: an unmapped return inside the body radius (+ margin); a mapped one
+        # only when clearly inside it, because a Dr = 1 cell rover legitimately grazes walls
+        # (its edge touches them in one-cell corridors) and range noise puts returns at r - noise
+        r_body = 0.5 * p.rover_diameter_m
+        contact = np.where(static, dist <= r_body - p.static_contact_slack_m, dist <= r_body + p.contact_margin_m)
         if np.any(contact):
             i = int(np.argmin(np.where(contact, dist, np.inf)))
             return SafetyResult(Action.STOP, f"return {dist[i]:.2f} m from the rover centre, inside its "

@@ -46,6 +46,9 @@ DEADLOCK_EPS = 1e-200
 GOAL_DIST_FLOOR = 1e-3
 #: Steps of random numbers drawn per Generator call.
 _RAND_BLOCK = 64
+#: When at most this many ants are still walking, the rest of the walk runs per ant in
+#: plain Python (a vectorised step costs ~14 numpy calls whatever the number of live ants).
+_TAIL_ANTS = 3
 
 
 @dataclass(frozen=True)
@@ -209,6 +212,73 @@ def node_crossover(a: list[int], b: list[int], cols: int, cum_a: list[float] | N
 
 
 # ------------------------------------------------------------------ the colony
+def _walk_tail(alive: np.ndarray, s_from: int, step_cap: int, pos_hist: np.ndarray, dir_hist: np.ndarray,
+               free_2d: np.ndarray, ublock: np.ndarray, rng: "np.random.Generator", w_t: np.ndarray,
+               nbr_lists: list, sink: int) -> int:
+    """Finish the walk of the few ``alive`` ants from step ``s_from`` one ant at a time.
+
+    Bit-for-bit the vectorised step: same weights (``w * 1.0`` or ``0.0`` for tabu cells),
+    the same left-to-right cumulative sum, the same ``cum < total * u`` roulette with the
+    same uniforms (``ublock`` row ``s % _RAND_BLOCK``, refilled from ``rng`` in the same
+    blocks the vectorised loop would draw), so results do not depend on where the walk
+    switches.  Fills ``pos_hist``/``dir_hist`` rows as the vectorised loop would (retired
+    ants: sink, direction 0) and returns the number of steps used."""
+    m = pos_hist.shape[1]
+    ants = alive.tolist()
+    cur = {a: int(pos_hist[s_from, a]) for a in ants}
+    visited = {a: set(pos_hist[: s_from + 1, a].tolist()) for a in ants}
+    paths: dict[int, list[int]] = {a: [] for a in ants}
+    dirs: dict[int, list[int]] = {a: [] for a in ants}
+    s = s_from
+    u_rows = None
+    while ants and s < step_cap:
+        k = s % _RAND_BLOCK
+        if k == 0:
+            ublock = 1.0 - rng.random((_RAND_BLOCK, m))
+            u_rows = None
+        if u_rows is None:
+            u_rows = ublock.tolist()
+        u = u_rows[k]
+        still = []
+        for a in ants:
+            p = cur[a]
+            vis = visited[a]
+            cand = nbr_lists[p]
+            wl = w_t[:, p].tolist()
+            cums = []
+            acc = 0.0
+            for kk in range(9):
+                if cand[kk] not in vis:
+                    acc += wl[kk]
+                else:
+                    acc += 0.0
+                cums.append(acc)
+            thr = acc * u[a]
+            ch = 0
+            while ch < 9 and cums[ch] < thr:
+                ch += 1
+            if ch == 9:     # not reachable (cum[8] < cum[8] * u needs u > 1), kept for safety
+                ch = 0
+            new = cand[ch]
+            vis.add(new)
+            cur[a] = new
+            paths[a].append(new)
+            dirs[a].append(ch)
+            if new != sink:
+                still.append(a)
+        ants = still
+        s += 1
+    used = s
+    pos_hist[s_from + 1: used + 1] = sink
+    dir_hist[s_from: used] = 0
+    for a, pth in paths.items():
+        n_a = len(pth)
+        pos_hist[s_from + 1: s_from + 1 + n_a, a] = pth
+        dir_hist[s_from: s_from + n_a, a] = dirs[a]
+        free_2d[a, pth] = 0.0
+    return used
+
+
 def _path_len(path: list[int], cols: int) -> float:
     return _cum_lengths(path, cols)[-1]
 
@@ -246,15 +316,35 @@ def run(grid: OccupancyGrid, start, goal, rule: "MoveRule | str", settings: Colo
     tau = np.ones((n + 1, 9))            # columns 0..7 are the pheromone; col 8 / sink row stay 1
     tau[:n, :8] = settings.tau0
     tau_view = tau[:n, :8]
-    w_tab = np.empty_like(h_tab)
+    # the walk reads transposed (9, N + 1) tables: a gather of M columns and a cumulative
+    # sum over 9 rows of M contiguous values are the cheapest layouts for numpy
+    h_t = np.ascontiguousarray(h_tab.T)
+    nbr_t = np.ascontiguousarray(nbr.T)
+    w_t = np.empty((9, n + 1))
+    tau_t = tau.T                        # view: w_t = tau_t**alpha * h_t
     max_steps = int(reach.sum()) + 1     # tabu bounds a walk to the reachable cells
     restart = not settings.discard_deadlocked
     step_cap = max_steps * (3 if restart else 1)
     pos_hist = np.empty((step_cap + 1, m), dtype=np.intp)
     dir_hist = np.empty((step_cap, m), dtype=np.intp)
-    free = np.empty((m, n + 1))
+    free = np.empty(m * (n + 1))         # tabu table, ant-major: free[a * (N + 1) + j]
+    free_2d = free.reshape(m, n + 1)
     ar = np.arange(m)
-    ar_col = ar[:, None]
+    offs = ar * (n + 1)                  # row offset of each ant in ``free``
+    # per-step work buffers (no temporaries are allocated inside the walk)
+    cand = np.empty((9, m), dtype=np.intp)
+    cand_flat = cand.reshape(-1)
+    gidx = np.empty((9, m), dtype=np.intp)
+    fw = np.empty((9, m))
+    w = np.empty((9, m))
+    cum = np.empty((9, m))
+    cum_last = cum[8]
+    thr = np.empty(m)
+    lt = np.empty((9, m), dtype=bool)
+    fi = np.empty(m, dtype=np.intp)
+    gnew = np.empty(m, dtype=np.intp)
+    nbr_lists = nbr.tolist()             # for the scalar tail of the walk
+    take, multiply, add, less, accumulate = np.take, np.multiply, np.add, np.less, np.add.accumulate
     rho = settings.rho_max if settings.adaptive_rho else settings.rho
 
     best_path: list[int] | None = None
@@ -264,6 +354,7 @@ def run(grid: OccupancyGrid, start, goal, rule: "MoveRule | str", settings: Colo
     restarts_total = 0
     stagnant = 0
     stop_reason = "iterations"
+    crossed: set[bytes] = set()          # paths already crossed with the current best_path
     it = 0
     for it in range(1, settings.iterations + 1):
         if termination is not None and termination.should_stop():
@@ -272,45 +363,58 @@ def run(grid: OccupancyGrid, start, goal, rule: "MoveRule | str", settings: Colo
             break
         # ---- W = tau^alpha * H
         if settings.alpha == 1.0:
-            np.multiply(tau, h_tab, out=w_tab)
+            multiply(tau_t, h_t, out=w_t)
         else:
-            np.multiply(np.power(tau, settings.alpha), h_tab, out=w_tab)
+            multiply(np.power(tau_t, settings.alpha), h_t, out=w_t)
         # ---- walk all ants together
         free.fill(1.0)
-        free[:, s_idx] = 0.0
-        pos = np.full(m, s_idx, dtype=np.intp)
-        pos_hist[0] = pos
+        free_2d[:, s_idx] = 0.0
+        pos = pos_hist[0]
+        pos.fill(s_idx)
         restart_step = np.zeros(m, dtype=np.intp) if restart else None
         used = 0
         ublock = None
         for s in range(step_cap):
             k = s % _RAND_BLOCK
             if k == 0:
-                ublock = 1.0 - rng.random((_RAND_BLOCK, m, 1))   # in (0, 1]
-            cand = nbr[pos]
-            w = w_tab[pos]
-            w *= free[ar_col, cand]
-            cum = w.cumsum(1)
-            ch = (cum < cum[:, 8:] * ublock[k]).sum(1)
-            new = cand[ar, ch]
+                ublock = 1.0 - rng.random((_RAND_BLOCK, m))   # in (0, 1]
+            w_t.take(pos, axis=1, out=w)              # candidate weights   (9, M)
+            nbr_t.take(pos, axis=1, out=cand)         # candidate cells     (9, M)
+            add(cand, offs, out=gidx)                 # their tabu entries
+            take(free, gidx, out=fw)
+            multiply(w, fw, out=w)
+            accumulate(w, axis=0, out=cum)            # roulette: first column whose
+            multiply(cum_last, ublock[k], out=thr)    # cumulative weight reaches u * total
+            less(cum, thr, out=lt)
+            ch = dir_hist[s]
+            lt.argmin(0, out=ch)
+            multiply(ch, m, out=fi)
+            add(fi, ar, out=fi)
+            new = pos_hist[s + 1]
+            cand_flat.take(fi, out=new)
             if restart:
                 dead = (new == sink) & (pos != g_idx) & (pos != sink)
                 if dead.any():
                     idx = np.flatnonzero(dead)
-                    free[idx] = 1.0
-                    free[idx, s_idx] = 0.0
+                    free_2d[idx] = 1.0
+                    free_2d[idx, s_idx] = 0.0
                     new[idx] = s_idx
                     restart_step[idx] = s + 1
                     restarts_total += idx.size
-            free[ar, new] = 0.0
-            pos_hist[s + 1] = new
-            dir_hist[s] = ch
+            add(new, offs, out=gnew)
+            free.put(gnew, 0.0)
             pos = new
             used = s + 1
-            if k & 3 == 3 and (pos == sink).all():
-                break
+            if k & 3 == 3:
+                alive = np.flatnonzero(pos != sink)
+                if alive.size == 0:
+                    break
+                if alive.size <= _TAIL_ANTS and not restart:
+                    used = _walk_tail(alive, s + 1, step_cap, pos_hist, dir_hist, free_2d, ublock, rng,
+                                      w_t, nbr_lists, sink)
+                    break
         # ---- evaluate
-        arrived = free[:, g_idx] == 0.0
+        arrived = free_2d[:, g_idx] == 0.0
         if restart:
             arrived &= pos_hist[used] == sink  # ants cut off by the step cap did not finish
         dirs = dir_hist[:used]
@@ -350,13 +454,16 @@ def run(grid: OccupancyGrid, start, goal, rule: "MoveRule | str", settings: Colo
 
         cum_all = None
 
+        def ant_span(a: int) -> tuple[int, int]:
+            s0 = int(restart_step[a]) if restart else 0
+            return s0, s0 + int(n_moves[a])
+
         def ant_path(a: int) -> tuple[list[int], list[float]]:
             nonlocal cum_all
             if cum_all is None:
                 cum_all = np.zeros((used + 1, m))
                 np.cumsum(step_len, axis=0, out=cum_all[1:])
-            s0 = int(restart_step[a]) if restart else 0
-            end = s0 + int(n_moves[a])
+            s0, end = ant_span(a)
             cum = cum_all[s0: end + 1, a]
             return pos_hist[s0: end + 1, a].tolist(), (cum - cum[0]).tolist()
 
@@ -364,24 +471,36 @@ def run(grid: OccupancyGrid, start, goal, rule: "MoveRule | str", settings: Colo
         if n_arr and it_best < best_len - 1e-9:
             best_path, best_cum = ant_path(int(arr_idx[0]))
             best_len, first_best, improved = it_best, it, True
+            best_key = np.asarray(best_path, dtype=np.intp).tobytes()
+            crossed.clear()
         # ---- node crossover of better paths (Section 4.4 / Step 8)
         if settings.crossover and (settings.crossover_every_iteration or not improved) and best_path is not None and n_arr:
-            seen = {tuple(best_path)}
+            # ``crossed`` memoises the paths already crossed with the current best_path in
+            # earlier iterations: crossing is a pure function of the two paths, so a repeat
+            # could not improve (same child, same best_len) and is skipped; results are
+            # identical to crossing them again.
+            seen = {best_key}
             keys = set()
             for a in arr_idx[: settings.crossover_paths]:
                 k2 = (round(float(lengths[a]), 9), int(n_moves[a]))
                 if k2 in keys:   # almost surely the same path as one already crossed
                     continue
                 keys.add(k2)
-                other, other_cum = ant_path(int(a))
-                key = tuple(other)
+                s0, end = ant_span(int(a))
+                key = pos_hist[s0: end + 1, a].tobytes()
                 if key in seen:
                     continue
                 seen.add(key)
+                if key in crossed:
+                    continue
+                crossed.add(key)
+                other, other_cum = ant_path(int(a))
                 child, cl = node_crossover(best_path, other, cols, best_cum, other_cum)
                 if cl < best_len - 1e-9:
                     best_len, best_path, first_best, improved = cl, child, it, True
                     best_cum = _cum_lengths(child, cols)
+                    best_key = np.asarray(best_path, dtype=np.intp).tobytes()
+                    crossed.clear()
         # ---- pheromone update: evaporation + deposits
         tau_view *= (1.0 - rho)
         if n_arr:

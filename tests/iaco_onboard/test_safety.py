@@ -37,9 +37,17 @@ def test_walls_the_path_passes_near_do_not_stop_it():
     assert r.action is Action.CONTINUE
 
 
-def test_anything_inside_the_rover_radius_stops_it():
-    r = M.check(0.0, 0.0, 0.0, 0.0, 0.5, np.array([[0.0, -0.5]]), np.array([True]))
+def test_an_unmapped_return_inside_the_rover_radius_stops_it():
+    r = M.check(0.0, 0.0, 0.0, 0.0, 0.5, np.array([[0.0, -0.5]]), np.array([False]))
     assert r.action is Action.STOP and r.rule == "contact"
+
+
+def test_a_wall_grazing_the_body_is_not_contact_but_one_inside_it_is():
+    # 1 m rover in a one-cell corridor: the walls are at its 0.5 m radius, noise puts returns at 0.48 m
+    graze = M.check(0.0, 0.0, 0.0, 0.5, 0.0, np.array([[0.0, -0.48], [0.0, 0.49]]), np.array([True, True]))
+    assert graze.action is Action.CONTINUE
+    deep = M.check(0.0, 0.0, 0.0, 0.5, 0.0, np.array([[0.0, -0.30]]), np.array([True]))
+    assert deep.action is Action.STOP and deep.rule == "contact"
 
 
 def test_turn_in_place_and_reversing():

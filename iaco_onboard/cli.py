@@ -1,0 +1,157 @@
+"""``iaco-onboard``: the onboard planner process.
+
+    iaco-onboard --link udp:127.0.0.1:14550 --scenario configs/scenarios/paper_side.toml --engage
+
+Waits for the vehicle's heartbeat, takes the current pose as the start, plans with IACO on
+the static map, drives to the goal with the collision executive watching the scans, stops
+there and exits.  With no goal given it waits for one from a ground station.
+
+Exit codes: 0 reached the goal; 1 aborted (see the summary line); 2 bad input (map,
+scenario, config, goal, link string); 3 no path to the goal; 4 link failure (no vehicle,
+vehicle lost); 130 interrupted (SIGINT/SIGTERM: a stop setpoint is sent first).
+"""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import signal
+import sys
+import time
+from pathlib import Path
+
+from .config import ConfigError
+from .maps import MapFormatError, load_map
+from .runtime import ExitCode, OnboardConfig, Runtime
+
+REPO = Path(__file__).resolve().parent.parent
+DEFAULT_CONFIG = REPO / "configs" / "onboard.toml"
+
+
+def _pair(text: str, label: str) -> tuple[float, float]:
+    try:
+        x, y = (float(v) for v in text.split(","))
+    except ValueError:
+        raise ConfigError(f"{label} must be X,Y in metres, got {text!r}") from None
+    return (x, y)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    ap = argparse.ArgumentParser(prog="iaco-onboard", description=__doc__.split("\n\n")[0],
+                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--link", required=True, help="link string: udp:HOST:PORT, tcp:…, can:virtual:NAME, can:remote:HOST:PORT, …")
+    ap.add_argument("--config", type=Path, default=None, help=f"planner config TOML (default {DEFAULT_CONFIG.relative_to(REPO)})")
+    src = ap.add_mutually_exclusive_group(required=True)
+    src.add_argument("--scenario", type=Path, help="take map, resolution, rover size and goal from a scenario's [mission]")
+    src.add_argument("--map", type=Path, help="a map file (literature 0/1 text, Moving AI .map, ROS .yaml)")
+    ap.add_argument("--resolution-m", type=float, default=None, help="cell size for --map text formats (default 1.0)")
+    ap.add_argument("--rover-diameter-m", type=float, default=None, help="Dr (default from scenario or config)")
+    goal = ap.add_mutually_exclusive_group()
+    goal.add_argument("--goal", help="goal X,Y in the map frame (m)")
+    goal.add_argument("--goal-cell", type=int, help="goal as a paper cell number (Eq 1)")
+    ap.add_argument("--engage", action="store_true", help="switch the vehicle to GUIDED and arm it (sims, tests)")
+    ap.add_argument("--rerun", type=Path, default=None, help="write the run's .rrd here (default logs/<timestamp>.rrd)")
+    ap.add_argument("--no-rerun", action="store_true", help="do not record a .rrd")
+    ap.add_argument("--rerun-url", default=None, help="also stream to a live viewer (rerun+http://127.0.0.1:9876/proxy)")
+    ap.add_argument("--events", type=Path, default=None, help="append every decision/event as a JSON line here")
+    ap.add_argument("--signing-key", type=Path, default=None, help="MAVLink 2 signing key file (32 bytes or 64 hex chars)")
+    ap.add_argument("--stay", action="store_true", help="do not exit at the goal; wait for the next one")
+    ap.add_argument("--log-level", default="INFO", choices=("DEBUG", "INFO", "WARNING", "ERROR"))
+    return ap
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    logging.basicConfig(level=getattr(logging, args.log_level), format="%(asctime)s %(levelname)s %(name)s: %(message)s",
+                        stream=sys.stderr)
+    try:
+        runtime = _setup(args)
+    except (ConfigError, MapFormatError, ValueError) as exc:
+        print(f"iaco-onboard: {exc}", file=sys.stderr)
+        return int(ExitCode.BAD_INPUT)
+    except _LinkFailure as exc:
+        print(f"iaco-onboard: {exc}", file=sys.stderr)
+        return int(ExitCode.LINK)
+
+    def on_signal(signum, _frame):
+        runtime.stop(f"interrupted by {signal.Signals(signum).name}")
+
+    signal.signal(signal.SIGINT, on_signal)
+    signal.signal(signal.SIGTERM, on_signal)
+    try:
+        outcome = runtime.run()
+    finally:
+        runtime.link.close()
+        runtime.recorder.close()
+    print(outcome.summary)
+    return int(outcome.code)
+
+
+class _LinkFailure(RuntimeError):
+    pass
+
+
+def _setup(args) -> Runtime:
+    from firmware_iface import LinkError, VehicleLimits, open_link
+
+    config = OnboardConfig.load(args.config or DEFAULT_CONFIG) if (args.config or DEFAULT_CONFIG.exists()) else OnboardConfig()
+    goal_xy = None
+    if args.scenario is not None:
+        from .scenario import load_mission
+
+        mission = load_mission(args.scenario)
+        grid = mission.grid
+        dr = mission.spec.rover_diameter_m
+        goal_xy = mission.goal_xy_m
+    else:
+        grid = load_map(args.map, args.resolution_m)
+        dr = config.vehicle.rover_diameter_m
+    if args.rover_diameter_m is not None:
+        if not args.rover_diameter_m > 0:
+            raise ConfigError(f"--rover-diameter-m must be > 0, got {args.rover_diameter_m}")
+        dr = args.rover_diameter_m
+    if args.goal is not None:
+        goal_xy = _pair(args.goal, "--goal")
+    elif args.goal_cell is not None:
+        try:
+            goal_xy = grid.number_center_xy(args.goal_cell)
+        except ValueError as exc:
+            raise ConfigError(f"--goal-cell: {exc}") from None
+    config = config.with_rover(dr)
+    if goal_xy is not None:
+        from .grid import inflate
+
+        cell = grid.xy_to_cell(*goal_xy)
+        if not grid.in_bounds(cell):
+            raise ConfigError(f"goal {goal_xy} is outside the map ({grid.size_m[0]:.1f} x {grid.size_m[1]:.1f} m)")
+        if grid.occupied[cell]:
+            raise ConfigError(f"goal {goal_xy} lies in an obstacle (cell {grid.cell_number(cell)})")
+        if inflate(grid, dr / 2).occupied[cell]:
+            raise ConfigError(f"goal {goal_xy} is too close to an obstacle for a {dr} m rover (cell {grid.cell_number(cell)})")
+    if args.no_rerun:
+        recorder = None
+    else:
+        from .rerun_log import RerunRecorder
+
+        path = args.rerun or (REPO / "logs" / f"{time.strftime('%Y%m%d-%H%M%S')}.rrd")
+        try:
+            recorder = RerunRecorder(path, args.rerun_url)
+        except ImportError:
+            raise ConfigError("--rerun needs rerun-sdk (install the 'log' extra) or pass --no-rerun") from None
+    options = {"limits": VehicleLimits(config.vehicle.max_speed_m_s, 0.0, config.vehicle.max_yaw_rate_rad_s)}
+    if args.signing_key is not None:
+        if not args.signing_key.is_file():
+            raise ConfigError(f"--signing-key {args.signing_key}: file not found")
+        options["signing_key"] = args.signing_key
+    try:
+        link = open_link(args.link, "companion", **options)
+    except LinkError as exc:
+        raise _LinkFailure(str(exc)) from None
+    except (OSError, ValueError, TypeError) as exc:
+        raise _LinkFailure(f"cannot open link {args.link!r}: {exc}") from None
+    return Runtime(link, config, grid, goal_xy, engage=args.engage, recorder=recorder,
+                   events_path=args.events, exit_on_goal=not args.stay)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,572 @@
+"""The shared ant-colony engine behind :mod:`.aco` and :mod:`.iaco` (pure core: numpy + stdlib).
+
+Both planners are this one loop with different switches (:class:`ColonySettings`); every
+mechanism of Li & Wang 2020 is a flag here, so an ablation is a settings change, not a
+code path of its own.
+
+Vectorised walk
+---------------
+All M ants step together with fixed-shape arrays; nothing is looped per ant:
+
+* Cells are flat indices ``r * cols + c``; index ``N = rows * cols`` is a *sink*.  Every
+  (cell, move) pair has 9 columns: the 8 compass moves of :data:`grid.DIRECTIONS` plus a
+  9th "leave" column that leads to the sink.  Illegal moves point at the sink with weight 0.
+* ``W[i, k] = tau[i, k]**alpha * H[i, k]`` is computed once per iteration (H = eta**beta
+  times the fitness factor, precomputed once per solve).  The 9th column carries a weight
+  of ``1e-200``: it is only ever drawn when every real move is tabu or illegal, i.e. the
+  ant is deadlocked (Section 3.1), and it moves the ant into the sink.  At the goal the
+  9th column has weight 1 and the real moves 0, so an ant that arrives retires.  The sink
+  has only zero weights and leads to itself, so retired ants cost no masking.
+* The tabu list is a per-ant float row ``free[a, j]`` (1 = not yet visited), multiplied
+  into the candidate weights; roulette selection is one cumulative sum and one compare.
+* Random numbers come in blocks of 64 steps from the caller's ``numpy.random.Generator``.
+
+Per step this is ~10 numpy calls on (M, 9) arrays, independent of the map size apart from
+the tabu table (M x (N + 1) floats, i.e. 50 ants x 512² cells = 105 MB: use fewer ants or
+a smaller map on a companion computer at that size).
+
+Pheromone is stored per cell and move direction, ``(rows, cols, 8)``, never cells x cells.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..grid import DIR_COST, DIR_DCOL, DIR_DROW, Cell, MoveRule, OccupancyGrid, move_mask, path_length_cells
+from .base import IterationRecord, PlanResult, PlanStatus, Termination, as_cell, check_endpoints
+
+#: Weight of the 9th "leave" column: drawn only when every real move has weight 0.
+DEADLOCK_EPS = 1e-200
+#: Heuristic distance used for the goal cell itself (eta = 1 / this): makes an ant next to
+#: the goal step onto it (with beta = 5 the goal outweighs any neighbour by ~1e15).
+GOAL_DIST_FLOOR = 1e-3
+#: Steps of random numbers drawn per Generator call.
+_RAND_BLOCK = 64
+_STATS=dict(walk=0,eval=0,cross=0,update=0)
+#: When at most this many ants are still walking, the rest of the walk runs per ant in
+#: plain Python (a vectorised step costs ~14 numpy calls whatever the number of live ants).
+_TAIL_ANTS = 3
+
+
+@dataclass(frozen=True)
+class ColonySettings:
+    """Everything the engine needs; :mod:`.iaco` and :mod:`.aco` map their params here.
+
+    Lengths are in cells (1 per orthogonal, sqrt 2 per diagonal step).
+    """
+
+    ants: int = 50
+    iterations: int = 100
+    alpha: float = 1.0
+    beta: float = 5.0
+    q: float = 1.0
+    tau0: float = 1.0
+    # volatility: Eq 6 when adaptive, else fixed rho
+    adaptive_rho: bool = True
+    rho_max: float = 0.9
+    rho_min: float = 0.1
+    c: float = 0.9
+    rho: float = 0.5
+    fitness_factor: bool = True     # Eq 7 f_ij factor
+    rank_weighting: bool = True     # Eqs 8-10 phi weights (else every arrived ant deposits Q/L)
+    rank_bonus: bool = False
+    elite: bool = True              # best-so-far path reinforced every iteration
+    elite_weight: float = 5.0
+    discard_deadlocked: bool = True  # Section 3.1 (else deadlocked ants restart from S)
+    crossover: bool = True          # Section 4.4
+    crossover_paths: int = 5
+    crossover_every_iteration: bool = True  # Step 8 reading; False = only on stagnation (4.4)
+    stop_after_stagnant: int = 0    # 0 = off: stop after k iterations without improvement
+    name: str = "colony"
+
+
+# ------------------------------------------------------------------ geometry
+@dataclass
+class ColonyGeometry:
+    """Per grid/rule/goal precomputation: neighbour table, step costs and heuristic."""
+
+    rows: int
+    cols: int
+    nbr: np.ndarray      # (N + 1, 9) int: flat target of each move, N (sink) if illegal
+    legal: np.ndarray    # (N, 8) bool
+    cost9: np.ndarray    # (9,) step length per column (0 for the leave column)
+    goal: int
+    start: int
+
+
+def build_geometry(grid: OccupancyGrid, start: Cell, goal: Cell, mask: np.ndarray) -> ColonyGeometry:
+    rows, cols = grid.shape
+    n = rows * cols
+    r = np.repeat(np.arange(rows), cols)
+    c = np.tile(np.arange(cols), rows)
+    legal = mask.reshape(n, 8)
+    nbr = np.full((n + 1, 9), n, dtype=np.intp)
+    tgt = (r[:, None] + DIR_DROW[None, :]) * cols + (c[:, None] + DIR_DCOL[None, :])
+    nbr[:n, :8] = np.where(legal, tgt, n)
+    cost9 = np.append(DIR_COST, 0.0)
+    return ColonyGeometry(rows, cols, nbr, legal, cost9, goal[0] * cols + goal[1], start[0] * cols + start[1])
+
+
+def heuristic_table(geo: ColonyGeometry, beta: float, fitness: bool) -> np.ndarray:
+    """H[i, k] = eta_ij**beta * f_ij for legal moves, 0 otherwise; (N + 1, 9) with the
+    leave column and the goal/sink rows set as the module docstring explains.
+
+    eta_ij = 1 / d(j, goal), d Euclidean in cells between centres (the usual choice for
+    the paper's family of grid ACOs).  f_ij = 1 / (d_ij + d(j, goal)): the fitness of the
+    sub-interval solution "step i->j, then straight to the goal" (see :mod:`.iaco`).
+    """
+    n = geo.rows * geo.cols
+    gr, gc = divmod(geo.goal, geo.cols)
+    r = np.repeat(np.arange(geo.rows), geo.cols)
+    c = np.tile(np.arange(geo.cols), geo.rows)
+    dist = np.hypot(r - gr, c - gc)
+    dist = np.append(dist, np.inf)  # sink
+    dj = np.maximum(dist[geo.nbr[:n, :8]], GOAL_DIST_FLOOR)
+    h = (1.0 / dj) ** beta
+    if fitness:
+        h = h / (DIR_COST[None, :] + dist[geo.nbr[:n, :8]].clip(max=1e300))
+    h = np.where(geo.legal, h, 0.0)
+    table = np.zeros((n + 1, 9))
+    table[:n, :8] = h
+    table[:n, 8] = DEADLOCK_EPS
+    table[geo.goal, :8] = 0.0
+    table[geo.goal, 8] = 1.0
+    return table
+
+
+def reachable(geo: ColonyGeometry) -> np.ndarray:
+    """Cells reachable from start (bool (N + 1,), sink excluded): a vectorised BFS."""
+    n = geo.rows * geo.cols
+    seen = np.zeros(n + 1, dtype=bool)
+    seen[geo.start] = True
+    frontier = np.array([geo.start])
+    while frontier.size:
+        nxt = geo.nbr[frontier, :8].ravel()
+        nxt = np.unique(nxt[~seen[nxt]])
+        seen[nxt] = True
+        seen[n] = False
+        frontier = nxt[nxt != n]
+    return seen
+
+
+# ------------------------------------------------------------------ crossover
+def _cum_lengths(path: list[int], cols: int) -> list[float]:
+    out = [0.0]
+    acc = 0.0
+    for a, b in zip(path, path[1:]):
+        d = abs(a - b)
+        acc += 1.0 if (d == 1 or d == cols) else math.sqrt(2.0)
+        out.append(acc)
+    return out
+
+
+def remove_loops(path: list[int]) -> list[int]:
+    """Cut every loop (a cell visited twice keeps only its first visit)."""
+    out: list[int] = []
+    where: dict[int, int] = {}
+    for node in path:
+        k = where.get(node)
+        if k is not None:
+            for dropped in out[k + 1:]:
+                del where[dropped]
+            del out[k + 1:]
+        else:
+            where[node] = len(out)
+            out.append(node)
+    return out
+
+
+def node_crossover(a: list[int], b: list[int], cols: int, cum_a: list[float] | None = None,
+                   cum_b: list[float] | None = None) -> tuple[list[int], float]:
+    """Section 4.4: walk the nodes two paths share (in order along both) and, between each
+    pair of consecutive shared nodes, keep the shorter of the two sub-paths; then cut
+    loops.  Returns (child, length in cells); the child is never longer than either
+    parent (both share start and goal, and it is no longer segment by segment).
+    ``cum_a``/``cum_b`` are the parents' cumulative lengths if already known."""
+    cum_a = cum_a if cum_a is not None else _cum_lengths(a, cols)
+    cum_b = cum_b if cum_b is not None else _cum_lengths(b, cols)
+    pos_b = {node: j for j, node in enumerate(b)}
+    out = [a[0]]
+    total = 0.0
+    i0 = j0 = 0
+    last_j = 0
+    for i in range(1, len(a)):
+        j = pos_b.get(a[i])
+        if j is None or j <= last_j:
+            continue
+        seg_a, seg_b = cum_a[i] - cum_a[i0], cum_b[j] - cum_b[j0]
+        if seg_b < seg_a - 1e-9:
+            out.extend(b[j0 + 1: j + 1])
+            total += seg_b
+        else:
+            out.extend(a[i0 + 1: i + 1])
+            total += seg_a
+        i0, j0, last_j = i, j, j
+    if len(set(out)) != len(out):
+        out = remove_loops(out)
+        total = _cum_lengths(out, cols)[-1]
+    return out, total
+
+
+# ------------------------------------------------------------------ the colony
+def _walk_tail(alive: np.ndarray, s_from: int, step_cap: int, pos_hist: np.ndarray, dir_hist: np.ndarray,
+               free_2d: np.ndarray, ublock: np.ndarray, rng: "np.random.Generator", w_t: np.ndarray,
+               nbr_lists: list, sink: int) -> int:
+    """Finish the walk of the few ``alive`` ants from step ``s_from`` one ant at a time.
+
+    Bit-for-bit the vectorised step: same weights (``w * 1.0`` or ``0.0`` for tabu cells),
+    the same left-to-right cumulative sum, the same ``cum < total * u`` roulette with the
+    same uniforms (``ublock`` row ``s % _RAND_BLOCK``, refilled from ``rng`` in the same
+    blocks the vectorised loop would draw), so results do not depend on where the walk
+    switches.  Fills ``pos_hist``/``dir_hist`` rows as the vectorised loop would (retired
+    ants: sink, direction 0) and returns the number of steps used."""
+    m = pos_hist.shape[1]
+    ants = alive.tolist()
+    cur = {a: int(pos_hist[s_from, a]) for a in ants}
+    visited = {a: set(pos_hist[: s_from + 1, a].tolist()) for a in ants}
+    paths: dict[int, list[int]] = {a: [] for a in ants}
+    dirs: dict[int, list[int]] = {a: [] for a in ants}
+    s = s_from
+    u_rows = None
+    while ants and s < step_cap:
+        k = s % _RAND_BLOCK
+        if k == 0:
+            ublock = 1.0 - rng.random((_RAND_BLOCK, m))
+            u_rows = None
+        if u_rows is None:
+            u_rows = ublock.tolist()
+        u = u_rows[k]
+        still = []
+        for a in ants:
+            p = cur[a]
+            vis = visited[a]
+            cand = nbr_lists[p]
+            wl = w_t[:, p].tolist()
+            cums = []
+            acc = 0.0
+            for kk in range(9):
+                if cand[kk] not in vis:
+                    acc += wl[kk]
+                else:
+                    acc += 0.0
+                cums.append(acc)
+            thr = acc * u[a]
+            ch = 0
+            while ch < 9 and cums[ch] < thr:
+                ch += 1
+            if ch == 9:     # not reachable (cum[8] < cum[8] * u needs u > 1), kept for safety
+                ch = 0
+            new = cand[ch]
+            vis.add(new)
+            cur[a] = new
+            paths[a].append(new)
+            dirs[a].append(ch)
+            if new != sink:
+                still.append(a)
+        ants = still
+        s += 1
+    used = s
+    pos_hist[s_from + 1: used + 1] = sink
+    dir_hist[s_from: used] = 0
+    for a, pth in paths.items():
+        n_a = len(pth)
+        pos_hist[s_from + 1: s_from + 1 + n_a, a] = pth
+        dir_hist[s_from: s_from + n_a, a] = dirs[a]
+        free_2d[a, pth] = 0.0
+    return used
+
+
+def _path_len(path: list[int], cols: int) -> float:
+    return _cum_lengths(path, cols)[-1]
+
+
+def run(grid: OccupancyGrid, start, goal, rule: "MoveRule | str", settings: ColonySettings,
+        rng: "np.random.Generator", termination: Termination | None = None) -> PlanResult:
+    """Run the colony; returns a :class:`PlanResult` whose ``extras`` hold ``pheromone``
+    ((rows, cols, 8) float array), ``restarts`` and ``stop_reason``."""
+    t0 = time.perf_counter()
+    name = settings.name
+    start, goal = as_cell(start, "start"), as_cell(goal, "goal")
+    rule = MoveRule.parse(rule)
+    bad = check_endpoints(grid, start, goal, name)
+    if bad:
+        return bad
+    if termination is not None:
+        termination.start()
+    mask = move_mask(grid.occupied, rule)
+    geo = build_geometry(grid, start, goal, mask)
+    rows, cols = grid.shape
+    n = rows * cols
+    sink, g_idx, s_idx = n, geo.goal, geo.start
+    if s_idx == g_idx:
+        return PlanResult(PlanStatus.OK, path=(start,), length=0.0, time_s=time.perf_counter() - t0,
+                          planner=name, extras={"stop_reason": "start_is_goal"})
+    reach = reachable(geo)
+    if not reach[g_idx]:
+        return PlanResult(PlanStatus.NO_PATH, message=f"goal {goal} unreachable from start {start} under rule {rule.value}",
+                          time_s=time.perf_counter() - t0, planner=name)
+
+    m = settings.ants
+    nbr = geo.nbr
+    cost9 = geo.cost9
+    h_tab = heuristic_table(geo, settings.beta, settings.fitness_factor)
+    tau = np.ones((n + 1, 9))            # columns 0..7 are the pheromone; col 8 / sink row stay 1
+    tau[:n, :8] = settings.tau0
+    tau_view = tau[:n, :8]
+    # the walk reads transposed (9, N + 1) tables: a gather of M columns and a cumulative
+    # sum over 9 rows of M contiguous values are the cheapest layouts for numpy
+    h_t = np.ascontiguousarray(h_tab.T)
+    nbr_t = np.ascontiguousarray(nbr.T)
+    w_t = np.empty((9, n + 1))
+    tau_t = tau.T                        # view: w_t = tau_t**alpha * h_t
+    max_steps = int(reach.sum()) + 1     # tabu bounds a walk to the reachable cells
+    restart = not settings.discard_deadlocked
+    step_cap = max_steps * (3 if restart else 1)
+    pos_hist = np.empty((step_cap + 1, m), dtype=np.intp)
+    dir_hist = np.empty((step_cap, m), dtype=np.intp)
+    free = np.empty(m * (n + 1))         # tabu table, ant-major: free[a * (N + 1) + j]
+    free_2d = free.reshape(m, n + 1)
+    ar = np.arange(m)
+    offs = ar * (n + 1)                  # row offset of each ant in ``free``
+    # per-step work buffers (no temporaries are allocated inside the walk)
+    cand = np.empty((9, m), dtype=np.intp)
+    cand_flat = cand.reshape(-1)
+    gidx = np.empty((9, m), dtype=np.intp)
+    fw = np.empty((9, m))
+    w = np.empty((9, m))
+    cum = np.empty((9, m))
+    cum_last = cum[8]
+    thr = np.empty(m)
+    lt = np.empty((9, m), dtype=bool)
+    fi = np.empty(m, dtype=np.intp)
+    gnew = np.empty(m, dtype=np.intp)
+    nbr_lists = nbr.tolist()             # for the scalar tail of the walk
+    take, multiply, add, less, accumulate = np.take, np.multiply, np.add, np.less, np.add.accumulate
+    rho = settings.rho_max if settings.adaptive_rho else settings.rho
+
+    best_path: list[int] | None = None
+    best_len = math.inf
+    first_best = 0
+    history: list[IterationRecord] = []
+    restarts_total = 0
+    stagnant = 0
+    stop_reason = "iterations"
+    crossed: set[bytes] = set()          # paths already crossed with the current best_path
+    it = 0
+    for it in range(1, settings.iterations + 1):
+        if termination is not None and termination.should_stop():
+            stop_reason = "timeout"
+            it -= 1
+            break
+        _T0=time.perf_counter()
+        # ---- W = tau^alpha * H
+        if settings.alpha == 1.0:
+            multiply(tau_t, h_t, out=w_t)
+        else:
+            multiply(np.power(tau_t, settings.alpha), h_t, out=w_t)
+        # ---- walk all ants together
+        free.fill(1.0)
+        free_2d[:, s_idx] = 0.0
+        pos = pos_hist[0]
+        pos.fill(s_idx)
+        restart_step = np.zeros(m, dtype=np.intp) if restart else None
+        used = 0
+        ublock = None
+        for s in range(step_cap):
+            k = s % _RAND_BLOCK
+            if k == 0:
+                ublock = 1.0 - rng.random((_RAND_BLOCK, m))   # in (0, 1]
+            w_t.take(pos, axis=1, out=w)              # candidate weights   (9, M)
+            nbr_t.take(pos, axis=1, out=cand)         # candidate cells     (9, M)
+            add(cand, offs, out=gidx)                 # their tabu entries
+            take(free, gidx, out=fw)
+            multiply(w, fw, out=w)
+            accumulate(w, axis=0, out=cum)            # roulette: first column whose
+            multiply(cum_last, ublock[k], out=thr)    # cumulative weight reaches u * total
+            less(cum, thr, out=lt)
+            ch = dir_hist[s]
+            lt.argmin(0, out=ch)
+            multiply(ch, m, out=fi)
+            add(fi, ar, out=fi)
+            new = pos_hist[s + 1]
+            cand_flat.take(fi, out=new)
+            if restart:
+                dead = (new == sink) & (pos != g_idx) & (pos != sink)
+                if dead.any():
+                    idx = np.flatnonzero(dead)
+                    free_2d[idx] = 1.0
+                    free_2d[idx, s_idx] = 0.0
+                    new[idx] = s_idx
+                    restart_step[idx] = s + 1
+                    restarts_total += idx.size
+            add(new, offs, out=gnew)
+            free.put(gnew, 0.0)
+            pos = new
+            used = s + 1
+            if k & 3 == 3:
+                alive = np.flatnonzero(pos != sink)
+                if alive.size == 0:
+                    break
+                if alive.size <= _TAIL_ANTS and not restart:
+                    used = _walk_tail(alive, s + 1, step_cap, pos_hist, dir_hist, free_2d, ublock, rng,
+                                      w_t, nbr_lists, sink)
+                    break
+        _T1=time.perf_counter(); _STATS['walk']+=_T1-_T0
+        # ---- evaluate
+        arrived = free_2d[:, g_idx] == 0.0
+        if restart:
+            arrived &= pos_hist[used] == sink  # ants cut off by the step cap did not finish
+        dirs = dir_hist[:used]
+        live = pos_hist[:used] != sink          # moves made before retiring into the sink
+        if restart:
+            live &= np.arange(used)[:, None] >= restart_step[None, :]
+        step_len = cost9[dirs] * live
+        lengths = step_len.sum(0)
+        # index of the goal in each arrived ant's column of pos_hist; moves since (re)start
+        goal_at = np.argmax(pos_hist[: used + 1] == g_idx, axis=0)
+        n_moves = goal_at - (restart_step if restart else 0)
+        n_arr = int(arrived.sum())
+        n_disc = m - n_arr
+        if n_arr:
+            arr_idx = np.flatnonzero(arrived)
+            arr_len = lengths[arr_idx]
+            order = np.argsort(arr_len, kind="stable")
+            arr_idx, arr_len = arr_idx[order], arr_len[order]
+            it_best, it_mean = float(arr_len[0]), float(arr_len.mean())
+            # deposit weights per arrived ant (Eqs 8-10)
+            if settings.rank_weighting:
+                spread = it_mean - it_best
+                if spread <= 1e-9:      # all arrived ants equally long: L_av == L_k
+                    phi = np.ones(n_arr)
+                else:
+                    phi = np.clip((it_mean - arr_len) / spread, 0.0, None)
+                if settings.rank_bonus:
+                    phi = 1.0 + phi
+            else:
+                phi = np.ones(n_arr)
+            amount = np.zeros(m)
+            amount[arr_idx] = phi * settings.q / arr_len
+        else:
+            it_best = it_mean = math.inf
+            amount = np.zeros(m)
+            arr_idx = np.zeros(0, dtype=np.intp)
+
+        _T2=time.perf_counter(); _STATS['eval']+=_T2-_T1
+        cum_all = None
+
+        def ant_span(a: int) -> tuple[int, int]:
+            s0 = int(restart_step[a]) if restart else 0
+            return s0, s0 + int(n_moves[a])
+
+        def ant_path(a: int) -> tuple[list[int], list[float]]:
+            nonlocal cum_all
+            if cum_all is None:
+                cum_all = np.zeros((used + 1, m))
+                np.cumsum(step_len, axis=0, out=cum_all[1:])
+            s0, end = ant_span(a)
+            cum = cum_all[s0: end + 1, a]
+            return pos_hist[s0: end + 1, a].tolist(), (cum - cum[0]).tolist()
+
+        improved = False
+        if n_arr and it_best < best_len - 1e-9:
+            best_path, best_cum = ant_path(int(arr_idx[0]))
+            best_len, first_best, improved = it_best, it, True
+            best_key = np.asarray(best_path, dtype=np.intp).tobytes()
+            crossed.clear()
+        # ---- node crossover of better paths (Section 4.4 / Step 8)
+        if settings.crossover and (settings.crossover_every_iteration or not improved) and best_path is not None and n_arr:
+            # ``crossed`` memoises the paths already crossed with the current best_path in
+            # earlier iterations: crossing is a pure function of the two paths, so a repeat
+            # could not improve (same child, same best_len) and is skipped; results are
+            # identical to crossing them again.
+            seen = {best_key}
+            keys = set()
+            for a in arr_idx[: settings.crossover_paths]:
+                k2 = (round(float(lengths[a]), 9), int(n_moves[a]))
+                if k2 in keys:   # almost surely the same path as one already crossed
+                    continue
+                keys.add(k2)
+                s0, end = ant_span(int(a))
+                key = pos_hist[s0: end + 1, a].tobytes()
+                if key in seen:
+                    continue
+                seen.add(key)
+                if key in crossed:
+                    continue
+                crossed.add(key)
+                other, other_cum = ant_path(int(a))
+                child, cl = node_crossover(best_path, other, cols, best_cum, other_cum)
+                if cl < best_len - 1e-9:
+                    best_len, best_path, first_best, improved = cl, child, it, True
+                    best_cum = _cum_lengths(child, cols)
+                    best_key = np.asarray(best_path, dtype=np.intp).tobytes()
+                    crossed.clear()
+        _T3=time.perf_counter(); _STATS['cross']+=_T3-_T2
+        # ---- pheromone update: evaporation + deposits
+        tau_view *= (1.0 - rho)
+        if n_arr:
+            sel = amount > 0
+            if sel.any():
+                steps = pos_hist[:used][:, sel]
+                d = dirs[:, sel]
+                wgt = np.broadcast_to(amount[sel], d.shape)
+                ok = (d < 8) & live[:, sel]
+                np.add.at(tau, (steps[ok], d[ok]), wgt[ok])
+        if settings.elite and best_path is not None:
+            bp = np.asarray(best_path, dtype=np.intp)
+            bd = _dirs_of(bp, cols)
+            np.add.at(tau, (bp[:-1], bd), settings.elite_weight * settings.q / best_len)
+        history.append(IterationRecord(it, best_len, it_best, it_mean, n_arr, n_disc if not restart else 0, rho))
+        _STATS['update']+=time.perf_counter()-_T3
+        # ---- Eq 6
+        if settings.adaptive_rho:
+            rho = max(settings.c * rho, settings.rho_min)
+        stagnant = 0 if improved else stagnant + 1
+        if settings.stop_after_stagnant and best_path is not None and stagnant >= settings.stop_after_stagnant:
+            stop_reason = "stagnation"
+            break
+
+    extras = {"pheromone": tau_view.reshape(rows, cols, 8).copy(), "restarts": restarts_total,
+              "stop_reason": stop_reason}
+    elapsed = time.perf_counter() - t0
+    if best_path is None:
+        status = PlanStatus.TIMEOUT if stop_reason == "timeout" else PlanStatus.NO_PATH
+        msg = ("time budget exhausted before any ant reached the goal" if status is PlanStatus.TIMEOUT
+               else f"no ant reached goal {goal} in {it} iterations")
+        return PlanResult(status, message=msg, iterations=it, history=tuple(history), time_s=elapsed,
+                          planner=name, extras=extras)
+    path = tuple(divmod(int(v), cols) for v in best_path)
+    status = PlanStatus.TIMEOUT if stop_reason == "timeout" else PlanStatus.OK
+    msg = "time budget exhausted; best-so-far path returned" if status is PlanStatus.TIMEOUT else ""
+    return PlanResult(status, path=path, length=path_length_cells(path), message=msg, iterations=it,
+                      first_best_iteration=first_best, history=tuple(history), time_s=elapsed,
+                      planner=name, extras=extras)
+
+
+_DIR_OF = {(int(dr), int(dc)): k for k, (dr, dc) in enumerate(zip(DIR_DROW, DIR_DCOL))}
+
+
+def _dirs_of(path: np.ndarray, cols: int) -> np.ndarray:
+    """Direction index of each step of a flat-index path."""
+    r, c = np.divmod(path, cols)
+    dr, dc = np.diff(r), np.diff(c)
+    # direction lookup table indexed by (dr + 1) * 3 + (dc + 1)
+    return _DIR_LUT[(dr + 1) * 3 + (dc + 1)]
+
+
+_DIR_LUT = np.full(9, -1, dtype=np.intp)
+for (_dr, _dc), _k in _DIR_OF.items():
+    _DIR_LUT[(_dr + 1) * 3 + (_dc + 1)] = _k
+
+
+def make_rng(rng: "np.random.Generator | int | None", seed: int | None) -> np.random.Generator:
+    """The planner's Generator: an explicit one, else seeded from ``rng`` (int) or ``seed``."""
+    if isinstance(rng, np.random.Generator):
+        return rng
+    if rng is not None:
+        return np.random.default_rng(int(rng))
+    return np.random.default_rng(seed)

@@ -1,0 +1,199 @@
+"""Rerun recording of the planner's view of a run (shell: imports rerun lazily).
+
+Everything is logged on the ``vehicle_time`` timeline (seconds of the vehicle's clock, from
+the stamps that arrived over the link), so a replay lines up with the sim's own log.
+
+Entity paths (documented in the README; scripts read decisions back from ``decisions``):
+
+==============================  ==========================================================
+``map/static``                  occupancy image of the static map (static)
+``map/inflated``                the map inflated by the rover radius, as planned on (static)
+``plan/global``                 the global path (map-frame polyline, metres)
+``plan/active``                 the path being followed (global, or with a detour spliced in)
+``plan/detour``                 the latest local detour
+``plan/convergence/{best,iteration_best,mean}``  IACO convergence curve on ``iteration``
+``plan/pheromone``              the final pheromone field (max over directions) as an image
+``rover/pose``                  rover position; ``rover/trail`` the path driven so far
+``rover/setpoint``              commanded speed (m/s) and yaw rate (rad/s) as scalars
+``scan/points``                 scan returns in the map frame; ``scan/unexplained`` those not on the static map
+``tracks/<id>``                 tracked obstacles (circle), ``tracks/<id>/route`` predicted route
+``executive/intersections``     intersection points of the latest non-trivial decision
+``decisions``                   every decision and event as a text log entry (JSON payload)
+==============================  ==========================================================
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+from typing import Any, Sequence
+
+import numpy as np
+
+
+class NullRecorder:
+    """The recorder used when no ``--rerun`` is given: does nothing, costs nothing."""
+
+    enabled = False
+
+    def __getattr__(self, name: str):
+        return lambda *a, **k: None
+
+
+class RerunRecorder:
+    """Writes one ``.rrd`` (and optionally streams to a viewer at ``url``)."""
+
+    enabled = True
+
+    def __init__(self, path: "str | Path | None", url: str | None = None, app_id: str = "iaco-onboard"):
+        import rerun as rr  # lazy: the core never needs it
+
+        self._rr = rr
+        self.rec = rr.RecordingStream(app_id)
+        sinks = []
+        if path is not None:
+            Path(path).parent.mkdir(parents=True, exist_ok=True)
+            sinks.append(rr.FileSink(str(path)))
+        if url:
+            sinks.append(rr.GrpcSink(url))
+        if not sinks:
+            raise ValueError("RerunRecorder needs a path or a url")
+        self.rec.set_sinks(*sinks)
+        self._trail: list[tuple[float, float]] = []
+        self._trail_every = 5
+        self._pose_count = 0
+        self.path = path
+
+    # ---------------------------------------------------------------- helpers
+    def _t(self, t_s: float) -> None:
+        self.rec.set_time("vehicle_time", duration=float(t_s))
+
+    def close(self) -> None:
+        self.rec.flush()
+        self.rec.disconnect()
+
+    # ---------------------------------------------------------------- content
+    def log_map(self, grid, inflated) -> None:
+        rr = self._rr
+        for name, g in (("map/static", grid), ("map/inflated", inflated)):
+            img = np.where(g.occupied, 0, 255).astype(np.uint8)
+            self.rec.log(name, rr.Image(img), static=True)
+        # map-frame boxes of obstacles as well, so paths overlay in metres
+        occ = np.argwhere(grid.occupied)
+        if len(occ):
+            centres = grid.cells_center_xy(occ)
+            res = grid.resolution_m
+            self.rec.log("map/obstacles", rr.Boxes2D(centers=centres, half_sizes=[[res / 2, res / 2]] * len(centres),
+                                                     colors=[[60, 60, 60]]), static=True)
+
+    def log_plan(self, t_s: float, name: str, waypoints_xy: Sequence[Sequence[float]], result=None) -> None:
+        rr = self._rr
+        self._t(t_s)
+        pts = np.asarray(waypoints_xy, dtype=float).reshape(-1, 2)
+        color = {"plan/global": [40, 120, 255], "plan/detour": [255, 140, 0], "plan/active": [0, 200, 120]}.get(name, [200, 200, 200])
+        self.rec.log(name, rr.LineStrips2D([pts], colors=[color]))
+        if result is not None and getattr(result, "history", None):
+            for rec_ in result.history:
+                self.rec.set_time("iteration", sequence=int(rec_.iteration))
+                for key, val in (("best", rec_.best_so_far), ("iteration_best", rec_.iteration_best),
+                                 ("mean", rec_.iteration_mean)):
+                    if math.isfinite(val):
+                        self.rec.log(f"{name}/convergence/{key}", rr.Scalars(float(val)))
+            self.rec.reset_time()
+            self._t(t_s)
+        pher = None if result is None else result.extras.get("pheromone") if result.extras else None
+        if pher is not None:
+            field = np.asarray(pher, dtype=float)
+            if field.ndim == 3:
+                field = field.max(axis=2)
+            span = float(field.max() - field.min()) or 1.0
+            img = ((field - field.min()) / span * 255).astype(np.uint8)
+            self.rec.log(f"{name}/pheromone", rr.Image(img))
+
+    def log_pose(self, t_s: float, x_m: float, y_m: float, yaw_rad: float) -> None:
+        rr = self._rr
+        self._t(t_s)
+        self.rec.log("rover/pose", rr.Points2D([[x_m, y_m]], radii=[0.15], colors=[[0, 160, 255]]))
+        self.rec.log("rover/heading", rr.Arrows2D(origins=[[x_m, y_m]], vectors=[[0.5 * math.cos(yaw_rad), 0.5 * math.sin(yaw_rad)]]))
+        self._pose_count += 1
+        if self._pose_count % self._trail_every == 0:
+            self._trail.append((x_m, y_m))
+            self.rec.log("rover/trail", rr.LineStrips2D([self._trail], colors=[[0, 160, 255]]))
+
+    def log_setpoint(self, t_s: float, speed_m_s: float, yaw_rate_rad_s: float) -> None:
+        rr = self._rr
+        self._t(t_s)
+        self.rec.log("rover/setpoint/speed_m_s", rr.Scalars(float(speed_m_s)))
+        self.rec.log("rover/setpoint/yaw_rate_rad_s", rr.Scalars(float(yaw_rate_rad_s)))
+
+    def log_scan(self, t_s: float, points_xy: np.ndarray, unexplained_xy: np.ndarray) -> None:
+        rr = self._rr
+        self._t(t_s)
+        self.rec.log("scan/points", rr.Points2D(np.asarray(points_xy).reshape(-1, 2), radii=[0.05], colors=[[180, 180, 180]]))
+        self.rec.log("scan/unexplained", rr.Points2D(np.asarray(unexplained_xy).reshape(-1, 2), radii=[0.08], colors=[[255, 60, 60]]))
+
+    def log_tracks(self, t_s: float, tracks: Sequence[Any]) -> None:
+        rr = self._rr
+        self._t(t_s)
+        for tr in tracks:
+            self.rec.log(f"tracks/{tr.id}", rr.Points2D([[tr.x_m, tr.y_m]], radii=[tr.diameter_m / 2],
+                                                       labels=[f"track {tr.id} {tr.speed_m_s:.2f} m/s"],
+                                                       colors=[[255, 0, 180]]))
+            if tr.route is not None:
+                self.rec.log(f"tracks/{tr.id}/route", rr.LineStrips2D([list(tr.route)], colors=[[255, 0, 180]]))
+
+    def log_decision(self, t_s: float, record: dict, level: str = "INFO") -> None:
+        rr = self._rr
+        self._t(t_s)
+        text = record.get("reason") or record.get("text") or ""
+        self.rec.log("decisions", rr.TextLog(f"{text} | {json.dumps(record, default=_json_default)}", level=level))
+        pts = record.get("intersection_points_xy")
+        if pts:
+            self.rec.log("executive/intersections", rr.Points2D(np.asarray(pts, dtype=float).reshape(-1, 2),
+                                                               radii=[0.3], colors=[[255, 200, 0]]))
+
+
+def _json_default(o):
+    if isinstance(o, (np.integer,)):
+        return int(o)
+    if isinstance(o, (np.floating,)):
+        return float(o)
+    if isinstance(o, np.ndarray):
+        return o.tolist()
+    if hasattr(o, "value"):
+        return o.value
+    return str(o)
+
+
+def read_rrd(path: "str | Path") -> dict[str, list[dict]]:
+    """Read an ``.rrd`` back: entity path → list of rows (column name → value).
+
+    Used by tests and scripts (e.g. to list the decisions of a run); needs rerun-sdk.
+    """
+    import rerun.chunk as rc
+
+    out: dict[str, list[dict]] = {}
+    for chunk in rc.RrdReader(str(path)).stream():
+        batch = chunk.to_record_batch()
+        cols = {name: batch.column(name).to_pylist() for name in batch.schema.names}
+        n = batch.num_rows
+        rows = out.setdefault(chunk.entity_path, [])
+        for i in range(n):
+            rows.append({k: v[i] for k, v in cols.items() if k != "rerun.controls.RowId"})
+    return out
+
+
+def read_decisions(path: "str | Path") -> list[dict]:
+    """The JSON payloads of every ``decisions`` entry in an ``.rrd``, in log order."""
+    rows = read_rrd(path).get("/decisions", [])
+    out = []
+    for row in rows:
+        texts = row.get("TextLog:text") or []
+        for text in texts if isinstance(texts, list) else [texts]:
+            _, _, payload = str(text).partition(" | ")
+            try:
+                out.append(json.loads(payload))
+            except ValueError:
+                out.append({"text": text})
+    return out

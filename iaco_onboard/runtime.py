@@ -1,0 +1,626 @@
+"""The onboard runtime: Section 6 of the paper as a process loop (shell around the pure core).
+
+It knows only what crosses the link (plus its static map): vehicle heartbeat, pose, scans
+and goals in; setpoints, heartbeats, commands and decision events out.  One thread, one
+loop; every decision is timed by the **vehicle** clock (the stamps that arrive), while link
+loss and stale data are judged on the local monotonic clock (a lost link is a wall-time
+event).
+
+Loop, per message:
+
+* ``Pose`` → follow the active path (pure pursuit) → safety layer → setpoint stamped with
+  the pose's vehicle time (the sim's lockstep guard keys on that echo).
+* ``ObstacleScan`` → tracker → collision executive (Cases 1/2/3) → WAIT / DETOUR / STOP.
+* ``GoalRequest`` → validated against the map, answered, replanned from the current pose.
+* Timers: companion heartbeat at 1 Hz, setpoints at least at ``setpoint_rate_hz`` (zeros
+  when not driving), hold on a stale pose or a silent vehicle, engage retries.
+"""
+
+from __future__ import annotations
+
+import enum
+import functools
+import json
+import logging
+import math
+import threading
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Callable
+
+import numpy as np
+
+from firmware_iface import (CommandAck, CommandKind, CompanionHeartbeat, CompanionState, GoalRequest,
+                            GoalResponse, Link, ObstacleScan, Pose, Severity, StatusText, VehicleCommand,
+                            VehicleMode, VehicleState, Velocity, VelocitySetpoint)
+
+from .config import ConfigError, from_dict, read_toml, require
+from .executive import CollisionExecutive, Decision, ExecutiveParams
+from .follower import FollowerCommand, FollowerParams, PathFollower
+from .grid import MoveRule, OccupancyGrid, inflate, shorten_with_clearance
+from .planners import astar, iaco
+from .planners.base import PlanResult, PlanStatus
+from .rerun_log import NullRecorder
+from .safety import Action, SafetyMonitor, SafetyParams
+from .tracker import ObstacleTracker, TrackerParams
+
+log = logging.getLogger("iaco_onboard")
+
+
+# ----------------------------------------------------------------------- config
+@dataclass(frozen=True)
+class VehicleParams:
+    """The rover as the planner models it (Dr, limits)."""
+
+    rover_diameter_m: float = 1.0
+    max_speed_m_s: float = 1.0
+    max_yaw_rate_rad_s: float = 1.5
+    max_accel_m_s2: float = 0.5
+    obstacle_diameter_m: float = 1.0   # Do assumed when a track's estimate is smaller
+
+    def validate(self) -> None:
+        require(self.rover_diameter_m > 0, "rover_diameter_m must be > 0")
+        require(self.max_speed_m_s > 0, "max_speed_m_s must be > 0")
+        require(self.max_yaw_rate_rad_s > 0, "max_yaw_rate_rad_s must be > 0")
+        require(self.max_accel_m_s2 > 0, "max_accel_m_s2 must be > 0")
+        require(self.obstacle_diameter_m > 0, "obstacle_diameter_m must be > 0")
+
+
+@dataclass(frozen=True)
+class LinkParams:
+    """Link health rules (wall-clock seconds) and streaming rates."""
+
+    pose_timeout_s: float = 0.5          # no pose for this long → hold
+    vehicle_timeout_s: float = 3.0       # no vehicle heartbeat for this long → hold
+    setpoint_rate_hz: float = 20.0       # minimum setpoint stream rate (zeros when idle)
+    heartbeat_rate_hz: float = 1.0
+    engage_retry_s: float = 1.0
+    wait_vehicle_s: float = 30.0         # give up (exit) when no vehicle appears in this time
+    abort_after_lost_s: float = 0.0      # exit after the vehicle has been silent this long (0 = never)
+
+    def validate(self) -> None:
+        require(self.pose_timeout_s > 0, "pose_timeout_s must be > 0")
+        require(self.vehicle_timeout_s > 0, "vehicle_timeout_s must be > 0")
+        require(self.setpoint_rate_hz >= 10, "setpoint_rate_hz must be >= 10 (vehicles fail safe below that)")
+        require(self.heartbeat_rate_hz > 0, "heartbeat_rate_hz must be > 0")
+        require(self.engage_retry_s > 0, "engage_retry_s must be > 0")
+        require(self.wait_vehicle_s > 0, "wait_vehicle_s must be > 0")
+        require(self.abort_after_lost_s >= 0, "abort_after_lost_s must be >= 0")
+
+
+@dataclass(frozen=True)
+class PlanningParams:
+    """Global and detour planning."""
+
+    rule: str = "strict"
+    smooth: bool = True
+    seed: int = 1
+    global_time_budget_s: float = 2.0
+    detour_time_budget_s: float = 0.05
+    detour_ants: int = 20
+    detour_iterations: int = 30
+    goal_tolerance_m: float = 0.3
+    smoothing_margin_m: float = 0.1      # shortened segments keep Dr/2 + this off obstacles
+    iaco: iaco.IacoParams = field(default_factory=iaco.IacoParams)
+
+    def validate(self) -> None:
+        MoveRule.parse(self.rule)
+        require(self.global_time_budget_s > 0, "global_time_budget_s must be > 0")
+        require(self.detour_time_budget_s > 0, "detour_time_budget_s must be > 0")
+        require(self.detour_ants >= 1 and self.detour_iterations >= 1, "detour_ants and detour_iterations must be >= 1")
+        require(self.goal_tolerance_m > 0, "goal_tolerance_m must be > 0")
+        require(self.smoothing_margin_m >= 0, "smoothing_margin_m must be >= 0")
+
+
+@dataclass(frozen=True)
+class OnboardConfig:
+    """Everything ``configs/onboard.toml`` may say (tables of the same names)."""
+
+    vehicle: VehicleParams = field(default_factory=VehicleParams)
+    link: LinkParams = field(default_factory=LinkParams)
+    planning: PlanningParams = field(default_factory=PlanningParams)
+    follower: FollowerParams = field(default_factory=FollowerParams)
+    tracker: TrackerParams = field(default_factory=TrackerParams)
+    executive: ExecutiveParams = field(default_factory=ExecutiveParams)
+    safety: SafetyParams = field(default_factory=SafetyParams)
+
+    @classmethod
+    def load(cls, path: "str | Path") -> "OnboardConfig":
+        return from_dict(cls, read_toml(path), str(path))
+
+    def with_rover(self, rover_diameter_m: float) -> "OnboardConfig":
+        """Propagate Dr (e.g. from a scenario) and the vehicle limits into every layer."""
+        from dataclasses import replace
+        v = replace(self.vehicle, rover_diameter_m=rover_diameter_m)
+        return replace(
+            self, vehicle=v,
+            follower=replace(self.follower, max_speed_m_s=min(self.follower.max_speed_m_s, v.max_speed_m_s),
+                             max_yaw_rate_rad_s=min(self.follower.max_yaw_rate_rad_s, v.max_yaw_rate_rad_s)),
+            executive=replace(self.executive, rover_diameter_m=rover_diameter_m,
+                              detour_body_clearance_m=0.5 * rover_diameter_m + self.planning.smoothing_margin_m,
+                              rover_speed_m_s=min(self.executive.rover_speed_m_s, v.max_speed_m_s),
+                              min_obstacle_diameter_m=v.obstacle_diameter_m),
+            safety=replace(self.safety, rover_diameter_m=rover_diameter_m, obstacle_diameter_m=v.obstacle_diameter_m),
+        )
+
+
+# ----------------------------------------------------------------------- events
+class EventSink:
+    """Decisions and events: Python logging, a JSON-lines file, rerun and STATUSTEXT."""
+
+    def __init__(self, path: "str | Path | None", recorder, link: Link | None):
+        self._fh = open(path, "a", buffering=1) if path else None
+        self.recorder = recorder
+        self.link = link
+        self.records: list[dict] = []
+
+    def emit(self, kind: str, t_s: float, reason: str, severity: Severity = Severity.INFO,
+             send_text: bool = True, fields: dict | None = None, **data) -> dict:
+        """Record one event; ``fields`` (e.g. a decision's as_dict()) and ``data`` are
+        merged in, but ``kind``, ``t_s`` and ``reason`` always come from the arguments."""
+        rec = {**(fields or {}), **data, "kind": kind, "t_s": round(float(t_s), 4), "reason": reason}
+        self.records.append(rec)
+        level = logging.WARNING if severity <= Severity.WARNING else logging.INFO
+        log.log(level, "[t=%.2f] %s: %s", t_s, kind, reason)
+        if self._fh:
+            self._fh.write(json.dumps(rec, default=_json_default) + "\n")
+        self.recorder.log_decision(t_s, rec, level="WARN" if severity <= Severity.WARNING else "INFO")
+        if send_text and self.link is not None:
+            try:
+                self.link.send(StatusText(max(0, int(t_s * 1e6)), severity, reason[:StatusText.MAX_CHARS]))
+            except Exception as exc:  # a failing link must not stop the planner's bookkeeping
+                log.debug("status text not sent: %s", exc)
+        return rec
+
+    def close(self) -> None:
+        if self._fh:
+            self._fh.close()
+            self._fh = None
+
+
+def _json_default(o):
+    if isinstance(o, (np.integer,)):
+        return int(o)
+    if isinstance(o, (np.floating,)):
+        return float(o)
+    if isinstance(o, np.ndarray):
+        return o.tolist()
+    if isinstance(o, enum.Enum):
+        return o.value
+    return str(o)
+
+
+# ---------------------------------------------------------------------- outcome
+class ExitCode(enum.IntEnum):
+    REACHED = 0
+    ABORTED = 1
+    BAD_INPUT = 2
+    NO_PATH = 3
+    LINK = 4
+    INTERRUPTED = 130
+
+
+@dataclass
+class Outcome:
+    code: ExitCode
+    summary: str
+
+
+# ---------------------------------------------------------------------- runtime
+def remaining_path(path_xy: np.ndarray, progress_m: float) -> np.ndarray:
+    """The waypoints ahead of arc length ``progress_m`` on a polyline (first row is the
+    point at ``progress_m`` itself)."""
+    pts = np.asarray(path_xy, dtype=float).reshape(-1, 2)
+    if len(pts) < 2:
+        return pts.copy()
+    seg = np.hypot(*np.diff(pts, axis=0).T)
+    cum = np.concatenate([[0.0], np.cumsum(seg)])
+    s = min(max(progress_m, 0.0), cum[-1])
+    i = int(np.searchsorted(cum, s, side="right")) - 1
+    i = min(i, len(seg) - 1)
+    frac = 0.0 if seg[i] == 0 else (s - cum[i]) / seg[i]
+    here = pts[i] + frac * (pts[i + 1] - pts[i])
+    return np.vstack([here[None, :], pts[i + 1:]])
+
+
+class State(str, enum.Enum):
+    WAIT_VEHICLE = "wait_vehicle"
+    WAIT_POSE = "wait_pose"
+    WAIT_GOAL = "wait_goal"
+    WAIT_GUIDED = "wait_guided"
+    DRIVING = "driving"
+    WAITING = "waiting"
+    HOLDING = "holding"
+    REACHED = "reached"
+
+
+class Runtime:
+    """One planner process's state.  ``run()`` loops until the goal is reached, an abort
+    condition, or ``stop()``."""
+
+    def __init__(self, link: Link, config: OnboardConfig, static_grid: OccupancyGrid,
+                 goal_xy_m: tuple[float, float] | None = None, engage: bool = False,
+                 recorder=None, events_path: "str | Path | None" = None, exit_on_goal: bool = True):
+        self.link = link
+        self.cfg = config
+        self.static_grid = static_grid
+        self.grid = inflate(static_grid, 0.5 * config.vehicle.rover_diameter_m)
+        self.rule = MoveRule.parse(config.planning.rule)
+        self.engage = engage
+        self.exit_on_goal = exit_on_goal
+        self.recorder = recorder or NullRecorder()
+        self.events = EventSink(events_path, self.recorder, link)
+        self.follower = PathFollower(config.follower)
+        self.tracker = ObstacleTracker(static_grid, config.tracker)
+        self.safety = SafetyMonitor(config.safety)
+        self.executive = CollisionExecutive(config.executive, self._detour_planner)
+        self.rng = np.random.default_rng(config.planning.seed)
+        self._stop = threading.Event()
+        self._stop_reason = ""
+        # link-derived state
+        self.vehicle: VehicleState | None = None
+        self.pose: Pose | None = None
+        self.last_pose_wall = -math.inf
+        self.last_vehicle_wall = -math.inf
+        self.t_s = 0.0                          # latest vehicle time seen
+        # mission state
+        self.goal_xy: tuple[float, float] | None = None
+        self.pending_goal: tuple[tuple[float, float], int | None] | None = (goal_xy_m, None) if goal_xy_m else None
+        self.global_path: np.ndarray | None = None
+        self.active_path: np.ndarray | None = None
+        self.progress_m = 0.0
+        self.decision: Decision | None = None
+        self.safety_stop_reason = ""
+        self.state = State.WAIT_VEHICLE
+        self.hold_reason = ""
+        self._last_sp_wall = -math.inf
+        self._last_hb_wall = -math.inf
+        self._last_engage_wall = -math.inf
+        self._reached_wall: float | None = None
+        self._last_decision_key: tuple | None = None
+        self._started_wall = time.monotonic()
+        self.cycle_times_s: list[float] = []
+        self.detour_times_s: list[float] = []
+        self.summary_text = ""
+
+    # --------------------------------------------------------------- control
+    def stop(self, reason: str = "interrupted") -> None:
+        self._stop_reason = reason
+        self._stop.set()
+
+    def run(self) -> Outcome:
+        self.recorder.log_map(self.static_grid, self.grid)
+        try:
+            while not self._stop.is_set():
+                msg = self.link.recv(timeout_s=0.005)
+                if msg is not None:
+                    self.handle(msg)
+                    # drain what is queued before the timers run
+                    for _ in range(200):
+                        msg = self.link.recv(timeout_s=0.0)
+                        if msg is None:
+                            break
+                        self.handle(msg)
+                outcome = self.tick(time.monotonic())
+                if outcome is not None:
+                    return self._finish(outcome)
+            return self._finish(Outcome(ExitCode.INTERRUPTED, f"aborted: {self._stop_reason}"))
+        except Exception:
+            self._send_stop()
+            raise
+
+    def _finish(self, outcome: Outcome) -> Outcome:
+        self._send_stop()
+        self.summary_text = outcome.summary
+        self.events.emit("summary", self.t_s, outcome.summary, send_text=True, text=outcome.summary,
+                         exit_code=int(outcome.code))
+        self.events.close()
+        return outcome
+
+    def _send_stop(self) -> None:
+        try:
+            self.link.send(VelocitySetpoint(self._stamp_us(), 0.0, 0.0))
+        except Exception as exc:
+            log.debug("stop setpoint not sent: %s", exc)
+
+    def _stamp_us(self) -> int:
+        return self.pose.stamp_us if self.pose is not None else 0
+
+    # -------------------------------------------------------------- messages
+    def handle(self, msg) -> None:
+        now = time.monotonic()
+        if isinstance(msg, VehicleState):
+            self._on_vehicle(msg, now)
+        elif isinstance(msg, Pose):
+            self._on_pose(msg, now)
+        elif isinstance(msg, ObstacleScan):
+            self._on_scan(msg)
+        elif isinstance(msg, GoalRequest):
+            self._on_goal_request(msg)
+        elif isinstance(msg, CommandAck):
+            if not msg.accepted:
+                self.events.emit("event", self.t_s, f"vehicle rejected {msg.kind.value}: {msg.reason}",
+                                 Severity.WARNING, send_text=False)
+        elif isinstance(msg, StatusText):
+            log.info("vehicle: %s", msg.text)
+        elif isinstance(msg, Velocity):
+            pass
+
+    def _on_vehicle(self, msg: VehicleState, now: float) -> None:
+        was = self.vehicle
+        self.vehicle = msg
+        self.last_vehicle_wall = now
+        if was is None or was.mode != msg.mode or was.armed != msg.armed:
+            self.events.emit("event", self.t_s, f"vehicle {msg.mode.value}, {'armed' if msg.armed else 'disarmed'}",
+                             send_text=False, mode=msg.mode.value, armed=msg.armed)
+
+    def _on_pose(self, msg: Pose, now: float) -> None:
+        if self.pose is not None and msg.stamp_us + 1_000_000 < self.pose.stamp_us:
+            # the vehicle's clock went back: it restarted; what we tracked is void
+            self.events.emit("event", msg.stamp_us / 1e6, "vehicle clock went back (vehicle restarted): "
+                             "resetting tracks and replanning from the current pose", Severity.WARNING)
+            self.tracker.reset()
+            self.executive.reset()
+            if self.goal_xy is not None:
+                self.pending_goal = (self.goal_xy, None)
+            self.global_path = self.active_path = None
+        self.pose = msg
+        self.t_s = msg.stamp_us / 1e6
+        self.last_pose_wall = now
+        self.recorder.log_pose(self.t_s, msg.x_m, msg.y_m, msg.yaw_rad)
+        self._control(now)
+
+    def _on_scan(self, msg: ObstacleScan) -> None:
+        if self.pose is None:
+            return
+        t0 = time.perf_counter()
+        t_s = msg.stamp_us / 1e6
+        angles = np.array(msg.sector_angles_rad())
+        ranges = np.array(msg.ranges_m)
+        tracks = self.tracker.update(t_s, self.pose.x_m, self.pose.y_m, self.pose.yaw_rad, angles, ranges)
+        scan = self.tracker.last_scan
+        if self.recorder.enabled:
+            self.recorder.log_scan(t_s, scan.points_xy, scan.points_xy[~scan.static])
+            self.recorder.log_tracks(t_s, tracks)
+        if self.active_path is not None and self.state in (State.DRIVING, State.WAITING):
+            ahead = remaining_path(self.active_path, self.progress_m)[1:]
+            if len(ahead):
+                decision = self.executive.step(t_s, self.pose.x_m, self.pose.y_m, ahead, self.grid, tracks)
+                self._apply_decision(decision, ahead)
+        self.cycle_times_s.append(time.perf_counter() - t0)
+
+    def _apply_decision(self, d: Decision, ahead: np.ndarray) -> None:
+        self.decision = d
+        key = (d.action, d.case, d.track_id, d.conflict_cells)
+        if d.action is Action.DETOUR and d.detour_xy:
+            rejoin = d.rejoin_index if d.rejoin_index is not None else len(ahead)
+            new_path = np.vstack([np.asarray([[self.pose.x_m, self.pose.y_m]]), np.asarray(d.detour_xy, dtype=float),
+                                  ahead[rejoin:]])
+            self.active_path = new_path
+            self.progress_m = 0.0
+            self.recorder.log_plan(self.t_s, "plan/detour", d.detour_xy)
+            self.recorder.log_plan(self.t_s, "plan/active", new_path)
+            if d.detour_time_s is not None:
+                self.detour_times_s.append(d.detour_time_s)
+            self.events.emit("decision", self.t_s, d.reason, fields=d.as_dict())
+            self._last_decision_key = key
+            self.executive.reset()
+            return
+        if key != self._last_decision_key and (d.action is not Action.CONTINUE or d.case != 0):
+            if d.action is not Action.CONTINUE or self._last_decision_key is not None:
+                self.events.emit("decision", self.t_s, d.reason, fields=d.as_dict(),
+                                 send_text=d.action is not Action.CONTINUE)
+        self._last_decision_key = key
+
+    def _on_goal_request(self, msg: GoalRequest) -> None:
+        ok, reason = self._check_goal((msg.x_m, msg.y_m))
+        self.link.send(GoalResponse(msg.request_id, ok, reason))
+        if ok:
+            self.events.emit("event", self.t_s, f"goal ({msg.x_m:.2f}, {msg.y_m:.2f}) from {msg.source.value} accepted")
+            self.pending_goal = ((msg.x_m, msg.y_m), msg.request_id)
+        else:
+            self.events.emit("event", self.t_s, f"goal ({msg.x_m:.2f}, {msg.y_m:.2f}) from {msg.source.value} "
+                             f"rejected: {reason}", Severity.WARNING, accepted=False)
+
+    def _check_goal(self, xy: tuple[float, float]) -> tuple[bool, str]:
+        cell = self.grid.xy_to_cell(*xy)
+        if not self.static_grid.in_bounds(cell):
+            return False, f"goal {xy} outside the map"
+        if self.static_grid.occupied[cell]:
+            return False, f"goal {xy} in an obstacle (cell {self.grid.cell_number(cell)})"
+        if self.grid.occupied[cell]:
+            return False, f"goal {xy} too close to an obstacle for a {self.cfg.vehicle.rover_diameter_m} m rover"
+        return True, ""
+
+    # ------------------------------------------------------------------ plan
+    def _plan_global(self, goal: tuple[float, float]) -> PlanResult:
+        assert self.pose is not None
+        start = self._nearest_free(self.grid.xy_to_cell(self.pose.x_m, self.pose.y_m))
+        goal_cell = self.grid.xy_to_cell(*goal)
+        p = self.cfg.planning
+        from dataclasses import replace
+        params = replace(p.iaco, smooth=False, time_budget_s=p.global_time_budget_s)
+        t0 = time.perf_counter()
+        result = iaco.plan(self.grid, start, goal_cell, self.rule, params, rng=self.rng)
+        if result.status is PlanStatus.TIMEOUT and result.path:
+            log.warning("global plan hit its %.1f s budget; using the best path so far", p.global_time_budget_s)
+        self.events.emit("plan", self.t_s, f"global plan {result.status.value}: {result.length:.2f} cells in "
+                         f"{time.perf_counter() - t0:.3f} s ({result.iterations} iterations)",
+                         send_text=True, status=result.status.value, length_cells=result.length,
+                         start_cell=list(start), goal_cell=list(goal_cell), time_s=result.time_s)
+        return result
+
+    def _nearest_free(self, cell):
+        """The rover may sit in the inflated margin (e.g. after a detour); plan from the
+        nearest free cell."""
+        if self.grid.is_free(cell):
+            return cell
+        best = None
+        for r in range(cell[0] - 2, cell[0] + 3):
+            for c in range(cell[1] - 2, cell[1] + 3):
+                if self.grid.is_free((r, c)):
+                    d = (r - cell[0]) ** 2 + (c - cell[1]) ** 2
+                    if best is None or d < best[0]:
+                        best = (d, (r, c))
+        return best[1] if best else cell
+
+    def _waypoints(self, result: PlanResult, goal: tuple[float, float]) -> np.ndarray:
+        """Map-frame waypoints from a cell path: shortened where a round body keeps
+        ``body_clearance_m`` off the *static* map (a point robot's line of sight is not
+        enough), raw cell steps elsewhere; first the rover's own position, last the goal."""
+        cells = list(result.path)
+        if self.cfg.planning.smooth and len(cells) > 2:
+            clearance = 0.5 * self.cfg.vehicle.rover_diameter_m + self.cfg.planning.smoothing_margin_m
+            cells = shorten_with_clearance(self.static_grid, cells, clearance)
+        xy = self.grid.cells_center_xy(np.asarray(cells))
+        pts = np.vstack([[[self.pose.x_m, self.pose.y_m]], xy[1:-1], [goal]]) if len(xy) >= 2 else \
+            np.array([[self.pose.x_m, self.pose.y_m], goal])
+        return pts
+
+    def _detour_planner(self, grid: OccupancyGrid, start, goal) -> PlanResult:
+        p = self.cfg.planning
+        from dataclasses import replace
+        params = replace(p.iaco, ants=p.detour_ants, iterations=p.detour_iterations, smooth=False,
+                         time_budget_s=p.detour_time_budget_s)
+        result = iaco.plan(grid, start, goal, self.rule, params, rng=self.rng)
+        if not result.path:
+            # IACO found nothing in its budget: the exact planner settles whether a detour exists
+            result = astar.plan(grid, start, goal, self.rule)
+        return result
+
+    def _start_goal(self, goal: tuple[float, float], request_id: int | None) -> Outcome | None:
+        result = self._plan_global(goal)
+        if not result.path:
+            msg = f"no path to goal {goal}: {result.message or result.status.value}"
+            if request_id is None and self.goal_xy is None:
+                return Outcome(ExitCode.NO_PATH, f"aborted: {msg}")
+            self.events.emit("event", self.t_s, msg, Severity.WARNING)
+            return None
+        self.goal_xy = goal
+        self.global_path = self._waypoints(result, goal)
+        self.active_path = self.global_path
+        self.progress_m = 0.0
+        self.executive.reset()
+        self._reached_wall = None
+        self.recorder.log_plan(self.t_s, "plan/global", self.global_path, result)
+        self.recorder.log_plan(self.t_s, "plan/active", self.global_path)
+        self.state = State.DRIVING
+        return None
+
+    # ----------------------------------------------------------------- timers
+    def tick(self, now: float) -> Outcome | None:
+        lk = self.cfg.link
+        if now - self._last_hb_wall >= 1.0 / lk.heartbeat_rate_hz:
+            self._last_hb_wall = now
+            self.link.send(CompanionHeartbeat(self._stamp_us(), self._companion_state()))
+        if self.vehicle is None:
+            if now - self._started_wall > lk.wait_vehicle_s:
+                return Outcome(ExitCode.LINK, f"aborted: no vehicle heartbeat within {lk.wait_vehicle_s:.0f} s on {self.link.url}")
+            self._stream_zero(now)
+            return None
+        if lk.abort_after_lost_s and now - self.last_vehicle_wall > lk.abort_after_lost_s:
+            return Outcome(ExitCode.LINK, f"aborted: vehicle silent for {now - self.last_vehicle_wall:.1f} s")
+        if self.pose is None:
+            self.state = State.WAIT_POSE
+            self._stream_zero(now)
+            return None
+        if self.pending_goal is not None:
+            goal, rid = self.pending_goal
+            self.pending_goal = None
+            out = self._start_goal(goal, rid)
+            if out is not None:
+                return out
+        if self.goal_xy is None:
+            self.state = State.WAIT_GOAL
+        if self.engage and self.goal_xy is not None and not self.vehicle.accepts_setpoints \
+                and now - self._last_engage_wall >= lk.engage_retry_s:
+            self._last_engage_wall = now
+            if self.vehicle.mode is not VehicleMode.GUIDED:
+                self.link.send(VehicleCommand(CommandKind.SET_MODE, mode=VehicleMode.GUIDED))
+            if not self.vehicle.armed:
+                self.link.send(VehicleCommand(CommandKind.ARM))
+        if self._reached_wall is not None and self.exit_on_goal and now - self._reached_wall > 0.5:
+            d = math.hypot(self.pose.x_m - self.goal_xy[0], self.pose.y_m - self.goal_xy[1])
+            return Outcome(ExitCode.REACHED, f"reached goal ({self.goal_xy[0]:.2f}, {self.goal_xy[1]:.2f}) "
+                           f"within {d:.2f} m at t={self.t_s:.2f} s")
+        if now - self._last_sp_wall >= 1.0 / lk.setpoint_rate_hz:
+            self._control(now)
+        return None
+
+    def _companion_state(self) -> CompanionState:
+        return {State.DRIVING: CompanionState.DRIVING, State.WAITING: CompanionState.WAITING,
+                State.HOLDING: CompanionState.HOLDING, State.REACHED: CompanionState.IDLE,
+                State.WAIT_GOAL: CompanionState.IDLE}.get(self.state, CompanionState.WAITING)
+
+    def _stream_zero(self, now: float) -> None:
+        if now - self._last_sp_wall >= 1.0 / self.cfg.link.setpoint_rate_hz:
+            self._send_setpoint(now, 0.0, 0.0)
+
+    def _send_setpoint(self, now: float, speed: float, yaw_rate: float) -> None:
+        self._last_sp_wall = now
+        self.link.send(VelocitySetpoint(self._stamp_us(), float(speed), float(yaw_rate)))
+        if self.recorder.enabled:
+            self.recorder.log_setpoint(self.t_s, speed, yaw_rate)
+
+    # ---------------------------------------------------------------- control
+    def _health_hold(self, now: float) -> str:
+        lk = self.cfg.link
+        if self.vehicle is None or now - self.last_vehicle_wall > lk.vehicle_timeout_s:
+            return f"vehicle heartbeat lost ({now - self.last_vehicle_wall:.1f} s)"
+        if now - self.last_pose_wall > lk.pose_timeout_s:
+            return f"pose stale ({now - self.last_pose_wall:.2f} s old)"
+        return ""
+
+    def _set_hold(self, reason: str) -> None:
+        if reason != self.hold_reason:
+            if reason:
+                self.events.emit("event", self.t_s, f"holding: {reason}", Severity.WARNING)
+            elif self.hold_reason:
+                self.events.emit("event", self.t_s, f"resumed after: {self.hold_reason}")
+            self.hold_reason = reason
+
+    def _control(self, now: float) -> None:
+        """Compute and send one setpoint (zero unless healthy, engaged and driving)."""
+        hold = self._health_hold(now)
+        self._set_hold(hold)
+        if hold or self.active_path is None or self.pose is None or self.goal_xy is None:
+            self._send_setpoint(now, 0.0, 0.0)
+            return
+        if not self.vehicle.accepts_setpoints:
+            self.state = State.WAIT_GUIDED
+            self._send_setpoint(now, 0.0, 0.0)
+            return
+        pose = self.pose
+        d_goal = math.hypot(pose.x_m - self.goal_xy[0], pose.y_m - self.goal_xy[1])
+        cmd: FollowerCommand = self.follower.command(pose.x_m, pose.y_m, pose.yaw_rad, self.active_path, self.progress_m)
+        self.progress_m = cmd.progress_m
+        if cmd.reached or d_goal <= self.cfg.planning.goal_tolerance_m:
+            if self.state is not State.REACHED:
+                self.state = State.REACHED
+                self._reached_wall = now
+                self.events.emit("event", self.t_s, f"goal reached ({d_goal:.2f} m from it)")
+            self._send_setpoint(now, 0.0, 0.0)
+            return
+        speed, yaw_rate = cmd.speed_m_s, cmd.yaw_rate_rad_s
+        d = self.decision
+        waiting = d is not None and d.action in (Action.WAIT, Action.STOP) and \
+            (d.until_s is None or self.t_s < d.until_s or d.action is Action.STOP)
+        if d is not None and d.action is Action.STOP and self.t_s - d.stamp_s > 1.0:
+            waiting = False  # a STOP is re-issued on every scan while it applies
+        self.state = State.WAITING if waiting else State.DRIVING
+        if waiting:
+            speed, yaw_rate = 0.0, 0.0
+        scan = self.tracker.last_scan
+        if scan is not None:
+            res = self.safety.check(pose.x_m, pose.y_m, pose.yaw_rad, speed, yaw_rate, scan.points_xy, scan.static)
+            if res.action is Action.STOP:
+                if res.reason != self.safety_stop_reason:
+                    self.events.emit("safety", self.t_s, f"safety stop: {res.reason}", Severity.WARNING, fields=res.as_dict())
+                self.safety_stop_reason = res.reason
+                self.state = State.HOLDING
+                speed = 0.0
+                yaw_rate = yaw_rate if res.rule == "ahead" else 0.0  # turning in place is safe ahead
+            else:
+                self.safety_stop_reason = ""
+        self._send_setpoint(now, speed, yaw_rate)
