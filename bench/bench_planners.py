@@ -7,7 +7,9 @@ planner, over seeds 0..S-1: best length vs the A* optimum, share of seeds reachi
 median / p90 of the first iteration reaching the final best, median wall time of one
 100-iteration solve, and A*'s time.  Ablation rows switch one IACO mechanism off.
 (2) Scale: seeded random 50x50 and 100x100 maps (20 % obstacles) and Moving AI arena
-queries (strict rule, as the .scen optima): mean length ratio to the optimum.
+queries (strict rule, as the .scen optima): mean length ratio to the optimum.  The
+``iaco-geo`` row is IACO with ``heuristic="geodesic"`` (beyond the paper: eta from the exact
+distance-to-goal field instead of the Euclidean distance).
 Lengths in cells, times in milliseconds.  Not a test: numbers, not assertions.
 """
 
@@ -99,7 +101,9 @@ def scale(shared: Path, seeds: int, n_queries: int) -> None:
     qs = [q for q in qs if q.optimal_length >= 10][-n_queries:]  # the longest buckets
     cases.append((f"arena ({len(qs)} longest queries)", arena, [(q.start, q.goal) for q in qs], "strict"))
     for label, grid, queries, rule in cases:
-        for pname, fn, params in (("iaco", iaco.plan, iaco.IacoParams()), ("aco", aco.plan, aco.AcoParams())):
+        for pname, fn, params in (("iaco", iaco.plan, iaco.IacoParams()),
+                                  ("iaco-geo", iaco.plan, iaco.IacoParams(heuristic="geodesic")),
+                                  ("aco", aco.plan, aco.AcoParams())):
             ratios, times, at, found, n = [], [], [], 0, 0
             for s, g in queries:
                 ref = astar.plan(grid, s, g, rule)
@@ -127,10 +131,12 @@ def main() -> None:
     ap.add_argument("--queries", type=int, default=10, help="arena queries in the scale part")
     ap.add_argument("--quick", action="store_true", help="5 seeds, no ablations, 2 arena queries")
     ap.add_argument("--no-scale", action="store_true")
+    ap.add_argument("--no-table1", action="store_true", help="only the scale part")
     ap.add_argument("--shared", type=Path, default=Path(os.environ.get("IACO_SHARED_DIR", REPO.parent / "shared")))
     a = ap.parse_args()
     seeds = 5 if a.quick else a.seeds
-    table1(a.shared, seeds, a.quick)
+    if not a.no_table1:
+        table1(a.shared, seeds, a.quick)
     if not a.no_scale:
         scale(a.shared, 1 if a.quick else a.scale_seeds, 2 if a.quick else a.queries)
 

@@ -21,9 +21,14 @@ All M ants step together with fixed-shape arrays; nothing is looped per ant:
   into the candidate weights; roulette selection is one cumulative sum and one compare.
 * Random numbers come in blocks of 64 steps from the caller's ``numpy.random.Generator``.
 
-Per step this is ~10 numpy calls on (M, 9) arrays, independent of the map size apart from
-the tabu table (M x (N + 1) floats, i.e. 50 ants x 512² cells = 105 MB: use fewer ants or
-a smaller map on a companion computer at that size).
+A step is 14 numpy calls on preallocated (9, M) buffers (no temporaries): gather the
+candidates' weights and cells from transposed (9, N + 1) tables, gather their tabu flags by
+flat index, multiply, cumulative sum (a (9, 9) 0/1 triangular product), compare with the
+pre-drawn uniforms, argmin, pick the new cell by flat index, clear its tabu flag.  When at
+most ``_TAIL_ANTS`` ants are still walking, the walk finishes per ant in plain Python with
+bit-identical arithmetic.  Memory is independent of the map size apart from the tabu table
+(M x (N + 1) floats, i.e. 50 ants x 512² cells = 105 MB: use fewer ants or a smaller map on
+a companion computer at that size).
 
 Pheromone is stored per cell and move direction, ``(rows, cols, 8)``, never cells x cells.
 """
@@ -80,6 +85,7 @@ class ColonySettings:
     crossover_paths: int = 5
     crossover_every_iteration: bool = True  # Step 8 reading; False = only on stagnation (4.4)
     stop_after_stagnant: int = 0    # 0 = off: stop after k iterations without improvement
+    heuristic: str = "euclidean"    # eta distance: "euclidean" (paper) | "geodesic" (beyond)
     name: str = "colony"
 
 
@@ -110,22 +116,48 @@ def build_geometry(grid: OccupancyGrid, start: Cell, goal: Cell, mask: np.ndarra
     return ColonyGeometry(rows, cols, nbr, legal, cost9, goal[0] * cols + goal[1], start[0] * cols + start[1])
 
 
-def heuristic_table(geo: ColonyGeometry, beta: float, fitness: bool) -> np.ndarray:
+HEURISTICS = ("euclidean", "geodesic")
+
+
+def heuristic_table(geo: ColonyGeometry, beta: float, fitness: bool, heuristic: str = "euclidean",
+                    geodesic: np.ndarray | None = None) -> np.ndarray:
     """H[i, k] = eta_ij**beta * f_ij for legal moves, 0 otherwise; (N + 1, 9) with the
     leave column and the goal/sink rows set as the module docstring explains.
 
-    eta_ij = 1 / d(j, goal), d Euclidean in cells between centres (the usual choice for
-    the paper's family of grid ACOs).  f_ij = 1 / (d_ij + d(j, goal)): the fitness of the
-    sub-interval solution "step i->j, then straight to the goal" (see :mod:`.iaco`).
+    ``heuristic="euclidean"`` (the paper's family of grid ACOs): eta_ij = 1 / d(j, goal),
+    d the straight-line distance in cells between centres.  ``"geodesic"`` (beyond the
+    paper): d is the exact obstacle-aware path distance to the goal under the move rule
+    (``geodesic``: a flat (N,) Dijkstra field, inf where unreachable) and eta_ij =
+    1 / (1 + d_ij + d(j) - d(i)), see the comment below.  f_ij = 1 / (d_ij + d(j, goal)):
+    the fitness of the sub-interval solution "step i->j, then on to the goal along d"
+    (see :mod:`.iaco`).
     """
     n = geo.rows * geo.cols
-    gr, gc = divmod(geo.goal, geo.cols)
-    r = np.repeat(np.arange(geo.rows), geo.cols)
-    c = np.tile(np.arange(geo.cols), geo.rows)
-    dist = np.hypot(r - gr, c - gc)
+    if heuristic == "geodesic":
+        if geodesic is None:
+            raise ValueError("heuristic 'geodesic' needs the distance field")
+        dist = np.asarray(geodesic, dtype=float).reshape(n)
+    elif heuristic == "euclidean":
+        gr, gc = divmod(geo.goal, geo.cols)
+        r = np.repeat(np.arange(geo.rows), geo.cols)
+        c = np.tile(np.arange(geo.cols), geo.rows)
+        dist = np.hypot(r - gr, c - gc)
+    else:
+        raise ValueError(f"heuristic must be one of {HEURISTICS}, got {heuristic!r}")
     dist = np.append(dist, np.inf)  # sink
-    dj = np.maximum(dist[geo.nbr[:n, :8]], GOAL_DIST_FLOOR)
-    h = (1.0 / dj) ** beta
+    if heuristic == "geodesic":
+        # eta_ij = 1 / (1 + detour_ij), detour_ij = d_ij + d(j) - d(i) >= 0: 0 on every step
+        # of some shortest path, up to 2 sqrt 2 for a step straight back.  Unlike 1 / d(j),
+        # whose neighbour ratios (d / (d + 1))**beta flatten to ~1 far from the goal (ants
+        # then random-walk into their own tabu and deadlock on large maps), this guidance
+        # is equally strong at any distance.  Unreachable cells: d = inf, eta = 0.
+        with np.errstate(invalid="ignore"):
+            detour = DIR_COST[None, :] + dist[geo.nbr[:n, :8]] - dist[:n, None]
+        detour = np.where(np.isfinite(detour), np.maximum(detour, 0.0), np.inf)
+        h = (1.0 / (1.0 + detour)) ** beta
+    else:
+        dj = np.maximum(dist[geo.nbr[:n, :8]], GOAL_DIST_FLOOR)
+        h = (1.0 / dj) ** beta
     if fitness:
         h = h / (DIR_COST[None, :] + dist[geo.nbr[:n, :8]].clip(max=1e300))
     h = np.where(geo.legal, h, 0.0)
@@ -209,6 +241,51 @@ def node_crossover(a: list[int], b: list[int], cols: int, cum_a: list[float] | N
         out = remove_loops(out)
         total = _cum_lengths(out, cols)[-1]
     return out, total
+
+
+def _crossover_candidates(best_path: list[int], best_cum: list[float], cands: np.ndarray,
+                          pos_hist: np.ndarray, step_len: np.ndarray, n: int, m: int) -> np.ndarray:
+    """For each ant in ``cands`` (discard mode: each walk starts at row 0 of ``pos_hist``),
+    whether :func:`node_crossover` (best_path, its path) could be shorter than best_path.
+
+    Reproduces node_crossover's chain of shared nodes for all ants at once: along
+    best_path, a shared node is taken when its position j on the other path exceeds every
+    earlier j (the running maximum is the last accepted j).  A child is shorter only if
+    some chain segment is shorter on the other path; the test uses half the 1e-9 tolerance so it
+    never rejects a pair the exact (Python) crossover would accept.  Returns a bool array
+    indexed by ant."""
+    out = np.zeros(m, dtype=bool)
+    if cands.size == 0:
+        return out
+    bp = np.asarray(best_path, dtype=np.intp)
+    nb = bp.size
+    where = np.full(n + 1, nb, dtype=np.intp)        # index of each cell on best_path
+    where[bp] = np.arange(nb)
+    steps = pos_hist[:, cands]                       # (T, K) cells of each ant's walk
+    t_len = steps.shape[0]
+    # J[c, i] = position on ant c's walk of best_path[i], -1 if not on it
+    jpos = np.full((cands.size, nb + 1), -1, dtype=np.intp)
+    idx_b = where[steps]                             # (T, K)
+    tt = np.broadcast_to(np.arange(t_len)[:, None], idx_b.shape)
+    kk = np.broadcast_to(np.arange(cands.size)[None, :], idx_b.shape)
+    jpos[kk, idx_b] = tt                             # sink / off-path cells land in column nb
+    jpos = jpos[:, :nb]
+    prev = np.maximum.accumulate(jpos, axis=1)
+    prev = np.concatenate([np.full((cands.size, 1), -1, dtype=np.intp), prev[:, :-1]], axis=1)
+    acc = jpos > prev
+    acc[:, 0] = False
+    iidx = np.where(jpos > prev, np.arange(nb)[None, :], -1)
+    iidx[:, 0] = 0
+    iprev = np.maximum.accumulate(iidx, axis=1)
+    iprev = np.concatenate([np.zeros((cands.size, 1), dtype=np.intp), iprev[:, :-1]], axis=1)
+    cb = np.asarray(best_cum)
+    seg_b = cb[None, :] - cb[iprev]
+    cum_o = np.zeros((t_len, cands.size))
+    np.cumsum(step_len[:, cands], axis=0, out=cum_o[1:])
+    co = cum_o[np.clip(jpos, 0, None), kk[0][None, :].T] - cum_o[np.clip(prev, 0, None), kk[0][None, :].T]
+    better = acc & (co < seg_b - 0.5e-9)
+    out[cands] = better.any(axis=1)
+    return out
 
 
 # ------------------------------------------------------------------ the colony
@@ -312,7 +389,11 @@ def run(grid: OccupancyGrid, start, goal, rule: "MoveRule | str", settings: Colo
     m = settings.ants
     nbr = geo.nbr
     cost9 = geo.cost9
-    h_tab = heuristic_table(geo, settings.beta, settings.fitness_factor)
+    geo_field = None
+    if settings.heuristic == "geodesic":
+        from .astar import distance_field   # Dijkstra from the goal (moves are symmetric)
+        geo_field = distance_field(grid, goal, rule, mask=mask)
+    h_tab = heuristic_table(geo, settings.beta, settings.fitness_factor, settings.heuristic, geo_field)
     tau = np.ones((n + 1, 9))            # columns 0..7 are the pheromone; col 8 / sink row stay 1
     tau[:n, :8] = settings.tau0
     tau_view = tau[:n, :8]
@@ -344,7 +425,11 @@ def run(grid: OccupancyGrid, start, goal, rule: "MoveRule | str", settings: Colo
     fi = np.empty(m, dtype=np.intp)
     gnew = np.empty(m, dtype=np.intp)
     nbr_lists = nbr.tolist()             # for the scalar tail of the walk
-    take, multiply, add, less, accumulate = np.take, np.multiply, np.add, np.less, np.add.accumulate
+    take, multiply, add, less, dot = np.take, np.multiply, np.add, np.less, np.dot
+    # cumulative sums over the 9 columns as one (9, 9) lower-triangular 0/1 product: each
+    # entry is the sequential sum w0 + w1 + ... (x * 1 and x * 0 are exact), ~3x cheaper
+    # than np.add.accumulate on a (9, M) block
+    tril = np.tril(np.ones((9, 9)))
     rho = settings.rho_max if settings.adaptive_rho else settings.rho
 
     best_path: list[int] | None = None
@@ -381,9 +466,9 @@ def run(grid: OccupancyGrid, start, goal, rule: "MoveRule | str", settings: Colo
             w_t.take(pos, axis=1, out=w)              # candidate weights   (9, M)
             nbr_t.take(pos, axis=1, out=cand)         # candidate cells     (9, M)
             add(cand, offs, out=gidx)                 # their tabu entries
-            take(free, gidx, out=fw)
+            free.take(gidx, out=fw)
             multiply(w, fw, out=w)
-            accumulate(w, axis=0, out=cum)            # roulette: first column whose
+            dot(tril, w, out=cum)                     # roulette: first column whose
             multiply(cum_last, ublock[k], out=thr)    # cumulative weight reaches u * total
             less(cum, thr, out=lt)
             ch = dir_hist[s]
@@ -481,7 +566,15 @@ def run(grid: OccupancyGrid, start, goal, rule: "MoveRule | str", settings: Colo
             # identical to crossing them again.
             seen = {best_key}
             keys = set()
-            for a in arr_idx[: settings.crossover_paths]:
+            cands = arr_idx[: settings.crossover_paths]
+            # vectorised pre-filter: a crossover can only shorten best_path if some segment
+            # between consecutive shared nodes is shorter on the other path; pairs for which
+            # no such segment exists are skipped (exact: the Python crossover would return
+            # best_path itself).  Recomputed when a child replaces best_path.
+            can_help = None if restart else _crossover_candidates(
+                best_path, best_cum, cands, pos_hist[: used + 1], step_len, n, m)
+            filter_best = best_key
+            for a in cands:
                 k2 = (round(float(lengths[a]), 9), int(n_moves[a]))
                 if k2 in keys:   # almost surely the same path as one already crossed
                     continue
@@ -494,6 +587,12 @@ def run(grid: OccupancyGrid, start, goal, rule: "MoveRule | str", settings: Colo
                 if key in crossed:
                     continue
                 crossed.add(key)
+                if can_help is not None and filter_best != best_key:   # best changed: refilter
+                    can_help = _crossover_candidates(best_path, best_cum, cands, pos_hist[: used + 1],
+                                                     step_len, n, m)
+                    filter_best = best_key
+                if can_help is not None and not can_help[int(a)]:
+                    continue
                 other, other_cum = ant_path(int(a))
                 child, cl = node_crossover(best_path, other, cols, best_cum, other_cum)
                 if cl < best_len - 1e-9:

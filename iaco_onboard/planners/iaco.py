@@ -39,6 +39,12 @@ How the paper's terse parts are read here
 * **Node crossover (Section 4.4).**  The best-so-far path is crossed with each of the
   ``crossover_paths`` (50) best distinct paths of the iteration: between consecutive shared
   nodes the shorter sub-path is kept; loops are cut.  A shorter child becomes best-so-far.
+  For speed, a pair is not crossed in Python when the result is known in advance: (a) a
+  vectorised pre-filter finds, for all candidate paths at once, whether any segment between
+  consecutive shared nodes is shorter on the other path (if none is, the child is the best
+  path itself); (b) a path already crossed with the *same* best-so-far path in an earlier
+  iteration is not crossed again (same inputs, same child).  Neither changes any result:
+  the outcome is the same as crossing every pair (checked by the tests).
 * **Crossover timing.**  Step 8 performs the crossover every iteration, Section 4.4 "when
   the colony stagnates"; ``crossover_every_iteration`` (default True) picks Step 8.
 * **Initial pheromone** ``tau0`` is not given by the paper.  We use 1000 (deposits are
@@ -48,7 +54,16 @@ How the paper's terse parts are read here
 
 Beyond the paper (off by default): ``smooth`` (line-of-sight shortening, see
 :mod:`.smoothing`; the waypoints go to ``PlanResult.extras``), ``time_budget_s`` (status
-TIMEOUT with the best-so-far path) and ``stop_after_stagnant``.
+TIMEOUT with the best-so-far path), ``stop_after_stagnant``, and ``heuristic``:
+``"euclidean"`` (default, the paper's eta = 1 / Euclidean distance to E) or ``"geodesic"``:
+one Dijkstra from E under the move rule gives the exact path distance d(.) and
+``eta_ij = 1 / (1 + d_ij + d(j) - d(i))`` (1 on every step of some shortest path, down to
+~0.26 for a step straight back; cells cut off from E get eta = 0).  On large maps 1 / d(j)
+barely separates neighbours ((d / (d + 1))**beta ~ 1 at d ~ 100), the ants random-walk into
+their own tabu list and are discarded as deadlocked; the geodesic eta keeps them on course.
+It makes the colony lean on an exact distance field (it costs one Dijkstra per solve and
+makes IACO much closer to an exact planner), so ``iaco-plan`` keeps the paper's Euclidean eta
+and the onboard runtime may switch it on.
 """
 
 from __future__ import annotations
@@ -92,6 +107,7 @@ class IacoParams:
     smooth: bool = False
     time_budget_s: float = 0.0      # 0 = no budget
     stop_after_stagnant: int = 0    # 0 = off
+    heuristic: str = "euclidean"    # "geodesic": exact distance-to-goal eta (beyond the paper)
     seed: int | None = None
 
     def validate(self) -> None:
@@ -106,6 +122,8 @@ class IacoParams:
         require(self.crossover_paths >= 1, "crossover_paths must be >= 1")
         require(self.time_budget_s >= 0, "time_budget_s must be >= 0")
         require(self.stop_after_stagnant >= 0, "stop_after_stagnant must be >= 0")
+        require(self.heuristic in colony.HEURISTICS,
+                f"heuristic must be one of {', '.join(colony.HEURISTICS)}, got {self.heuristic!r}")
 
     def settings(self) -> colony.ColonySettings:
         return colony.ColonySettings(
@@ -115,7 +133,7 @@ class IacoParams:
             rank_weighting=self.rank_weighting, rank_bonus=self.rank_bonus, elite=self.elite, elite_weight=self.elite_weight,
             discard_deadlocked=self.discard_deadlocked, crossover=self.crossover,
             crossover_paths=self.crossover_paths, crossover_every_iteration=self.crossover_every_iteration, stop_after_stagnant=self.stop_after_stagnant,
-            name="iaco")
+            heuristic=self.heuristic, name="iaco")
 
 
 #: The mechanism switches, for ablation loops.

@@ -168,3 +168,125 @@ def test_smoothing_waypoints(maps_dir):
     assert len(wps) < len(res.path) and res.extras["waypoints_length"] <= res.length + 1e-9
     assert validate_waypoints(g, wps, res.path) is None
     assert validate_path(g, res.path, "cornercut") is None   # raw cell path kept intact
+
+
+# ---------------------------------------------------------------- speed-path equivalence
+def _reference_crossover_all(best, others, cols):
+    """The unfiltered Section 4.4 loop: cross best with every other, keep the shortest."""
+    from iaco_onboard.planners.colony import _cum_lengths
+    out = _cum_lengths(best, cols)[-1]
+    for o in others:
+        out = min(out, node_crossover(best, o, cols)[1])
+    return out
+
+
+def test_crossover_prefilter_never_rejects_an_improving_pair():
+    from iaco_onboard.planners.colony import _crossover_candidates, _cum_lengths
+    rng = np.random.default_rng(0)
+    rows = cols = 7
+    n = rows * cols
+    found_true = found_false = 0
+    for trial in range(60):
+        # random self-avoiding walks from 0 to n-1 built by a biased walk on the open 7x7 grid
+        paths = []
+        while len(paths) < 6:
+            p, seen = [0], {0}
+            while p[-1] != n - 1 and len(p) < 60:
+                r, c = divmod(p[-1], cols)
+                nb = [(r + dr) * cols + c + dc for dr in (-1, 0, 1) for dc in (-1, 0, 1)
+                      if (dr or dc) and 0 <= r + dr < rows and 0 <= c + dc < cols
+                      and (r + dr) * cols + c + dc not in seen]
+                if not nb:
+                    break
+                w = np.array([1.0 / (1 + abs(rows - 1 - v // cols) + abs(cols - 1 - v % cols)) ** 3 for v in nb])
+                v = nb[rng.choice(len(nb), p=w / w.sum())]
+                p.append(v)
+                seen.add(v)
+            if p[-1] == n - 1:
+                paths.append(p)
+        best, others = paths[0], paths[1:]
+        t = max(len(p) for p in others) + 2
+        ph = np.full((t, len(others)), n, dtype=np.intp)
+        sl = np.zeros((t - 1, len(others)))
+        for k, p in enumerate(others):
+            ph[: len(p), k] = p
+            sl[: len(p) - 1, k] = np.diff(_cum_lengths(p, cols))
+        flags = _crossover_candidates(best, _cum_lengths(best, cols), np.arange(len(others)), ph, sl, n, len(others))
+        best_len = _cum_lengths(best, cols)[-1]
+        for k, p in enumerate(others):
+            improves = node_crossover(best, p, cols)[1] < best_len - 1e-9
+            if improves:
+                assert flags[k], (trial, k)
+            found_true += bool(flags[k])
+            found_false += not flags[k]
+    assert found_true and found_false        # the filter both passes and rejects pairs
+    # identical paths can never improve each other: rejected
+    p = [0, 1, 2, 9, 16]
+    ph = np.array(p + [n], dtype=np.intp)[:, None]
+    sl = np.diff(_cum_lengths(p, cols) + [_cum_lengths(p, cols)[-1]])[:, None]
+    assert not _crossover_candidates(p, _cum_lengths(p, cols), np.array([0]), ph, sl, n, 1)[0]
+
+
+def test_scalar_tail_matches_vectorised_walk(maps_dir, monkeypatch):
+    """The per-ant tail of the walk is bit-for-bit the vectorised step."""
+    from iaco_onboard.planners import colony
+    g = lit(maps_dir, "winsleo_improved_map2").grid
+    p = iaco.IacoParams(ants=30, iterations=12)
+    with_tail = iaco.plan(g, (0, 0), (19, 19), params=p, rng=4)
+    monkeypatch.setattr(colony, "_TAIL_ANTS", 0)
+    vector_only = iaco.plan(g, (0, 0), (19, 19), params=p, rng=4)
+    monkeypatch.setattr(colony, "_TAIL_ANTS", 30)   # almost the whole walk per ant
+    mostly_tail = iaco.plan(g, (0, 0), (19, 19), params=p, rng=4)
+    assert with_tail.history == vector_only.history == mostly_tail.history
+    assert with_tail.path == vector_only.path == mostly_tail.path
+    assert (with_tail.extras["pheromone"] == vector_only.extras["pheromone"]).all()
+
+
+# ---------------------------------------------------------------- geodesic heuristic
+# A long wall with one gap at the far end: the goal is straight below the start, so
+# Euclidean-guided ants run down into the wall's dead-end pocket and deadlock there;
+# the geodesic field points them along the wall to the gap.
+POCKET = """
+..........................
+..........................
+..........................
+.#########################
+.#........................
+.#........................
+.#........................
+.#........................
+.#........................
+.#........................
+.#........................
+.#........................
+.#######################..
+..........................
+"""
+
+
+def _ascii(text):
+    rows = [ln for ln in text.strip().splitlines()]
+    return OccupancyGrid(np.array([[ch == "#" for ch in r] for r in rows]))
+
+
+def test_geodesic_finds_path_where_euclidean_ants_deadlock():
+    g = _ascii(POCKET)
+    start, goal = (1, 13), (13, 13)
+    p = iaco.IacoParams(ants=10, iterations=5)
+    euc = [iaco.plan(g, start, goal, "strict", p, rng=s) for s in range(3)]
+    geo = [iaco.plan(g, start, goal, "strict", dataclasses.replace(p, heuristic="geodesic"), rng=s) for s in range(3)]
+    disc_euc = sum(h.ants_discarded for r in euc for h in r.history)
+    disc_geo = sum(h.ants_discarded for r in geo for h in r.history)
+    assert all(r.ok and validate_path(g, r.path, "strict") is None for r in geo)
+    assert disc_geo < disc_euc
+    assert sum(r.ok for r in euc) < 3 or disc_euc > 5 * max(disc_geo, 1)
+
+
+def test_heuristic_default_and_validation():
+    assert iaco.IacoParams().heuristic == "euclidean"
+    with pytest.raises(Exception):
+        iaco.IacoParams(heuristic="manhattan").validate()
+    g = OccupancyGrid(np.zeros((6, 6), bool))
+    a = iaco.plan(g, (0, 0), (5, 5), params=QUICK, rng=0)
+    b = iaco.plan(g, (0, 0), (5, 5), params=dataclasses.replace(QUICK, heuristic="geodesic"), rng=0)
+    assert a.ok and b.ok and a.history != b.history   # the switch really changes eta
