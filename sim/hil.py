@@ -213,7 +213,10 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     run = run_hil(args.scenario, args.link, args.out_dir, args.speed, args.timeout_s,
                   rerun=not args.no_rerun, seed=args.seed)
-    print(summarize(run))
+    try:
+        print(summarize(run), flush=True)
+    except BrokenPipeError:  # e.g. piped into head: the run itself is done
+        sys.stderr.close()
     rep = run.report()
     ok = bool(rep.get("reached_goal")) and not rep.get("collisions") and run.planner_rc == 0
     return 0 if ok else 1

@@ -106,9 +106,15 @@ class Simulation:
     # ------------------------------------------------------------------ inputs
     def _handle(self, msg) -> None:
         if isinstance(msg, VelocitySetpoint):
+            before = self.newest_sp_stamp_us
             self.newest_sp_stamp_us = msg.stamp_us if self.newest_sp_stamp_us is None or msg.stamp_us == 0 \
                 else max(self.newest_sp_stamp_us, msg.stamp_us)
-            self.last_sp_wall = time.monotonic()
+            # the grace clock restarts only when the planner catches up: setpoints that keep
+            # echoing an old stamp (a planner holding because telemetry is still at its
+            # 1 Hz default) must not stall sim time, or telemetry scheduled on sim time
+            # would never come and both sides would wait for each other
+            if before is None or self.newest_sp_stamp_us != before:
+                self.last_sp_wall = time.monotonic()
         self.vehicle.handle(msg, self.t_s, self.rover.state.speed_m_s)
 
     def poll(self, timeout_s: float = 0.0) -> int:
