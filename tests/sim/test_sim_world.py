@@ -151,7 +151,8 @@ def test_shipped_scenarios_load():
     assert {"paper_side", "paper_frontal", "paper_combined", "static_g1", "static_g2", "static_yiqun2"} <= set(names)
     for n in names:
         sc = load_scenario(SCENARIOS / f"{n}.toml")
-        assert sc.rover_diameter_m == 1.0
+        # the paper's Dr = 1 cell on its own map; 0.8 m on literature maps (10 cm a side)
+        assert sc.rover_diameter_m == (1.0 if n.startswith("paper_") else 0.8)
     side = load_scenario(SCENARIOS / "paper_side.toml")
     assert [sc_.spec.route_cells for sc_ in side.tracks] == [tuple(range(229, 238))]
     front = load_scenario(SCENARIOS / "paper_frontal.toml")
