@@ -15,6 +15,27 @@ if str(REPO) not in sys.path[:1]:
     sys.path.insert(0, str(REPO))
 
 
+def _private_rerun_home() -> None:
+    """Rerun keeps config and analytics under the XDG dirs: give the test session its own
+    (unless the caller, e.g. ./iaco or CI, already did) with analytics disabled."""
+    if os.environ.get("IACO_TEST_XDG_SET"):
+        return
+    import tempfile
+    home = Path(tempfile.mkdtemp(prefix="iaco-test-xdg-"))
+    os.environ["XDG_CONFIG_HOME"] = str(home / "config")
+    os.environ["XDG_DATA_HOME"] = str(home / "data")
+    os.environ["IACO_TEST_XDG_SET"] = "1"
+    (home / "config").mkdir(parents=True, exist_ok=True)
+    (home / "data").mkdir(parents=True, exist_ok=True)
+    rerun_cli = Path(sys.executable).with_name("rerun")
+    if rerun_cli.exists():
+        import subprocess
+        subprocess.run([str(rerun_cli), "analytics", "disable"], capture_output=True, timeout=60, check=False)
+
+
+_private_rerun_home()
+
+
 def _shared_dir() -> Path:
     env = os.environ.get("IACO_SHARED_DIR")
     return Path(env) if env else REPO.parent / "shared"

@@ -1,0 +1,122 @@
+"""HIL: ``iaco-sim`` and ``iaco-onboard`` as two OS processes over a real link.
+
+Every test runs a whole mission through :func:`sim.hil.run_hil` (exactly what ``./iaco run``
+does) and asserts on the sim's ground-truth report and the planner's decision log.
+"""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from iaco_onboard.grid import inflate
+from iaco_onboard.planners import astar
+from iaco_onboard.rerun_log import read_decisions, read_rrd
+from iaco_onboard.scenario import load_mission
+from sim.hil import REPO, run_hil
+
+SCENARIOS = REPO / "configs" / "scenarios"
+pytestmark = pytest.mark.hil
+
+CLEARANCE_M = 1.0  # (Dr + Do) / 2 in the paper scenarios
+
+
+def _run(tmp_path: Path, scenario: str, link: str = "udp", **kw):
+    run = run_hil(SCENARIOS / f"{scenario}.toml", link=link, out_dir=tmp_path / f"{scenario}-{link}",
+                  timeout_s=kw.pop("timeout_s", 90.0), **kw)
+    report = run.report()
+    assert report, f"no sim report; sim log:\n{_tail(run.sim_log)}\nplanner log:\n{_tail(run.planner_log)}"
+    return run, report
+
+
+def _tail(path: Path | None, n: int = 30) -> str:
+    try:
+        return "\n".join(path.read_text().splitlines()[-n:])
+    except (OSError, AttributeError):
+        return "(no log)"
+
+
+def _assert_clean(run, report):
+    why = f"\nplanner log:\n{_tail(run.planner_log)}"
+    assert run.planner_rc == 0, f"planner exit {run.planner_rc}{why}"
+    assert report["reached_goal"], f"goal not reached: {report.get('end_reason')}{why}"
+    assert report["collisions"] == [], f"contacts: {report['collisions']}{why}"
+
+
+def _decisions(run, **match):
+    out = []
+    for e in run.events():
+        if e.get("kind") != "decision":
+            continue
+        if all(e.get(k) == v for k, v in match.items()):
+            out.append(e)
+    return out
+
+
+def _distance_to_polyline(p, poly) -> float:
+    p = np.asarray(p, dtype=float)
+    best = math.inf
+    for a, b in zip(poly[:-1], poly[1:]):
+        a, b = np.asarray(a, float), np.asarray(b, float)
+        d = b - a
+        t = 0.0 if not d.any() else float(np.clip(np.dot(p - a, d) / np.dot(d, d), 0, 1))
+        best = min(best, float(np.linalg.norm(a + t * d - p)))
+    return best
+
+
+@pytest.mark.parametrize("scenario", ["static_g1", "static_g2", "static_yiqun2"])
+def test_static_literature_map_reaches_goal_without_contact_near_the_optimum(tmp_path, scenario, maps_dir):
+    run, report = _run(tmp_path, scenario, rerun=False)
+    _assert_clean(run, report)
+    mission = load_mission(SCENARIOS / f"{scenario}.toml")
+    grid = inflate(mission.grid, mission.spec.rover_diameter_m / 2)
+    start = grid.xy_to_cell(*report["start_xy_m"])
+    goal = grid.xy_to_cell(*mission.goal_xy_m)
+    optimum_m = astar.plan(grid, start, goal, "strict").length * grid.resolution_m
+    assert report["distance_m"] <= 1.05 * optimum_m, (report["distance_m"], optimum_m)
+
+
+@pytest.mark.parametrize("link", ["udp", "can"])
+def test_paper_side_collision_waits_T_RW_before_the_crossing(tmp_path, link):
+    run, report = _run(tmp_path, "paper_side", link, rerun=False)
+    _assert_clean(run, report)
+    waits = _decisions(run, case=2, action="wait")
+    assert waits, f"no Case 2 wait among {[(e['case'], e['action']) for e in _decisions(run)]}"
+    first = waits[0]
+    assert 233 in first["conflict_cells"], first
+    assert first["wait_s"] == pytest.approx(1.0, abs=0.11), first  # T_RW = max(Dr/V_R, Do/V_DO), Eq 5
+    assert first["t_rc_s"] > 0, "the wait must come before the rover reaches the crossing"
+    clearance = report["min_clearance_m"]["DO_S1"]
+    assert clearance["center_distance_m"] >= CLEARANCE_M - 1e-6, clearance
+
+
+@pytest.mark.parametrize("link", ["udp", "can"])
+def test_paper_frontal_collision_detours_and_rejoins(tmp_path, link):
+    run, report = _run(tmp_path, "paper_frontal", link)
+    _assert_clean(run, report)
+    detours = _decisions(run, case=3, action="detour")
+    assert detours, f"no Case 3 detour among {[(e['case'], e['action']) for e in _decisions(run)]}"
+    d = detours[0]
+    assert d["detour_xy"] and d["rejoin_index"] is not None, d
+    strips = read_rrd(run.planner_rrd)["/plan/global"][0]["LineStrips2D:strips"][0]
+    assert _distance_to_polyline(d["subgoal_xy"], strips) <= 0.75, "the detour must end back on the global path"
+    assert report["min_clearance_m"]["DO_S2"]["center_distance_m"] >= CLEARANCE_M - 1e-6
+
+
+def test_paper_combined_both_obstacles(tmp_path):
+    run, report = _run(tmp_path, "paper_combined")
+    _assert_clean(run, report)
+    for name in ("DO_S1", "DO_S2"):
+        assert report["min_clearance_m"][name]["center_distance_m"] >= CLEARANCE_M - 1e-6, (name, report["min_clearance_m"])
+    # the replay holds what a user needs to see why the rover waited or detoured
+    planner = read_rrd(run.planner_rrd)
+    for entity in ("/plan/global", "/rover/pose", "/scan/points", "/decisions", "/map/static"):
+        assert planner.get(entity), f"{entity} missing from {run.planner_rrd}"
+    assert any(k.startswith("/tracks/") for k in planner), "no track logged"
+    logged = [d for d in read_decisions(run.planner_rrd) if d.get("kind") == "decision"]
+    assert {d["case"] for d in logged} >= {2, 3} or {d["case"] for d in logged} >= {3}, logged[:5]
+    sim = read_rrd(run.sim_rrd)
+    assert any(k.startswith("/world/") for k in sim), sorted(sim)[:10]

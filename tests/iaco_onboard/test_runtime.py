@@ -1,0 +1,250 @@
+"""The onboard runtime against a scripted vehicle over real link backends (no mocks).
+
+The vehicle here is a few lines of kinematics behind a real ``firmware_iface`` link in the
+vehicle role (MAVLink over UDP loopback, CAN on python-can's virtual bus); the runtime runs
+in a thread exactly as ``iaco-onboard`` runs it.
+"""
+
+from __future__ import annotations
+
+import math
+import threading
+import time
+import uuid
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from firmware_iface import (CommandAck, CommandKind, GoalRequest, GoalResponse, GoalSource, Pose, StatusText,
+                            VehicleCommand, VehicleMode, VehicleState, VelocitySetpoint, open_link)
+from iaco_onboard.grid import OccupancyGrid
+from iaco_onboard.runtime import ExitCode, LinkParams, OnboardConfig, Runtime
+
+MAP = """
+..........
+..........
+..........
+....##....
+....##....
+..........
+..........
+..........
+"""
+
+
+def grid() -> OccupancyGrid:
+    rows = [line for line in MAP.strip().splitlines()]
+    return OccupancyGrid(np.array([[ch == "#" for ch in r] for r in rows]), 1.0)
+
+
+def free_udp_port() -> int:
+    import socket
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def urls(kind: str) -> tuple[str, str]:
+    if kind == "mavlink-udp":
+        port = free_udp_port()
+        return f"udp:127.0.0.1:{port}", f"udpout:127.0.0.1:{port}"
+    name = f"can:virtual:rt-{uuid.uuid4().hex[:8]}"
+    return name, name
+
+
+class ScriptedVehicle(threading.Thread):
+    """A unicycle rover behind a vehicle-role link: accepts setpoints only when armed and
+    GUIDED, stops by itself 0.5 s after the last one, answers ARM/SET_MODE."""
+
+    def __init__(self, url: str, start=(1.5, 1.5, 0.0), mode=VehicleMode.GUIDED, armed=True):
+        super().__init__(daemon=True)
+        self.link = open_link(url, "vehicle")
+        self.x, self.y, self.yaw = start
+        self.mode, self.armed = mode, armed
+        self.heartbeat_on = True
+        self.pose_on = True
+        self.setpoints: list[tuple[float, VelocitySetpoint]] = []
+        self.commands: list[VehicleCommand] = []
+        self.goal_responses: list[GoalResponse] = []
+        self.texts: list[str] = []
+        self.stop_flag = threading.Event()
+        self.t0 = time.monotonic()
+        self._sp = (0.0, 0.0, -math.inf)
+
+    def stamp_us(self) -> int:
+        return int((time.monotonic() - self.t0) * 1e6) + 1
+
+    def run(self) -> None:
+        last_hb = -math.inf
+        last = time.monotonic()
+        while not self.stop_flag.is_set():
+            while (msg := self.link.recv(timeout_s=0.0)) is not None:
+                now = time.monotonic()
+                if isinstance(msg, VelocitySetpoint):
+                    self.setpoints.append((now, msg))
+                    if self.armed and self.mode is VehicleMode.GUIDED:
+                        self._sp = (msg.speed_m_s, msg.yaw_rate_rad_s, now)
+                elif isinstance(msg, VehicleCommand):
+                    self.commands.append(msg)
+                    if msg.kind is CommandKind.ARM:
+                        self.armed = True
+                    elif msg.kind is CommandKind.SET_MODE:
+                        self.mode = msg.mode
+                    if msg.kind in (CommandKind.ARM, CommandKind.SET_MODE):
+                        self.link.send(CommandAck(msg.kind, True))
+                elif isinstance(msg, GoalResponse):
+                    self.goal_responses.append(msg)
+                elif isinstance(msg, StatusText):
+                    self.texts.append(msg.text)
+            now = time.monotonic()
+            dt, last = now - last, now
+            v, w, t_sp = self._sp
+            if now - t_sp > 0.5 or not (self.armed and self.mode is VehicleMode.GUIDED):
+                v = w = 0.0
+            self.x += v * math.cos(self.yaw) * dt
+            self.y += v * math.sin(self.yaw) * dt
+            self.yaw += w * dt
+            if self.pose_on:
+                self.link.send(Pose(self.stamp_us(), self.x, self.y, self.yaw))
+            if self.heartbeat_on and now - last_hb > 0.2:
+                last_hb = now
+                self.link.send(VehicleState(self.mode, self.armed, self.stamp_us()))
+            time.sleep(0.01)
+
+    def moving_setpoints_between(self, t0: float, t1: float) -> list[VelocitySetpoint]:
+        return [sp for t, sp in self.setpoints if t0 <= t <= t1 and (sp.speed_m_s != 0 or sp.yaw_rate_rad_s != 0)]
+
+    def rate_hz(self, t0: float, t1: float) -> float:
+        return sum(1 for t, _ in self.setpoints if t0 <= t <= t1) / (t1 - t0)
+
+    def close(self) -> None:
+        self.stop_flag.set()
+        self.join(timeout=2)
+        self.link.close()
+
+
+def config(**link) -> OnboardConfig:
+    cfg = OnboardConfig().with_rover(0.8)
+    lk = replace(cfg.link, **({"pose_timeout_s": 0.3, "vehicle_timeout_s": 0.6, "wait_vehicle_s": 10.0} | link))
+    plan = replace(cfg.planning, iaco=replace(cfg.planning.iaco, iterations=30))
+    return replace(cfg, link=lk, planning=plan)
+
+
+class Harness:
+    def __init__(self, kind: str, tmp_path, goal=(8.5, 6.5), engage=False, **vehicle_kw):
+        c_url, v_url = urls(kind)
+        self.companion = open_link(c_url, "companion")
+        self.vehicle = ScriptedVehicle(v_url, **vehicle_kw)
+        self.events = tmp_path / "events.jsonl"
+        self.runtime = Runtime(self.companion, config(), grid(), goal, engage=engage, events_path=self.events)
+        self.outcome = None
+        self.thread = threading.Thread(target=self._run, daemon=True)
+
+    def _run(self):
+        self.outcome = self.runtime.run()
+
+    def __enter__(self):
+        self.vehicle.start()
+        self.thread.start()
+        return self
+
+    def __exit__(self, *exc):
+        self.runtime.stop("test over")
+        self.thread.join(timeout=5)
+        self.vehicle.close()
+        self.companion.close()
+
+    def wait(self, cond, timeout_s: float, what: str):
+        deadline = time.monotonic() + timeout_s
+        while time.monotonic() < deadline:
+            if cond():
+                return
+            time.sleep(0.02)
+        raise AssertionError(f"timed out waiting for {what}; events: {self.event_reasons()[-8:]}")
+
+    def event_reasons(self) -> list[str]:
+        return [r["reason"] for r in self.runtime.events.records]
+
+
+KINDS = ["mavlink-udp", "can-virtual"]
+
+
+@pytest.mark.parametrize("kind", KINDS)
+def test_drives_to_the_goal_and_exits_reached(kind, tmp_path):
+    with Harness(kind, tmp_path) as h:
+        h.thread.join(timeout=30)
+        assert h.outcome is not None, f"runtime did not finish: {h.event_reasons()[-5:]}"
+        assert h.outcome.code is ExitCode.REACHED, h.outcome.summary
+        assert math.hypot(h.vehicle.x - 8.5, h.vehicle.y - 6.5) <= 0.35
+        assert h.vehicle.setpoints[-1][1].speed_m_s == 0.0  # ends with a stop
+
+
+@pytest.mark.parametrize("kind", KINDS)
+def test_heartbeat_loss_holds_with_zero_setpoints_and_resumes(kind, tmp_path):
+    with Harness(kind, tmp_path, goal=(8.5, 0.5)) as h:
+        h.wait(lambda: h.vehicle.moving_setpoints_between(0, math.inf), 10, "the rover to drive")
+        seen = len(h.event_reasons())
+        h.vehicle.heartbeat_on = False
+        h.wait(lambda: any("heartbeat lost" in r for r in h.event_reasons()[seen:]), 5, "a heartbeat-lost hold")
+        t0 = time.monotonic()
+        time.sleep(0.6)
+        t1 = time.monotonic()
+        assert h.vehicle.moving_setpoints_between(t0, t1) == [], "motion sent while the vehicle's state is unknown"
+        assert h.vehicle.rate_hz(t0, t1) >= 10, "zero setpoints must keep streaming"
+        h.vehicle.heartbeat_on = True
+        h.wait(lambda: any(r.startswith("resumed after: vehicle heartbeat lost") for r in h.event_reasons()[seen:]), 5,
+               "resume")
+        h.wait(lambda: h.vehicle.moving_setpoints_between(time.monotonic() - 0.3, math.inf), 5, "motion again")
+
+
+@pytest.mark.parametrize("kind", KINDS)
+def test_stale_pose_holds_and_resumes(kind, tmp_path):
+    with Harness(kind, tmp_path, goal=(8.5, 0.5)) as h:
+        h.wait(lambda: h.vehicle.moving_setpoints_between(0, math.inf), 10, "the rover to drive")
+        seen = len(h.event_reasons())
+        h.vehicle.pose_on = False
+        h.wait(lambda: any("pose stale" in r for r in h.event_reasons()[seen:]), 5, "a stale-pose hold")
+        t0 = time.monotonic()
+        time.sleep(0.5)
+        assert h.vehicle.moving_setpoints_between(t0, time.monotonic()) == []
+        h.vehicle.pose_on = True
+        h.wait(lambda: h.vehicle.moving_setpoints_between(time.monotonic() - 0.3, math.inf), 5, "motion again")
+
+
+@pytest.mark.parametrize("kind", KINDS)
+def test_waits_for_the_operator_without_engage_and_never_commands_modes(kind, tmp_path):
+    with Harness(kind, tmp_path, mode=VehicleMode.HOLD, armed=False) as h:
+        time.sleep(1.5)
+        assert h.vehicle.setpoints, "setpoints must stream even while waiting"
+        assert h.vehicle.moving_setpoints_between(0, math.inf) == []
+        assert not [c for c in h.vehicle.commands if c.kind in (CommandKind.ARM, CommandKind.SET_MODE)]
+        h.vehicle.mode, h.vehicle.armed = VehicleMode.GUIDED, True  # the operator switches
+        h.thread.join(timeout=30)
+        assert h.outcome is not None and h.outcome.code is ExitCode.REACHED, h.event_reasons()[-5:]
+
+
+def test_engage_switches_to_guided_and_arms(tmp_path):
+    with Harness("mavlink-udp", tmp_path, engage=True, mode=VehicleMode.HOLD, armed=False) as h:
+        h.wait(lambda: h.vehicle.mode is VehicleMode.GUIDED and h.vehicle.armed, 10, "GUIDED + armed")
+        kinds = {c.kind for c in h.vehicle.commands}
+        assert {CommandKind.SET_MODE, CommandKind.ARM} <= kinds
+
+
+@pytest.mark.parametrize("kind", KINDS)
+def test_goal_from_a_ground_station_is_checked_answered_and_driven_to(kind, tmp_path):
+    with Harness(kind, tmp_path, goal=None) as h:
+        time.sleep(0.5)
+        assert h.vehicle.moving_setpoints_between(0, math.inf) == [], "no goal: no motion"
+        h.vehicle.link.send(GoalRequest(7, 4.5, 4.5, GoalSource.REPOSITION))  # inside the ## block
+        h.wait(lambda: any(r.request_id == 7 for r in h.vehicle.goal_responses), 5, "an answer to goal 7")
+        bad = [r for r in h.vehicle.goal_responses if r.request_id == 7][0]
+        assert not bad.accepted, bad
+        # the wire's ack carries a code only; the reason follows as a status text
+        h.wait(lambda: any("rejected" in t and "obstacle" in t for t in h.vehicle.texts), 5, "the reason as text")
+        assert h.runtime.goal_xy is None, "a rejected goal must leave the state as it was"
+        h.vehicle.link.send(GoalRequest(8, 8.5, 6.5, GoalSource.REPOSITION))
+        h.wait(lambda: any(r.request_id == 8 for r in h.vehicle.goal_responses), 5, "an answer to goal 8")
+        assert [r for r in h.vehicle.goal_responses if r.request_id == 8][0].accepted
+        h.thread.join(timeout=30)
+        assert h.outcome is not None and h.outcome.code is ExitCode.REACHED, h.event_reasons()[-5:]
