@@ -1,0 +1,175 @@
+"""Benchmark the onboard planner process (issue 5): control cycle, detour time, memory.
+
+1. Control cycle, in one process so that only the planner's own work is timed: the sim
+   (``sim.loop.Simulation``) and the runtime (``iaco_onboard.runtime.Runtime``) on the two
+   ends of an in-process link (``sim.memlink``), the sim stepped from the runtime's thread.
+   Every ``Runtime.handle`` call is timed by message type; "scan in → setpoint out" is the
+   scan's handling (tracker + executive + rerun) plus the next pose's handling
+   (follower + safety + setpoint encode/send).  Scans whose decision planned a detour are
+   reported separately ("with replanning").
+2. Local detour time: ``Decision.detour_time_s`` of every Case 3 detour in HIL runs of
+   ``paper_frontal`` (two OS processes over MAVLink/UDP) for several seeds.
+3. Memory: peak resident set (VmHWM) of the ``iaco-onboard`` process in a HIL run of
+   ``paper_combined`` with rerun logging on.
+
+    .venv/bin/python bench/bench_onboard.py [--seeds 5] [--scenario paper_combined]
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import statistics
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+from collections import defaultdict
+from pathlib import Path
+
+import numpy as np
+
+REPO = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(REPO))
+
+from firmware_iface import ObstacleScan, Pose  # noqa: E402
+from iaco_onboard.executive import Action  # noqa: E402
+from iaco_onboard.rerun_log import RerunRecorder  # noqa: E402
+from iaco_onboard.runtime import OnboardConfig, Runtime  # noqa: E402
+from iaco_onboard.scenario import load_mission  # noqa: E402
+from sim.hil import free_port, _bin, _stop, run_hil  # noqa: E402
+from sim.loop import Simulation  # noqa: E402
+from sim.memlink import memlink_pair  # noqa: E402
+from sim.scenario import load_scenario  # noqa: E402
+
+SCEN = REPO / "configs" / "scenarios"
+
+
+def pct(values, q):
+    return float(np.percentile(values, q)) * 1e3 if values else float("nan")
+
+
+def control_cycle(scenario_name: str, out_dir: Path) -> dict:
+    scenario = load_scenario(SCEN / f"{scenario_name}.toml")
+    mission = load_mission(SCEN / f"{scenario_name}.toml")
+    vehicle, companion = memlink_pair({"Pose": 50.0, "Velocity": 50.0, "ObstacleScan": 10.0})
+    sim = Simulation(scenario, vehicle, speed=float("inf"), exit_on_goal=True)
+    cfg = OnboardConfig.load(REPO / "configs" / "onboard.toml").with_rover(mission.spec.rover_diameter_m)
+    recorder = RerunRecorder(out_dir / "bench_planner.rrd")
+    rt = Runtime(companion, cfg, mission.grid, mission.goal_xy_m, engage=True, recorder=recorder)
+    times: dict[str, list[float]] = defaultdict(list)
+    scan_times, replan_scan_times, cycles = [], [], []
+    orig = rt.handle
+    pending_scan = {"t": None}
+
+    def timed(msg):
+        t0 = time.perf_counter()
+        n_detours = len(rt.detour_times_s)
+        orig(msg)
+        dt = time.perf_counter() - t0
+        times[type(msg).__name__].append(dt)
+        if isinstance(msg, ObstacleScan):
+            if len(rt.detour_times_s) > n_detours:
+                replan_scan_times.append(dt)
+                pending_scan["t"] = None
+            else:
+                scan_times.append(dt)
+                pending_scan["t"] = dt
+        elif isinstance(msg, Pose) and pending_scan["t"] is not None:
+            cycles.append(pending_scan["t"] + dt)
+            pending_scan["t"] = None
+
+    rt.handle = timed
+    done = threading.Event()
+    reason = {}
+
+    def run_sim():
+        reason["sim"] = sim.run(done.is_set)
+
+    t = threading.Thread(target=run_sim, daemon=True)
+    t.start()
+    outcome = rt.run()
+    done.set()
+    t.join(timeout=10)
+    rep = sim.report(reason.get("sim", "stopped"))
+    sim.close()
+    recorder.close()
+    return {"outcome": outcome.summary, "reached": rep["reached_goal"], "collisions": len(rep["collisions"]),
+            "cycle": cycles, "scan": scan_times, "scan_replan": replan_scan_times,
+            "pose": times.get("Pose", []), "by_type": times}
+
+
+def detour_times(seeds: int, out_dir: Path) -> tuple[list[float], int]:
+    values, runs_with = [], 0
+    for seed in range(1, seeds + 1):
+        run = run_hil(SCEN / "paper_frontal.toml", "udp", out_dir / f"frontal-{seed}", seed=seed, rerun=False)
+        got = [e["detour_time_s"] for e in run.events()
+               if e.get("kind") == "decision" and e.get("action") == "detour" and e.get("detour_time_s") is not None]
+        runs_with += bool(got)
+        values += got
+    return values, runs_with
+
+
+def peak_rss_mb(scenario_name: str, out_dir: Path) -> tuple[float, str]:
+    port = free_port()
+    scen = SCEN / f"{scenario_name}.toml"
+    planner = subprocess.Popen(_bin("iaco-onboard") + ["--link", f"udp:127.0.0.1:{port}", "--scenario", str(scen),
+                                                       "--engage", "--rerun", str(out_dir / "mem.rrd")],
+                               stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)
+    time.sleep(0.3)
+    sim = subprocess.Popen(_bin("iaco-sim") + ["--scenario", str(scen), "--link", f"udpout:127.0.0.1:{port}",
+                                               "--speed", "max"], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    peak = 0.0
+    deadline = time.monotonic() + 120
+    while planner.poll() is None and time.monotonic() < deadline:
+        try:
+            for line in Path(f"/proc/{planner.pid}/status").read_text().splitlines():
+                if line.startswith("VmHWM:"):
+                    peak = max(peak, int(line.split()[1]) / 1024.0)
+        except OSError:
+            break
+        time.sleep(0.05)
+    _stop(planner, 5)
+    _stop(sim, 5)
+    summary = (planner.stdout.read() or "").strip().splitlines()
+    return peak, summary[-1] if summary else ""
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--scenario", default="paper_combined")
+    ap.add_argument("--seeds", type=int, default=5, help="paper_frontal HIL runs for the detour times")
+    args = ap.parse_args()
+    out = Path(tempfile.mkdtemp(prefix="bench-onboard-"))
+    os.environ.setdefault("XDG_CONFIG_HOME", str(out / "xdg-config"))
+    os.environ.setdefault("XDG_DATA_HOME", str(out / "xdg-data"))
+
+    r = control_cycle(args.scenario, out)
+    print(f"## control cycle, {args.scenario}, in-process sim, rerun on: {r['outcome']} "
+          f"(sim: reached={r['reached']}, contacts={r['collisions']})")
+    print(f"{'what':42s} {'n':>6s} {'median ms':>10s} {'p99 ms':>8s} {'max ms':>8s}")
+    for label, vals in (("scan in -> setpoint out (no replanning)", r["cycle"]),
+                        ("  scan handling (tracker+executive+log)", r["scan"]),
+                        ("  pose handling (follower+safety+send)", r["pose"]),
+                        ("scan handling with a detour replan", r["scan_replan"])):
+        print(f"{label:42s} {len(vals):6d} {pct(vals, 50):10.3f} {pct(vals, 99):8.3f} "
+              f"{(max(vals) * 1e3 if vals else float('nan')):8.3f}")
+    p99 = pct(r["cycle"], 99)
+    print(f"target p99 cycle <= 5 ms without replanning: {'met' if p99 <= 5 else 'MISSED'} ({p99:.2f} ms)")
+
+    vals, with_detour = detour_times(args.seeds, out)
+    print(f"\n## local detour (Case 3) planning time, paper_frontal HIL over UDP, {args.seeds} seeds "
+          f"({with_detour} runs planned a detour, {len(vals)} detours)")
+    if vals:
+        print(f"median {statistics.median(vals) * 1e3:.1f} ms, p90 {pct(vals, 90):.1f} ms, max {max(vals) * 1e3:.1f} ms")
+        print(f"target <= 50 ms: {'met' if max(vals) <= 0.05 else 'MISSED'} (max {max(vals) * 1e3:.1f} ms)")
+
+    peak, summary = peak_rss_mb(args.scenario, out)
+    print(f"\n## memory: iaco-onboard peak RSS (VmHWM) with rerun on, {args.scenario}: {peak:.1f} MB ({summary})")
+    print(f"target < 300 MB: {'met' if peak < 300 else 'MISSED'}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
