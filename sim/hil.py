@@ -178,12 +178,26 @@ def summarize(run: HilRun) -> str:
             parts.append(f"{name} {_fmt(val, 'm')}")
         lines.append("min clearance beyond (Dr+Do)/2: " + ", ".join(parts))
     decisions = [e for e in events if e.get("kind") == "decision"]
+    acted = [e for e in decisions if e.get("action") not in (None, "continue")]
+    safety = [e for e in events if e.get("kind") == "safety"]
     if decisions:
-        lines.append(f"decisions ({len(decisions)}):")
-        for e in decisions[:20]:
+        counts: dict[str, int] = {}
+        for e in decisions:
+            key = f"case {e.get('case')} {e.get('action')}"
+            counts[key] = counts.get(key, 0) + 1
+        lines.append(f"executive assessments that changed the picture: {len(decisions)} ("
+                     + ", ".join(f"{k}: {v}" for k, v in sorted(counts.items())) + ")")
+    if acted:
+        lines.append(f"decisions taken ({len(acted)}):")
+        for e in acted[:15]:
             lines.append(f"  t={e.get('t_s', 0):7.2f} s  {e.get('reason', e)}")
-        if len(decisions) > 20:
-            lines.append(f"  … {len(decisions) - 20} more in {run.events_path}")
+        if len(acted) > 15:
+            lines.append(f"  … {len(acted) - 15} more in {run.events_path}")
+    elif decisions:
+        lines.append("decisions taken: none (every conflict cleared by itself: continue)")
+    if safety:
+        lines.append(f"safety-layer stops: {len(safety)} (first at t={safety[0].get('t_s', 0):.2f} s: "
+                     f"{safety[0].get('reason')})")
     summary = [e for e in events if e.get("kind") == "summary"]
     if summary:
         lines.append(f"planner: {summary[-1].get('text')}")
