@@ -124,3 +124,50 @@ def test_line_of_sight():
     assert not line_of_sight(g, (0, 2), (2, 0))          # grazes the obstacle at a corner
     assert line_of_sight(g, (2, 0), (2, 3))
     assert not line_of_sight(g, (0, 0), (0, 4))          # out of bounds end
+
+
+# ---------------------------------------------------------------- body clearance
+def _ascii(rows: str):
+    from iaco_onboard.grid import OccupancyGrid
+    lines = [ln.strip() for ln in rows.strip().splitlines()]
+    return OccupancyGrid(np.array([[ch == "#" for ch in ln] for ln in lines]), 1.0)
+
+
+def test_segment_clearance_is_exact_for_walls_corners_and_crossings():
+    from iaco_onboard.grid import segment_clearance_m
+    g = _ascii("""
+        ...
+        .#.
+        ...
+    """)  # the obstacle square spans x 1..2, y 1..2
+    assert segment_clearance_m(g, (0.5, 2.5), (2.5, 2.5)) == pytest.approx(0.5)   # along the top row
+    assert segment_clearance_m(g, (0.5, 0.5), (0.5, 2.5)) == pytest.approx(0.5)   # down the left column
+    assert segment_clearance_m(g, (0.5, 2.5), (2.5, 0.5)) == 0.0                  # through the obstacle
+    assert segment_clearance_m(g, (0.5, 1.5), (1.5, 2.5)) == 0.0                  # touches its corner (1, 2)
+    # the line x + y = 4.4 passes the corner (2, 2) at |2 + 2 - 4.4| / sqrt(2)
+    assert segment_clearance_m(g, (1.9, 2.5), (2.5, 1.9)) == pytest.approx(0.4 / math.sqrt(2), abs=1e-12)
+    assert segment_clearance_m(g, (0.5, 2.5), (0.5, 2.5)) == pytest.approx(math.hypot(0.5, 0.5))  # a point
+
+
+def test_shorten_with_clearance_keeps_a_round_body_off_corners():
+    from iaco_onboard.grid import line_of_sight, segment_clearance_m, shorten_with_clearance
+    g = _ascii("""
+        ....
+        ....
+        ..#.
+        ....
+    """)
+    path = [(0, 2), (1, 2), (1, 3), (2, 3), (3, 3)]
+    wide = shorten_with_clearance(g, path, 0.5)
+    xy = g.cells_center_xy(np.array(wide))
+    for a, b, ca, cb in zip(xy, xy[1:], wide, wide[1:]):
+        if max(abs(ca[0] - cb[0]), abs(ca[1] - cb[1])) > 1:  # a shortcut, not a raw step
+            assert segment_clearance_m(g, a, b) >= 0.5
+    assert wide[0] == (0, 2) and wide[-1] == (3, 3)
+    # (0,2) -> (2,3) is a clear line of sight for a point but passes 0.22 m from the
+    # obstacle's corner: a 0.5 m body must not take that shortcut, a point robot does
+    assert line_of_sight(g, (0, 2), (2, 3))
+    assert segment_clearance_m(g, *g.cells_center_xy(np.array([(0, 2), (2, 3)]))) < 0.5
+    assert ((0, 2), (2, 3)) not in set(zip(wide, wide[1:]))
+    thin = shorten_with_clearance(g, path, 0.2)
+    assert ((0, 2), (2, 3)) in set(zip(thin, thin[1:]))
