@@ -30,9 +30,19 @@ Case 2, side collision (Eqs 2–5): ``L_RC`` is the path length (m) from the rov
 (``window_test``, on by default): the paper tests one instant, but the rover occupies C's
 clearance disc for ``(Dr + Do) / V_R`` seconds, so we also collide when the obstacle comes
 within the clearance of C at any time in ``[T_RC - w, T_RC + w]``, ``w = (Dr + Do) / (2 V_R)``
-(conservative: it bounds the obstacle-to-C, not the obstacle-to-rover distance).  On a
-collision the rover WAITs ``T_RW = max(Dr / V_R, Do / V_DO)`` (Eq 5); the wait is a state
-held until ``until_s`` and the situation is re-checked when it ends (possibly another wait).
+(conservative: it bounds the obstacle-to-C, not the obstacle-to-rover distance); and the
+**passage test**: the **band** is the path interval ``[s_in, s_out]`` where the rover
+centre is closer than ``clearance + wait_margin_m`` to the predicted route (where it must
+not stand while the obstacle can come); both motions are sampled over the rover's
+passage of the band, the rover at V_R either now or after setting off from standstill
+(``V_R / 2 start_accel``), and it collides when they come within ``clearance +
+passage_margin_m``.  **Inside the band** (``s_in = 0``) only the passage test counts: if
+driving on clears it, CONTINUE — stopping there is the worst option.  On a collision the
+rover WAITs ``T_RW = max(Dr / V_R, Do / V_DO)`` (Eq 5, V_DO the track's cruise speed); the
+wait is a state held until ``until_s`` and re-checked when it ends (possibly another wait).
+The WAIT is decided when the rover can still stop outside the band: when
+``s_in <= stop_distance(V_R) + V_R sim_step_s`` (``reaction_time_s`` and
+``stop_decel_m_s2``) or ``T_RC <= side_act_within_s``, not at a fixed T_RC alone.
 
 Case 3, frontal collision (a)–(c): both predicted motions are sampled every
 ``sim_step_s`` while the rover is within the clearance of the stretch
@@ -41,14 +51,18 @@ reported as (a) when the obstacle stays clear of C2 until the rover has passed i
 (b).  The first sample within the clearance with the two moving in opposite directions
 (rover tangent · obstacle velocity < 0) is (c), a frontal collision → DETOUR: a local
 sub-goal path planned by the injected planner on the grid with the obstacle's swept route
-cells (and its current cell) blocked and inflated by ``(Dr + Do) / 2 + detour_margin_m``,
-from the rover's cell to the first free path cell past C2; it returns the detour waypoints
-and the index of the remaining path where it rejoins.  No free sub-goal or no detour →
+cells (and its current cell) blocked and inflated by ``(Dr + Do) / 2 + detour_margin_m``
+(when that seals the map: only C1..C2 and the route within ``detour_obstacle_block_m``
+of the obstacle), from the rover's cell to the first free path cell past C2 (or 2 / 4 m
+further on); it returns the detour waypoints and the index of the remaining path where
+it rejoins.  No free sub-goal or no detour →
 WAIT (the reason says why).  Beyond the paper: a conflict with the obstacle moving the
 *same* way (it is ahead and we would catch it) → WAIT ``T_RW`` (follow at a distance).
 
 Beyond the paper too: an obstacle already within the clearance ahead of the rover → STOP
-(re-evaluated every scan); a *stationary* track (speed below ``min_obstacle_speed_m_s``)
+(re-evaluated every scan); tracks seen for less than ``min_track_age_s`` only count for
+that STOP (their velocity is noise), and a slow track is only *stationary* once seen for
+``min_stationary_age_s``; a *stationary* track (speed below ``min_obstacle_speed_m_s``)
 within the clearance of the path is a new static obstacle → DETOUR around it.
 Decisions only act when the conflict is near: a WAIT when ``T_RC <= side_act_within_s``,
 a DETOUR when the meeting time is ``<= detour_act_within_s``; farther conflicts are
@@ -98,6 +112,14 @@ class ExecutiveParams:
     sim_step_s: float = 0.05               # sampling of the window / frontal tests
     detour_margin_m: float = 0.0           # extra inflation of the blocked conflict area
     detour_body_clearance_m: float = 0.0   # > 0: shortened detour segments keep this off obstacles
+    min_track_age_s: float = 0.3           # younger tracks only count for the clearance STOP
+    min_stationary_age_s: float = 1.0      # a slow track is "stationary" only once seen this long
+    wait_margin_m: float = 0.2             # a wait happens this far outside the route's clearance band
+    passage_margin_m: float = 0.1          # the passage test wants the rover this far beyond the clearance
+    stop_decel_m_s2: float = 1.0           # braking assumed when deciding where a WAIT stops the rover
+    reaction_time_s: float = 0.25          # scan period + link latency before the rover starts braking
+    start_accel_m_s2: float = 1.0          # acceleration assumed when the rover sets off after a wait
+    detour_obstacle_block_m: float = 1.5   # the detour blocks the route this far around the obstacle
 
     def validate(self) -> None:
         require(self.rover_diameter_m > 0, f"rover_diameter_m must be > 0, got {self.rover_diameter_m}")
@@ -116,6 +138,19 @@ class ExecutiveParams:
         require(0 < self.sim_step_s <= 0.5, "sim_step_s must be in (0, 0.5]")
         require(self.detour_margin_m >= 0, "detour_margin_m must be >= 0")
         require(self.detour_body_clearance_m >= 0, "detour_body_clearance_m must be >= 0")
+        require(self.min_track_age_s >= 0, "min_track_age_s must be >= 0")
+        require(self.min_stationary_age_s >= 0, "min_stationary_age_s must be >= 0")
+        require(self.wait_margin_m >= 0, "wait_margin_m must be >= 0")
+        require(self.passage_margin_m >= 0, "passage_margin_m must be >= 0")
+        require(self.stop_decel_m_s2 > 0, "stop_decel_m_s2 must be > 0")
+        require(self.reaction_time_s >= 0, "reaction_time_s must be >= 0")
+        require(self.start_accel_m_s2 > 0, "start_accel_m_s2 must be > 0")
+        require(self.detour_obstacle_block_m >= 0, "detour_obstacle_block_m must be >= 0")
+
+    def stop_distance_m(self, speed_m_s: float) -> float:
+        """Path length the rover covers from a WAIT decision to standstill."""
+        v = abs(speed_m_s)
+        return v * self.reaction_time_s + v * v / (2.0 * self.stop_decel_m_s2)
 
 
 # ---------------------------------------------------------------- Eq 4 folding
@@ -216,8 +251,11 @@ def motion_from_track(track: Track, params: ExecutiveParams) -> ObstacleMotion:
                 forward = bool(np.dot(v, ab) > 0) if speed >= params.min_obstacle_speed_m_s else False
                 return ObstacleMotion("reciprocating", a, b, min(max(u0, 0.0), length), forward, vdo)
     if speed >= params.min_obstacle_speed_m_s:
-        end = (pos[0] + v[0] * params.unknown_route_horizon_s, pos[1] + v[1] * params.unknown_route_horizon_s)
-        return ObstacleMotion("linear", pos, end, 0.0, True, speed)
+        # its steady (cruise) speed, not the momentary fit, along the current heading
+        vdo = max(speed, float(track.cruise_speed_m_s))
+        u = v / speed
+        end = (pos[0] + u[0] * vdo * params.unknown_route_horizon_s, pos[1] + u[1] * vdo * params.unknown_route_horizon_s)
+        return ObstacleMotion("linear", pos, end, 0.0, True, vdo)
     return ObstacleMotion("stationary", pos, pos, 0.0, True, 0.0)
 
 
@@ -418,6 +456,52 @@ def find_intersections(grid: OccupancyGrid, poly: Polyline, a: XY, b: XY, params
     return out
 
 
+def _point_segment_distance(pts: np.ndarray, a: XY, b: XY) -> np.ndarray:
+    A, B = np.asarray(a, dtype=float), np.asarray(b, dtype=float)
+    ab = B - A
+    ln2 = float(np.dot(ab, ab))
+    if ln2 <= 1e-18:
+        return np.hypot(*(pts - A[None, :]).T)
+    t = np.clip(((pts - A[None, :]) @ ab) / ln2, 0.0, 1.0)
+    return np.hypot(*(pts - (A[None, :] + t[:, None] * ab[None, :])).T)
+
+
+def band_interval(poly: "Polyline", a: XY, b: XY, band_m: float, s_c: float, step_m: float = 0.05) -> tuple[float, float]:
+    """The path interval ``[s_in, s_out]`` (m from the rover) around ``s_c`` where the
+    rover centre is closer than ``band_m`` to the route segment a–b: where the rover
+    may not stop while the obstacle can come.  ``s_in`` is 0 when the rover is in it."""
+    s_hi = min(poly.total, s_c + 4.0 * band_m + 2.0)
+    ss = np.arange(0.0, s_hi + step_m, step_m)
+    inside = _point_segment_distance(poly.point_at(ss), a, b) < band_m
+    k = int(np.clip(np.searchsorted(ss, s_c), 0, len(ss) - 1))
+    if not inside[k]:  # C itself outside the band (a grazing run): take the nearest inside sample
+        idx = np.nonzero(inside)[0]
+        if len(idx) == 0:
+            return s_c, s_c
+        k = int(idx[np.argmin(np.abs(idx - k))])
+    i = k
+    while i > 0 and inside[i - 1]:
+        i -= 1
+    j = k
+    while j < len(ss) - 1 and inside[j + 1]:
+        j += 1
+    return (0.0 if i == 0 else float(ss[i])), float(ss[j])
+
+
+def passage_min_distance(poly: "Polyline", motion: "ObstacleMotion", s_in: float, s_out: float, v_r: float,
+                         t_lag_s: float, step_s: float) -> float:
+    """Closest predicted approach (m) of the obstacle to the rover while the rover's
+    centre is in ``[s_in, s_out]``, the rover driving the path at ``v_r`` after losing
+    ``t_lag_s`` (0: at cruise now; ``v_r / 2a``: setting off from standstill)."""
+    t0 = max(0.0, s_in / v_r) + (t_lag_s if s_in > 0 else 0.0)
+    t1 = s_out / v_r + t_lag_s
+    ts = np.arange(t0, t1 + step_s, step_s)
+    if len(ts) == 0:
+        return math.inf
+    s = np.clip(v_r * (ts - t_lag_s), 0.0, None)
+    return float(np.min(np.hypot(*(poly.point_at(s) - motion.positions(ts)).T)))
+
+
 # ------------------------------------------------------------------ decisions
 @dataclass(frozen=True)
 class Decision:
@@ -548,7 +632,13 @@ class CollisionExecutive:
         if d_now <= clr and float(np.dot(off, tan0)) > 0:
             return Decision(Action.STOP, 0, f"track {track.id} is {d_now:.2f} m ahead, inside the {clr:.2f} m "
                             f"clearance: stop at {at}", now, track.id, t_rc_s=0.0, test="clearance")
+        if track.last_seen_s - track.first_seen_s < p.min_track_age_s:
+            return Decision(Action.CONTINUE, 0, f"track {track.id} is too new to predict: continue, re-checked "
+                            "every scan", now, track.id, test="young")
         motion = motion_from_track(track, p)
+        if motion.kind == "stationary" and track.last_seen_s - track.first_seen_s < p.min_stationary_age_s:
+            return Decision(Action.CONTINUE, 0, f"track {track.id} looks stationary but is too new to tell: continue, "
+                            "re-checked every scan", now, track.id, test="young")
         if motion.kind == "stationary":
             return self._stationary(now, rover, poly, rs, pts, grid, track, motion, clr, v_r, at)
         inters = find_intersections(grid, poly, motion.a, motion.b, p, rs)
@@ -570,7 +660,7 @@ class CollisionExecutive:
         return f"cell {grid.cell_number(cell)}" if grid.in_bounds(cell) else f"cell {cell}"
 
     def _side(self, now, poly, grid, track, motion: ObstacleMotion, it: Intersection, do, clr, v_r, at) -> Decision:
-        """Case 2: Eqs 2–4 at T_RC (+ the optional window), Eq 5 wait."""
+        """Case 2: Eqs 2–4 at T_RC, the window and passage tests, Eq 5 wait before the band."""
         p = self.params
         c = np.asarray(it.c_xy[0])
         c_cell = grid.xy_to_cell(*c)
@@ -589,20 +679,39 @@ class CollisionExecutive:
             dmin = float(np.min(np.hypot(*(motion.positions(ts) - c[None, :]).T)))
             if dmin <= clr:
                 hit, test = True, "window"
+        band = clr + p.wait_margin_m
+        s_in, s_out = band_interval(poly, motion.a, motion.b, band, l_rc)
+        lags = (0.0, v_r / (2.0 * p.start_accel_m_s2))   # set off now at V_R, or from standstill
+        pass_hit = p.window_test and any(passage_min_distance(poly, motion, s_in, s_out, v_r, lag, p.sim_step_s)
+                                         <= clr + p.passage_margin_m for lag in lags)
+        inside = p.window_test and s_in <= 0.0
+        if inside:
+            # in the band a stop is the worst place to be: only the passage itself counts
+            hit, test = pass_hit, "passage"
+        elif not hit and p.window_test and pass_hit:
+            hit, test = True, "passage"
         cells = tuple(grid.cell_number(x) for x in it.cells if grid.in_bounds(x))
         common = dict(stamp_s=now, track_id=track.id, conflict_cells=c_num, intersection_cells=cells,
                       intersection_xy=(tuple(map(float, c)),), l_rc_m=l_rc, t_rc_s=t_rc,
                       t_obstacle_s=t_obs if math.isfinite(t_obs) else None, l_doc_m=l_doc, c_doc_m=c_doc, test=test)
         cname = f"cell {c_num[0]}" if c_num else "C"
         if not hit:
+            if inside:
+                return Decision(Action.CONTINUE, 2, f"inside track {track.id}'s {band:.2f} m band at {cname}: "
+                                "the passage clears it, continue (never stop in the band)", **common)
             return Decision(Action.CONTINUE, 2, f"no side collision with track {track.id} at {cname}: C_DOC "
                             f"{c_doc:.2f} m > {clr:.2f} m: continue", **common)
-        if t_rc > p.side_act_within_s:
+        # act while the rover can still stop outside the band (clearance + margin from the route)
+        d_act = p.stop_distance_m(v_r) + v_r * p.sim_step_s
+        if s_in > d_act and t_rc > p.side_act_within_s:
             return Decision(Action.CONTINUE, 2, f"side collision with track {track.id} predicted at {cname} in "
-                            f"{t_rc:.1f} s ({test} test): continue, re-checked every scan", **common)
+                            f"{t_rc:.1f} s ({test} test): continue, re-checked every scan "
+                            f"({s_in:.2f} m to the {band:.2f} m band)", **common)
         t_rw = max(p.rover_diameter_m / v_r, do / motion.speed_m_s if motion.speed_m_s > 0 else 0.0)  # Eq 5
+        where = f"{s_in:.2f} m before the route's {band:.2f} m band" if s_in > 0 else "inside the route's band"
         return Decision(Action.WAIT, 2, f"side collision with track {track.id} at {cname} ({test} test, C_DOC "
-                        f"{c_doc:.2f} m <= {clr:.2f} m): wait {t_rw:.1f} s at {at}", wait_s=t_rw, **common)
+                        f"{c_doc:.2f} m, clearance {clr:.2f} m): wait {t_rw:.1f} s at {at}, {where}",
+                        wait_s=t_rw, **common)
 
     def _frontal(self, now, rover, poly, rs, pts, grid, track, motion: ObstacleMotion, it: Intersection,
                  do, clr, v_r, at) -> Decision:
@@ -651,7 +760,7 @@ class CollisionExecutive:
                             f"{t_meet:.1f} s: continue, re-checked every scan", test="(c)", **common)
         return self._detour_or_wait(now, rover, poly, rs, pts, grid, track, motion, s2, clr, t_rw, at,
                                     f"frontal collision with track {track.id} on {span} in {t_meet:.1f} s",
-                                    3, "(c)", common)
+                                    3, "(c)", common, block_cells=it.cells)
 
     def _stationary(self, now, rover, poly, rs, pts, grid, track, motion, clr, v_r, at) -> Decision:
         """Beyond the paper: a parked obstacle near the path is a new static obstacle."""
@@ -675,8 +784,8 @@ class CollisionExecutive:
 
     # ------------------------------------------------------------------ detour
     def _detour_or_wait(self, now, rover, poly, rs, pts, grid: OccupancyGrid, track, motion: ObstacleMotion,
-                        s_end, clr, t_rw, at, what, case, test, common) -> Decision:
-        plan, why = self._plan_detour(rover, poly, rs, pts, grid, motion, s_end, clr)
+                        s_end, clr, t_rw, at, what, case, test, common, block_cells=()) -> Decision:
+        plan, why = self._plan_detour(rover, poly, rs, pts, grid, motion, s_end, clr, block_cells)
         if plan is None:
             return Decision(Action.WAIT, case, f"{what}: no detour ({why}): wait {t_rw:.1f} s at {at}",
                             wait_s=t_rw, test=test, **common)
@@ -685,33 +794,57 @@ class CollisionExecutive:
                         f"path at waypoint {rejoin}", detour_xy=detour_xy, rejoin_index=rejoin, subgoal_xy=sub,
                         detour_time_s=dt, test=test, **common)
 
-    def _plan_detour(self, rover, poly: Polyline, rs, pts, grid: OccupancyGrid, motion: ObstacleMotion, s_end, clr):
+    def _plan_detour(self, rover, poly: Polyline, rs, pts, grid: OccupancyGrid, motion: ObstacleMotion, s_end, clr,
+                     block_cells=()):
+        """The conflict area blocked for the detour, inflated by the clearance: first the
+        obstacle's whole swept route and its cell; when that seals the map (a corridor),
+        only the stretch C1..C2 (``block_cells``), the obstacle's cell and its route within
+        ``detour_obstacle_block_m`` of it.  Up to three sub-goals each: the first free
+        path cell past C2, then 2 m and 4 m further on."""
         p = self.params
         if self.detour_planner is None:
             return None, "no detour planner configured"
         t0 = time.perf_counter()
-        blocked = np.zeros(grid.shape, dtype=bool)
-        a, b = motion.swept_segment()
-        for cell in list(supercover_cells(grid.xy_to_cell(*a), grid.xy_to_cell(*b))) + [grid.xy_to_cell(*motion.a)]:
-            if grid.in_bounds(cell):
-                blocked[cell] = True
-        area = inflate(grid.with_occupied(blocked), clr + p.detour_margin_m).occupied
-        combined = grid.occupied | area
         start = grid.xy_to_cell(*rover)
         if not grid.is_free(start):
             return None, f"the rover's cell {start} is not free in the static grid"
-        combined[start] = False
-        sub = None
-        for cell, s, core in rs:
-            if core and s > s_end and grid.in_bounds(cell) and not combined[cell]:
-                sub = (cell, s)
+        here = np.asarray(motion.positions(0.0)[0])
+        a, b = motion.swept_segment()
+        swept = list(supercover_cells(grid.xy_to_cell(*a), grid.xy_to_cell(*b)))
+        full = [grid.xy_to_cell(*here)] + swept
+        near = [grid.xy_to_cell(*here)] + list(block_cells) + \
+            [c for c in swept if math.dist(grid.cell_center_xy(c), here) <= p.detour_obstacle_block_m]
+        res = sub = g2 = None
+        msgs = []
+        for cells in ((full, near) if block_cells else (full,)):
+            blocked = np.zeros(grid.shape, dtype=bool)
+            for cell in cells:
+                if grid.in_bounds(cell):
+                    blocked[cell] = True
+            area = inflate(grid.with_occupied(blocked), clr + p.detour_margin_m).occupied
+            combined = grid.occupied | area
+            combined[start] = False
+            candidates = []
+            for cell, s, core in rs:
+                if core and s > s_end and grid.in_bounds(cell) and not combined[cell]:
+                    if not candidates or s - candidates[-1][1] >= 2.0:
+                        candidates.append((cell, s))
+                if len(candidates) >= 3:
+                    break
+            if not candidates:
+                msgs.append("no free path cell past the conflict area for a sub-goal")
+                continue
+            g = grid.with_occupied(combined)
+            for cand in candidates:
+                r = self.detour_planner(g, start, cand[0])
+                if r.ok and r.path:
+                    res, sub, g2 = r, cand, g
+                    break
+                msgs.append(f"the planner found none: {r.message or r.status.value}")
+            if res is not None:
                 break
-        if sub is None:
-            return None, "no free path cell past the conflict area for a sub-goal"
-        g2 = grid.with_occupied(combined)
-        res = self.detour_planner(g2, start, sub[0])
-        if not res.ok or not res.path:
-            return None, f"the planner found none: {res.message or res.status.value}"
+        if res is None:
+            return None, msgs[0] + (f" ({len(msgs)} attempts)" if len(msgs) > 1 else "")
         if p.detour_body_clearance_m > 0:  # a round body, not a point, must fit the shortcut
             wps = shorten_with_clearance(g2, list(res.path), p.detour_body_clearance_m)
         else:

@@ -11,7 +11,11 @@ arc length (m) along the path already covered, which the caller passes back each
 * **Corners.**  Vertices turning by more than ``corner_angle_rad`` are driven *to*: the
   lookahead point is not allowed past them and the speed ramps down for them as for the
   goal; once within ``corner_tolerance_m`` the corner is released (progress jumps to it).
-  Gentler vertices are cut smoothly by pure pursuit.
+  Gentler vertices are cut smoothly by pure pursuit.  The defaults make every raw-cell
+  step (45 or 90 degrees) a corner with a 5 cm release and turn in place beyond 0.6 rad:
+  a Dr = 1 m rover in 1 m cells has no margin along walls, and cutting a 45-degree
+  vertex with a 0.6 m lookahead strays ~0.12 m (a kinematic model with the sim's limits
+  tracks a raw-cell zig-zag within ~3 cm with these values, ~50% slower at corners).
 * **Pure pursuit.**  Lookahead point at ``progress + lookahead_m`` (clamped as above);
   heading error ``alpha`` to it; curvature ``2 sin(alpha) / L_d``; yaw rate ``v * kappa``.
   When ``|alpha| > turn_in_place_rad`` the rover turns in place (speed 0, yaw rate
@@ -38,16 +42,16 @@ from .config import require
 class FollowerParams:
     """Follower tuning; defaults suit a 1 m rover at 1 m/s on 1 m grid paths, 10 Hz."""
 
-    lookahead_m: float = 0.6
+    lookahead_m: float = 0.4
     max_speed_m_s: float = 1.0
     min_speed_m_s: float = 0.1
     max_yaw_rate_rad_s: float = 1.5
     max_accel_m_s2: float = 0.5
-    turn_in_place_rad: float = 0.9
+    turn_in_place_rad: float = 0.6
     yaw_gain_per_s: float = 2.5
     goal_tolerance_m: float = 0.15
-    corner_angle_rad: float = 1.0
-    corner_tolerance_m: float = 0.15
+    corner_angle_rad: float = 0.5          # raw-cell 45/90-degree steps are corners: driven to, not cut
+    corner_tolerance_m: float = 0.05
     progress_window_m: float = 2.0
 
     def validate(self) -> None:

@@ -583,7 +583,8 @@ class Runtime:
     def _control(self, now: float) -> None:
         """Compute and send one setpoint (zero unless healthy, engaged and driving)."""
         hold = self._health_hold(now)
-        self._set_hold(hold)
+        if self.vehicle is not None:  # before the first heartbeat there is nothing to hold from
+            self._set_hold(hold)
         if hold or self.active_path is None or self.pose is None or self.goal_xy is None:
             self._send_setpoint(now, 0.0, 0.0)
             return

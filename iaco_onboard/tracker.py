@@ -27,20 +27,37 @@ Pipeline per scan (:meth:`ObstacleTracker.update`):
    between the span's nearest edge and the centre bearing; the bearing (searched within
    the cluster's span, one sector either side) that best explains the reported ranges
    wins.  Without it a 5-degree sector scan quantises a 10 m bearing to ~0.9 m.
-5. **Association.**  Tracks are predicted to the scan time with constant velocity; greedy
-   nearest pairs within ``gate_m + 0.5 * max_speed_m_s * dt``; unmatched observations
-   start tentative tracks; a track is *confirmed* after ``confirm_hits`` hits and expires
-   when unseen for ``expiry_s``.
+5. **Association.**  Tracks are predicted to the scan time (:meth:`_TrackState.predict`:
+   along the learned route, folding at its ends, when there is one; else at constant
+   velocity, stopped where the static map's free space along the motion ends); greedy
+   nearest pairs within ``min(gate_m + 0.5 * max_speed_m_s * dt, gate_max_m)``; unmatched
+   observations start tentative tracks; a track is *confirmed* after ``confirm_hits``
+   hits.  A tentative track expires when unseen for ``expiry_s``; a confirmed one
+   *coasts* (reported at its predicted position, flagged ``coasting``) for up to
+   ``coast_s``, so an obstacle hidden behind a wall keeps its id and history.
 6. **Velocity.**  Least-squares line fit of the observed centres over the last
-   ``velocity_window_s``; the position is the fit at the newest stamp (smoothed).
-7. **Route (reciprocating motion, paper Hypothesis 4).**  Once the track moves
-   (speed >= ``min_speed_m_s``) its motion axis is fixed; the projection of each observed
-   centre on that axis is followed, and when it falls back by ``reverse_min_m`` from its
-   running extreme while the fitted velocity along the axis has turned round (noise on a
-   single centre cannot fake both), that extreme is a *turning point*.  With two turning points the route
-   is the segment between the last two, ``(A, B)`` with ``B`` the newer (so between
-   reversals the obstacle moves from B towards A).  Before that ``route`` is None and the
-   executive predicts along the velocity for a horizon.
+   ``velocity_window_s``; the position is the fit at the newest stamp (smoothed).  Once
+   the centres lie on a line (scatter across it <= ``max_axis_scatter_m``) the velocity is
+   projected on that line (bearing noise is not motion).  A confirmed track re-acquired
+   after coasting keeps its predicted velocity until its fresh centres span
+   ``min_fit_span_s`` (two noisy centres make no velocity).
+7. **Route (reciprocating motion, paper Hypothesis 4).**  Every observed centre of the
+   last ``route_history_s`` is kept.  The motion axis is the principal direction of those
+   centres once they spread over ``min_axis_spread_m`` (before that: the velocity); the
+   centres are projected on it, smoothed over ``route_smooth_n`` scans, and a *turning
+   point* is a running extreme the projection then falls back from by ``reverse_min_m``
+   (hysteresis), re-derived from the whole history on every update (so a late, better
+   axis re-labels the past).  The route is a segment on the axis line, ``(A, B)`` with
+   ``B`` the newest turning point (between reversals the obstacle moves from B to A):
+   with two or more turning points ``A`` is the previous one; with **one** it is, by
+   ``single_turn_end``: ``"seen"`` the farthest centre seen on the other side (the
+   nearest end the reciprocating hypothesis allows: predicted returns are never later
+   than real ones, but the rover may wait for a whole extra period), or ``"map"``
+   (default) that centre pushed on along the axis to where the *static* map's free
+   space ends (ray-cast on the un-inflated grid, backed off half a cell) — the paper's
+   obstacle runs between walls, and the route is corrected at its next reversal.  Either
+   end is pushed out to the current centre when the obstacle goes beyond it.  With no turning
+   point ``route`` is None (the executive predicts along the velocity).
 """
 
 from __future__ import annotations
@@ -76,8 +93,16 @@ class TrackerParams:
     min_speed_m_s: float = 0.15
     reverse_min_m: float = 0.3
     confirm_hits: int = 3
-    expiry_s: float = 1.0
-    cruise_speed_gain: float = 0.1      # EMA gain of the moving speed (route speed)
+    expiry_s: float = 1.0               # a tentative track unseen this long is dropped
+    coast_s: float = 5.0                # a confirmed track is predicted (coasting) this long unseen
+    gate_max_m: float = 4.0             # the association gate never grows beyond this
+    cruise_speed_quantile: float = 0.75  # the route speed: this quantile of full-window speed fits
+    route_history_s: float = 60.0       # centres kept for the axis and turning points
+    route_smooth_n: int = 5             # scans averaged before the turning-point test
+    min_axis_spread_m: float = 1.0      # centres spread over this: principal axis, else velocity
+    min_fit_span_s: float = 0.3         # a re-acquired track keeps its predicted velocity until this much history
+    max_axis_scatter_m: float = 0.35    # centres this close (std) to their principal line: a straight mover
+    single_turn_end: str = "map"        # after one reversal, A = "seen" (farthest centre) or "map" (free extent)
 
     def validate(self) -> None:
         require(self.static_tolerance_m >= 0, f"static_tolerance_m must be >= 0, got {self.static_tolerance_m}")
@@ -96,16 +121,26 @@ class TrackerParams:
         require(self.reverse_min_m > 0, "reverse_min_m must be > 0")
         require(self.confirm_hits >= 1, "confirm_hits must be >= 1")
         require(self.expiry_s > 0, f"expiry_s must be > 0, got {self.expiry_s}")
-        require(0 < self.cruise_speed_gain <= 1, "cruise_speed_gain must be in (0, 1]")
+        require(self.coast_s >= self.expiry_s, "coast_s must be >= expiry_s")
+        require(self.gate_max_m >= self.gate_m, "gate_max_m must be >= gate_m")
+        require(self.route_history_s > 0, "route_history_s must be > 0")
+        require(self.route_smooth_n >= 1, "route_smooth_n must be >= 1")
+        require(self.min_axis_spread_m > 0, "min_axis_spread_m must be > 0")
+        require(self.min_fit_span_s >= 0, "min_fit_span_s must be >= 0")
+        require(self.max_axis_scatter_m > 0, "max_axis_scatter_m must be > 0")
+        require(self.single_turn_end in ("seen", "map"), "single_turn_end must be 'seen' or 'map'")
+        require(0 < self.cruise_speed_quantile <= 1, "cruise_speed_quantile must be in (0, 1]")
 
 
 @dataclass(frozen=True)
 class Track:
     """A snapshot of one tracked obstacle, map frame (m, m/s), vehicle clock (s).
 
-    ``route`` is ``(A, B)``: the segment between the last two turning points, ``B`` the
-    newer one, or None until two reversals were seen.  ``cruise_speed_m_s`` is a slow
-    average of the moving speed (the speed does not dip at reversals like ``speed_m_s``)."""
+    ``route`` is ``(A, B)``: ``B`` the newest turning point, ``A`` the previous one (or,
+    after a single reversal, the farthest centre seen the other way); None before any
+    reversal.  ``cruise_speed_m_s`` is a high quantile of the moving speed (the speed does
+    not dip at reversals like ``speed_m_s``).  ``coasting``: not seen in the latest scan;
+    position and velocity are the prediction for the latest scan's stamp."""
 
     id: int
     x_m: float
@@ -121,6 +156,7 @@ class Track:
     first_seen_s: float = 0.0
     cruise_speed_m_s: float = 0.0
     turning_points: tuple[XY, ...] = ()
+    coasting: bool = False
 
     def predicted_segment(self, horizon_s: float) -> tuple[XY, XY]:
         """Straight-line prediction: from now to ``horizon_s`` ahead at constant velocity."""
@@ -225,15 +261,41 @@ class _TrackState:
     hits: int = 1
     history: deque = field(default_factory=deque)   # (t, x, y, d)
     cruise: float = 0.0
-    axis: np.ndarray | None = None
-    sign: int = 0
-    ext_q: float = 0.0
-    ext_p: XY = (0.0, 0.0)
+    speeds: deque = field(default_factory=deque)      # full-window speed fits (the cruise estimate)
+    centres: deque = field(default_factory=deque)   # (t, x, y) of every observation (route history)
+    route: tuple[XY, XY] | None = None
+    axis: np.ndarray | None = None                    # motion line direction once the centres lie on one
+    heading_to_a: bool = True
     turning: list = field(default_factory=list)
+    free_stop: float = math.inf                       # constant-velocity travel the map allows
 
-    def predict(self, t: float) -> XY:
-        dt = t - self.last_seen_s
-        return (self.x + self.vx * dt, self.y + self.vy * dt)
+    def predict(self, t: float) -> tuple[float, float, float, float]:
+        """(x, y, vx, vy) at ``t``: along the route (folded) when known, else at constant
+        velocity until the static map's free space ends."""
+        dt = max(0.0, t - self.last_seen_s)
+        if dt == 0.0:
+            return self.x, self.y, self.vx, self.vy
+        speed = max(math.hypot(self.vx, self.vy), self.cruise)
+        if self.route is not None and speed > 0:
+            a, b = np.asarray(self.route[0], dtype=float), np.asarray(self.route[1], dtype=float)
+            ab = b - a
+            length = float(np.hypot(*ab))
+            if length > 1e-6:
+                u = ab / length
+                u0 = min(max(float(np.dot(np.array([self.x, self.y]) - a, u)), 0.0), length)
+                # walk the folded route: w in [0, 2L): [0, L] forward a→b, (L, 2L) back b→a
+                w0 = (2 * length - u0) if self.heading_to_a else u0
+                m = (w0 + speed * dt) % (2 * length)
+                pos = m if m <= length else 2 * length - m
+                sgn = 1.0 if m < length else -1.0
+                p = a + pos * u
+                return float(p[0]), float(p[1]), float(sgn * speed * u[0]), float(sgn * speed * u[1])
+        v = math.hypot(self.vx, self.vy)
+        travel = min(v * dt, self.free_stop)
+        if v <= 0:
+            return self.x, self.y, 0.0, 0.0
+        return (self.x + self.vx / v * travel, self.y + self.vy / v * travel,
+                self.vx if travel < self.free_stop else 0.0, self.vy if travel < self.free_stop else 0.0)
 
 
 class ObstacleTracker:
@@ -250,12 +312,14 @@ class ObstacleTracker:
         self._radii = np.linspace(0.5 * self.params.min_diameter_m, 0.5 * self.params.max_diameter_m, 10)
         self.last_scan: ScanPoints | None = None
         self.last_observations: list[Observation] = []
+        self._now = -math.inf
 
     # ------------------------------------------------------------------ public
     def reset(self) -> None:
         self._tracks.clear()
         self.last_scan = None
         self.last_observations = []
+        self._now = -math.inf
 
     @property
     def tracks(self) -> list[Track]:
@@ -275,7 +339,9 @@ class ObstacleTracker:
         obs = self._observations(np.array([rover_x_m, rover_y_m]), pts, rng, world, static, increment)
         self.last_observations = obs
         self._associate(stamp_s, obs)
-        self._tracks = [t for t in self._tracks if stamp_s - t.last_seen_s <= p.expiry_s]
+        self._now = max(self._now, stamp_s)
+        self._tracks = [t for t in self._tracks
+                        if stamp_s - t.last_seen_s <= (p.coast_s if t.hits >= p.confirm_hits else p.expiry_s)]
         return self.tracks
 
     # ------------------------------------------------------------ clustering
@@ -339,8 +405,8 @@ class ObstacleTracker:
         pairs = []
         for ti, tr in enumerate(self._tracks):
             dt = max(0.0, t - tr.last_seen_s)
-            gate = p.gate_m + 0.5 * p.max_speed_m_s * dt
-            px, py = tr.predict(t)
+            gate = min(p.gate_m + 0.5 * p.max_speed_m_s * dt, p.gate_max_m)
+            px, py, _, _ = tr.predict(t)
             for oi, o in enumerate(obs):
                 dist = math.hypot(o.x_m - px, o.y_m - py)
                 if dist <= gate:
@@ -357,6 +423,7 @@ class ObstacleTracker:
             if oi not in used_o:
                 tr = _TrackState(self._next_id, t, t, o.x_m, o.y_m)
                 tr.history.append((t, o.x_m, o.y_m, o.diameter_m))
+                tr.centres.append((t, o.x_m, o.y_m))
                 self._next_id += 1
                 self._tracks.append(tr)
 
@@ -367,9 +434,16 @@ class ObstacleTracker:
         tr.history.append((t, o.x_m, o.y_m, o.diameter_m))
         while tr.history and tr.history[0][0] < t - p.velocity_window_s - 1e-9:
             tr.history.popleft()
+        tr.centres.append((t, o.x_m, o.y_m))
+        while tr.centres and tr.centres[0][0] < t - p.route_history_s - 1e-9:
+            tr.centres.popleft()
         h = np.asarray(tr.history, dtype=float)
         ts = h[:, 0] - t
-        if len(h) >= 2 and ts[-1] - ts[0] > 1e-3:
+        if tr.hits >= p.confirm_hits and ts[-1] - ts[0] < p.min_fit_span_s:
+            # re-acquired after coasting: too few fresh centres for a fit; keep the predicted velocity
+            _, _, vx, vy = tr.predict(t)
+            tr.x, tr.y, tr.vx, tr.vy = o.x_m, o.y_m, vx, vy
+        elif len(h) >= 2 and ts[-1] - ts[0] > 1e-3:
             tm = ts.mean()
             den = float(np.sum((ts - tm) ** 2))
             vx = float(np.sum((ts - tm) * (h[:, 1] - h[:, 1].mean())) / den)
@@ -379,46 +453,139 @@ class ObstacleTracker:
                 tr.y = float(h[:, 2].mean() - vy * tm)
             else:
                 tr.x, tr.y = o.x_m, o.y_m
+            if tr.axis is not None:  # a straight mover: noise off the motion line is not velocity
+                along = vx * tr.axis[0] + vy * tr.axis[1]
+                vx, vy = along * float(tr.axis[0]), along * float(tr.axis[1])
             tr.vx, tr.vy = vx, vy
         else:
             tr.x, tr.y = o.x_m, o.y_m
         tr.last_seen_s = t
         tr.hits += 1
         speed = math.hypot(tr.vx, tr.vy)
-        if speed >= p.min_speed_m_s and len(h) >= 3:
-            tr.cruise = speed if tr.cruise == 0.0 else tr.cruise + p.cruise_speed_gain * (speed - tr.cruise)
+        if speed >= p.min_speed_m_s and len(h) >= 3 and ts[-1] - ts[0] >= 0.8 * p.velocity_window_s:
+            # a full window of steady observation: a cruise sample (reversals and re-acquisitions dip)
+            tr.speeds.append(speed)
+            while len(tr.speeds) > 200:
+                tr.speeds.popleft()
+            tr.cruise = float(np.percentile(np.asarray(tr.speeds), 100 * p.cruise_speed_quantile))
         self._route(tr, (o.x_m, o.y_m), speed, len(h))
 
     def _route(self, tr: _TrackState, pos: XY, speed: float, n_hist: int) -> None:
+        """Axis, turning points and route from the whole centre history (module docstring)."""
         p = self.params
-        if tr.axis is None:
-            if speed >= p.min_speed_m_s and n_hist >= 3:
-                tr.axis = np.array([tr.vx, tr.vy]) / speed
-                tr.sign = 1
-                tr.ext_q = float(np.dot(pos, tr.axis))
-                tr.ext_p = pos
+        c = np.asarray(tr.centres, dtype=float)[:, 1:]
+        tr.free_stop = self._free_travel(tr)
+        if len(c) < 3:
             return
-        q = float(np.dot(pos, tr.axis))
-        if (q - tr.ext_q) * tr.sign > 0:          # still going: new extreme
-            tr.ext_q, tr.ext_p = q, pos
-        elif (tr.ext_q - q) * tr.sign >= p.reverse_min_m and (tr.vx * tr.axis[0] + tr.vy * tr.axis[1]) * tr.sign < 0:
-            # fell back *and* the fitted velocity turned round: the extreme was a turn
-            tr.turning.append(tr.ext_p)
-            if len(tr.turning) > 4:
-                tr.turning.pop(0)
-            tr.sign = -tr.sign
-            tr.ext_q, tr.ext_p = q, pos
+        mean = c.mean(axis=0)
+        rel = c - mean
+        spread = float(np.ptp(rel @ _principal(rel))) if len(c) >= 3 else 0.0
+        if spread >= p.min_axis_spread_m:
+            axis = _principal(rel)
+            minor = float(np.std(rel @ np.array([-axis[1], axis[0]])))
+            tr.axis = axis if minor <= p.max_axis_scatter_m else None
+        elif speed >= p.min_speed_m_s:
+            axis = np.array([tr.vx, tr.vy]) / speed
+        else:
+            return
+        q = rel @ axis
+        n = min(p.route_smooth_n, len(q))
+        qs = np.convolve(q, np.ones(n) / n, mode="valid") if n > 1 else q
+        off = (n - 1) // 2  # qs[i] is centred on q[i + off]
+        turns: list[tuple[int, int]] = []      # (index in qs, +1 for a maximum / -1 for a minimum)
+        sign, ext_i = 0, 0
+        for i in range(len(qs)):
+            v = qs[i]
+            if sign == 0:
+                if abs(v - qs[0]) >= p.reverse_min_m:
+                    sign, ext_i = (1 if v > qs[0] else -1), i
+                continue
+            if (v - qs[ext_i]) * sign > 0:
+                ext_i = i
+            elif (qs[ext_i] - v) * sign >= p.reverse_min_m:
+                turns.append((ext_i, sign))
+                sign, ext_i = -sign, i
+        # a turning point is the raw extreme around the smoothed one
+        half = max(n, 2)
+        tq = []
+        for i, sg in turns:
+            seg = q[max(0, i + off - half):min(len(q), i + off + half + 1)]
+            tq.append(float(seg.max() if sg > 0 else seg.min()))
+        tr.turning = [tuple(map(float, mean + v * axis)) for v in tq][-4:]
+        if not tq:
+            tr.route = None
+            return
+        qb, b_is_max = tq[-1], turns[-1][1] > 0
+        if len(tq) >= 2:
+            qa = tq[-2]
+        else:  # one reversal: the farthest centre seen on the other side of B
+            qa = float(q.min()) if b_is_max else float(q.max())
+            if p.single_turn_end == "map":
+                toward_a = -axis if b_is_max else axis
+                extra = self._ray_free(mean + qa * axis, toward_a)
+                qa = qa - extra if b_is_max else qa + extra
+        # beyond an end: the route is longer than seen so far
+        qa = min(qa, float(q.min())) if b_is_max else max(qa, float(q.max()))
+        qb = max(qb, float(q[-1])) if b_is_max else min(qb, float(q[-1]))
+        a_xy, b_xy = mean + qa * axis, mean + qb * axis
+        tr.route = ((float(a_xy[0]), float(a_xy[1])), (float(b_xy[0]), float(b_xy[1])))
+        # heading: by the smoothed trend since the last turn
+        recent = qs[-min(len(qs), 3):]
+        trend = float(recent[-1] - recent[0]) if len(recent) >= 2 else 0.0
+        if abs(trend) > 1e-6:
+            tr.heading_to_a = (trend * (qa - qb)) > 0
+        else:
+            tr.heading_to_a = True
+
+    def _ray_free(self, start: np.ndarray, direction: np.ndarray, limit_m: float = 30.0) -> float:
+        """Distance (m) a centre can move from ``start`` along ``direction`` while its cell
+        stays free and on the map, less half a cell (it is a body, not a point); 0 when
+        the start itself is blocked."""
+        g = self.grid
+        step = 0.1 * g.resolution_m
+        d = 0.0
+        while d < limit_m:
+            cell = g.xy_to_cell(float(start[0] + direction[0] * (d + step)), float(start[1] + direction[1] * (d + step)))
+            if not g.in_bounds(cell) or g.occupied[cell]:
+                break
+            d += step
+        return max(0.0, d - 0.5 * g.resolution_m)
+
+    def _free_travel(self, tr: _TrackState) -> float:
+        """How far (m) the track's centre can go along its velocity before the static map
+        (the un-inflated grid, a radius of half a cell) stops it."""
+        v = math.hypot(tr.vx, tr.vy)
+        if v <= 1e-9:
+            return 0.0
+        g = self.grid
+        step = 0.25 * g.resolution_m
+        ux, uy = tr.vx / v, tr.vy / v
+        limit = 30.0
+        d = 0.0
+        while d < limit:
+            x, y = tr.x + ux * (d + 0.5 * g.resolution_m), tr.y + uy * (d + 0.5 * g.resolution_m)
+            cell = g.xy_to_cell(x, y)
+            if not g.in_bounds(cell) or g.occupied[cell]:
+                return d
+            d += step
+        return limit
 
     def _snapshot(self, tr: _TrackState) -> Track:
         p = self.params
         d = float(np.median([h[3] for h in tr.history])) if tr.history else p.min_diameter_m
-        route = None
-        if len(tr.turning) >= 2:
-            a, b = tr.turning[-2], tr.turning[-1]
-            route = ((float(a[0]), float(a[1])), (float(b[0]), float(b[1])))
-        return Track(tr.id, tr.x, tr.y, tr.vx, tr.vy, d, math.hypot(tr.vx, tr.vy), tr.last_seen_s, tr.hits,
-                     route, tr.hits >= p.confirm_hits, tr.first_seen_s, tr.cruise,
-                     tuple((float(a), float(b)) for a, b in tr.turning))
+        coasting = self._now > tr.last_seen_s
+        x, y, vx, vy = tr.predict(self._now) if coasting else (tr.x, tr.y, tr.vx, tr.vy)
+        return Track(tr.id, x, y, vx, vy, d, math.hypot(vx, vy), tr.last_seen_s, tr.hits,
+                     tr.route, tr.hits >= p.confirm_hits, tr.first_seen_s, tr.cruise,
+                     tuple((float(a), float(b)) for a, b in tr.turning), coasting)
+
+
+def _principal(rel: np.ndarray) -> np.ndarray:
+    """Unit principal direction of centred points (n, 2)."""
+    cov = rel.T @ rel
+    w, v = np.linalg.eigh(cov)
+    ax = v[:, int(np.argmax(w))]
+    return ax / max(float(np.hypot(*ax)), 1e-12)
 
 
 def _fit_circle(world: np.ndarray, ranges: np.ndarray, increment: float, r_near: float,

@@ -33,7 +33,7 @@ def planner(grid, start, goal):
 
 def track(tid, xy, v, route=None, confirmed=True, diameter=1.0) -> Track:
     speed = math.hypot(*v)
-    return Track(tid, xy[0], xy[1], v[0], v[1], diameter, speed, 0.0, 10, route, confirmed, 0.0, speed)
+    return Track(tid, xy[0], xy[1], v[0], v[1], diameter, speed, 0.0, 10, route, confirmed, -5.0, speed)  # seen for 5 s
 
 
 P1 = (c(229), c(237))
@@ -119,7 +119,40 @@ def test_case2_window_test_is_more_conservative_than_the_instant():
     assert d.action is Action.CONTINUE and d.c_doc_m == pytest.approx(1.5)
     ours = CollisionExecutive(ExecutiveParams(window_test=True), planner)
     d = ours.step(0.0, *c(212), path_from(212), G, [tr])
-    assert (d.action, d.test) == (Action.WAIT, "window")
+    # 212 is inside the route's clearance + wait_margin band, where the passage test decides
+    assert d.action is Action.WAIT and d.test == "passage"
+    d = ours.step(0.0, *c(191), path_from(191), G, [do_s1(4.0 - 2 * SQ2 - 1.5, True)])  # same timing from 191
+    assert d.action is Action.WAIT and d.test in ("window", "passage")
+
+
+def test_case2_wait_is_decided_before_the_clearance_band():
+    """The rover drives the diagonal at V_R; the WAIT must come while it can still stop
+    wait_margin_m outside the route's clearance band (not at a fixed T_RC)."""
+    p = ExecutiveParams(wait_margin_m=0.2, stop_decel_m_s2=1.5, reaction_time_s=0.15)
+    band = 1.0 + p.wait_margin_m
+    s_entry = 2 * SQ2 - band * SQ2            # from 191: band entry along the diagonal
+    d_act = p.stop_distance_m(1.0) + 1.0 * p.sim_step_s
+    for s in np.arange(0.0, s_entry - d_act - 0.05, 0.1):   # far from the band: continue
+        rover = np.asarray(c(191)) + s / SQ2 * np.array([1.0, -1.0])
+        ex = CollisionExecutive(p, planner)
+        t_rc = 2 * SQ2 - s
+        d = ex.step(0.0, *rover, path_from(191), G, [do_s1(4.0 - t_rc, True)])
+        assert d.action is Action.CONTINUE, (s, d.reason)
+    s = s_entry - d_act + 0.08                             # within stopping distance of the band (0.05 m sampling)
+    rover = np.asarray(c(191)) + s / SQ2 * np.array([1.0, -1.0])
+    d = CollisionExecutive(p, planner).step(0.0, *rover, path_from(191), G, [do_s1(4.0 - (2 * SQ2 - s), True)])
+    assert d.action is Action.WAIT and d.case == 2 and d.wait_s == pytest.approx(1.0)
+    assert s + p.stop_distance_m(1.0) - 1.0 * p.sim_step_s <= s_entry   # it stops outside the band
+
+
+def test_case2_inside_the_band_the_rover_clears_it_instead_of_stopping():
+    ex = CollisionExecutive(detour_planner=planner)
+    # rover on the route line at 233 heading on; DO_S1 at 229 heading to it: 4 m away
+    d = ex.step(0.0, *c(233), path_from(233), G, [do_s1(0.0, True)])
+    assert d.action is Action.CONTINUE and "never stop in the band" in d.reason
+    # but if it is about to be hit anyway the passage test still says WAIT
+    d = ex.step(0.0, *c(233), path_from(233), G, [do_s1(2.5, True)])
+    assert d.action in (Action.WAIT, Action.STOP)
 
 
 def test_case2_far_conflict_is_reported_but_not_acted_on():

@@ -125,13 +125,16 @@ def triangle(t: float, a: float, b: float, speed: float) -> float:
 
 def test_reversing_obstacle_learns_its_route():
     g = walled_grid()
-    tr = ObstacleTracker(g)
+    tr = ObstacleTracker(g, TrackerParams(single_turn_end="seen"))
     rng = np.random.default_rng(3)
     circles = lambda t: [(triangle(t, 7.0, 12.0, 1.0), 14.0, 0.5)]  # noqa: E731  x in 7..12 at y=14
     tracks = run(tr, g, lambda t: (9.5, 6.5, 1.57), lambda t: circles(t), 6.5, rng=rng, noise_m=0.02)
-    assert len(tracks) == 1 and tracks[0].route is None  # one reversal (x = 12 at t = 5) so far
+    assert len(tracks) == 1  # one reversal (x = 12 at t = 5) so far
     assert len(tracks[0].turning_points) == 1
     assert abs(tracks[0].turning_points[0][0] - 12.0) < 0.4
+    # one reversal is enough for a route: B = the turn, A = the farthest centre seen the other way
+    (ax, ay), (bx, by) = tracks[0].route
+    assert abs(bx - 12.0) < 0.4 and abs(ax - 7.0) < 0.5 and abs(ay - 14.0) < 0.4 and abs(by - 14.0) < 0.4
     for k in range(66, 121):  # continue to t = 12 s: second reversal at t = 10 (x = 7)
         t = k * 0.1
         a, r = raycast(g, (9.5, 6.5, 1.57), circles(t), rng=rng, noise_m=0.02)
@@ -145,9 +148,24 @@ def test_reversing_obstacle_learns_its_route():
     assert tracks[0].cruise_speed_m_s == pytest.approx(1.0, abs=0.25)
 
 
+def test_single_reversal_far_end_from_the_static_map():
+    """With ``single_turn_end = "map"`` the unseen far end is where the map's free space
+    along the motion line ends (walls at x = 4 and x = 16 here, on the obstacle's row)."""
+    occ = np.zeros((20, 20), dtype=bool)
+    occ[0, :] = occ[-1, :] = occ[:, 0] = occ[:, -1] = True
+    occ[5, 4] = occ[5, 16] = True             # row 5 = y in [14, 15): the obstacle's row
+    g = OccupancyGrid(occ)
+    tr = ObstacleTracker(g, TrackerParams(single_turn_end="map"))
+    circles = lambda t: [(triangle(t, 7.0, 12.0, 1.0), 14.5, 0.5)]  # noqa: E731
+    tracks = run(tr, g, lambda t: (9.5, 8.5, 1.57), circles, 6.5)
+    (ax, _), (bx, _) = tracks[0].route
+    assert abs(bx - 12.0) < 0.4
+    assert 4.6 <= ax <= 5.8  # free space ends at the wall cell x in [4, 5): centre >= ~5.5
+
+
 def test_track_expires_when_unseen():
     g = walled_grid()
-    p = TrackerParams(expiry_s=1.0)
+    p = TrackerParams(expiry_s=1.0, coast_s=1.0)
     tr = ObstacleTracker(g, p)
     circle = lambda t: [(10.0, 6.0 + t, 0.5)] if t < 2.0 else []  # noqa: E731  vanishes at t = 2
     tracks = run(tr, g, lambda t: (3.5, 10.5, 0.0), circle, 2.5)
@@ -155,6 +173,48 @@ def test_track_expires_when_unseen():
     tracks = run(tr, g, lambda t: (3.5, 10.5, 0.0), lambda t: [], 0.0)  # stamp 0 < last: just re-scan
     a, r = raycast(g, (3.5, 10.5, 0.0), [])
     assert len(tr.update(3.05, 3.5, 10.5, 0.0, a, r)) == 0  # unseen for 1.15 s: gone
+
+
+def test_tentative_track_expires_but_confirmed_one_coasts():
+    g = walled_grid()
+    tr = ObstacleTracker(g, TrackerParams(expiry_s=1.0, coast_s=4.0, confirm_hits=3))
+    a, r = raycast(g, (3.5, 10.5, 0.0), [(10.0, 10.0, 0.5)])
+    tr.update(0.0, 3.5, 10.5, 0.0, a, r)  # one hit: tentative
+    a0, r0 = raycast(g, (3.5, 10.5, 0.0), [])
+    assert len(tr.update(1.2, 3.5, 10.5, 0.0, a0, r0)) == 0
+    tracks = run(tr, g, lambda t: (3.5, 10.5, 0.0), lambda t: [(10.0, 6.0 + t, 0.5)], 2.0)
+    assert len(tracks) == 1 and tracks[0].confirmed
+    tid = tracks[0].id
+    t1 = tr.update(4.5, 3.5, 10.5, 0.0, a0, r0)  # unseen 2.5 s: coasting at its prediction
+    assert len(t1) == 1 and t1[0].coasting and t1[0].id == tid
+    assert t1[0].y_m > 9.0  # moved on with its velocity, not frozen at y = 8
+    assert len(tr.update(6.5, 3.5, 10.5, 0.0, a0, r0)) == 0  # beyond coast_s: gone
+
+
+def test_hidden_reciprocating_obstacle_keeps_its_id():
+    """An obstacle passing behind a wall block (out of sight for ~2 s) and turning there
+    is re-associated with its coasting track: one id, route learned from one reversal."""
+    occ = np.zeros((20, 20), dtype=bool)
+    occ[0, :] = occ[-1, :] = occ[:, 0] = occ[:, -1] = True
+    occ[9, 12:16] = True          # a wall between the rover (south) and the far end of the route
+    g = OccupancyGrid(occ)
+    tr = ObstacleTracker(g)
+    circles = lambda t: [(triangle(t, 5.0, 14.5, 1.0), 10.5, 0.5)]  # noqa: E731  y = 10.5, x in 5..14.5
+    tracks = run(tr, g, lambda t: (9.5, 6.5, 1.57), circles, 14.0)
+    assert len({t.id for t in tracks}) == 1 and tracks[0].id == 1
+    assert tracks[0].route is not None
+
+
+def test_linear_coasting_stops_at_walls():
+    occ = np.zeros((20, 20), dtype=bool)
+    occ[0, :] = occ[-1, :] = occ[:, 0] = occ[:, -1] = True
+    g = OccupancyGrid(occ)
+    tr = ObstacleTracker(g, TrackerParams(coast_s=5.0))
+    tracks = run(tr, g, lambda t: (9.5, 6.5, 0.0), lambda t: [(14.0 + t, 10.0, 0.5)], 1.5)
+    assert tracks and tracks[0].vx_m_s > 0.5
+    a0, r0 = raycast(g, (9.5, 6.5, 0.0), [])
+    t1 = tr.update(5.5, 9.5, 6.5, 0.0, a0, r0)  # 4 s unseen at 1 m/s would be x = 19.5: inside the east wall
+    assert len(t1) == 1 and t1[0].x_m <= 19.0 + 1e-6
 
 
 def test_confirmation_needs_hits():
