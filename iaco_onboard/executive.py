@@ -575,6 +575,9 @@ class CollisionExecutive:
         self.params = params or ExecutiveParams()
         self.params.validate()
         self.detour_planner = detour_planner
+        #: optional roomier grid tried first for detours (e.g. the static map inflated by
+        #: Dr/2 + a margin, so a detour avoids corridors the body only just fits)
+        self.detour_base_grid: OccupancyGrid | None = None
         self._hold: Decision | None = None
 
     def reset(self) -> None:
@@ -816,13 +819,17 @@ class CollisionExecutive:
             [c for c in swept if math.dist(grid.cell_center_xy(c), here) <= p.detour_obstacle_block_m]
         res = sub = g2 = None
         msgs = []
-        for cells in ((full, near) if block_cells else (full,)):
+        # a roomy base first (static map inflated by Dr/2 + margin: no zero-margin corridors),
+        # then the planning grid itself
+        bases = [b for b in (self.detour_base_grid, grid) if b is not None and b.shape == grid.shape]
+        attempts = [(base, cells) for base in bases for cells in ((full, near) if block_cells else (full,))]
+        for base, cells in attempts:
             blocked = np.zeros(grid.shape, dtype=bool)
             for cell in cells:
                 if grid.in_bounds(cell):
                     blocked[cell] = True
             area = inflate(grid.with_occupied(blocked), clr + p.detour_margin_m).occupied
-            combined = grid.occupied | area
+            combined = base.occupied | area
             combined[start] = False
             candidates = []
             for cell, s, core in rs:

@@ -176,12 +176,23 @@ def read_rrd(path: "str | Path") -> dict[str, list[dict]]:
     out: dict[str, list[dict]] = {}
     for chunk in rc.RrdReader(str(path)).stream():
         batch = chunk.to_record_batch()
-        cols = {name: batch.column(name).to_pylist() for name in batch.schema.names}
+        cols = {name: _pylist(batch.column(name)) for name in batch.schema.names}
         n = batch.num_rows
         rows = out.setdefault(chunk.entity_path, [])
         for i in range(n):
             rows.append({k: v[i] for k, v in cols.items() if k != "rerun.controls.RowId"})
     return out
+
+
+def _pylist(column) -> list:
+    """A pyarrow column as Python values; timelines (timestamps/durations in ns, which
+    Python's datetime cannot hold) come back as integer nanoseconds."""
+    import pyarrow as pa
+
+    t = column.type
+    if pa.types.is_timestamp(t) or pa.types.is_duration(t):
+        column = column.cast(pa.int64())
+    return column.to_pylist()
 
 
 def read_decisions(path: "str | Path") -> list[dict]:

@@ -102,6 +102,8 @@ class PlanningParams:
     detour_iterations: int = 30
     goal_tolerance_m: float = 0.3
     smoothing_margin_m: float = 0.1      # shortened segments keep Dr/2 + this off obstacles
+    detour_clearance_margin_m: float = 0.1  # detours (and the global plan) first try a map inflated by Dr/2 + this
+    roomy_max_extra: float = 0.03        # ...the global plan only when that costs at most this much length
     iaco: iaco.IacoParams = field(default_factory=iaco.IacoParams)
 
     def validate(self) -> None:
@@ -111,6 +113,8 @@ class PlanningParams:
         require(self.detour_ants >= 1 and self.detour_iterations >= 1, "detour_ants and detour_iterations must be >= 1")
         require(self.goal_tolerance_m > 0, "goal_tolerance_m must be > 0")
         require(self.smoothing_margin_m >= 0, "smoothing_margin_m must be >= 0")
+        require(self.detour_clearance_margin_m >= 0, "detour_clearance_margin_m must be >= 0")
+        require(self.roomy_max_extra >= 0, "roomy_max_extra must be >= 0")
 
 
 @dataclass(frozen=True)
@@ -255,6 +259,8 @@ class Runtime:
         self.tracker = ObstacleTracker(static_grid, config.tracker)
         self.safety = SafetyMonitor(config.safety)
         self.executive = CollisionExecutive(config.executive, self._detour_planner)
+        self.executive.detour_base_grid = inflate(
+            static_grid, 0.5 * config.vehicle.rover_diameter_m + config.planning.detour_clearance_margin_m)
         self.rng = np.random.default_rng(config.planning.seed)
         self._stop = threading.Event()
         self._stop_reason = ""
@@ -435,31 +441,57 @@ class Runtime:
 
     # ------------------------------------------------------------------ plan
     def _plan_global(self, goal: tuple[float, float]) -> PlanResult:
+        """IACO on the static map inflated by Dr/2 (Section 6, Step 2).  A roomier map
+        (Dr/2 + ``detour_clearance_margin_m``) is tried first, so the rover keeps off walls
+        where the map allows; the exact planner settles reachability, and when IACO's ants
+        find nothing within the budget on a reachable map, the A* path is used (and said)."""
         assert self.pose is not None
-        start = self._nearest_free(self.grid.xy_to_cell(self.pose.x_m, self.pose.y_m))
-        goal_cell = self.grid.xy_to_cell(*goal)
         p = self.cfg.planning
+        goal_cell = self.grid.xy_to_cell(*goal)
         from dataclasses import replace
         params = replace(p.iaco, smooth=False, time_budget_s=p.global_time_budget_s)
         t0 = time.perf_counter()
-        result = iaco.plan(self.grid, start, goal_cell, self.rule, params, rng=self.rng)
+        here = self.grid.xy_to_cell(self.pose.x_m, self.pose.y_m)
+        result, used, grid = None, "", self.grid
+        options = []
+        for label, g in (("roomy", self.executive.detour_base_grid), ("inflated", self.grid)):
+            start = self._nearest_free(here, g)
+            if g.is_free(start) and g.is_free(goal_cell):
+                exact = astar.plan(g, start, goal_cell, self.rule)
+                if exact.ok:
+                    options.append((label, g, start, exact))
+        if len(options) == 2 and options[0][3].length > (1 + p.roomy_max_extra) * options[1][3].length:
+            options = options[1:]  # keeping off walls would cost too much length: take the tight map
+        for label, g, start, exact in options[:1]:
+            result = iaco.plan(g, start, goal_cell, self.rule, params, rng=self.rng)
+            used, grid = label, g
+            if not result.path:
+                self.events.emit("event", self.t_s, f"IACO found no path within its budget ({result.message}); "
+                                 f"using the exact planner's", Severity.WARNING)
+                result = exact
+            break
+        if result is None:
+            start = self._nearest_free(here, self.grid)
+            result = astar.plan(self.grid, start, goal_cell, self.rule)
         if result.status is PlanStatus.TIMEOUT and result.path:
             log.warning("global plan hit its %.1f s budget; using the best path so far", p.global_time_budget_s)
-        self.events.emit("plan", self.t_s, f"global plan {result.status.value}: {result.length:.2f} cells in "
-                         f"{time.perf_counter() - t0:.3f} s ({result.iterations} iterations)",
+        self.events.emit("plan", self.t_s, f"global plan {result.status.value} ({result.planner}, {used or 'no'} map): "
+                         f"{result.length:.2f} cells in {time.perf_counter() - t0:.3f} s ({result.iterations} iterations)",
                          send_text=True, status=result.status.value, length_cells=result.length,
-                         start_cell=list(start), goal_cell=list(goal_cell), time_s=result.time_s)
+                         start_cell=list(start), goal_cell=list(goal_cell), time_s=result.time_s, map=used,
+                         planner=result.planner)
         return result
 
-    def _nearest_free(self, cell):
+    def _nearest_free(self, cell, grid: OccupancyGrid | None = None):
         """The rover may sit in the inflated margin (e.g. after a detour); plan from the
-        nearest free cell."""
-        if self.grid.is_free(cell):
+        nearest free cell (within 2 cells)."""
+        grid = self.grid if grid is None else grid
+        if grid.is_free(cell):
             return cell
         best = None
         for r in range(cell[0] - 2, cell[0] + 3):
             for c in range(cell[1] - 2, cell[1] + 3):
-                if self.grid.is_free((r, c)):
+                if grid.is_free((r, c)):
                     d = (r - cell[0]) ** 2 + (c - cell[1]) ** 2
                     if best is None or d < best[0]:
                         best = (d, (r, c))
