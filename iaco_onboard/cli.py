@@ -7,8 +7,9 @@ the static map, drives to the goal with the collision executive watching the sca
 there and exits.  With no goal given it waits for one from a ground station.
 
 Exit codes: 0 reached the goal; 1 aborted (see the summary line); 2 bad input (map,
-scenario, config, goal, link string); 3 no path to the goal; 4 link failure (no vehicle,
-vehicle lost); 130 interrupted (SIGINT/SIGTERM: a stop setpoint is sent first).
+scenario, config, goal, link string or link options such as a bad signing key); 3 no path
+to the goal; 4 link failure (the link cannot be opened, no vehicle, vehicle lost); 130
+interrupted (SIGINT/SIGTERM: a stop setpoint is sent first).
 """
 
 from __future__ import annotations
@@ -145,9 +146,9 @@ def _setup(args) -> Runtime:
         options["signing_key"] = args.signing_key
     try:
         link = open_link(args.link, "companion", **options)
-    except LinkError as exc:
-        raise _LinkFailure(str(exc)) from None
-    except (OSError, ValueError, TypeError) as exc:
+    except LinkError as exc:  # the link string or its options are wrong: bad input
+        raise ConfigError(f"--link {args.link!r}: {exc}") from None
+    except OSError as exc:    # a well-formed link that cannot be opened (port taken, no device)
         raise _LinkFailure(f"cannot open link {args.link!r}: {exc}") from None
     return Runtime(link, config, grid, goal_xy, engage=args.engage, recorder=recorder,
                    events_path=args.events, exit_on_goal=not args.stay)

@@ -2,7 +2,7 @@
 
     iaco-sim --scenario FILE --link LINK [--speed FACTOR|max] [--seed N] [--duration-s S]
              [--report OUT.json] [--rerun OUT.rrd] [--gui] [--profile auto|ardupilot|agilex]
-             [--no-exit-on-goal] [--log-level LEVEL]
+             [--no-exit-on-goal] [--signing-key FILE] [--log-level LEVEL]
 
 Exit codes: 0 after a normal end (goal reached and stopped ``goal_hold_s``, ``--duration-s``
 of sim time, Ctrl-C / SIGTERM); 2 for a bad scenario or argument (one line naming file and
@@ -58,6 +58,8 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--profile", choices=("auto", "ardupilot", "agilex"), default=None,
                     help="vehicle behaviour (default: [world].profile, auto = by link)")
     ap.add_argument("--no-exit-on-goal", action="store_true", help="keep running after the goal")
+    ap.add_argument("--signing-key", default=None,
+                    help="MAVLink 2 signing key file (32 bytes or 64 hex chars), as iaco-onboard --signing-key")
     ap.add_argument("--log-level", default="INFO", choices=("DEBUG", "INFO", "WARNING", "ERROR"))
     return ap
 
@@ -73,8 +75,18 @@ def main(argv: list[str] | None = None) -> int:
         return 2
 
     from firmware_iface.link import LinkError, open_link
+    options = {}
+    if args.signing_key is not None:
+        from pathlib import Path
+        if not Path(args.signing_key).is_file():
+            print(f"iaco-sim: --signing-key {args.signing_key}: file not found", file=sys.stderr)
+            return 2
+        if args.link.startswith("can:"):
+            print("iaco-sim: --signing-key applies to MAVLink links only, not CAN", file=sys.stderr)
+            return 2
+        options["signing_key"] = args.signing_key
     try:
-        link = open_link(args.link, role="vehicle")
+        link = open_link(args.link, role="vehicle", **options)
     except (LinkError, OSError, ValueError) as exc:
         print(f"iaco-sim: cannot open link {args.link!r}: {exc}", file=sys.stderr)
         return 3
@@ -108,6 +120,7 @@ def main(argv: list[str] | None = None) -> int:
             signal.signal(s, h)
         if sim is not None:
             rep = sim.report(reason)
+            rep["link_health"] = _link_health(link)
             if args.report:
                 write_report(args.report, rep)
             log.info("end (%s): reached_goal=%s collisions=%d sim %.2f s wall %.2f s (%.1fx)", reason,
@@ -119,6 +132,17 @@ def main(argv: list[str] | None = None) -> int:
         except Exception:  # noqa: BLE001 - closing a broken link must not mask the exit
             pass
     return 0
+
+
+def _link_health(link) -> dict:
+    """The sim link's health counters for the report (frames it refused: bad, unsigned, …)."""
+    try:
+        h = link.health()
+    except Exception:  # noqa: BLE001 - the report must still be written
+        return {}
+    return {"bad_frames": h.bad_frames, "rejected": h.rejected, "dropped": h.dropped,
+            "rx_total": h.rx_total, "tx_total": h.tx_total, "tx_unsent": h.tx_unsent,
+            "last_error": h.last_error}
 
 
 if __name__ == "__main__":
