@@ -1,9 +1,7 @@
 """Benchmark the onboard planner process (issue 5): control cycle, detour time, memory.
 
-1. Control cycle, in one process so that only the planner's own work is timed: the sim
-   (``sim.loop.Simulation``) and the runtime (``iaco_onboard.runtime.Runtime``) on the two
-   ends of an in-process link (``sim.memlink``), the sim stepped from the runtime's thread.
-   Every ``Runtime.handle`` call is timed by message type; "scan in → setpoint out" is the
+1. Control cycle: the runtime (``iaco_onboard.runtime.Runtime``) in this process on a real
+   MAVLink/UDP link, ``iaco-sim`` as its own process at ``--speed max``.  Every ``Runtime.handle`` call is timed by message type; "scan in → setpoint out" is the
    scan's handling (tracker + executive + rerun) plus the next pose's handling
    (follower + safety + setpoint encode/send).  Scans whose decision planned a detour are
    reported separately ("with replanning").
@@ -23,7 +21,6 @@ import statistics
 import subprocess
 import sys
 import tempfile
-import threading
 import time
 from collections import defaultdict
 from pathlib import Path
@@ -34,14 +31,10 @@ REPO = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(REPO))
 
 from firmware_iface import ObstacleScan, Pose  # noqa: E402
-from iaco_onboard.executive import Action  # noqa: E402
 from iaco_onboard.rerun_log import RerunRecorder  # noqa: E402
 from iaco_onboard.runtime import OnboardConfig, Runtime  # noqa: E402
 from iaco_onboard.scenario import load_mission  # noqa: E402
 from sim.hil import free_port, _bin, _stop, run_hil  # noqa: E402
-from sim.loop import Simulation  # noqa: E402
-from sim.memlink import memlink_pair  # noqa: E402
-from sim.scenario import load_scenario  # noqa: E402
 
 SCEN = REPO / "configs" / "scenarios"
 
@@ -51,13 +44,22 @@ def pct(values, q):
 
 
 def control_cycle(scenario_name: str, out_dir: Path) -> dict:
-    scenario = load_scenario(SCEN / f"{scenario_name}.toml")
-    mission = load_mission(SCEN / f"{scenario_name}.toml")
-    vehicle, companion = memlink_pair({"Pose": 50.0, "Velocity": 50.0, "ObstacleScan": 10.0})
-    sim = Simulation(scenario, vehicle, speed=float("inf"), exit_on_goal=True)
+    """The planner in this process on a real MAVLink/UDP link, the sim as its own process
+    (so the sim's physics never shares this interpreter's GIL with what is measured)."""
+    from firmware_iface import VehicleLimits, open_link
+
+    scen = SCEN / f"{scenario_name}.toml"
+    mission = load_mission(scen)
     cfg = OnboardConfig.load(REPO / "configs" / "onboard.toml").with_rover(mission.spec.rover_diameter_m)
+    port = free_port()
+    link = open_link(f"udp:127.0.0.1:{port}", "companion",
+                     limits=VehicleLimits(cfg.vehicle.max_speed_m_s, 0.0, cfg.vehicle.max_yaw_rate_rad_s))
+    report = out_dir / "cycle_report.json"
+    sim = subprocess.Popen(_bin("iaco-sim") + ["--scenario", str(scen), "--link", f"udpout:127.0.0.1:{port}",
+                                               "--speed", "max", "--report", str(report)],
+                           stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     recorder = RerunRecorder(out_dir / "bench_planner.rrd")
-    rt = Runtime(companion, cfg, mission.grid, mission.goal_xy_m, engage=True, recorder=recorder)
+    rt = Runtime(link, cfg, mission.grid, mission.goal_xy_m, engage=True, recorder=recorder)
     times: dict[str, list[float]] = defaultdict(list)
     scan_times, replan_scan_times, cycles = [], [], []
     orig = rt.handle
@@ -81,21 +83,15 @@ def control_cycle(scenario_name: str, out_dir: Path) -> dict:
             pending_scan["t"] = None
 
     rt.handle = timed
-    done = threading.Event()
-    reason = {}
-
-    def run_sim():
-        reason["sim"] = sim.run(done.is_set)
-
-    t = threading.Thread(target=run_sim, daemon=True)
-    t.start()
-    outcome = rt.run()
-    done.set()
-    t.join(timeout=10)
-    rep = sim.report(reason.get("sim", "stopped"))
-    sim.close()
-    recorder.close()
-    return {"outcome": outcome.summary, "reached": rep["reached_goal"], "collisions": len(rep["collisions"]),
+    try:
+        outcome = rt.run()
+    finally:
+        link.close()
+        recorder.close()
+        _stop(sim, 10)
+    import json
+    rep = json.loads(report.read_text()) if report.exists() else {}
+    return {"outcome": outcome.summary, "reached": rep.get("reached_goal"), "collisions": len(rep.get("collisions", [])),
             "cycle": cycles, "scan": scan_times, "scan_replan": replan_scan_times,
             "pose": times.get("Pose", []), "by_type": times}
 
@@ -146,7 +142,8 @@ def main() -> int:
     os.environ.setdefault("XDG_DATA_HOME", str(out / "xdg-data"))
 
     r = control_cycle(args.scenario, out)
-    print(f"## control cycle, {args.scenario}, in-process sim, rerun on: {r['outcome']} "
+    print(f"## control cycle, {args.scenario}, planner in this process, sim as its own process over UDP, "
+          f"rerun on: {r['outcome']} "
           f"(sim: reached={r['reached']}, contacts={r['collisions']})")
     print(f"{'what':42s} {'n':>6s} {'median ms':>10s} {'p99 ms':>8s} {'max ms':>8s}")
     for label, vals in (("scan in -> setpoint out (no replanning)", r["cycle"]),
