@@ -139,7 +139,8 @@ def _setup(args) -> Runtime:
             recorder = RerunRecorder(path, args.rerun_url)
         except ImportError:
             raise ConfigError("--rerun needs rerun-sdk (install the 'log' extra) or pass --no-rerun") from None
-    options = {"limits": VehicleLimits(config.vehicle.max_speed_m_s, 0.0, config.vehicle.max_yaw_rate_rad_s)}
+    options = {"limits": VehicleLimits(config.vehicle.max_speed_m_s, config.vehicle.max_reverse_speed_m_s,
+                                       config.vehicle.max_yaw_rate_rad_s)}
     if args.signing_key is not None:
         if not args.signing_key.is_file():
             raise ConfigError(f"--signing-key {args.signing_key}: file not found")

@@ -120,6 +120,14 @@ class ExecutiveParams:
     reaction_time_s: float = 0.25          # scan period + link latency before the rover starts braking
     start_accel_m_s2: float = 1.0          # acceleration assumed when the rover sets off after a wait
     detour_obstacle_block_m: float = 1.5   # the detour blocks the route this far around the obstacle
+    joint_test: bool = True                # the joint passage test over every track's band (beyond the paper;
+                                           # needs window_test, off in the paper's own mode)
+    corner_angle_rad: float = 0.5          # path vertices turning more than this slow the rover (follower's)
+    corner_yaw_rate_rad_s: float = 1.5     # ...it turns there at this rate
+    corner_slowdown_s: float = 0.5         # ...and loses this braking into / accelerating out of it
+    retreat_speed_m_s: float = 0.5         # backing out of a band (0: never retreat)
+    retreat_margin_m: float = 0.2          # a retreat ends this far outside every band
+    retreat_hold_s: float = 1.0            # the retreat's end must stay clear this long after it
 
     def validate(self) -> None:
         require(self.rover_diameter_m > 0, f"rover_diameter_m must be > 0, got {self.rover_diameter_m}")
@@ -146,6 +154,12 @@ class ExecutiveParams:
         require(self.reaction_time_s >= 0, "reaction_time_s must be >= 0")
         require(self.start_accel_m_s2 > 0, "start_accel_m_s2 must be > 0")
         require(self.detour_obstacle_block_m >= 0, "detour_obstacle_block_m must be >= 0")
+        require(0 < self.corner_angle_rad <= math.pi, "corner_angle_rad must be in (0, pi]")
+        require(self.corner_yaw_rate_rad_s > 0, "corner_yaw_rate_rad_s must be > 0")
+        require(self.corner_slowdown_s >= 0, "corner_slowdown_s must be >= 0")
+        require(self.retreat_speed_m_s >= 0, "retreat_speed_m_s must be >= 0")
+        require(self.retreat_margin_m >= 0, "retreat_margin_m must be >= 0")
+        require(self.retreat_hold_s >= 0, "retreat_hold_s must be >= 0")
 
     def stop_distance_m(self, speed_m_s: float) -> float:
         """Path length the rover covers from a WAIT decision to standstill."""
@@ -502,6 +516,153 @@ def passage_min_distance(poly: "Polyline", motion: "ObstacleMotion", s_in: float
     return float(np.min(np.hypot(*(poly.point_at(s) - motion.positions(ts)).T)))
 
 
+# ------------------------------------------------------ joint passage, retreat
+@dataclass(frozen=True)
+class Hazard:
+    """One confirmed moving track as the joint tests see it: its motion, its clearance
+    ``(Dr + Do) / 2`` and its band half-width ``clearance + wait_margin_m``."""
+
+    track_id: int
+    motion: ObstacleMotion
+    clearance_m: float
+    band_m: float
+    t_rw_s: float
+
+
+def corner_dwells(poly: Polyline, params: ExecutiveParams) -> list[tuple[float, float]]:
+    """(arc length, seconds lost) of the path's sharp vertices: the follower drives to a
+    vertex turning by more than ``corner_angle_rad``, turns and sets off again."""
+    out = []
+    for i in range(1, len(poly.p) - 1):
+        a, b = poly.seg[i - 1], poly.seg[i]
+        la, lb = poly.seg_len[i - 1], poly.seg_len[i]
+        if la <= 1e-9 or lb <= 1e-9:
+            continue
+        turn = math.acos(max(-1.0, min(1.0, float(np.dot(a, b) / (la * lb)))))
+        if turn > params.corner_angle_rad:
+            out.append((float(poly.cum[i]), turn / params.corner_yaw_rate_rad_s + params.corner_slowdown_s))
+    return out
+
+
+def rover_arc_at(ts, v_r: float, lag_s: float, dwells: Sequence[tuple[float, float]] = ()) -> np.ndarray:
+    """Arc length (m) the rover has driven at times ``ts`` (s from now): V_R after losing
+    ``lag_s``, standing ``dwell`` seconds at each (arc length, dwell) corner."""
+    ts = np.atleast_1d(np.asarray(ts, dtype=float))
+    knots_t, knots_s = [0.0, lag_s], [0.0, 0.0]
+    for s_c, dw in sorted(dwells):
+        if s_c <= 0:
+            continue
+        t_c = knots_t[-1] + (s_c - knots_s[-1]) / v_r
+        knots_t += [t_c, t_c + dw]
+        knots_s += [s_c, s_c]
+    t_end = float(np.max(ts)) if len(ts) else 0.0
+    if t_end > knots_t[-1]:
+        knots_t.append(t_end)
+        knots_s.append(knots_s[-1] + (t_end - knots_t[-2]) * v_r)
+    return np.interp(ts, knots_t, knots_s)
+
+
+def band_mask(pts: np.ndarray, hazards: Sequence[Hazard], extra_m: float = 0.0) -> np.ndarray:
+    """(n,) True where a point is inside some hazard's band (+ ``extra_m``)."""
+    inside = np.zeros(len(pts), dtype=bool)
+    for h in hazards:
+        a, b = h.motion.swept_segment()
+        inside |= _point_segment_distance(pts, a, b) < h.band_m + extra_m
+    return inside
+
+
+def joint_stretch(poly: Polyline, hazards: Sequence[Hazard], step_m: float = 0.05,
+                  horizon_m: float = 30.0) -> tuple[float, float] | None:
+    """The path interval ``[s_in, s_out]`` from where the rover first enters any band to
+    where it is clear of every band (the union of overlapping bands, one contiguous
+    stretch); ``s_in`` is 0 when the rover is inside a band now; None: no band ahead."""
+    if not hazards:
+        return None
+    ss = np.arange(0.0, min(poly.total, horizon_m) + step_m, step_m)
+    ss = np.minimum(ss, poly.total)
+    inside = band_mask(poly.point_at(ss), hazards)
+    idx = np.nonzero(inside)[0]
+    if len(idx) == 0:
+        return None
+    i = int(idx[0])
+    j = i
+    while j < len(ss) - 1 and inside[j + 1]:
+        j += 1
+    return (0.0 if i == 0 else float(ss[i])), float(ss[j])
+
+
+def joint_passage(poly: Polyline, hazards: Sequence[Hazard], s_in: float, s_out: float, v_r: float,
+                  lag_s: float, step_s: float, dwells: Sequence[tuple[float, float]] = ()) -> tuple[float, int | None]:
+    """Worst predicted margin (m: distance minus that track's clearance, negative = a
+    collision) over the rover's drive from ``s_in`` to ``s_out`` at ``v_r`` (after
+    ``lag_s``, with corner dwells), every hazard at once, and the id of the track that
+    sets it.  The rover is sampled from now (it is somewhere before the stretch) until
+    its centre leaves ``s_out``."""
+    if not hazards:
+        return math.inf, None
+    # time the rover reaches s_out
+    t_hi = lag_s + s_out / v_r + sum(dw for sc, dw in dwells if 0 < sc <= s_out) + step_s
+    ts = np.arange(0.0, t_hi + step_s, step_s)
+    arc = rover_arc_at(ts, v_r, lag_s, dwells)
+    keep = (arc >= s_in - 1e-9) & (arc <= s_out + 1e-9)
+    if not np.any(keep):
+        return math.inf, None
+    ts, rov = ts[keep], poly.point_at(arc[keep])
+    worst, who = math.inf, None
+    for h in hazards:
+        m = float(np.min(np.hypot(*(rov - h.motion.positions(ts)).T))) - h.clearance_m
+        if m < worst:
+            worst, who = m, h.track_id
+    return worst, who
+
+
+def plan_retreat(trail: Polyline | None, hazards: Sequence[Hazard], params: ExecutiveParams,
+                 lag_s: float) -> tuple[tuple[XY, ...], float, int | None] | None:
+    """Backing out along the trail already driven (``trail``: rover first, then older
+    positions): to the first trail point ``retreat_margin_m`` outside every band, at
+    ``retreat_speed_m_s`` after ``lag_s``, then standing there ``retreat_hold_s``.
+    Returns (waypoints rover-first, worst margin as :func:`joint_passage`, its track) or
+    None when the trail never leaves the bands."""
+    p = params
+    if trail is None or p.retreat_speed_m_s <= 0 or trail.total <= 0 or not hazards:
+        return None
+    step = 0.05
+    ss = np.arange(0.0, trail.total + step, step)
+    ss = np.minimum(ss, trail.total)
+    out = ~band_mask(trail.point_at(ss), hazards, p.retreat_margin_m)
+    idx = np.nonzero(out)[0]
+    if len(idx) == 0:
+        return None
+    s_back = float(ss[int(idx[0])])
+    k = int(np.searchsorted(trail.cum, s_back, side="left"))
+    end = trail.point_at(s_back)[0]
+    wps = [tuple(map(float, q)) for q in trail.p[:k]] + [(float(end[0]), float(end[1]))]
+    if len(wps) < 2:
+        wps = [tuple(map(float, trail.p[0])), (float(end[0]), float(end[1]))]
+    v = p.retreat_speed_m_s
+    t_end = lag_s + s_back / v
+    ts = np.arange(0.0, t_end + p.retreat_hold_s + p.sim_step_s, p.sim_step_s)
+    arc = np.clip(v * (ts - lag_s), 0.0, s_back)
+    rov = trail.point_at(arc)
+    worst, who = math.inf, None
+    for h in hazards:
+        m = float(np.min(np.hypot(*(rov - h.motion.positions(ts)).T))) - h.clearance_m
+        if m < worst:
+            worst, who = m, h.track_id
+    return tuple(wps), worst, who
+
+
+def standing_margin(rover: XY, hazards: Sequence[Hazard], horizon_s: float, step_s: float) -> tuple[float, int | None]:
+    """Worst predicted margin (as :func:`joint_passage`) of a rover standing still."""
+    ts = np.arange(0.0, horizon_s + step_s, step_s)
+    worst, who = math.inf, None
+    for h in hazards:
+        m = float(np.min(np.hypot(*(h.motion.positions(ts) - np.asarray(rover)[None, :]).T))) - h.clearance_m
+        if m < worst:
+            worst, who = m, h.track_id
+    return worst, who
+
+
 # ------------------------------------------------------------------ decisions
 @dataclass(frozen=True)
 class Decision:
@@ -531,6 +692,7 @@ class Decision:
     rejoin_index: int | None = None
     subgoal_xy: XY | None = None
     detour_time_s: float | None = None
+    retreat_xy: tuple[XY, ...] = ()          # RETREAT: the trail to back along, rover first
     test: str = ""                           # "instant", "window", "(a)", "(b)", "(c)", "same-direction", ...
     others: tuple[tuple, ...] = field(default=(), compare=False)  # (track_id, action, case, reason) of the rest
 
@@ -554,12 +716,13 @@ class Decision:
             "rejoin_index": self.rejoin_index,
             "subgoal_xy": None if self.subgoal_xy is None else [r(v) for v in self.subgoal_xy],
             "detour_time_s": r(self.detour_time_s),
+            "retreat_xy": [[r(v) for v in p] for p in self.retreat_xy],
             "others": [{"track_id": o[0], "action": o[1], "case": o[2], "reason": o[3]} for o in self.others],
         }
 
 
 def most_restrictive(decisions: Sequence[Decision]) -> Decision:
-    """STOP > DETOUR > WAIT > CONTINUE; ties to the earliest predicted conflict."""
+    """STOP > RETREAT > DETOUR > WAIT > CONTINUE; ties to the earliest predicted conflict."""
     if not decisions:
         raise ValueError("no decisions")
     return min(decisions, key=lambda d: (-d.action.severity, d.conflict_time_s))
@@ -588,12 +751,17 @@ class CollisionExecutive:
         return self._hold
 
     def step(self, now_s: float, rover_x_m: float, rover_y_m: float, path_xy, grid: OccupancyGrid,
-             tracks: Sequence[Track], rover_speed_m_s: float | None = None) -> Decision:
+             tracks: Sequence[Track], rover_speed_m_s: float | None = None, trail_xy=None,
+             measured_speed_m_s: float | None = None) -> Decision:
         """Decide for this scan.  ``path_xy``: (n, 2) remaining waypoints ahead of the rover
         (map frame, m), ``grid``: the planning grid (static map inflated by the rover
         radius), ``tracks``: the tracker's output (unconfirmed ones are ignored),
         ``rover_speed_m_s``: V_R, the speed the rover will drive at (default the params'
-        cruise speed; never the measured speed, which is 0 while waiting)."""
+        cruise speed; never the measured speed, which is 0 while waiting),
+        ``trail_xy``: (m, 2) the path already driven, the rover's position first and then
+        older ones (None: no retreat possible), ``measured_speed_m_s``: the rover's
+        current forward speed (None: unknown; the joint tests then assume the worst of
+        cruising and setting off from standstill)."""
         p = self.params
         v_r = p.rover_speed_m_s if rover_speed_m_s is None else float(rover_speed_m_s)
         if not (v_r > 0 and math.isfinite(v_r)):
@@ -604,8 +772,37 @@ class CollisionExecutive:
         confirmed = [t for t in tracks if t.confirmed]
         rs = path_cells(grid, poly)
         evals = [self._evaluate(now_s, rover, poly, rs, pts, grid, t, v_r) for t in confirmed]
+        retreat = None
+        if p.joint_test and p.window_test and confirmed:
+            trail = None
+            if trail_xy is not None:
+                tp = np.asarray(trail_xy, dtype=float).reshape(-1, 2)
+                if len(tp) >= 2:
+                    trail = Polyline(np.vstack([np.asarray(rover)[None, :], tp]))
+            joint, retreat = self._joint(now_s, rover, poly, grid, confirmed, v_r, trail, measured_speed_m_s)
+        else:
+            joint = None
         if evals:
             best = most_restrictive(evals)
+            if joint is not None:
+                if joint.l_rc_m == 0.0 and joint.action in (Action.CONTINUE, Action.RETREAT):
+                    # inside a band the joint test decides between going on and backing out:
+                    # no per-track WAIT keeps the rover standing in it
+                    kept = [d for d in evals if d.action is not Action.WAIT]
+                    best = most_restrictive(kept + [joint]) if kept else joint
+                    if best.action is Action.CONTINUE:
+                        # the paper's quantities when nothing was overruled, else the joint reason
+                        best = most_restrictive(kept) if len(kept) == len(evals) else joint
+                elif joint.action.severity > best.action.severity:
+                    # elsewhere the per-track tests (the paper's quantities) win ties
+                    best = joint
+                evals.append(joint)
+            if best.action is Action.STOP and best.test == "clearance" and retreat is not None:
+                tr = next((t for t in confirmed if t.id == best.track_id), None)
+                if tr is not None and (rover[0] - tr.x_m) * tr.vx_m_s + (rover[1] - tr.y_m) * tr.vy_m_s > 0:
+                    # it is closing in on a rover standing in a band: back out instead of stopping
+                    best = replace(retreat, reason=f"{best.reason.split(':')[0]} and closing in: "
+                                   + retreat.reason.split(": ", 1)[-1])
             others = tuple((d.track_id, d.action.value, d.case, d.reason) for d in evals if d is not best)
             best = replace(best, others=others)
         else:
@@ -613,13 +810,116 @@ class CollisionExecutive:
         # the WAIT hold: only a STOP overrides it; at its end the situation is re-checked
         if self._hold is not None:
             until = self._hold.until_s if self._hold.until_s is not None else now_s
-            if now_s < until and best.action is not Action.STOP:
+            if now_s < until and best.action not in (Action.STOP, Action.RETREAT):
                 return replace(self._hold, stamp_s=now_s, wait_s=until - now_s)
             self._hold = None
         if best.action is Action.WAIT:
             best = replace(best, until_s=now_s + best.wait_s)
             self._hold = best
         return best
+
+    # ------------------------------------------------------------ joint tests
+    def _hazards(self, tracks: Sequence[Track]) -> list[Hazard]:
+        p = self.params
+        out = []
+        for t in tracks:
+            if t.last_seen_s - t.first_seen_s < p.min_track_age_s:
+                continue
+            m = motion_from_track(t, p)
+            if m.kind == "stationary":
+                continue
+            do = max(float(t.diameter_m), p.min_obstacle_diameter_m)
+            clr = 0.5 * (p.rover_diameter_m + do)
+            t_rw = max(p.rover_diameter_m / p.rover_speed_m_s, do / m.speed_m_s if m.speed_m_s > 0 else 0.0)
+            out.append(Hazard(t.id, m, clr, clr + p.wait_margin_m, t_rw))
+        return out
+
+    def _joint(self, now, rover, poly: Polyline, grid, tracks, v_r, trail: Polyline | None,
+               v_meas: float | None) -> tuple[Decision | None, Decision | None]:
+        """The joint passage test and the retreat decision (module docstring).  Returns
+        (the joint decision or None when no band lies ahead, a RETREAT that is clear or
+        at least better than standing, or None)."""
+        p = self.params
+        hazards = self._hazards(tracks)
+        stretch = joint_stretch(poly, hazards) if hazards else None
+        if stretch is None:
+            return None, None
+        s_in, s_out = stretch
+        dwells = corner_dwells(poly, p)
+        a = p.start_accel_m_s2
+        lag_stand = v_r / (2.0 * a)
+        if v_meas is None or not math.isfinite(v_meas):
+            lag_now, v_now = 0.0, v_r
+        else:
+            v_now = min(max(float(v_meas), 0.0), v_r)
+            lag_now = (v_r - v_now) ** 2 / (2.0 * a * v_r)
+        at = self._cell_label(grid, grid.xy_to_cell(*rover))
+        by_id = {h.track_id: h for h in hazards}
+        ids = ", ".join(str(h.track_id) for h in hazards)
+        c_cell = grid.xy_to_cell(*poly.point_at(s_in)[0])
+        common = dict(stamp_s=now, conflict_cells=(grid.cell_number(c_cell),) if grid.in_bounds(c_cell) else (),
+                      l_rc_m=s_in, t_rc_s=s_in / v_r)
+        if s_in > 0.0:
+            lags = (lag_now, lag_stand)
+            res = [joint_passage(poly, hazards, s_in, s_out, v_r, lag, p.sim_step_s, dwells) for lag in lags]
+            worst, who = min(res, key=lambda r: r[0])
+            if worst > p.passage_margin_m:
+                return Decision(Action.CONTINUE, 2, f"joint passage test over tracks {ids}: the {s_out - s_in:.2f} m "
+                                f"through their bands is clear (margin {worst:.2f} m): continue", track_id=who,
+                                test="joint", c_doc_m=worst, **common), None
+            d_act = p.stop_distance_m(v_now) + v_r * p.sim_step_s
+            what = (f"joint passage test over tracks {ids}: track {who} comes within {worst + by_id[who].clearance_m:.2f} m "
+                    f"of the rover on the {s_out - s_in:.2f} m through the bands")
+            if s_in > d_act:
+                return Decision(Action.CONTINUE, 2, f"{what}: continue, re-checked every scan ({s_in:.2f} m to the "
+                                "first band)", track_id=who, test="joint", c_doc_m=worst, **common), None
+            t_rw = by_id[who].t_rw_s
+            return Decision(Action.WAIT, 2, f"{what}: wait {t_rw:.1f} s at {at}, {s_in:.2f} m before the first band",
+                            track_id=who, test="joint", c_doc_m=worst, wait_s=t_rw, **common), None
+        # inside a band: on if that clears it, else back out, never stand in it
+        # (an unknown speed: the worse of cruising and setting off from standstill)
+        lags = (lag_now, lag_stand) if v_meas is None else (lag_now,)
+        fwd, fwho = min((joint_passage(poly, hazards, 0.0, s_out, v_r, lag, p.sim_step_s, dwells) for lag in lags),
+                        key=lambda r: r[0])
+        if fwd > p.passage_margin_m:
+            return Decision(Action.CONTINUE, 2, f"inside the bands of tracks {ids}: going on clears them in "
+                            f"{s_out:.2f} m (margin {fwd:.2f} m): continue (never stop in a band)", track_id=fwho,
+                            test="joint", c_doc_m=fwd, **common), None
+        lag_back = p.reaction_time_s + v_now / p.stop_decel_m_s2 + p.retreat_speed_m_s / (2.0 * a)
+        ret = plan_retreat(trail, hazards, p, lag_back)
+        horizon = max(3.0, lag_now + s_out / v_r)
+        stay, swho = standing_margin(rover, hazards, horizon, p.sim_step_s)
+        retreat = retreat_better = None
+        if ret is not None:
+            wps, rmargin, rwho = ret
+            back = float(sum(math.dist(wps[i], wps[i + 1]) for i in range(len(wps) - 1)))
+            rwho = rwho if rwho is not None else fwho
+            t_rw = by_id[rwho].t_rw_s if rwho in by_id else p.rover_diameter_m / v_r
+            retreat = Decision(Action.RETREAT, 2, f"inside the bands of tracks {ids}: track {fwho} would meet the rover "
+                               f"going on (margin {fwd:.2f} m): back out {back:.2f} m along the trail from {at} "
+                               f"(margin {rmargin:.2f} m)", track_id=rwho, test="retreat", c_doc_m=rmargin,
+                               retreat_xy=wps, wait_s=t_rw, **common)
+            if rmargin > 0.0:
+                return retreat, retreat
+            if rmargin > stay + 0.1:
+                retreat_better = retreat
+        # no clear way out: the least bad of going on, backing out and standing
+        # (moving must beat standing by 0.2 m: a near tie is no reason to drive into it)
+        options = [(fwd - 0.2, "forward"), (stay, "stay")] + ([(ret[1] - 0.2, "retreat")] if ret is not None else [])
+        m, how = max(options)
+        if how == "retreat":
+            retreat = replace(retreat, reason=retreat.reason + ", the least bad way out")
+            return retreat, retreat
+        if how == "forward":
+            return Decision(Action.CONTINUE, 2, f"inside the bands of tracks {ids}: no clear way out, going on is the "
+                            f"least bad (margin {fwd:.2f} m, standing {stay:.2f} m"
+                            f"{'' if ret is None else f', backing out {ret[1]:.2f} m'}): continue", track_id=fwho,
+                            test="joint", c_doc_m=fwd, **common), retreat_better
+        t_rw = by_id[swho].t_rw_s if swho in by_id else p.rover_diameter_m / v_r
+        return Decision(Action.WAIT, 2, f"inside the bands of tracks {ids}: no clear way out, standing is the least "
+                        f"bad (margin {stay:.2f} m, going on {fwd:.2f} m"
+                        f"{'' if ret is None else f', backing out {ret[1]:.2f} m'}): wait {t_rw:.1f} s at {at}",
+                        track_id=swho, test="joint", c_doc_m=stay, wait_s=t_rw, **common), retreat_better
 
     # ---------------------------------------------------------------- per track
     def _evaluate(self, now, rover, poly, rs, pts, grid, track: Track, v_r: float) -> Decision:
@@ -690,6 +990,7 @@ class CollisionExecutive:
         inside = p.window_test and s_in <= 0.0
         if inside:
             # in the band a stop is the worst place to be: only the passage itself counts
+            # (with the joint test on, it decides: on, or back out of the band)
             hit, test = pass_hit, "passage"
         elif not hit and p.window_test and pass_hit:
             hit, test = True, "passage"

@@ -26,6 +26,10 @@ arc length (m) along the path already covered, which the caller passes back each
 * **Goal.**  ``reached`` when within ``goal_tolerance_m`` of the last point with no corner
   left: the command is then zero.  Non-finite input → a zero command (mode ``"invalid"``),
   never NaN.
+* **Reverse** (``reverse=True``, for backing out of a route's band along the trail already
+  driven): the same pursuit for a rover facing ``yaw + pi``, the speed negated and
+  limited to ``max_reverse_speed_m_s`` (the yaw rate is unchanged: a rover reversing at
+  -v with yaw rate w moves as one facing backwards at +v with w).
 """
 
 from __future__ import annotations
@@ -53,6 +57,7 @@ class FollowerParams:
     corner_angle_rad: float = 0.5          # raw-cell 45/90-degree steps are corners: driven to, not cut
     corner_tolerance_m: float = 0.05
     progress_window_m: float = 2.0
+    max_reverse_speed_m_s: float = 0.5     # backing out (retreat) speed limit
 
     def validate(self) -> None:
         require(self.lookahead_m > 0, f"lookahead_m must be > 0, got {self.lookahead_m}")
@@ -66,6 +71,7 @@ class FollowerParams:
         require(0 < self.corner_angle_rad <= math.pi, "corner_angle_rad must be in (0, pi]")
         require(self.corner_tolerance_m > 0, "corner_tolerance_m must be > 0")
         require(self.progress_window_m > 0, "progress_window_m must be > 0")
+        require(self.max_reverse_speed_m_s >= 0, "max_reverse_speed_m_s must be >= 0")
 
 
 @dataclass(frozen=True)
@@ -104,8 +110,18 @@ class PathFollower:
 
     stop = staticmethod(stop_command)
 
-    def command(self, x_m: float, y_m: float, yaw_rad: float, path, progress_m: float = 0.0) -> FollowerCommand:
-        """One setpoint for pose (x, y, yaw) on ``path`` ((n, 2) map-frame waypoints, m)."""
+    def command(self, x_m: float, y_m: float, yaw_rad: float, path, progress_m: float = 0.0,
+                reverse: bool = False) -> FollowerCommand:
+        """One setpoint for pose (x, y, yaw) on ``path`` ((n, 2) map-frame waypoints, m);
+        ``reverse``: drive it backwards (see the module docstring)."""
+        if reverse:
+            if not math.isfinite(yaw_rad):
+                return stop_command(progress_m, "invalid")
+            cmd = self.command(x_m, y_m, _wrap(yaw_rad + math.pi), path, progress_m)
+            v = min(cmd.speed_m_s, self.params.max_reverse_speed_m_s)
+            mode = cmd.mode if cmd.mode in ("reached", "invalid", "stop") else cmd.mode + "-reverse"
+            return FollowerCommand(-v if v > 0 else 0.0, cmd.yaw_rate_rad_s, cmd.progress_m, cmd.reached, mode,
+                                   cmd.target_xy)
         p = self.params
         if not all(math.isfinite(v) for v in (x_m, y_m, yaw_rad, progress_m)):
             return stop_command(progress_m, "invalid")

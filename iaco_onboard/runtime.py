@@ -10,7 +10,14 @@ Loop, per message:
 
 * ``Pose`` → follow the active path (pure pursuit) → safety layer → setpoint stamped with
   the pose's vehicle time (the sim's lockstep guard keys on that echo).
-* ``ObstacleScan`` → tracker → collision executive (Cases 1/2/3) → WAIT / DETOUR / STOP.
+* ``ObstacleScan`` → tracker → collision executive (Cases 1/2/3 and the joint passage
+  test) → WAIT / DETOUR / RETREAT / STOP.  The runtime keeps the **trail**, the last
+  ``TRAIL_M`` metres driven (a point every 0.1 m), for the executive's retreat: a RETREAT
+  is a committed manoeuvre — the follower drives the trail backwards (at the vehicle's
+  ``max_reverse_speed_m_s``, the safety layer watching behind), then the rover follows
+  the trail forward again onto the remaining path and the executive re-decides (usually
+  a WAIT outside the bands).
+* ``Velocity`` → the measured forward speed the executive's joint tests start from.
 * ``GoalRequest`` → validated against the map, answered, replanned from the current pose.
 * Timers: companion heartbeat at 1 Hz, setpoints at least at ``setpoint_rate_hz`` (zeros
   when not driving), hold on a stale pose or a silent vehicle, engage retries.
@@ -58,6 +65,7 @@ class VehicleParams:
     max_yaw_rate_rad_s: float = 1.5
     max_accel_m_s2: float = 0.5
     obstacle_diameter_m: float = 1.0   # Do assumed when a track's estimate is smaller
+    max_reverse_speed_m_s: float = 0.5  # backing out of a band (RETREAT); 0 = never reverse
 
     def validate(self) -> None:
         require(self.rover_diameter_m > 0, "rover_diameter_m must be > 0")
@@ -65,6 +73,7 @@ class VehicleParams:
         require(self.max_yaw_rate_rad_s > 0, "max_yaw_rate_rad_s must be > 0")
         require(self.max_accel_m_s2 > 0, "max_accel_m_s2 must be > 0")
         require(self.obstacle_diameter_m > 0, "obstacle_diameter_m must be > 0")
+        require(self.max_reverse_speed_m_s >= 0, "max_reverse_speed_m_s must be >= 0")
 
 
 @dataclass(frozen=True)
@@ -140,10 +149,12 @@ class OnboardConfig:
         return replace(
             self, vehicle=v,
             follower=replace(self.follower, max_speed_m_s=min(self.follower.max_speed_m_s, v.max_speed_m_s),
-                             max_yaw_rate_rad_s=min(self.follower.max_yaw_rate_rad_s, v.max_yaw_rate_rad_s)),
+                             max_yaw_rate_rad_s=min(self.follower.max_yaw_rate_rad_s, v.max_yaw_rate_rad_s),
+                             max_reverse_speed_m_s=min(self.follower.max_reverse_speed_m_s, v.max_reverse_speed_m_s)),
             executive=replace(self.executive, rover_diameter_m=rover_diameter_m,
                               detour_body_clearance_m=0.5 * rover_diameter_m + self.planning.smoothing_margin_m,
                               rover_speed_m_s=min(self.executive.rover_speed_m_s, v.max_speed_m_s),
+                              retreat_speed_m_s=min(self.executive.retreat_speed_m_s, v.max_reverse_speed_m_s),
                               min_obstacle_diameter_m=v.obstacle_diameter_m),
             safety=replace(self.safety, rover_diameter_m=rover_diameter_m, obstacle_diameter_m=v.obstacle_diameter_m),
         )
@@ -235,8 +246,13 @@ class State(str, enum.Enum):
     WAIT_GUIDED = "wait_guided"
     DRIVING = "driving"
     WAITING = "waiting"
+    RETREATING = "retreating"
     HOLDING = "holding"
     REACHED = "reached"
+
+
+TRAIL_M = 6.0          # the trail kept for retreats (m)
+TRAIL_STEP_M = 0.1
 
 
 class Runtime:
@@ -277,6 +293,11 @@ class Runtime:
         self.active_path: np.ndarray | None = None
         self.progress_m = 0.0
         self.decision: Decision | None = None
+        self.trail: list[tuple[float, float]] = []      # positions driven, oldest first
+        self.speed_m_s: float | None = None             # measured forward speed
+        self.retreat_path: np.ndarray | None = None     # rover-first waypoints being backed along
+        self.retreat_progress_m = 0.0
+        self.resume_path: np.ndarray | None = None      # what to follow once backed out
         self.safety_stop_reason = ""
         self.state = State.WAIT_VEHICLE
         self.hold_reason = ""
@@ -351,7 +372,8 @@ class Runtime:
         elif isinstance(msg, StatusText):
             log.info("vehicle: %s", msg.text)
         elif isinstance(msg, Velocity):
-            pass
+            if self.pose is not None:
+                self.speed_m_s = msg.vx_m_s * math.cos(self.pose.yaw_rad) + msg.vy_m_s * math.sin(self.pose.yaw_rad)
 
     def _on_vehicle(self, msg: VehicleState, now: float) -> None:
         was = self.vehicle
@@ -371,7 +393,14 @@ class Runtime:
             if self.goal_xy is not None:
                 self.pending_goal = (self.goal_xy, None)
             self.global_path = self.active_path = None
+            self.trail = []
+            self._end_retreat(None)
         self.pose = msg
+        if self.state is not State.RETREATING:
+            if not self.trail or math.hypot(msg.x_m - self.trail[-1][0], msg.y_m - self.trail[-1][1]) >= TRAIL_STEP_M:
+                self.trail.append((msg.x_m, msg.y_m))
+                if len(self.trail) > int(TRAIL_M / TRAIL_STEP_M) + 1:
+                    del self.trail[0]
         self.t_s = msg.stamp_us / 1e6
         self.last_pose_wall = now
         self.recorder.log_pose(self.t_s, msg.x_m, msg.y_m, msg.yaw_rad)
@@ -392,13 +421,39 @@ class Runtime:
         if self.active_path is not None and self.state in (State.DRIVING, State.WAITING):
             ahead = remaining_path(self.active_path, self.progress_m)[1:]
             if len(ahead):
-                decision = self.executive.step(t_s, self.pose.x_m, self.pose.y_m, ahead, self.grid, tracks)
+                trail = self.trail[::-1] if self.trail else None
+                decision = self.executive.step(t_s, self.pose.x_m, self.pose.y_m, ahead, self.grid, tracks,
+                                               trail_xy=trail, measured_speed_m_s=self.speed_m_s)
                 self._apply_decision(decision, ahead)
         self.cycle_times_s.append(time.perf_counter() - t0)
 
     def _apply_decision(self, d: Decision, ahead: np.ndarray) -> None:
         self.decision = d
         key = (d.action, d.case, d.track_id, d.conflict_cells)
+        if d.action is Action.RETREAT and len(d.retreat_xy) >= 2:
+            back = np.asarray(d.retreat_xy, dtype=float)
+            here = remaining_path(self.active_path, self.progress_m)
+            self.retreat_path = back
+            self.retreat_progress_m = 0.0
+            # forward again afterwards: the trail backed along, then the path from where we were
+            self.resume_path = np.vstack([back[::-1], here[1:]]) if len(here) > 1 else back[::-1].copy()
+            # the trail loses what is backed along
+            length = float(np.sum(np.hypot(*np.diff(back, axis=0).T)))
+            kept, acc = [], 0.0
+            rev = self.trail[::-1]
+            prev = (self.pose.x_m, self.pose.y_m)
+            for q in rev:
+                acc += math.hypot(q[0] - prev[0], q[1] - prev[1])
+                prev = q
+                if acc > length + 1e-6:
+                    kept.append(q)
+            self.trail = kept[::-1] + [tuple(map(float, back[-1]))]
+            self.state = State.RETREATING
+            self.recorder.log_plan(self.t_s, "plan/retreat", d.retreat_xy)
+            self.events.emit("decision", self.t_s, d.reason, Severity.WARNING, fields=d.as_dict())
+            self._last_decision_key = key
+            self.executive.reset()
+            return
         if d.action is Action.DETOUR and d.detour_xy:
             rejoin = d.rejoin_index if d.rejoin_index is not None else len(ahead)
             new_path = np.vstack([np.asarray([[self.pose.x_m, self.pose.y_m]]), np.asarray(d.detour_xy, dtype=float),
@@ -418,6 +473,21 @@ class Runtime:
                 self.events.emit("decision", self.t_s, d.reason, fields=d.as_dict(),
                                  send_text=d.action is not Action.CONTINUE)
         self._last_decision_key = key
+
+    def _end_retreat(self, reason: str | None) -> None:
+        """Back on the path after a retreat (``reason``: logged), or cancelled (None)."""
+        if self.retreat_path is None:
+            return
+        if reason is not None and self.resume_path is not None:
+            self.active_path = self.resume_path
+            self.progress_m = 0.0
+            self.recorder.log_plan(self.t_s, "plan/active", self.active_path)
+            self.events.emit("event", self.t_s, reason)
+        self.retreat_path = self.resume_path = None
+        self.decision = None
+        self.executive.reset()
+        if self.state is State.RETREATING:
+            self.state = State.DRIVING
 
     def _on_goal_request(self, msg: GoalRequest) -> None:
         ok, reason = self._check_goal((msg.x_m, msg.y_m))
@@ -625,6 +695,17 @@ class Runtime:
             self._send_setpoint(now, 0.0, 0.0)
             return
         pose = self.pose
+        if self.state is State.RETREATING and self.retreat_path is not None:
+            cmd = self.follower.command(pose.x_m, pose.y_m, pose.yaw_rad, self.retreat_path, self.retreat_progress_m,
+                                        reverse=True)
+            self.retreat_progress_m = cmd.progress_m
+            end = self.retreat_path[-1]
+            if cmd.reached or math.hypot(pose.x_m - end[0], pose.y_m - end[1]) <= self.cfg.follower.goal_tolerance_m:
+                self._end_retreat(f"backed out to ({end[0]:.2f}, {end[1]:.2f}): re-deciding from there")
+                self._send_setpoint(now, 0.0, 0.0)
+                return
+            self._send_safe(now, pose, cmd.speed_m_s, cmd.yaw_rate_rad_s, State.RETREATING)
+            return
         d_goal = math.hypot(pose.x_m - self.goal_xy[0], pose.y_m - self.goal_xy[1])
         cmd: FollowerCommand = self.follower.command(pose.x_m, pose.y_m, pose.yaw_rad, self.active_path, self.progress_m)
         self.progress_m = cmd.progress_m
@@ -644,6 +725,11 @@ class Runtime:
         self.state = State.WAITING if waiting else State.DRIVING
         if waiting:
             speed, yaw_rate = 0.0, 0.0
+        self._send_safe(now, pose, speed, yaw_rate, self.state)
+
+    def _send_safe(self, now: float, pose: Pose, speed: float, yaw_rate: float, state: State) -> None:
+        """The safety layer over a setpoint, then send it."""
+        self.state = state
         scan = self.tracker.last_scan
         if scan is not None:
             res = self.safety.check(pose.x_m, pose.y_m, pose.yaw_rad, speed, yaw_rate, scan.points_xy, scan.static)
@@ -651,7 +737,8 @@ class Runtime:
                 if res.reason != self.safety_stop_reason:
                     self.events.emit("safety", self.t_s, f"safety stop: {res.reason}", Severity.WARNING, fields=res.as_dict())
                 self.safety_stop_reason = res.reason
-                self.state = State.HOLDING
+                if state is not State.RETREATING:  # a retreat stays committed, paused
+                    self.state = State.HOLDING
                 speed = 0.0
                 yaw_rate = yaw_rate if res.rule == "ahead" else 0.0  # turning in place is safe ahead
             else:

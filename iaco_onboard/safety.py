@@ -17,12 +17,17 @@ zone").  Two rules, both on map-frame scan points:
   legitimately touches the walls of a one-cell corridor, and range noise puts those
   returns just under the radius; deeper than the slack means the map or the pose is
   wrong.  (This can hold the rover until an operator intervenes; that is intended.)
+  Beyond Nav2: a commanded translation that moves the body *away* from every unmapped
+  contact return (each at least ``away_cos`` behind the direction of travel, e.g. backing
+  out of a route while an obstacle closes in from the front) is allowed, so a rover that
+  is being run into can still retreat; the moving-obstacle rule still guards the way it
+  goes (ahead, or behind when reversing).
 
 A turn in place (|speed| below ``moving_speed_m_s``) moves no point of a round rover
 forward, so only the contact rule applies then.
 
 :func:`arbitrate` picks among :class:`ActionRequest` values: most restrictive wins
-(STOP > DETOUR > WAIT > CONTINUE), ties go to the earliest predicted conflict, and the
+(STOP > RETREAT > DETOUR > WAIT > CONTINUE), ties go to the earliest predicted conflict, and the
 winner carries what triggered it (``source`` and ``reason``).
 """
 
@@ -44,6 +49,7 @@ class Action(str, Enum):
     CONTINUE = "continue"
     WAIT = "wait"
     DETOUR = "detour"
+    RETREAT = "retreat"
     STOP = "stop"
 
     @property
@@ -51,7 +57,7 @@ class Action(str, Enum):
         return _SEVERITY[self]
 
 
-_SEVERITY = {Action.CONTINUE: 0, Action.WAIT: 1, Action.DETOUR: 2, Action.STOP: 3}
+_SEVERITY = {Action.CONTINUE: 0, Action.WAIT: 1, Action.DETOUR: 2, Action.RETREAT: 3, Action.STOP: 4}
 
 
 @dataclass(frozen=True)
@@ -100,6 +106,7 @@ class SafetyParams:
     reaction_time_s: float = 0.15        # scan-to-setpoint latency budget
     decel_m_s2: float = 1.0              # braking the vehicle can do
     moving_speed_m_s: float = 0.02       # |speed| below this counts as not translating
+    away_cos: float = 0.3                # a contact return this far behind the motion (cosine) is moved away from
 
     def validate(self) -> None:
         require(self.rover_diameter_m > 0, f"rover_diameter_m must be > 0, got {self.rover_diameter_m}")
@@ -111,6 +118,7 @@ class SafetyParams:
         require(self.reaction_time_s >= 0, f"reaction_time_s must be >= 0, got {self.reaction_time_s}")
         require(self.decel_m_s2 > 0, f"decel_m_s2 must be > 0, got {self.decel_m_s2}")
         require(self.moving_speed_m_s >= 0, f"moving_speed_m_s must be >= 0, got {self.moving_speed_m_s}")
+        require(0.0 <= self.away_cos <= 1.0, f"away_cos must be in [0, 1], got {self.away_cos}")
 
     @property
     def clearance_m(self) -> float:
@@ -179,6 +187,13 @@ class SafetyMonitor:
         # (its edge touches them in one-cell corridors) and range noise puts returns at r - noise
         r_body = 0.5 * p.rover_diameter_m
         contact = np.where(static, dist <= r_body - p.static_contact_slack_m, dist <= r_body + p.contact_margin_m)
+        c, s = math.cos(rover_yaw_rad), math.sin(rover_yaw_rad)
+        if np.any(contact) and abs(speed_m_s) >= p.moving_speed_m_s:
+            # moving away from every unmapped contact (e.g. backing out): allowed
+            sign = 1.0 if speed_m_s > 0 else -1.0
+            along_dir = sign * (c * d[:, 0] + s * d[:, 1]) / np.maximum(dist, 1e-9)
+            away = (~static) & (along_dir <= -p.away_cos)
+            contact = contact & ~away
         if np.any(contact):
             i = int(np.argmin(np.where(contact, dist, np.inf)))
             return SafetyResult(Action.STOP, f"return {dist[i]:.2f} m from the rover centre, inside its "
@@ -187,7 +202,6 @@ class SafetyMonitor:
         if abs(speed_m_s) < p.moving_speed_m_s:
             return SafetyResult(Action.CONTINUE, "not translating", stop_distance_m=stop_d)
         # body frame: along = forward component in the direction of travel, lat = sideways
-        c, s = math.cos(rover_yaw_rad), math.sin(rover_yaw_rad)
         sign = 1.0 if speed_m_s > 0 else -1.0
         along = sign * (c * d[:, 0] + s * d[:, 1])
         lat = -s * d[:, 0] + c * d[:, 1]

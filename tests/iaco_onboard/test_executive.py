@@ -13,7 +13,8 @@ import numpy as np
 import pytest
 
 from iaco_onboard.executive import (CollisionExecutive, Decision, ExecutiveParams, ObstacleMotion, Polyline,
-                                    find_intersections, fold_route_position, most_restrictive, path_cells)
+                                    corner_dwells, find_intersections, fold_route_position, joint_passage,
+                                    joint_stretch, most_restrictive, path_cells, rover_arc_at)
 from iaco_onboard.grid import OccupancyGrid, supercover_cells
 from iaco_onboard.planners import astar
 from iaco_onboard.safety import Action
@@ -150,9 +151,70 @@ def test_case2_inside_the_band_the_rover_clears_it_instead_of_stopping():
     # rover on the route line at 233 heading on; DO_S1 at 229 heading to it: 4 m away
     d = ex.step(0.0, *c(233), path_from(233), G, [do_s1(0.0, True)])
     assert d.action is Action.CONTINUE and "never stop in the band" in d.reason
-    # but if it is about to be hit anyway the passage test still says WAIT
+    # about to be hit anyway (1.5 m away, no trail to back along): it never stands in the
+    # band; going on nearly clears it, so that is the least bad way out
     d = ex.step(0.0, *c(233), path_from(233), G, [do_s1(2.5, True)])
-    assert d.action in (Action.WAIT, Action.STOP)
+    assert d.action is Action.CONTINUE and "least bad" in d.reason
+
+
+TRAIL_233 = [c(212), c(191), c(170)]   # the diagonal already driven, newest first
+
+
+def test_inside_the_band_the_rover_backs_out_when_going_on_does_not_clear_it():
+    # rover at 233 heading SE; a track comes head-on from 296 and turns at 233 (route 233..317)
+    tr = track(2, c(296), (-1 / SQ2, 1 / SQ2), (c(233), c(317)))
+    ex = CollisionExecutive()                    # no detour planner: the frontal test alone says WAIT
+    d = ex.step(0.0, *c(233), path_from(233), G, [tr], trail_xy=TRAIL_233, measured_speed_m_s=0.0)
+    assert d.action is Action.RETREAT and d.test == "retreat" and d.c_doc_m > 0
+    assert d.retreat_xy[0] == pytest.approx(c(233))
+    back = np.asarray(d.retreat_xy[-1])
+    assert math.dist(back, c(233)) == pytest.approx(1.2 + 0.2, abs=0.06)  # band + retreat margin
+    assert d.as_dict()["retreat_xy"]
+    # no trail: no way out that is clear; standing beats driving head-on into it
+    ex.reset()
+    d = ex.step(0.0, *c(233), path_from(233), G, [tr], measured_speed_m_s=0.0)
+    assert d.action is Action.WAIT and any("standing is the least bad" in o[3] for o in d.others)
+
+
+def test_a_clearance_stop_becomes_a_retreat_when_the_track_closes_in():
+    tr = track(2, (c(233)[0] + 0.6, c(233)[1] - 0.6), (-1 / SQ2, 1 / SQ2), (c(233), c(317)))
+    d = CollisionExecutive().step(0.0, *c(233), path_from(233), G, [tr], trail_xy=TRAIL_233, measured_speed_m_s=0.0)
+    assert d.action is Action.RETREAT and "closing in" in d.reason
+    away = track(2, (c(233)[0] + 0.6, c(233)[1] - 0.6), (1 / SQ2, -1 / SQ2), (c(233), c(317)))
+    d = CollisionExecutive().step(0.0, *c(233), path_from(233), G, [away], trail_xy=TRAIL_233, measured_speed_m_s=0.0)
+    assert d.action is Action.STOP
+
+
+def test_joint_passage_considers_both_tracks_together():
+    # the combined scenario's geometry: the rover comes down from 213 to 233 and on along the
+    # diagonal; DO_S1 crosses at 233, DO_S2 turns at 233.  Each alone lets it pass, together not.
+    path = [c(233), c(254), c(275), c(296)]
+    rover = c(213)
+    s1 = do_s1(4.0 - 3.6, True, tid=1)          # reaches 233 well after the rover has left DO_S2's band
+    s2 = track(2, c(170), (1 / SQ2, -1 / SQ2), (c(170), c(233)))
+    p = ExecutiveParams()
+    poly = Polyline(np.array([rover] + path))
+    hz = CollisionExecutive(p)._hazards([s1, s2])
+    s_in, s_out = joint_stretch(poly, hz)
+    assert s_in == 0.0 and s_out > 1.0 + 1.2     # one stretch through both bands
+    alone = [joint_passage(poly, [h], s_in, s_out, 1.0, 0.5, p.sim_step_s)[0] for h in hz]
+    both, who = joint_passage(poly, hz, s_in, s_out, 1.0, 0.5, p.sim_step_s)
+    assert both == pytest.approx(min(alone)) and who == hz[int(np.argmin(alone))].track_id
+    # before the bands (rover at 194, north-east): a joint collision means WAIT outside
+    rover = c(194)
+    poly = Polyline(np.array([rover, c(213)] + path))
+    s_in, s_out = joint_stretch(poly, hz)
+    assert s_in > 0.3
+
+
+def test_corner_dwells_slow_the_rover_schedule():
+    poly = Polyline(np.array([c(213), c(233), c(254)]))   # south, then south-east: a 45-degree vertex
+    p = ExecutiveParams()
+    dw = corner_dwells(poly, p)
+    assert len(dw) == 1 and dw[0][0] == pytest.approx(1.0)
+    assert dw[0][1] == pytest.approx(math.pi / 4 / p.corner_yaw_rate_rad_s + p.corner_slowdown_s)
+    s = rover_arc_at([0.5, 1.5, 1.0 + dw[0][1] + 0.5], 1.0, 0.0, dw)
+    assert s == pytest.approx([0.5, 1.0, 1.5])
 
 
 def test_case2_far_conflict_is_reported_but_not_acted_on():
@@ -307,7 +369,7 @@ def test_most_restrictive_decision_wins_ties_to_earliest():
     front = track(2, c(275), (-1 / SQ2, 1 / SQ2), (c(233), c(275)))        # frontal on 233..275
     d = ex.step(0.0, *c(212), path_from(212), G, [side, front])
     assert (d.action, d.track_id) == (Action.DETOUR, 2)
-    assert [o[0] for o in d.others] == [1]
+    assert {o[0] for o in d.others} == {1}          # track 1's WAIT and the joint passage test
     mk = lambda a, t: Decision(a, 2, "x", 0.0, t_rc_s=t)  # noqa: E731
     assert most_restrictive([mk(Action.WAIT, 3.0), mk(Action.WAIT, 1.0), mk(Action.CONTINUE, 0.1)]).t_rc_s == 1.0
     assert most_restrictive([mk(Action.WAIT, 0.1), mk(Action.STOP, 9.0)]).action is Action.STOP

@@ -86,3 +86,21 @@ def test_bad_input_gives_a_zero_command_never_nan():
 def test_params_validate():
     with pytest.raises(ValueError):
         FollowerParams(min_speed_m_s=2.0).validate()
+
+
+def test_reverse_drives_the_trail_backwards_within_the_reverse_limit():
+    from iaco_onboard.follower import FollowerParams, PathFollower
+    f = PathFollower(FollowerParams(max_reverse_speed_m_s=0.4))
+    # facing +x at (2, 0); the trail goes back to (0, 0): reverse, no turn
+    x, y, yaw, prog = 2.0, 0.0, 0.0, 0.0
+    path = [(2.0, 0.0), (0.0, 0.0)]
+    for _ in range(200):
+        cmd = f.command(x, y, yaw, path, prog, reverse=True)
+        prog = cmd.progress_m
+        if cmd.reached:
+            break
+        assert -0.4 - 1e-9 <= cmd.speed_m_s <= 0.0 and cmd.mode != "turn"
+        x += cmd.speed_m_s * math.cos(yaw) * 0.1
+        y += cmd.speed_m_s * math.sin(yaw) * 0.1
+        yaw += cmd.yaw_rate_rad_s * 0.1
+    assert cmd.reached and math.hypot(x, y) <= 0.2 and abs(yaw) < 0.05

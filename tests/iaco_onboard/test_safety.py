@@ -74,10 +74,20 @@ def test_arbitration_most_restrictive_wins_and_says_why():
     tie = arbitrate([ActionRequest(Action.WAIT, "a", "late", 5.0), ActionRequest(Action.WAIT, "b", "early", 1.0)])
     assert tie.source == "b"
     assert arbitrate([]).action is Action.CONTINUE
-    assert [a.severity for a in (Action.CONTINUE, Action.WAIT, Action.DETOUR, Action.STOP)] == [0, 1, 2, 3]
+    assert [a.severity for a in (Action.CONTINUE, Action.WAIT, Action.DETOUR, Action.RETREAT, Action.STOP)] == \
+        [0, 1, 2, 3, 4]
 
 
 def test_params_from_config():
     assert from_dict(SafetyParams, {"margin_m": 0.3}).margin_m == 0.3
     with pytest.raises(ConfigError):
         from_dict(SafetyParams, {"decel_m_s2": 0.0})
+
+
+def test_backing_away_from_a_contact_is_allowed_but_not_into_one():
+    touching = np.array([[0.5, 0.0]])                  # an obstacle touching the front of the body
+    assert M.check(0.0, 0.0, 0.0, 0.0, 0.0, touching, np.array([False])).rule == "contact"
+    assert M.check(0.0, 0.0, 0.0, 0.3, 0.0, touching, np.array([False])).action is Action.STOP
+    assert M.check(0.0, 0.0, 0.0, -0.3, 0.0, touching, np.array([False])).action is Action.CONTINUE  # away
+    behind = np.array([[0.5, 0.0], [-1.2, 0.0]])          # ...unless something is behind
+    assert M.check(0.0, 0.0, 0.0, -0.5, 0.0, behind, np.array([False, False])).action is Action.STOP
