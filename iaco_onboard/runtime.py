@@ -54,6 +54,12 @@ from .tracker import ObstacleTracker, TrackerParams
 
 log = logging.getLogger("iaco_onboard")
 
+#: Consecutive poses more than 1 s behind the newest that mean the vehicle restarted.
+RESTART_CONFIRM_POSES = 3
+#: ...and whose first stamp is within this of boot, or this far behind the newest (us).
+RESTART_BOOT_WINDOW_US = 3_000_000
+RESTART_MIN_JUMP_US = 5_000_000
+
 
 # ----------------------------------------------------------------------- config
 @dataclass(frozen=True)
@@ -310,6 +316,8 @@ class Runtime:
         self.cycle_times_s: list[float] = []
         self.detour_times_s: list[float] = []
         self.summary_text = ""
+        self.out_of_order_poses = 0
+        self._behind_poses: list[tuple[float, Pose]] = []
 
     # --------------------------------------------------------------- control
     def stop(self, reason: str = "interrupted") -> None:
@@ -384,7 +392,24 @@ class Runtime:
                              send_text=False, mode=msg.mode.value, armed=msg.armed)
 
     def _on_pose(self, msg: Pose, now: float) -> None:
-        if self.pose is not None and msg.stamp_us + 1_000_000 < self.pose.stamp_us:
+        if self.pose is not None and msg.stamp_us <= self.pose.stamp_us:
+            # Late, duplicated or reordered datagrams are dropped.  A restart is an unbroken
+            # run of RESTART_CONFIRM_POSES increasing poses behind the newest one, with no
+            # newer pose in between, whose clock either starts near boot or jumped back
+            # further than delayed datagrams can lag; one stray pose must not reset us.
+            if msg.stamp_us + 1_000_000 >= self.pose.stamp_us:
+                self.out_of_order_poses += 1
+                return
+            run = self._behind_poses
+            if run and msg.stamp_us <= run[-1][1].stamp_us:
+                run.clear()
+            run.append((now, msg))
+            jump_us = self.pose.stamp_us - run[0][1].stamp_us
+            rebooted = run[0][1].stamp_us < RESTART_BOOT_WINDOW_US or jump_us > RESTART_MIN_JUMP_US
+            if len(run) < RESTART_CONFIRM_POSES or not rebooted:
+                self.out_of_order_poses += 1
+                return
+            run.clear()
             # the vehicle's clock went back: it restarted; what we tracked is void
             self.events.emit("event", msg.stamp_us / 1e6, "vehicle clock went back (vehicle restarted): "
                              "resetting tracks and replanning from the current pose", Severity.WARNING)
@@ -395,6 +420,7 @@ class Runtime:
             self.global_path = self.active_path = None
             self.trail = []
             self._end_retreat(None)
+        self._behind_poses.clear()
         self.pose = msg
         if self.state is not State.RETREATING:
             if not self.trail or math.hypot(msg.x_m - self.trail[-1][0], msg.y_m - self.trail[-1][1]) >= TRAIL_STEP_M:
@@ -675,7 +701,9 @@ class Runtime:
         return ""
 
     def _set_hold(self, reason: str) -> None:
-        if reason != self.hold_reason:
+        """Report a hold once when it starts (or its cause changes) and once when it ends;
+        the age in the reason ("pose stale (0.52 s old)") is not a new cause."""
+        if reason.partition(" (")[0] != self.hold_reason.partition(" (")[0]:
             if reason:
                 self.events.emit("event", self.t_s, f"holding: {reason}", Severity.WARNING)
             elif self.hold_reason:

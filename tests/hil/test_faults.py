@@ -250,13 +250,7 @@ def test_lossy_link_drops_duplicates_reorders_and_delays_yet_reaches_goal(procs)
     # no lost state: a reordered or duplicated pose is not a vehicle restart
     events = planner.read_events()
     restarts = [e["t_s"] for e in events if "clock went back" in e.get("reason", "")]
-    if restarts:
-        engaged_t = next(e["t_s"] for e in events if e.get("mode") == "GUIDED" and e.get("armed"))
-        pytest.xfail(f"planner bug (iaco_onboard/runtime.py _on_pose): one pose stamped > 1 s older than the "
-                     f"newest is taken for a vehicle restart (tracks, executive and path reset, replan); late "
-                     f"datagrams did that {len(restarts)} times at vehicle t = {restarts[:6]} s (engaged at "
-                     f"{engaged_t} s; before the 50 Hz streams start, poses are 1 s of vehicle time but ~0.1 s of "
-                     f"wall time apart at --speed max, so one reordered or late duplicate looks like a reboot)")
+    assert restarts == [], f"late or duplicated poses were taken for a vehicle restart at vehicle t = {restarts} s"
 
 
 # ----------------------------------------------------------------------------- 2. planner killed
@@ -350,10 +344,8 @@ def test_vehicle_silent_planner_holds_without_motion_and_resumes(procs):
     # a hold is one episode: announcing it once per reason is enough
     holds = [r for r in texts if r.startswith("holding:")]
     radio = [m.text for t, m in to_sim.of("STATUSTEXT", (1, 195)) if t_stop <= t <= t_cont and m.text.startswith("holding:")]
-    if len(holds) > 2:
-        pytest.xfail(f"planner bug (iaco_onboard/runtime.py _set_hold): the hold reason embeds its age "
-                     f"('pose stale (0.52 s old)'), so every control tick is a 'new' reason: {len(holds)} "
-                     f"'holding:' events and {len(radio)} STATUSTEXT WARNINGs sent in a {t_cont - t_stop:.1f} s silence")
+    assert len(holds) <= 2, f"{len(holds)} 'holding:' events for one silence: {holds[:4]}"
+    assert len(radio) <= 2, f"{len(radio)} hold STATUSTEXTs sent for one silence"
 
 
 def test_vehicle_restarted_planner_detects_it_replans_from_the_new_pose_and_finishes(procs):
