@@ -54,12 +54,4 @@ def plan(grid: OccupancyGrid, start: Cell, goal: Cell, rule: "MoveRule | str" = 
          params: AcoParams = AcoParams(), rng: "np.random.Generator | int | None" = None,
          termination: Termination | None = None) -> PlanResult:
     """Ant System start->goal path under ``rule`` (same contract as :func:`.iaco.plan`)."""
-    params.validate()
-    gen = colony.make_rng(rng, params.seed)
-    if termination is None and params.time_budget_s > 0:
-        termination = Termination(budget_s=params.time_budget_s)
-    result = colony.run(grid, start, goal, rule, params.settings(), gen, termination)
-    if params.smooth:
-        from .smoothing import attach_waypoints
-        result = attach_waypoints(grid, result)
-    return result
+    return colony.plan_with_params(grid, start, goal, rule, params, rng, termination)

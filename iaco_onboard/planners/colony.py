@@ -663,3 +663,17 @@ def make_rng(rng: "np.random.Generator | int | None", seed: int | None) -> np.ra
     if rng is not None:
         return np.random.default_rng(int(rng))
     return np.random.default_rng(seed)
+
+
+def plan_with_params(grid, start, goal, rule, params, rng, termination):
+    """The shared body of :func:`.iaco.plan` and :func:`.aco.plan`: validate ``params``,
+    seed the Generator, apply the time budget, run the colony, optionally smooth."""
+    params.validate()
+    gen = make_rng(rng, params.seed)
+    if termination is None and params.time_budget_s > 0:
+        termination = Termination(budget_s=params.time_budget_s)
+    result = run(grid, start, goal, rule, params.settings(), gen, termination)
+    if params.smooth:
+        from .smoothing import attach_waypoints
+        result = attach_waypoints(grid, result)
+    return result

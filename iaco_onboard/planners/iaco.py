@@ -145,12 +145,4 @@ def plan(grid: OccupancyGrid, start: Cell, goal: Cell, rule: "MoveRule | str" = 
          termination: Termination | None = None) -> PlanResult:
     """IACO start->goal path under ``rule``.  ``rng``: a Generator, a seed, or None (then
     ``params.seed``).  ``termination`` (or ``params.time_budget_s``) bounds the wall time."""
-    params.validate()
-    gen = colony.make_rng(rng, params.seed)
-    if termination is None and params.time_budget_s > 0:
-        termination = Termination(budget_s=params.time_budget_s)
-    result = colony.run(grid, start, goal, rule, params.settings(), gen, termination)
-    if params.smooth:
-        from .smoothing import attach_waypoints
-        result = attach_waypoints(grid, result)
-    return result
+    return colony.plan_with_params(grid, start, goal, rule, params, rng, termination)
