@@ -37,7 +37,12 @@ not stand while the obstacle can come); both motions are sampled over the rover'
 passage of the band, the rover at V_R either now or after setting off from standstill
 (``V_R / 2 start_accel``), and it collides when they come within ``clearance +
 passage_margin_m``.  **Inside the band** (``s_in = 0``) only the passage test counts: if
-driving on clears it, CONTINUE — stopping there is the worst option.  On a collision the
+driving on clears it, CONTINUE — stopping there is the worst option.  Entering the bands
+(joint test) needs ``entry_hysteresis_m`` more margin than going on inside them, so a
+prediction that shifts by a few cm once inside does not become a back-out; a rover that
+is (nearly, <= 0.3 V_R) standing inside a band where standing stays clear of every track
+for ``stand_horizon_s`` WAITs there (test ``"stand"``) instead of backing out; a RETREAT
+ends ``retreat_margin_m`` (0.5 m) outside every band.  On a collision the
 rover WAITs ``T_RW = max(Dr / V_R, Do / V_DO)`` (Eq 5, V_DO the track's cruise speed); the
 wait is a state held until ``until_s`` and re-checked when it ends (possibly another wait).
 The WAIT is decided when the rover can still stop outside the band: when
@@ -50,12 +55,21 @@ Case 3, frontal collision (a)–(c): both predicted motions are sampled every
 reported as (a) when the obstacle stays clear of C2 until the rover has passed it, else
 (b).  The first sample within the clearance with the two moving in opposite directions
 (rover tangent · obstacle velocity < 0) is (c), a frontal collision → DETOUR: a local
-sub-goal path planned by the injected planner on the grid with the obstacle's swept route
-cells (and its current cell) blocked and inflated by ``(Dr + Do) / 2 + detour_margin_m``
-(when that seals the map: only C1..C2 and the route within ``detour_obstacle_block_m``
-of the obstacle), from the rover's cell to the first free path cell past C2 (or 2 / 4 m
-further on); it returns the detour waypoints and the index of the remaining path where
-it rejoins.  No free sub-goal or no detour →
+sub-goal path planned by the injected planner on the grid with the conflict area blocked:
+with ``detour_geometric`` (default) every cell whose centre is closer than
+``(Dr + Do) / 2 + detour_margin_m`` to the obstacle's swept route segment — its end
+farther from the rover (the less certain one) pushed on by ``detour_far_end_extend_m`` —
+or to the obstacle itself (when that seals the map: only to the obstacle, the C1..C2
+cells and the route within ``detour_obstacle_block_m`` of the obstacle); else the old
+rule, the swept route cells inflated by that radius.  From the rover's cell to the first
+free path cell past C2 (or 2 / 4 m further on); it returns the detour waypoints and the
+index of the remaining path where it rejoins.  The roomy ``detour_base_grid`` (static map
+inflated by Dr/2 + a margin) is the base; the tight planning grid only with
+``detour_tight_fallback`` (a detour along a zero-margin corridor grazed walls in the
+HIL runs).  Before a route has been seen to turn at both ends (``turning_points`` < 2),
+while the track is younger than ``detour_learn_s`` and the meeting more than
+``side_act_within_s`` away, the (c) conflict is a WAIT instead (a detour around half a
+route rejoins the path on its unseen rest).  No free sub-goal or no detour →
 WAIT (the reason says why).  Beyond the paper: a conflict with the obstacle moving the
 *same* way (it is ahead and we would catch it) → WAIT ``T_RW`` (follow at a distance).
 
@@ -126,7 +140,13 @@ class ExecutiveParams:
     corner_yaw_rate_rad_s: float = 1.5     # ...it turns there at this rate
     corner_slowdown_s: float = 0.5         # ...and loses this braking into / accelerating out of it
     retreat_speed_m_s: float = 0.5         # backing out of a band (0: never retreat)
-    retreat_margin_m: float = 0.2          # a retreat ends this far outside every band
+    retreat_margin_m: float = 0.5          # a retreat ends this far outside every band
+    entry_hysteresis_m: float = 0.2        # entering the bands needs this much more than passage_margin_m
+    stand_horizon_s: float = 4.0           # inside a band, standing is an option when clear this long
+    detour_learn_s: float = 10.0           # a frontal detour waits for both route ends while the track is younger
+    detour_geometric: bool = True          # detours keep cell centres a clearance off the route (else: inflated cells)
+    detour_far_end_extend_m: float = 1.5   # ...and off the route's far end extended by this much
+    detour_tight_fallback: bool = False    # with a roomy detour base: never detour on the tight grid
     retreat_hold_s: float = 1.0            # the retreat's end must stay clear this long after it
 
     def validate(self) -> None:
@@ -160,6 +180,9 @@ class ExecutiveParams:
         require(self.retreat_speed_m_s >= 0, "retreat_speed_m_s must be >= 0")
         require(self.retreat_margin_m >= 0, "retreat_margin_m must be >= 0")
         require(self.retreat_hold_s >= 0, "retreat_hold_s must be >= 0")
+        require(self.stand_horizon_s >= 0, "stand_horizon_s must be >= 0")
+        require(self.entry_hysteresis_m >= 0, "entry_hysteresis_m must be >= 0")
+        require(self.detour_learn_s >= 0, "detour_learn_s must be >= 0")
 
     def stop_distance_m(self, speed_m_s: float) -> float:
         """Path length the rover covers from a WAIT decision to standstill."""
@@ -863,7 +886,9 @@ class CollisionExecutive:
             lags = (lag_now, lag_stand)
             res = [joint_passage(poly, hazards, s_in, s_out, v_r, lag, p.sim_step_s, dwells) for lag in lags]
             worst, who = min(res, key=lambda r: r[0])
-            if worst > p.passage_margin_m:
+            # entering wants entry_hysteresis_m more margin than going on inside does: a
+            # prediction that shifts by a few cm once in the band must not turn into a back-out
+            if worst > p.passage_margin_m + p.entry_hysteresis_m:
                 return Decision(Action.CONTINUE, 2, f"joint passage test over tracks {ids}: the {s_out - s_in:.2f} m "
                                 f"through their bands is clear (margin {worst:.2f} m): continue", track_id=who,
                                 test="joint", c_doc_m=worst, **common), None
@@ -886,9 +911,21 @@ class CollisionExecutive:
                             f"{s_out:.2f} m (margin {fwd:.2f} m): continue (never stop in a band)", track_id=fwho,
                             test="joint", c_doc_m=fwd, **common), None
         lag_back = p.reaction_time_s + v_now / p.stop_decel_m_s2 + p.retreat_speed_m_s / (2.0 * a)
-        ret = plan_retreat(trail, hazards, p, lag_back)
         horizon = max(3.0, lag_now + s_out / v_r)
         stay, swho = standing_margin(rover, hazards, horizon, p.sim_step_s)
+        if p.stand_horizon_s > 0 and v_now <= 0.3 * v_r:
+            # (nearly) standing where no track comes within its clearance for a while (e.g. just
+            # inside a band's edge): wait there, re-checked every scan, rather than back out and
+            # come forward again (the back-out / wait cycle at the band edge)
+            calm, cwho = standing_margin(rover, hazards, max(horizon, p.stand_horizon_s), p.sim_step_s)
+            if calm > p.passage_margin_m:
+                cwho = cwho if cwho in by_id else fwho
+                t_rw = by_id[cwho].t_rw_s if cwho in by_id else p.rover_diameter_m / v_r
+                return Decision(Action.WAIT, 2, f"inside the bands of tracks {ids}: track {fwho} would meet the rover "
+                                f"going on (margin {fwd:.2f} m) but standing stays clear for "
+                                f"{max(horizon, p.stand_horizon_s):.1f} s (margin {calm:.2f} m): wait {t_rw:.1f} s "
+                                f"at {at}", track_id=cwho, test="stand", c_doc_m=calm, wait_s=t_rw, **common), None
+        ret = plan_retreat(trail, hazards, p, lag_back)
         retreat = retreat_better = None
         if ret is not None:
             wps, rmargin, rwho = ret
@@ -1062,6 +1099,14 @@ class CollisionExecutive:
         if t_meet > p.detour_act_within_s:
             return Decision(Action.CONTINUE, 3, f"frontal collision with track {track.id} predicted on {span} in "
                             f"{t_meet:.1f} s: continue, re-checked every scan", test="(c)", **common)
+        if (len(track.turning_points) < 2 and t_meet > p.side_act_within_s
+                and track.last_seen_s - track.first_seen_s < p.detour_learn_s):
+            # beyond the paper: a detour around a route seen to turn at one end only would
+            # rejoin the path where the unseen rest of the route may lie: wait (the rover
+            # is still far from the meeting) until both ends are seen, or detour_learn_s
+            return Decision(Action.WAIT, 3, f"frontal collision with track {track.id} on {span} in {t_meet:.1f} s: "
+                            f"its route is not seen end to end yet: wait {t_rw:.1f} s at {at} before planning a "
+                            "detour", wait_s=t_rw, test="(c)", **common)
         return self._detour_or_wait(now, rover, poly, rs, pts, grid, track, motion, s2, clr, t_rw, at,
                                     f"frontal collision with track {track.id} on {span} in {t_meet:.1f} s",
                                     3, "(c)", common, block_cells=it.cells)
@@ -1123,13 +1168,54 @@ class CollisionExecutive:
         # a roomy base first (static map inflated by Dr/2 + margin: no zero-margin corridors),
         # then the planning grid itself
         bases = [b for b in (self.detour_base_grid, grid) if b is not None and b.shape == grid.shape]
+        if not p.detour_tight_fallback and len(bases) == 2:
+            bases = bases[:1]  # a detour along a zero-margin corridor grazes walls: wait instead
         attempts = [(base, cells) for base in bases for cells in ((full, near) if block_cells else (full,))]
+        # cell centres (map frame) for the geometric blocking below
+        rr, cc = np.meshgrid(np.arange(grid.rows), np.arange(grid.cols), indexing="ij")
+        ox, oy = grid.origin_xy_m
+        cell_m = grid.resolution_m
+        centres = np.stack([ox + (cc.reshape(-1) + 0.5) * cell_m, oy + (grid.rows - rr.reshape(-1) - 0.5) * cell_m],
+                           axis=1)
+        reach = clr + p.detour_margin_m - 1e-9
+        # the route's end farther from the rover is the less certain one (seen at long range,
+        # or the sensor's range limit taken for a turn): blocked a little beyond it
+        ea, eb = np.asarray(a, dtype=float), np.asarray(b, dtype=float)
+        seg_len = float(np.hypot(*(eb - ea)))
+        if seg_len > 1e-6 and p.detour_far_end_extend_m > 0:
+            u_ab = (eb - ea) / seg_len
+            if math.dist(rover, tuple(eb)) >= math.dist(rover, tuple(ea)):
+                eb = eb + p.detour_far_end_extend_m * u_ab
+            else:
+                ea = ea - p.detour_far_end_extend_m * u_ab
+        seg_a, seg_b = (float(ea[0]), float(ea[1])), (float(eb[0]), float(eb[1]))
         for base, cells in attempts:
-            blocked = np.zeros(grid.shape, dtype=bool)
-            for cell in cells:
-                if grid.in_bounds(cell):
-                    blocked[cell] = True
-            area = inflate(grid.with_occupied(blocked), clr + p.detour_margin_m).occupied
+            if p.detour_geometric:
+                # the rover centre must stay clear of the obstacle's body: blocked where a cell
+                # centre is closer than the clearance to the swept route segment
+                # (full) or to the obstacle / the conflict stretch / the route near it (near)
+                if cells is full:
+                    dist = np.minimum(_point_segment_distance(centres, seg_a, seg_b),
+                                      np.hypot(*(centres - here[None, :]).T))
+                else:
+                    dist = np.hypot(*(centres - here[None, :]).T)
+                    for cell in list(block_cells):
+                        cxy = np.asarray(grid.cell_center_xy(cell))
+                        dist = np.minimum(dist, np.hypot(*(centres - cxy[None, :]).T))
+                    u_here = float(np.dot(here - np.asarray(a), np.asarray(motion._dir())))
+                    lo = max(0.0, u_here - p.detour_obstacle_block_m)
+                    hi = min(motion.length_m, u_here + p.detour_obstacle_block_m)
+                    if hi > lo:
+                        d0 = np.asarray(a) + lo * motion._dir()
+                        d1 = np.asarray(a) + hi * motion._dir()
+                        dist = np.minimum(dist, _point_segment_distance(centres, tuple(d0), tuple(d1)))
+                area = (dist < reach).reshape(grid.shape)
+            else:
+                blocked = np.zeros(grid.shape, dtype=bool)
+                for cell in cells:
+                    if grid.in_bounds(cell):
+                        blocked[cell] = True
+                area = inflate(grid.with_occupied(blocked), clr + p.detour_margin_m).occupied
             combined = base.occupied | area
             combined[start] = False
             candidates = []

@@ -34,7 +34,12 @@ Pipeline per scan (:meth:`ObstacleTracker.update`):
    observations start tentative tracks; a track is *confirmed* after ``confirm_hits``
    hits.  A tentative track expires when unseen for ``expiry_s``; a confirmed one
    *coasts* (reported at its predicted position, flagged ``coasting``) for up to
-   ``coast_s``, so an obstacle hidden behind a wall keeps its id and history.
+   ``coast_s``, so an obstacle hidden behind a wall keeps its id and history.  **Merges:**
+   an observation at least ``merge_factor`` times wider than the tracks whose predictions
+   it covers, when it covers two or more confirmed ones, is two obstacles passing each
+   other in one cluster: its centre belongs to neither, so those tracks coast on their
+   predictions and no new track starts from it (before, the blob dragged one track off
+   and spawned new ids that re-learned their routes).
 6. **Velocity.**  Least-squares line fit of the observed centres over the last
    ``velocity_window_s``; the position is the fit at the newest stamp (smoothed).  Once
    the centres lie on a line (scatter across it <= ``max_axis_scatter_m``) the velocity is
@@ -54,10 +59,17 @@ Pipeline per scan (:meth:`ObstacleTracker.update`):
    nearest end the reciprocating hypothesis allows: predicted returns are never later
    than real ones, but the rover may wait for a whole extra period), or ``"map"``
    (default) that centre pushed on along the axis to where the *static* map's free
-   space ends (ray-cast on the un-inflated grid, backed off half a cell) — the paper's
-   obstacle runs between walls, and the route is corrected at its next reversal.  Either
+   space ends (ray-cast on the un-inflated grid, backed off half a cell), but by at most
+   ``single_turn_extend_m`` (2 m) — the paper's obstacle runs between walls, but a wall
+   far down a long free line (the rover's own diagonal in paper_combined) made false
+   Case 3 stretches; the route is corrected at its next reversal.  Either
    end is pushed out to the current centre when the obstacle goes beyond it.  With no turning
-   point ``route`` is None (the executive predicts along the velocity).
+   point ``route`` is None (the executive predicts along the velocity).  **Route memory:**
+   the route of a confirmed track dropped with two or more turning points is remembered
+   for ``route_memory_s``; a track with fewer than two turns of its own whose centre lies
+   on such a route (or on a live track's two-turn route: within ``max_axis_scatter_m``
+   (0.5 m at least) of the segment, up to 1 m past its ends, axis parallel within ~18°)
+   takes that route (pushed out to cover its centres) and both its ends as turning points.
 """
 
 from __future__ import annotations
@@ -103,6 +115,9 @@ class TrackerParams:
     min_fit_span_s: float = 0.3         # a re-acquired track keeps its predicted velocity until this much history
     max_axis_scatter_m: float = 0.35    # centres this close (std) to their principal line: a straight mover
     single_turn_end: str = "map"        # after one reversal, A = "seen" (farthest centre) or "map" (free extent)
+    single_turn_extend_m: float = 2.0   # ..."map" pushes the seen end on by at most this (not to a far wall)
+    route_memory_s: float = 120.0       # a lost track's two-turn route is remembered this long for a new track on it
+    merge_factor: float = 1.5           # an observation this much wider than two tracks' predictions covering it: merged
 
     def validate(self) -> None:
         require(self.static_tolerance_m >= 0, f"static_tolerance_m must be >= 0, got {self.static_tolerance_m}")
@@ -129,6 +144,9 @@ class TrackerParams:
         require(self.min_fit_span_s >= 0, "min_fit_span_s must be >= 0")
         require(self.max_axis_scatter_m > 0, "max_axis_scatter_m must be > 0")
         require(self.single_turn_end in ("seen", "map"), "single_turn_end must be 'seen' or 'map'")
+        require(self.single_turn_extend_m >= 0, "single_turn_extend_m must be >= 0")
+        require(self.merge_factor >= 1, "merge_factor must be >= 1")
+        require(self.route_memory_s >= 0, "route_memory_s must be >= 0")
         require(0 < self.cruise_speed_quantile <= 1, "cruise_speed_quantile must be in (0, 1]")
 
 
@@ -308,6 +326,7 @@ class ObstacleTracker:
         self.static_test = StaticMapTest(static_grid, self.params.static_tolerance_m,
                                          self.params.static_tolerance_per_m)
         self._tracks: list[_TrackState] = []
+        self._memory: list[tuple[float, tuple[XY, XY]]] = []   # (forget at, route) of lost tracks
         self._next_id = 1
         self._radii = np.linspace(0.5 * self.params.min_diameter_m, 0.5 * self.params.max_diameter_m, 10)
         self.last_scan: ScanPoints | None = None
@@ -317,6 +336,7 @@ class ObstacleTracker:
     # ------------------------------------------------------------------ public
     def reset(self) -> None:
         self._tracks.clear()
+        self._memory = []
         self.last_scan = None
         self.last_observations = []
         self._now = -math.inf
@@ -340,8 +360,14 @@ class ObstacleTracker:
         self.last_observations = obs
         self._associate(stamp_s, obs)
         self._now = max(self._now, stamp_s)
-        self._tracks = [t for t in self._tracks
-                        if stamp_s - t.last_seen_s <= (p.coast_s if t.hits >= p.confirm_hits else p.expiry_s)]
+        keep = []
+        for t in self._tracks:
+            if stamp_s - t.last_seen_s <= (p.coast_s if t.hits >= p.confirm_hits else p.expiry_s):
+                keep.append(t)
+            elif t.hits >= p.confirm_hits and t.route is not None and len(t.turning) >= 2:
+                self._memory.append((stamp_s + p.route_memory_s, t.route))
+        self._tracks = keep
+        self._memory = [m for m in self._memory if m[0] >= stamp_s][-8:]
         return self.tracks
 
     # ------------------------------------------------------------ clustering
@@ -413,6 +439,21 @@ class ObstacleTracker:
                     pairs.append((dist, ti, oi))
         pairs.sort()
         used_t, used_o = set(), set()
+        # two confirmed tracks whose predictions both fall inside one wide observation: the
+        # obstacles merged into one cluster (they pass each other); its centre belongs to
+        # neither, so both coast on their predictions and no new track starts from it
+        for oi, o in enumerate(obs):
+            inside = []
+            for ti, tr in enumerate(self._tracks):
+                if tr.hits < p.confirm_hits or ti in used_t:
+                    continue
+                px, py, _, _ = tr.predict(t)
+                d_tr = float(np.median([h[3] for h in tr.history])) if tr.history else p.min_diameter_m
+                if math.hypot(o.x_m - px, o.y_m - py) <= 0.5 * o.diameter_m + 0.5 * d_tr:
+                    inside.append((ti, d_tr))
+            if len(inside) >= 2 and o.diameter_m >= p.merge_factor * max(d for _, d in inside) - 1e-9:
+                used_o.add(oi)
+                used_t.update(ti for ti, _ in inside)
         for _, ti, oi in pairs:
             if ti in used_t or oi in used_o:
                 continue
@@ -512,6 +553,12 @@ class ObstacleTracker:
             seg = q[max(0, i + off - half):min(len(q), i + off + half + 1)]
             tq.append(float(seg.max() if sg > 0 else seg.min()))
         tr.turning = [tuple(map(float, mean + v * axis)) for v in tq][-4:]
+        if len(tq) < 2:
+            known = self._known_route(tr, axis, q, mean)
+            if known is not None:
+                tr.route, tr.heading_to_a = known
+                tr.turning = list(known[0])   # both ends known (seen by the track that learned them)
+                return
         if not tq:
             tr.route = None
             return
@@ -522,7 +569,7 @@ class ObstacleTracker:
             qa = float(q.min()) if b_is_max else float(q.max())
             if p.single_turn_end == "map":
                 toward_a = -axis if b_is_max else axis
-                extra = self._ray_free(mean + qa * axis, toward_a)
+                extra = min(self._ray_free(mean + qa * axis, toward_a), p.single_turn_extend_m)
                 qa = qa - extra if b_is_max else qa + extra
         # beyond an end: the route is longer than seen so far
         qa = min(qa, float(q.min())) if b_is_max else max(qa, float(q.max()))
@@ -536,6 +583,43 @@ class ObstacleTracker:
             tr.heading_to_a = (trend * (qa - qb)) > 0
         else:
             tr.heading_to_a = True
+
+    def _known_route(self, tr: _TrackState, axis: np.ndarray, q: np.ndarray, mean: np.ndarray):
+        """A route learned with both ends seen — by a lost track (remembered ``route_memory_s``)
+        or another live track — that this track (fewer than two turns of its own) runs on:
+        its centre within ``max_axis_scatter_m`` of the segment (1 m slack past the ends) and
+        its motion parallel to it.  Returns (route pushed out to cover the centres seen,
+        heading_to_a) or None."""
+        p = self.params
+        cands = [r for _, r in self._memory]
+        cands += [o.route for o in self._tracks if o is not tr and o.route is not None and len(o.turning) >= 2]
+        here = np.array([tr.x, tr.y])
+        best = None
+        for a, b in cands:
+            A, B = np.asarray(a, dtype=float), np.asarray(b, dtype=float)
+            ab = B - A
+            ln = float(np.hypot(*ab))
+            if ln < 1e-6:
+                continue
+            u = ab / ln
+            if abs(float(np.dot(u, axis))) < 0.95:
+                continue
+            rel = here - A
+            along = float(np.dot(rel, u))
+            perp = abs(float(u[0] * rel[1] - u[1] * rel[0]))
+            if perp > max(p.max_axis_scatter_m, 0.5) or not (-1.0 <= along <= ln + 1.0):
+                continue
+            if best is None or perp < best[0]:
+                best = (perp, A, u, ln)
+        if best is None:
+            return None
+        _, A, u, ln = best
+        proj = (mean[None, :] + np.outer(q, axis) - A[None, :]) @ u   # centres along the known route
+        lo, hi = min(0.0, float(proj.min())), max(ln, float(proj.max()))
+        a_xy, b_xy = A + lo * u, A + hi * u
+        v_along = tr.vx * u[0] + tr.vy * u[1]
+        heading_to_a = bool(v_along < 0) if abs(v_along) >= p.min_speed_m_s else True
+        return ((float(a_xy[0]), float(a_xy[1])), (float(b_xy[0]), float(b_xy[1]))), heading_to_a
 
     def _ray_free(self, start: np.ndarray, direction: np.ndarray, limit_m: float = 30.0) -> float:
         """Distance (m) a centre can move from ``start`` along ``direction`` while its cell

@@ -34,7 +34,9 @@ def planner(grid, start, goal):
 
 def track(tid, xy, v, route=None, confirmed=True, diameter=1.0) -> Track:
     speed = math.hypot(*v)
-    return Track(tid, xy[0], xy[1], v[0], v[1], diameter, speed, 0.0, 10, route, confirmed, -5.0, speed)  # seen for 5 s
+    # seen for 5 s; a hand-built route stands for one learned end to end (both turns seen)
+    return Track(tid, xy[0], xy[1], v[0], v[1], diameter, speed, 0.0, 10, route, confirmed, -5.0, speed,
+                 tuple(route) if route is not None else ())
 
 
 P1 = (c(229), c(237))
@@ -168,7 +170,7 @@ def test_inside_the_band_the_rover_backs_out_when_going_on_does_not_clear_it():
     assert d.action is Action.RETREAT and d.test == "retreat" and d.c_doc_m > 0
     assert d.retreat_xy[0] == pytest.approx(c(233))
     back = np.asarray(d.retreat_xy[-1])
-    assert math.dist(back, c(233)) == pytest.approx(1.2 + 0.2, abs=0.06)  # band + retreat margin
+    assert math.dist(back, c(233)) == pytest.approx(1.2 + ExecutiveParams().retreat_margin_m, abs=0.06)  # band + retreat margin
     assert d.as_dict()["retreat_xy"]
     # no trail: no way out that is clear; standing beats driving head-on into it
     ex.reset()
@@ -293,14 +295,15 @@ def test_case3_frontal_collision_detours_and_rejoins():
     assert (d.action, d.case, d.track_id, d.test) == (Action.DETOUR, 3, 2, "(c)")
     assert d.conflict_cells == (170, 233)
     assert d.detour_xy[0] == pytest.approx(c(128))
-    # the detour's cells (segments included) avoid the conflict cells, inflated by 1 m
+    # the detour's cells (segments included) avoid the conflict cells by at least the 1 m
+    # clearance (a cell centre exactly at it may be passed: the joint passage test times that)
     conflict = {G.xy_to_cell(*c(n)) for n in (170, 191, 212, 233)}
     cells = set()
     for a, b in zip(d.detour_xy, d.detour_xy[1:]):
         cells.update(supercover_cells(G.xy_to_cell(*a), G.xy_to_cell(*b)))
     assert not cells & conflict
-    assert all(min(math.dist(G.cell_center_xy(x), G.cell_center_xy(y)) for y in conflict) > 1.0 for x in cells
-               if x != G.xy_to_cell(*c(128)))
+    assert all(min(math.dist(G.cell_center_xy(x), G.cell_center_xy(y)) for y in conflict) >= 1.0 - 1e-9
+               for x in cells if x != G.xy_to_cell(*c(128)))
     # it rejoins the global path past C2 and the rest of the path follows on
     assert d.subgoal_xy in [tuple(p) for p in path]
     k = [tuple(p) for p in path].index(d.subgoal_xy)
@@ -387,3 +390,42 @@ def test_params_validate():
     with pytest.raises(ValueError):
         ExecutiveParams(side_act_within_s=0.5).validate()  # would enter the conflict before deciding
     ExecutiveParams().validate()
+
+
+def test_just_inside_a_band_a_rover_that_stays_clear_standing_waits_instead_of_backing_out():
+    """Stopped 1.15 m from DO_S1's route (inside its 1.2 m band, outside the 1.0 m
+    clearance), with DO_S1 2 m from the crossing: going on would meet it, but standing
+    stays clear, so the rover waits there - no back-out / come-back cycle at the band edge."""
+    x233, y_row = c(233)
+    rover = (x233, y_row + 1.15)
+    path = [c(233), c(253)]                      # south across row 11
+    trail = [(x233, y_row + 1.5), (x233, y_row + 2.5)]
+    ex = CollisionExecutive()
+    d = ex.step(0.0, *rover, path, G, [do_s1(2.0, True)], trail_xy=trail, measured_speed_m_s=0.0)
+    assert d.action is Action.WAIT
+    assert any("standing stays clear" in o[3] for o in d.others + ((d.track_id, "", 0, d.reason),))
+    # without the stand option the joint test backs the rover out of the band
+    ex = CollisionExecutive(ExecutiveParams(stand_horizon_s=0.0))
+    d = ex.step(0.0, *rover, path, G, [do_s1(2.0, True)], trail_xy=trail, measured_speed_m_s=0.0)
+    assert d.action is Action.RETREAT
+
+
+def test_frontal_detour_waits_until_the_route_is_seen_end_to_end():
+    """A head-on track whose route has been seen to turn at one end only: a detour would
+    rejoin the path where the unseen rest of the route may lie, so the rover waits (the
+    meeting is still > side_act_within_s away); once both ends are seen it detours."""
+    ex = CollisionExecutive(detour_planner=planner)
+    path = path_from(128)
+    half = track(2, c(233), (-1 / SQ2, 1 / SQ2), (c(170), c(233)))
+    half = Track(**{**half.__dict__, "turning_points": (c(233),)})
+    d = ex.step(0.0, *c(128), path, G, [half])
+    assert (d.action, d.case, d.test) == (Action.WAIT, 3, "(c)") and "end to end" in d.reason
+    ex.reset()
+    d = ex.step(0.0, *c(128), path, G, [track(2, c(233), (-1 / SQ2, 1 / SQ2), (c(170), c(233)))])
+    assert d.action is Action.DETOUR
+    # a detour keeps every cell centre at least the clearance off the route
+    band = 1.0
+    a, b = np.asarray(c(170)), np.asarray(c(233))
+    for q in d.detour_xy[1:]:
+        t = np.clip(np.dot(np.asarray(q) - a, b - a) / np.dot(b - a, b - a), 0.0, 1.0)
+        assert math.dist(q, a + t * (b - a)) >= band - 1e-9

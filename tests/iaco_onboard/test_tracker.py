@@ -238,3 +238,55 @@ def test_params_are_strict():
     with pytest.raises(ConfigError):
         from_dict(TrackerParams, {"expiry_s": -1.0})
     assert from_dict(TrackerParams, {"expiry_s": 2.0}).expiry_s == 2.0
+
+
+def test_single_reversal_map_end_is_capped_near_what_was_seen():
+    """``"map"`` pushes the unseen far end on along the motion line, but at most
+    ``single_turn_extend_m``: not to a far wall (a false stretch along the rover's path)."""
+    g = walled_grid()                      # row 5 open from x = 1 to x = 19
+    p = TrackerParams(single_turn_end="map", single_turn_extend_m=2.0)
+    tr = ObstacleTracker(g, p)
+    circles = lambda t: [(triangle(t, 9.0, 13.0, 1.0), 14.5, 0.5)]  # noqa: E731
+    tracks = run(tr, g, lambda t: (11.0, 8.5, 1.57), circles, 5.5)
+    (ax, _), (bx, _) = tracks[0].route
+    assert abs(bx - 13.0) < 0.4
+    assert 6.6 <= ax <= 9.3                # seen 9, at most 2 m beyond it: not the wall at x = 1
+
+
+def test_two_obstacles_passing_each_other_keep_their_tracks():
+    """Two obstacles crossing one spot at once merge into one cluster for a while: both
+    tracks coast through it on their predictions, keep their ids, and no third track
+    starts from the merged blob."""
+    g = walled_grid(blocks=())
+    tr = ObstacleTracker(g)
+    circles = lambda t: [(5.0 + t, 12.0, 0.5), (10.0, 7.0 + t, 0.5)]  # noqa: E731  both at (10, 12) at t = 5
+    tracks = run(tr, g, lambda t: (4.5, 4.5, 0.0), circles, 9.0)
+    confirmed = sorted((t for t in tracks if t.confirmed), key=lambda t: t.id)
+    assert [t.id for t in confirmed] == [1, 2]
+    east, north = (confirmed if abs(confirmed[0].vx_m_s) > abs(confirmed[0].vy_m_s) else confirmed[::-1])
+    assert math.hypot(east.x_m - 14.0, east.y_m - 12.0) < 0.5 and east.vx_m_s > 0.7
+    assert math.hypot(north.x_m - 10.0, north.y_m - 16.0) < 0.5 and north.vy_m_s > 0.7
+
+
+def test_a_new_track_on_a_lost_tracks_route_inherits_it():
+    """A reciprocating obstacle whose route was learned (two turns), lost for longer than
+    ``coast_s`` and seen again as a new track, predicts along the remembered route at once."""
+    occ = np.zeros((20, 20), dtype=bool)
+    occ[0, :] = occ[-1, :] = occ[:, 0] = occ[:, -1] = True
+    g = OccupancyGrid(occ)
+    tr = ObstacleTracker(g, TrackerParams(coast_s=2.0))
+    circles = lambda t: [(triangle(t, 6.0, 12.0, 1.0), 14.5, 0.5)]  # noqa: E731  turns at 12 (t=6), 6 (t=12)
+    tracks = run(tr, g, lambda t: (9.0, 8.5, 1.57), circles, 13.0)
+    assert len(tracks) == 1 and len(tracks[0].turning_points) >= 2
+    first_id = tracks[0].id
+    for k in range(131, 181):                 # hidden for 5 s: the track is dropped
+        a, r = raycast(g, (9.0, 8.5, 1.57), [])
+        tracks = tr.update(k * 0.1, 9.0, 8.5, 1.57, a, r)
+    assert tracks == []
+    for k in range(181, 191):                 # back (moving east at x ~ 8..9): a new track
+        t = k * 0.1
+        a, r = raycast(g, (9.0, 8.5, 1.57), circles(t))
+        tracks = tr.update(t, 9.0, 8.5, 1.57, a, r)
+    assert len(tracks) == 1 and tracks[0].id != first_id
+    (ax, _), (bx, _) = tracks[0].route
+    assert sorted([ax, bx]) == pytest.approx([6.0, 12.0], abs=0.5)
