@@ -25,7 +25,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 REPO = Path(__file__).resolve().parent.parent
-DEFAULT_SCENARIO = REPO / "configs" / "scenarios" / "paper_combined.toml"
+DEFAULT_SCENARIO = REPO / "configs" / "scenarios" / "paper_frontal.toml"
 
 
 def free_port(kind: int = socket.SOCK_DGRAM) -> int:

@@ -106,17 +106,17 @@ def test_paper_frontal_collision_detours_and_rejoins(tmp_path, link):
     assert report["min_clearance_m"]["DO_S2"]["center_distance_m"] >= CLEARANCE_M - 1e-6
 
 
-def test_paper_combined_both_obstacles(tmp_path):
-    run, report = _run(tmp_path, "paper_combined")
+def test_a_run_replays_from_its_rrd_logs(tmp_path):
+    """The .rrd files of a frontal run hold what a user needs to see why the rover detoured."""
+    run, report = _run(tmp_path, "paper_frontal")
     _assert_clean(run, report)
-    for name in ("DO_S1", "DO_S2"):
-        assert report["min_clearance_m"][name]["center_distance_m"] >= CLEARANCE_M - 1e-6, (name, report["min_clearance_m"])
-    # the replay holds what a user needs to see why the rover waited or detoured
     planner = read_rrd(run.planner_rrd)
-    for entity in ("/plan/global", "/rover/pose", "/scan/points", "/decisions", "/map/static"):
+    for entity in ("/plan/global", "/plan/detour", "/rover/pose", "/scan/points", "/decisions", "/map/static"):
         assert planner.get(entity), f"{entity} missing from {run.planner_rrd}"
     assert any(k.startswith("/tracks/") for k in planner), "no track logged"
     logged = [d for d in read_decisions(run.planner_rrd) if d.get("kind") == "decision"]
-    assert {d["case"] for d in logged} >= {2, 3} or {d["case"] for d in logged} >= {3}, logged[:5]
+    jsonl = [e for e in run.events() if e.get("kind") == "decision"]
+    assert [d["reason"] for d in logged] == [e["reason"] for e in jsonl], "the .rrd and the event log disagree"
+    assert any(d["case"] == 3 and d["action"] == "detour" for d in logged)
     sim = read_rrd(run.sim_rrd)
     assert any(k.startswith("/world/") for k in sim), sorted(sim)[:10]

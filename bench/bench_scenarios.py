@@ -1,0 +1,68 @@
+"""Repeat the shipped scenarios through the full HIL loop and tabulate the outcomes.
+
+For each scenario × link × seed: goal reached, contacts (static / moving, from the sim's
+ground truth), time to goal, least centre clearance beyond (Dr + Do)/2 per moving obstacle,
+the decisions taken, and wall time.  Use it to see how reliable a scenario is, not just
+whether one run passed.
+
+    .venv/bin/python bench/bench_scenarios.py --scenarios paper_side paper_frontal paper_combined --seeds 4
+"""
+
+from __future__ import annotations
+
+import argparse
+import collections
+import os
+import sys
+import tempfile
+from pathlib import Path
+
+REPO = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(REPO))
+
+from sim.hil import run_hil  # noqa: E402
+
+SCEN = REPO / "configs" / "scenarios"
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--scenarios", nargs="+", default=["paper_side", "paper_frontal", "paper_combined"])
+    ap.add_argument("--links", nargs="+", default=["udp", "can"])
+    ap.add_argument("--seeds", type=int, default=3)
+    ap.add_argument("--timeout-s", type=float, default=150.0)
+    args = ap.parse_args()
+    out = Path(tempfile.mkdtemp(prefix="bench-scen-"))
+    os.environ.setdefault("XDG_CONFIG_HOME", str(out / "xdg-config"))
+    os.environ.setdefault("XDG_DATA_HOME", str(out / "xdg-data"))
+    print(f"{'scenario':16s} {'link':4s} {'seed':>4s} {'reached':>7s} {'static':>6s} {'moving':>6s} "
+          f"{'t_goal s':>8s} {'min clr m':>9s} {'wall s':>6s}  decisions taken")
+    totals = collections.defaultdict(lambda: [0, 0, 0])
+    for scen in args.scenarios:
+        for link in args.links:
+            for seed in range(1, args.seeds + 1):
+                run = run_hil(SCEN / f"{scen}.toml", link, out / f"{scen}-{link}-{seed}", seed=seed,
+                              timeout_s=args.timeout_s, rerun=False)
+                rep = run.report()
+                cols = rep.get("collisions", [])
+                static = sum(1 for c in cols if c.get("kind") == "static")
+                moving = len(cols) - static
+                clr = [v.get("clearance_m") for v in rep.get("min_clearance_m", {}).values() if isinstance(v, dict)]
+                taken = collections.Counter(f"c{e.get('case')} {e.get('action')}" for e in run.events()
+                                            if e.get("kind") == "decision" and e.get("action") != "continue")
+                t = rep.get("time_to_goal_s")
+                print(f"{scen:16s} {link:4s} {seed:4d} {str(bool(rep.get('reached_goal'))):>7s} {static:6d} {moving:6d} "
+                      f"{(f'{t:.1f}' if t else '-'):>8s} {(f'{min(clr):.2f}' if clr else '-'):>9s} {run.wall_s:6.1f}  "
+                      + ", ".join(f"{k} x{v}" for k, v in sorted(taken.items())), flush=True)
+                tot = totals[scen]
+                tot[0] += 1
+                tot[1] += bool(rep.get("reached_goal"))
+                tot[2] += bool(cols)
+    print()
+    for scen, (n, reached, contact) in totals.items():
+        print(f"{scen}: reached {reached}/{n}, runs with any contact {contact}/{n}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
