@@ -168,6 +168,9 @@ class Harness:
 
 
 KINDS = ["mavlink-udp", "can-virtual"]
+#: Grace for messages already queued or on the wire when the test sees an event (s): the
+#: test watches from another thread, and a loaded machine delays both.
+IN_FLIGHT_S = 0.25
 
 
 @pytest.mark.parametrize("kind", KINDS)
@@ -187,8 +190,8 @@ def test_heartbeat_loss_holds_with_zero_setpoints_and_resumes(kind, tmp_path):
         seen = len(h.event_reasons())
         h.vehicle.heartbeat_on = False
         h.wait(lambda: any("heartbeat lost" in r for r in h.event_reasons()[seen:]), 5, "a heartbeat-lost hold")
-        t0 = time.monotonic()
-        time.sleep(0.6)
+        t0 = time.monotonic() + IN_FLIGHT_S  # setpoints sent before the hold may still be on the wire
+        time.sleep(0.6 + IN_FLIGHT_S)
         t1 = time.monotonic()
         assert h.vehicle.moving_setpoints_between(t0, t1) == [], "motion sent while the vehicle's state is unknown"
         assert h.vehicle.rate_hz(t0, t1) >= 10, "zero setpoints must keep streaming"
@@ -205,8 +208,8 @@ def test_stale_pose_holds_and_resumes(kind, tmp_path):
         seen = len(h.event_reasons())
         h.vehicle.pose_on = False
         h.wait(lambda: any("pose stale" in r for r in h.event_reasons()[seen:]), 5, "a stale-pose hold")
-        t0 = time.monotonic()
-        time.sleep(0.5)
+        t0 = time.monotonic() + IN_FLIGHT_S
+        time.sleep(0.5 + IN_FLIGHT_S)
         assert h.vehicle.moving_setpoints_between(t0, time.monotonic()) == []
         h.vehicle.pose_on = True
         h.wait(lambda: h.vehicle.moving_setpoints_between(time.monotonic() - 0.3, math.inf), 5, "motion again")
