@@ -25,6 +25,7 @@ Loop, per message:
 
 from __future__ import annotations
 
+import collections
 import enum
 import functools
 import json
@@ -56,6 +57,8 @@ log = logging.getLogger("iaco_onboard")
 
 #: Consecutive poses more than 1 s behind the newest that mean the vehicle restarted.
 RESTART_CONFIRM_POSES = 3
+#: A scan is used only with a pose stamped within this of it (us); else it is dropped.
+SCAN_POSE_MAX_SKEW_US = 100_000
 #: ...and whose first stamp is within this of boot, or this far behind the newest (us).
 RESTART_BOOT_WINDOW_US = 3_000_000
 RESTART_MIN_JUMP_US = 5_000_000
@@ -317,6 +320,9 @@ class Runtime:
         self.detour_times_s: list[float] = []
         self.summary_text = ""
         self.out_of_order_poses = 0
+        self.dropped_scans = 0
+        self._last_scan_stamp_us = -1
+        self._pose_history: collections.deque = collections.deque(maxlen=64)
         self._behind_poses: list[tuple[float, Pose]] = []
 
     # --------------------------------------------------------------- control
@@ -414,6 +420,8 @@ class Runtime:
             self.events.emit("event", msg.stamp_us / 1e6, "vehicle clock went back (vehicle restarted): "
                              "resetting tracks and replanning from the current pose", Severity.WARNING)
             self.tracker.reset()
+            self._pose_history.clear()
+            self._last_scan_stamp_us = -1
             self.executive.reset()
             if self.goal_xy is not None:
                 self.pending_goal = (self.goal_xy, None)
@@ -422,6 +430,7 @@ class Runtime:
             self._end_retreat(None)
         self._behind_poses.clear()
         self.pose = msg
+        self._pose_history.append(msg)
         if self.state is not State.RETREATING:
             if not self.trail or math.hypot(msg.x_m - self.trail[-1][0], msg.y_m - self.trail[-1][1]) >= TRAIL_STEP_M:
                 self.trail.append((msg.x_m, msg.y_m))
@@ -437,9 +446,17 @@ class Runtime:
             return
         t0 = time.perf_counter()
         t_s = msg.stamp_us / 1e6
+        # project the scan from the pose taken when it was (vehicle clock), not the latest:
+        # a late or reordered scan seen from the wrong place makes phantom obstacles
+        at = min(self._pose_history, key=lambda p: abs(p.stamp_us - msg.stamp_us), default=None)
+        if at is None or abs(at.stamp_us - msg.stamp_us) > SCAN_POSE_MAX_SKEW_US or \
+                msg.stamp_us <= self._last_scan_stamp_us:
+            self.dropped_scans += 1
+            return
+        self._last_scan_stamp_us = msg.stamp_us
         angles = np.array(msg.sector_angles_rad())
         ranges = np.array(msg.ranges_m)
-        tracks = self.tracker.update(t_s, self.pose.x_m, self.pose.y_m, self.pose.yaw_rad, angles, ranges)
+        tracks = self.tracker.update(t_s, at.x_m, at.y_m, at.yaw_rad, angles, ranges)
         scan = self.tracker.last_scan
         if self.recorder.enabled:
             self.recorder.log_scan(t_s, scan.points_xy, scan.points_xy[~scan.static])
