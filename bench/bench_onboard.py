@@ -8,9 +8,9 @@
 2. Local detour time: ``Decision.detour_time_s`` of every Case 3 detour in HIL runs of
    ``paper_frontal`` (two OS processes over MAVLink/UDP) for several seeds.
 3. Memory: peak resident set (VmHWM) of the ``iaco-onboard`` process in a HIL run of
-   ``paper_combined`` with rerun logging on.
+   ``paper_frontal`` with rerun logging on.
 
-    .venv/bin/python bench/bench_onboard.py [--seeds 5] [--scenario paper_combined]
+    .venv/bin/python bench/bench_onboard.py [--seeds 5] [--scenario paper_frontal]
 """
 
 from __future__ import annotations
@@ -134,7 +134,7 @@ def peak_rss_mb(scenario_name: str, out_dir: Path) -> tuple[float, str]:
 
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--scenario", default="paper_combined")
+    ap.add_argument("--scenario", default="paper_frontal")
     ap.add_argument("--seeds", type=int, default=5, help="paper_frontal HIL runs for the detour times")
     args = ap.parse_args()
     out = Path(tempfile.mkdtemp(prefix="bench-onboard-"))
