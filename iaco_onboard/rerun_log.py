@@ -24,6 +24,7 @@ Entity paths (documented in the README; scripts read decisions back from ``decis
 
 from __future__ import annotations
 
+import enum
 import json
 import math
 from pathlib import Path
@@ -147,21 +148,23 @@ class RerunRecorder:
         rr = self._rr
         self._t(t_s)
         text = record.get("reason") or record.get("text") or ""
-        self.rec.log("decisions", rr.TextLog(f"{text} | {json.dumps(record, default=_json_default)}", level=level))
+        self.rec.log("decisions", rr.TextLog(f"{text} | {json.dumps(record, default=json_default)}", level=level))
         pts = record.get("intersection_points_xy")
         if pts:
             self.rec.log("executive/intersections", rr.Points2D(np.asarray(pts, dtype=float).reshape(-1, 2),
                                                                radii=[0.3], colors=[[255, 200, 0]]))
 
 
-def _json_default(o):
-    if isinstance(o, (np.integer,)):
+def json_default(o):
+    """``json.dumps`` fallback for decision records (numpy scalars/arrays, enums): shared
+    by this recorder and the runtime's JSON-lines event log."""
+    if isinstance(o, np.integer):
         return int(o)
-    if isinstance(o, (np.floating,)):
+    if isinstance(o, np.floating):
         return float(o)
     if isinstance(o, np.ndarray):
         return o.tolist()
-    if hasattr(o, "value"):
+    if isinstance(o, enum.Enum):
         return o.value
     return str(o)
 

@@ -49,7 +49,7 @@ from .follower import FollowerCommand, FollowerParams, PathFollower
 from .grid import MoveRule, OccupancyGrid, inflate, shorten_with_clearance
 from .planners import astar, iaco
 from .planners.base import PlanResult, PlanStatus
-from .rerun_log import NullRecorder
+from .rerun_log import NullRecorder, json_default
 from .safety import Action, SafetyMonitor, SafetyParams
 from .tracker import ObstacleTracker, TrackerParams
 
@@ -188,7 +188,7 @@ class EventSink:
         level = logging.WARNING if severity <= Severity.WARNING else logging.INFO
         log.log(level, "[t=%.2f] %s: %s", t_s, kind, reason)
         if self._fh:
-            self._fh.write(json.dumps(rec, default=_json_default) + "\n")
+            self._fh.write(json.dumps(rec, default=json_default) + "\n")
         self.recorder.log_decision(t_s, rec, level="WARN" if severity <= Severity.WARNING else "INFO")
         if send_text and self.link is not None:
             try:
@@ -201,18 +201,6 @@ class EventSink:
         if self._fh:
             self._fh.close()
             self._fh = None
-
-
-def _json_default(o):
-    if isinstance(o, (np.integer,)):
-        return int(o)
-    if isinstance(o, (np.floating,)):
-        return float(o)
-    if isinstance(o, np.ndarray):
-        return o.tolist()
-    if isinstance(o, enum.Enum):
-        return o.value
-    return str(o)
 
 
 # ---------------------------------------------------------------------- outcome
