@@ -83,6 +83,12 @@ a DETOUR when the meeting time is ``<= detour_act_within_s``; farther conflicts 
 CONTINUE with the prediction in the reason (re-checked on every scan).
 With several tracks the most restrictive decision wins (STOP > DETOUR > WAIT > CONTINUE),
 ties to the earliest predicted conflict.
+
+Experimental (``joint_arbiter = true``, off by default): the joint passage / stand /
+retreat tests above are replaced by :mod:`iaco_onboard.arbiter`, which rolls out go,
+wait-τ and retreat-then-wait behaviours against every track and the safety layer's stop
+zone.  In the paper scenarios it is still too cautious (paper_frontal times out waiting
+for a crossing window the late rollout accepts), so it is not the default yet.
 """
 
 from __future__ import annotations
@@ -94,6 +100,8 @@ from typing import Callable, Sequence
 
 import numpy as np
 
+from .arbiter import Lane
+from .arbiter import choose as choose_motion
 from .config import require
 from .grid import Cell, OccupancyGrid, inflate, shorten_with_clearance, supercover_cells
 from .planners.base import PlanResult
@@ -148,6 +156,25 @@ class ExecutiveParams:
     detour_far_end_extend_m: float = 1.5   # ...and off the route's far end extended by this much
     detour_tight_fallback: bool = False    # with a roomy detour base: never detour on the tight grid
     retreat_hold_s: float = 1.0            # the retreat's end must stay clear this long after it
+    # the joint motion arbiter (iaco_onboard/arbiter.py; experimental, off by default)
+    joint_arbiter: bool = False            # rollouts of go / wait / retreat instead of the joint passage test
+    arbiter_horizon_s: float = 30.0        # rollouts this long (vehicle clock)
+    arbiter_wait_step_s: float = 0.5       # wait durations tried
+    arbiter_exit_margin_m: float = 0.3     # a rollout counts until the rover is this far past the band stretch
+    arbiter_retreat_step_m: float = 0.5    # retreat distances tried, up to arbiter_retreat_max_m
+    arbiter_retreat_max_m: float = 6.0
+    arbiter_retreat_wait_step_s: float = 1.0
+    retreat_urgent_s: float = 3.0          # outside the bands, back out only when standing is hit this soon
+    late_time_factor: float = 1.2          # the late rollout of every drive: this much slower...
+    late_lag_s: float = 0.3                # ...and starting this much later
+    follower_decel_m_s2: float = 0.5       # the follower's ramp into sharp vertices and the goal
+    min_speed_m_s: float = 0.1             # the follower's least speed while moving
+    turn_in_place_rad: float = 0.6         # the follower turns in place beyond this heading error
+    corner_pause_s: float = 0.2            # extra time at each sharp vertex
+    stop_zone: bool = True                 # rollouts keep tracks out of the safety layer's stop zone
+    stop_zone_margin_m: float = 0.2        # SafetyParams.margin_m
+    stop_zone_reaction_s: float = 0.15     # SafetyParams.reaction_time_s
+    stop_zone_decel_m_s2: float = 1.0      # SafetyParams.decel_m_s2
 
     def validate(self) -> None:
         require(self.rover_diameter_m > 0, f"rover_diameter_m must be > 0, got {self.rover_diameter_m}")
@@ -180,6 +207,22 @@ class ExecutiveParams:
         require(self.retreat_speed_m_s >= 0, "retreat_speed_m_s must be >= 0")
         require(self.retreat_margin_m >= 0, "retreat_margin_m must be >= 0")
         require(self.retreat_hold_s >= 0, "retreat_hold_s must be >= 0")
+        require(self.arbiter_horizon_s >= 1.0, "arbiter_horizon_s must be >= 1")
+        require(0 < self.arbiter_wait_step_s <= self.arbiter_horizon_s, "arbiter_wait_step_s must be in (0, horizon]")
+        require(self.arbiter_exit_margin_m >= 0, "arbiter_exit_margin_m must be >= 0")
+        require(self.arbiter_retreat_step_m > 0, "arbiter_retreat_step_m must be > 0")
+        require(self.arbiter_retreat_max_m >= 0, "arbiter_retreat_max_m must be >= 0")
+        require(self.arbiter_retreat_wait_step_s > 0, "arbiter_retreat_wait_step_s must be > 0")
+        require(self.retreat_urgent_s >= 0, "retreat_urgent_s must be >= 0")
+        require(self.late_time_factor >= 1.0, "late_time_factor must be >= 1")
+        require(self.late_lag_s >= 0, "late_lag_s must be >= 0")
+        require(self.follower_decel_m_s2 > 0, "follower_decel_m_s2 must be > 0")
+        require(0 < self.min_speed_m_s <= self.rover_speed_m_s, "min_speed_m_s must be in (0, rover_speed_m_s]")
+        require(self.turn_in_place_rad >= 0, "turn_in_place_rad must be >= 0")
+        require(self.corner_pause_s >= 0, "corner_pause_s must be >= 0")
+        require(self.stop_zone_margin_m >= 0, "stop_zone_margin_m must be >= 0")
+        require(self.stop_zone_reaction_s >= 0, "stop_zone_reaction_s must be >= 0")
+        require(self.stop_zone_decel_m_s2 > 0, "stop_zone_decel_m_s2 must be > 0")
         require(self.stand_horizon_s >= 0, "stand_horizon_s must be >= 0")
         require(self.entry_hysteresis_m >= 0, "entry_hysteresis_m must be >= 0")
         require(self.detour_learn_s >= 0, "detour_learn_s must be >= 0")
@@ -796,13 +839,19 @@ class CollisionExecutive:
         rs = path_cells(grid, poly)
         evals = [self._evaluate(now_s, rover, poly, rs, pts, grid, t, v_r) for t in confirmed]
         retreat = None
+        stand_margin = math.inf      # the arbiter's: standing here stays this clear (m)
         if p.joint_test and p.window_test and confirmed:
             trail = None
             if trail_xy is not None:
                 tp = np.asarray(trail_xy, dtype=float).reshape(-1, 2)
                 if len(tp) >= 2:
                     trail = Polyline(np.vstack([np.asarray(rover)[None, :], tp]))
-            joint, retreat = self._joint(now_s, rover, poly, grid, confirmed, v_r, trail, measured_speed_m_s)
+            if p.joint_arbiter:
+                joint, stand_margin = self._joint_rollout(now_s, rover, poly, grid, confirmed, v_r, trail,
+                                                          measured_speed_m_s)
+                retreat = joint if joint is not None and joint.action is Action.RETREAT else None
+            else:
+                joint, retreat = self._joint(now_s, rover, poly, grid, confirmed, v_r, trail, measured_speed_m_s)
         else:
             joint = None
         if evals:
@@ -816,6 +865,8 @@ class CollisionExecutive:
                     if best.action is Action.CONTINUE:
                         # the paper's quantities when nothing was overruled, else the joint reason
                         best = most_restrictive(kept) if len(kept) == len(evals) else joint
+                elif p.joint_arbiter and best.action is Action.DETOUR:
+                    pass  # outside the bands the paper's detour leaves the route: no need to back out
                 elif joint.action.severity > best.action.severity:
                     # elsewhere the per-track tests (the paper's quantities) win ties
                     best = joint
@@ -833,12 +884,13 @@ class CollisionExecutive:
         # the WAIT hold: only a STOP overrides it; at its end the situation is re-checked
         if self._hold is not None:
             until = self._hold.until_s if self._hold.until_s is not None else now_s
-            if now_s < until and best.action not in (Action.STOP, Action.RETREAT):
+            if now_s < until and best.action not in (Action.STOP, Action.RETREAT) and stand_margin >= -0.02:
                 return replace(self._hold, stamp_s=now_s, wait_s=until - now_s)
             self._hold = None
         if best.action is Action.WAIT:
             best = replace(best, until_s=now_s + best.wait_s)
-            self._hold = best
+            if not (p.joint_arbiter and best.test == "joint"):  # the arbiter's waits are re-decided every scan
+                self._hold = best
         return best
 
     # ------------------------------------------------------------ joint tests
@@ -957,6 +1009,63 @@ class CollisionExecutive:
                         f"bad (margin {stay:.2f} m, going on {fwd:.2f} m"
                         f"{'' if ret is None else f', backing out {ret[1]:.2f} m'}): wait {t_rw:.1f} s at {at}",
                         track_id=swho, test="joint", c_doc_m=stay, wait_s=t_rw, **common), retreat_better
+
+    def _joint_rollout(self, now, rover, poly: Polyline, grid, tracks, v_r, trail: Polyline | None,
+               v_meas: float | None) -> tuple[Decision | None, float]:
+        """The joint motion arbiter over every track's band (``joint_arbiter``;
+        :mod:`iaco_onboard.arbiter`).  Returns (its decision, or None when no band lies
+        ahead; the worst margin (m) of standing here for the arbiter's horizon)."""
+        p = self.params
+        hazards = self._hazards(tracks)
+        stretch = joint_stretch(poly, hazards) if hazards else None
+        if stretch is None:
+            return None, math.inf
+        s_in, s_out = stretch
+        lane = Lane(poly, trail if p.retreat_speed_m_s > 0 else None, p.corner_angle_rad)
+        # an unknown speed is taken for cruising (the runtime always knows it)
+        v_now = v_r if v_meas is None or not math.isfinite(v_meas) else min(max(float(v_meas), 0.0), v_r)
+        # in a WAIT the rover is braking already: no reaction time before it
+        ch = choose_motion(lane, hazards, s_in, s_out, v_now, p, braking=self._hold is not None)
+        stand_ok = ch.stand_margin_m >= p.passage_margin_m
+        by_id = {h.track_id: h for h in hazards}
+        ids = ", ".join(str(h.track_id) for h in hazards)
+        at = self._cell_label(grid, grid.xy_to_cell(*rover))
+        c_cell = grid.xy_to_cell(*poly.point_at(s_in)[0])
+        common = dict(stamp_s=now, conflict_cells=(grid.cell_number(c_cell),) if grid.in_bounds(c_cell) else (),
+                      l_rc_m=s_in, t_rc_s=s_in / v_r, track_id=ch.track_id, c_doc_m=ch.margin_m)
+        where = "inside the bands" if s_in <= 0.0 else f"{s_in:.2f} m before the bands"
+        head = (f"joint test over tracks {ids} ({where}, {s_out - s_in:.2f} m through them, "
+                f"{ch.rollouts} rollouts)")
+        margin = f"margin {ch.margin_m:.2f} m" + ("" if ch.track_id is None else f" to track {ch.track_id}")
+        least = "" if ch.clear else ", no clear way: the least bad"
+        if ch.kind == "go":
+            return Decision(Action.CONTINUE, 2, f"{head}: going on is clear ({margin}): continue" if ch.clear else
+                            f"{head}{least} is going on ({margin}): continue", test="joint", **common), ch.stand_margin_m
+        if ch.kind == "wait":
+            d_act = p.stop_distance_m(v_now) + v_r * p.sim_step_s
+            why = "track in the stop zone" if ch.zone_blocked else f"going on: margin {ch.go_margin_m:.2f} m"
+            if ch.clear and s_in > d_act and stand_ok:
+                return Decision(Action.CONTINUE, 2, f"{head}: not clear now ({why}); continue, re-checked every scan "
+                                f"({s_in:.2f} m to the first band)", test="joint", **common), ch.stand_margin_m
+            t_rw = by_id[ch.track_id].t_rw_s if ch.track_id in by_id else p.rover_diameter_m / v_r
+            wait = min(ch.wait_s, t_rw) if ch.clear else t_rw
+            return Decision(Action.WAIT, 2, f"{head}: {why}; standing {ch.wait_s:.1f} s then going on is "
+                            f"{'clear' if ch.clear else 'the least bad'} ({margin}): wait {wait:.1f} s at {at}",
+                            test="joint", wait_s=wait, **common), ch.stand_margin_m
+        if (s_in > 0.0 or not ch.clear) and ch.stand_contact_s > p.retreat_urgent_s:
+            # time to spare (outside the bands, or no clear way out anyway): stand, re-checked
+            # every scan (the per-track tests may detour as the track comes closer), rather
+            # than back away from a far prediction
+            t_rw = by_id[ch.track_id].t_rw_s if ch.track_id in by_id else p.rover_diameter_m / v_r
+            return Decision(Action.WAIT, 2, f"{head}: no clear way on; standing meets track {ch.track_id} only in "
+                            f"{ch.stand_contact_s:.1f} s: wait {t_rw:.1f} s at {at}, re-checked every scan",
+                            test="joint", wait_s=t_rw, **common), ch.stand_margin_m
+        back = float(sum(math.dist(ch.retreat_xy[i], ch.retreat_xy[i + 1]) for i in range(len(ch.retreat_xy) - 1)))
+        t_rw = by_id[ch.track_id].t_rw_s if ch.track_id in by_id else p.rover_diameter_m / v_r
+        return Decision(Action.RETREAT, 2, f"{head}: neither going on (margin {ch.go_margin_m:.2f} m) nor standing is "
+                        f"clear: back out {back:.2f} m along the trail from {at}, stand {ch.wait_s:.1f} s, go on "
+                        f"({margin}{least})", test="retreat", retreat_xy=ch.retreat_xy, wait_s=t_rw,
+                        **common), ch.stand_margin_m
 
     # ---------------------------------------------------------------- per track
     def _evaluate(self, now, rover, poly, rs, pts, grid, track: Track, v_r: float) -> Decision:

@@ -164,7 +164,17 @@ class OnboardConfig:
                               detour_body_clearance_m=0.5 * rover_diameter_m + self.planning.smoothing_margin_m,
                               rover_speed_m_s=min(self.executive.rover_speed_m_s, v.max_speed_m_s),
                               retreat_speed_m_s=min(self.executive.retreat_speed_m_s, v.max_reverse_speed_m_s),
-                              min_obstacle_diameter_m=v.obstacle_diameter_m),
+                              min_obstacle_diameter_m=v.obstacle_diameter_m,
+                              # the arbiter's rollouts drive like the follower and respect the safety layer
+                              follower_decel_m_s2=self.follower.max_accel_m_s2,
+                              min_speed_m_s=min(self.follower.min_speed_m_s,
+                                                min(self.executive.rover_speed_m_s, v.max_speed_m_s)),
+                              turn_in_place_rad=self.follower.turn_in_place_rad,
+                              corner_angle_rad=self.follower.corner_angle_rad,
+                              corner_yaw_rate_rad_s=min(self.follower.max_yaw_rate_rad_s, v.max_yaw_rate_rad_s),
+                              stop_zone_margin_m=self.safety.margin_m,
+                              stop_zone_reaction_s=self.safety.reaction_time_s,
+                              stop_zone_decel_m_s2=self.safety.decel_m_s2),
             safety=replace(self.safety, rover_diameter_m=rover_diameter_m, obstacle_diameter_m=v.obstacle_diameter_m),
         )
 
@@ -449,7 +459,8 @@ class Runtime:
         if self.recorder.enabled:
             self.recorder.log_scan(t_s, scan.points_xy, scan.points_xy[~scan.static])
             self.recorder.log_tracks(t_s, tracks)
-        if self.active_path is not None and self.state in (State.DRIVING, State.WAITING):
+        # also while the safety layer holds the rover: standing may be the danger (back out)
+        if self.active_path is not None and self.state in (State.DRIVING, State.WAITING, State.HOLDING):
             ahead = remaining_path(self.active_path, self.progress_m)[1:]
             if len(ahead):
                 trail = self.trail[::-1] if self.trail else None

@@ -6,9 +6,13 @@ zone").  Two rules, both on map-frame scan points:
 
 * **Moving-obstacle rule.**  A return *not explained by the static map* (the tracker's
   static test) that lies ahead of the rover in the direction of the commanded motion, in a
-  corridor of half-width ``clearance`` and closer than the stop distance
-  ``clearance + margin_m + v * reaction_time_s + v^2 / (2 decel_m_s2)`` → STOP, where
-  ``clearance = (Dr + Do) / 2`` (paper Section 3.2).  Static returns are ignored here on
+  corridor of half-width ``Dr / 2 + margin_m`` (the body's swept corridor plus a margin)
+  and closer than the stop distance ``Dr / 2 + margin_m + v * reaction_time_s + v^2 /
+  (2 decel_m_s2)`` → STOP.  Returns lie on the obstacle's surface, so the rover's own
+  radius is the right reach: the centre-to-centre clearance ``(Dr + Do) / 2`` of the
+  paper (Section 3.2) would count the obstacle's radius twice and stop the rover for
+  traffic crossing well clear of it — in the HIL campaign that froze rovers in front of
+  obstacles that then ran into them.  Static returns are ignored here on
   purpose: the global path is planned on the map inflated by the rover radius and
   legitimately runs within a clearance of walls.
 * **Contact rule.**  An unmapped return (any direction) inside the rover's own radius plus
@@ -100,7 +104,7 @@ class SafetyParams:
 
     rover_diameter_m: float = 1.0        # Dr
     obstacle_diameter_m: float = 1.0     # Do (the clearance is (Dr + Do) / 2)
-    margin_m: float = 0.2                # added to the clearance ahead
+    margin_m: float = 0.2                # added to the rover radius for the corridor ahead
     contact_margin_m: float = 0.05       # added to the rover radius for the contact rule
     static_contact_slack_m: float = 0.15  # mapped returns count as contact only this far inside the radius
     reaction_time_s: float = 0.15        # scan-to-setpoint latency budget
@@ -154,11 +158,16 @@ class SafetyMonitor:
         self.params = params or SafetyParams()
         self.params.validate()
 
+    @property
+    def corridor_half_width_m(self) -> float:
+        """Half-width (m) of the stop corridor ahead: the rover radius plus the margin."""
+        return 0.5 * self.params.rover_diameter_m + self.params.margin_m
+
     def stop_distance_m(self, speed_m_s: float) -> float:
         """Distance ahead (m, from the rover centre) inside which a moving return stops us."""
         p = self.params
         v = abs(speed_m_s) if math.isfinite(speed_m_s) else 0.0
-        return p.clearance_m + p.margin_m + v * p.reaction_time_s + v * v / (2.0 * p.decel_m_s2)
+        return self.corridor_half_width_m + v * p.reaction_time_s + v * v / (2.0 * p.decel_m_s2)
 
     def check(self, rover_x_m: float, rover_y_m: float, rover_yaw_rad: float,
               speed_m_s: float, yaw_rate_rad_s: float,
@@ -205,7 +214,7 @@ class SafetyMonitor:
         sign = 1.0 if speed_m_s > 0 else -1.0
         along = sign * (c * d[:, 0] + s * d[:, 1])
         lat = -s * d[:, 0] + c * d[:, 1]
-        ahead = (~static) & (along > 0) & (np.abs(lat) <= p.clearance_m) & (dist <= stop_d)
+        ahead = (~static) & (along > 0) & (np.abs(lat) <= self.corridor_half_width_m) & (dist <= stop_d)
         if np.any(ahead):
             i = int(np.argmin(np.where(ahead, dist, np.inf)))
             way = "ahead" if sign > 0 else "behind (reversing)"

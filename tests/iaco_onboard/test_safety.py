@@ -10,24 +10,26 @@ import pytest
 from iaco_onboard.config import ConfigError, from_dict
 from iaco_onboard.safety import Action, ActionRequest, SafetyMonitor, SafetyParams, arbitrate
 
-M = SafetyMonitor()  # Dr = Do = 1: clearance 1.0 m, stop distance at 1 m/s = 1.2 + 0.15 + 0.5 = 1.85 m
+M = SafetyMonitor()  # Dr = 1: corridor 0.5 + 0.2 = 0.7 m, stop distance at 1 m/s = 0.7 + 0.15 + 0.5 = 1.35 m
 
 
 def test_unmapped_return_ahead_stops_a_moving_rover():
-    r = M.check(0.0, 0.0, 0.0, 1.0, 0.0, np.array([[1.5, 0.2]]), np.array([False]))
+    r = M.check(0.0, 0.0, 0.0, 1.0, 0.0, np.array([[1.2, 0.2]]), np.array([False]))
     assert r.action is Action.STOP and r.rule == "ahead"
-    assert r.distance_m == pytest.approx(math.hypot(1.5, 0.2))
+    assert r.distance_m == pytest.approx(math.hypot(1.2, 0.2))
+    assert M.stop_distance_m(1.0) == pytest.approx(1.35) and M.corridor_half_width_m == pytest.approx(0.7)
     assert r.as_request().source == "safety"
 
 
 def test_same_return_is_ignored_when_behind_beside_or_far():
-    for pt in ([-1.5, 0.2], [0.3, 1.3], [2.5, 0.0]):
+    # behind, beside (a return 0.8 m to the side: the body's corridor is 0.7 m), far
+    for pt in ([-1.2, 0.2], [0.3, 1.3], [1.0, 0.8], [1.5, 0.0]):
         r = M.check(0.0, 0.0, 0.0, 1.0, 0.0, np.array([pt]), np.array([False]))
         assert r.action is Action.CONTINUE, pt
 
 
 def test_stop_distance_grows_with_speed():
-    pt, unmapped = np.array([[1.6, 0.0]]), np.array([False])
+    pt, unmapped = np.array([[1.2, 0.0]]), np.array([False])
     assert M.check(0.0, 0.0, 0.0, 0.2, 0.0, pt, unmapped).action is Action.CONTINUE
     assert M.check(0.0, 0.0, 0.0, 1.0, 0.0, pt, unmapped).action is Action.STOP
 
@@ -51,7 +53,7 @@ def test_a_wall_grazing_the_body_is_not_contact_but_one_inside_it_is():
 
 
 def test_turn_in_place_and_reversing():
-    pt = np.array([[1.2, 0.0]])
+    pt = np.array([[0.8, 0.0]])
     assert M.check(0.0, 0.0, 0.0, 0.0, 1.0, pt, np.array([False])).action is Action.CONTINUE
     assert M.check(0.0, 0.0, math.pi, -0.5, 0.0, pt, np.array([False])).action is Action.STOP  # backing into it
 
@@ -89,5 +91,5 @@ def test_backing_away_from_a_contact_is_allowed_but_not_into_one():
     assert M.check(0.0, 0.0, 0.0, 0.0, 0.0, touching, np.array([False])).rule == "contact"
     assert M.check(0.0, 0.0, 0.0, 0.3, 0.0, touching, np.array([False])).action is Action.STOP
     assert M.check(0.0, 0.0, 0.0, -0.3, 0.0, touching, np.array([False])).action is Action.CONTINUE  # away
-    behind = np.array([[0.5, 0.0], [-1.2, 0.0]])          # ...unless something is behind
+    behind = np.array([[0.5, 0.0], [-0.8, 0.0]])          # ...unless something is behind
     assert M.check(0.0, 0.0, 0.0, -0.5, 0.0, behind, np.array([False, False])).action is Action.STOP
