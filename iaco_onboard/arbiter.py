@@ -18,7 +18,7 @@ on the vehicle clock against every track's predicted motion (the executive's
 
 **The lane.**  One polyline, the trail (oldest point first) then the rover then the
 path, with σ its arc length; the rover stands at ``σ0`` (the trail's length).  A rollout is
-σ(t) on a time grid of ``sim_step_s`` up to ``arbiter_horizon_s``.
+σ(t) on a time grid of ``arbiter_step_s`` up to ``arbiter_horizon_s``.
 
 **Driving model** (the follower's, :mod:`iaco_onboard.follower`): speed
 ``min(V_R, sqrt(v0² + 2 a u), sqrt(2 a_f d))`` with ``u`` the distance since the start or
@@ -62,6 +62,8 @@ if TYPE_CHECKING:  # pragma: no cover - typing only
 GO, WAIT, RETREAT = "go", "wait", "retreat"
 #: the least bad rollout maximises min over t of (margin(t) + this * t): later is better (m/s)
 LEAST_BAD_DISCOUNT_M_S = 0.25
+#: with nothing clear, the last scan's kind is kept unless another beats it by this (m)
+LEAST_BAD_HYSTERESIS_M = 0.15
 KIND_ORDER = {GO: 0, WAIT: 1, RETREAT: 2}
 
 
@@ -204,7 +206,7 @@ class _Scorer:
         window = np.arange(n_t)[None, :] <= k_arr[:, None]
         flat = sig.ravel()
         rov = self.lane.poly.point_at(flat).reshape(n_c, n_t, 2)
-        v = _speeds(sig, p.sim_step_s)
+        v = _speeds(sig, p.arbiter_step_s)
         driving = ts[None, :] >= drive_from_s[:, None] - 1e-9
         moving = (np.abs(v) >= 0.02) & driving & zone_on[:, None]
         slack = np.full(n_c, math.inf)
@@ -223,7 +225,15 @@ class _Scorer:
         who = np.full(n_c, -1)
         zone = np.zeros(n_c, dtype=bool)
         for i, (h, obs) in enumerate(zip(self.hazards, self.obs)):
-            rel = obs[None, :, :] - rov
+            if h.motion.kind == "sweep":
+                # the nearest point of the segment the obstacle may be on by then
+                a = np.asarray(h.motion.a, dtype=float)
+                d = np.subtract(h.motion.b, h.motion.a) / max(h.motion.length_m, 1e-9)
+                reach = np.minimum(h.motion.speed_m_s * ts, h.motion.length_m)[None, :]
+                proj = np.clip((rov - a) @ d, -reach, reach)
+                rel = (a[None, None, :] + proj[..., None] * d[None, None, :]) - rov
+            else:
+                rel = obs[None, :, :] - rov
             dist = np.hypot(rel[..., 0], rel[..., 1])
             mt = np.where(window, dist - h.clearance_m, math.inf)
             m = mt.min(axis=1)
@@ -246,11 +256,14 @@ class _Scorer:
 
 
 def choose(lane: Lane, hazards: Sequence["Hazard"], s_in: float, s_out: float, v_now: float,
-           p: "ExecutiveParams", braking: bool = False) -> MotionChoice:
+           p: "ExecutiveParams", braking: bool = False, prefer: str | None = None) -> MotionChoice:
     """The arbiter's choice (module docstring).  ``s_in``, ``s_out``: the joint band stretch
     (m from the rover along the path; ``s_in`` 0 when inside a band); ``v_now``: the rover's
-    forward speed (m/s, >= 0); ``braking``: a stop is under way (no reaction time)."""
-    dt = p.sim_step_s
+    forward speed (m/s, >= 0); ``braking``: a stop is under way (no reaction time);
+    ``prefer``: the kind chosen on the last scan when nothing was clear — kept unless another
+    is ``LEAST_BAD_HYSTERESIS_M`` better (flipping between going on and standing each scan is
+    the worst of both)."""
+    dt = p.arbiter_step_s
     ts = np.arange(0.0, p.arbiter_horizon_s + dt, dt)
     v_r = p.rover_speed_m_s
     s0, end = lane.s0, lane.poly.total
@@ -348,7 +361,8 @@ def choose(lane: Lane, hazards: Sequence["Hazard"], s_in: float, s_out: float, v
     else:
         # least bad: the largest margin discounted by how soon it comes (a contact later
         # leaves time to re-plan); driving on must beat the others by 5 cm
-        bonus = np.array([-0.05 if r[0] == GO else 0.0 for r in rows])
+        bonus = np.array([(-0.05 if r[0] == GO else 0.0) + (LEAST_BAD_HYSTERESIS_M if r[0] == prefer else 0.0)
+                          for r in rows])
         k = int(np.argmax(soon + bonus))
     kind, tau, d = rows[k]
     tid = hazards[int(who[k])].track_id if who[k] >= 0 else None

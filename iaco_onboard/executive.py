@@ -86,9 +86,13 @@ ties to the earliest predicted conflict.
 
 Experimental (``joint_arbiter = true``, off by default): the joint passage / stand /
 retreat tests above are replaced by :mod:`iaco_onboard.arbiter`, which rolls out go,
-wait-τ and retreat-then-wait behaviours against every track and the safety layer's stop
-zone.  In the paper scenarios it is still too cautious (paper_frontal times out waiting
-for a crossing window the late rollout accepts), so it is not the default yet.
+wait-τ and retreat-then-wait behaviours against every track (a near track also as going
+straight on, or, on no learned route, as possibly turning back at any moment) and the
+safety layer's stop zone; a frontal (Case 3) conflict keeps the paper's answer unless
+standing is hit within ``arbiter_frontal_defer_s``.  On the first 60 campaign seeds it had
+contacts in 4 runs against 7 for the default, but it is too cautious for the paper map:
+paper_frontal timed out in 2 of 3 runs and paper_combined in 3 of 3 (it backs out and
+waits for a crossing window it never accepts), so it is not the default yet.
 """
 
 from __future__ import annotations
@@ -158,12 +162,16 @@ class ExecutiveParams:
     retreat_hold_s: float = 1.0            # the retreat's end must stay clear this long after it
     # the joint motion arbiter (iaco_onboard/arbiter.py; experimental, off by default)
     joint_arbiter: bool = False            # rollouts of go / wait / retreat instead of the joint passage test
-    arbiter_horizon_s: float = 30.0        # rollouts this long (vehicle clock)
+    arbiter_frontal_defer_s: float = 1.5   # a frontal (Case 3) conflict keeps the paper's answer unless standing is hit sooner
+    arbiter_near_m: float = 4.0            # a track this close also counts as going straight on...
+    arbiter_straight_s: float = 3.0        # ...for this long
+    arbiter_horizon_s: float = 24.0        # rollouts this long (vehicle clock)...
+    arbiter_step_s: float = 0.1            # ...sampled this often
     arbiter_wait_step_s: float = 0.5       # wait durations tried
     arbiter_exit_margin_m: float = 0.3     # a rollout counts until the rover is this far past the band stretch
-    arbiter_retreat_step_m: float = 0.5    # retreat distances tried, up to arbiter_retreat_max_m
+    arbiter_retreat_step_m: float = 1.0    # retreat distances tried, up to arbiter_retreat_max_m
     arbiter_retreat_max_m: float = 6.0
-    arbiter_retreat_wait_step_s: float = 1.0
+    arbiter_retreat_wait_step_s: float = 2.0
     retreat_urgent_s: float = 3.0          # outside the bands, back out only when standing is hit this soon
     late_time_factor: float = 1.2          # the late rollout of every drive: this much slower...
     late_lag_s: float = 0.3                # ...and starting this much later
@@ -208,7 +216,10 @@ class ExecutiveParams:
         require(self.retreat_margin_m >= 0, "retreat_margin_m must be >= 0")
         require(self.retreat_hold_s >= 0, "retreat_hold_s must be >= 0")
         require(self.arbiter_horizon_s >= 1.0, "arbiter_horizon_s must be >= 1")
+        require(self.arbiter_frontal_defer_s >= 0, "arbiter_frontal_defer_s must be >= 0")
+        require(self.arbiter_near_m >= 0 and self.arbiter_straight_s >= 0, "arbiter_near_m / arbiter_straight_s must be >= 0")
         require(0 < self.arbiter_wait_step_s <= self.arbiter_horizon_s, "arbiter_wait_step_s must be in (0, horizon]")
+        require(0 < self.arbiter_step_s <= 0.25, "arbiter_step_s must be in (0, 0.25]")
         require(self.arbiter_exit_margin_m >= 0, "arbiter_exit_margin_m must be >= 0")
         require(self.arbiter_retreat_step_m > 0, "arbiter_retreat_step_m must be > 0")
         require(self.arbiter_retreat_max_m >= 0, "arbiter_retreat_max_m must be >= 0")
@@ -251,7 +262,11 @@ def fold_route_position(l_doc_m: float, l_do_m: float) -> tuple[float, bool]:
 class ObstacleMotion:
     """Predicted obstacle motion, map frame.  ``kind``: ``"reciprocating"`` on segment
     a→b (position ``u0_m`` from a, heading to b when ``forward``), ``"linear"`` from a
-    along a→b at ``speed_m_s`` (not folded), or ``"stationary"`` at a."""
+    along a→b at ``speed_m_s`` (not folded), ``"ray"`` from a to b at ``speed_m_s``, then
+    standing at b (the arbiter's "it goes straight on" hypothesis), ``"sweep"``: anywhere on
+    the line through a along a→b within ``speed_m_s * t`` of a (at most |ab|) — a
+    reciprocating obstacle whose route ends are unknown, which may turn at any moment
+    (:meth:`positions` gives a; the arbiter measures to the segment) — or ``"stationary"`` at a."""
 
     kind: str
     a: XY
@@ -281,8 +296,10 @@ class ObstacleMotion:
         """(n, 2) positions at times ``t`` (s from now)."""
         t = np.atleast_1d(np.asarray(t, dtype=float))
         a, d = np.asarray(self.a, dtype=float), self._dir()
-        if self.kind == "stationary" or self.speed_m_s <= 0:
+        if self.kind in ("stationary", "sweep") or self.speed_m_s <= 0:
             return np.repeat(a[None, :], len(t), axis=0)
+        if self.kind == "ray":
+            return a[None, :] + np.minimum(self.speed_m_s * t, self.length_m)[:, None] * d[None, :]
         if self.kind == "linear" or self.length_m <= 0:
             return a[None, :] + (self.speed_m_s * t)[:, None] * d[None, :]
         u, _ = self._fold(t)
@@ -291,8 +308,11 @@ class ObstacleMotion:
     def velocities(self, t) -> np.ndarray:
         t = np.atleast_1d(np.asarray(t, dtype=float))
         d = self._dir()
-        if self.kind == "stationary" or self.speed_m_s <= 0:
+        if self.kind in ("stationary", "sweep") or self.speed_m_s <= 0:
             return np.zeros((len(t), 2))
+        if self.kind == "ray":
+            moving = (self.speed_m_s * t < self.length_m).astype(float)
+            return (moving * self.speed_m_s)[:, None] * d[None, :]
         if self.kind == "linear" or self.length_m <= 0:
             return np.repeat((self.speed_m_s * d)[None, :], len(t), axis=0)
         _, sign = self._fold(t)
@@ -309,6 +329,8 @@ class ObstacleMotion:
         return min(((target - w0) % (2 * length)) / self.speed_m_s for target in (u_m, 2 * length - u_m))
 
     def swept_segment(self) -> tuple[XY, XY]:
+        if self.kind == "sweep":
+            return ((2 * self.a[0] - self.b[0], 2 * self.a[1] - self.b[1]), self.b)
         return (self.a, self.b)
 
 
@@ -808,9 +830,12 @@ class CollisionExecutive:
         #: Dr/2 + a margin, so a detour avoids corridors the body only just fits)
         self.detour_base_grid: OccupancyGrid | None = None
         self._hold: Decision | None = None
+        self._least_bad_kind: str | None = None   # the arbiter's last choice when nothing was clear
+        self._stand_contact_s = math.inf
 
     def reset(self) -> None:
         self._hold = None
+        self._least_bad_kind = None
 
     @property
     def holding(self) -> Decision | None:
@@ -839,7 +864,8 @@ class CollisionExecutive:
         rs = path_cells(grid, poly)
         evals = [self._evaluate(now_s, rover, poly, rs, pts, grid, t, v_r) for t in confirmed]
         retreat = None
-        stand_margin = math.inf      # the arbiter's: standing here stays this clear (m)
+        stand_margin = math.inf      # the arbiter's: standing here stays this clear (m)...
+        stand_contact = math.inf     # ...and is first hit this many seconds from now
         if p.joint_test and p.window_test and confirmed:
             trail = None
             if trail_xy is not None:
@@ -849,6 +875,7 @@ class CollisionExecutive:
             if p.joint_arbiter:
                 joint, stand_margin = self._joint_rollout(now_s, rover, poly, grid, confirmed, v_r, trail,
                                                           measured_speed_m_s)
+                stand_contact = self._stand_contact_s
                 retreat = joint if joint is not None and joint.action is Action.RETREAT else None
             else:
                 joint, retreat = self._joint(now_s, rover, poly, grid, confirmed, v_r, trail, measured_speed_m_s)
@@ -856,7 +883,13 @@ class CollisionExecutive:
             joint = None
         if evals:
             best = most_restrictive(evals)
-            if joint is not None:
+            frontal = [d for d in evals if d.case == 3 and d.action in (Action.WAIT, Action.DETOUR)]
+            if p.joint_arbiter and joint is not None and frontal and joint.action is Action.RETREAT \
+                    and stand_contact > p.arbiter_frontal_defer_s:
+                # a frontal conflict is the paper's Case 3: its detour (or its wait to learn the
+                # route first) handles it; backing away only when standing is hit very soon
+                best = most_restrictive(frontal)
+            elif joint is not None:
                 if joint.l_rc_m == 0.0 and joint.action in (Action.CONTINUE, Action.RETREAT):
                     # inside a band the joint test decides between going on and backing out:
                     # no per-track WAIT keeps the rover standing in it
@@ -870,7 +903,12 @@ class CollisionExecutive:
                 elif joint.action.severity > best.action.severity:
                     # elsewhere the per-track tests (the paper's quantities) win ties
                     best = joint
+            if joint is not None:
                 evals.append(joint)
+            if p.joint_arbiter and best.action is Action.STOP and best.test == "clearance" and joint is not None \
+                    and best.track_id in {h.track_id for h in self._hazards(confirmed)}:
+                # the arbiter has rolled this track out with the rest: its verdict, not a stop on the spot
+                best = replace(joint, reason=f"{best.reason.split(':')[0]}: " + joint.reason)
             if best.action is Action.STOP and best.test == "clearance" and retreat is not None:
                 tr = next((t for t in confirmed if t.id == best.track_id), None)
                 if tr is not None and (rover[0] - tr.x_m) * tr.vx_m_s + (rover[1] - tr.y_m) * tr.vy_m_s > 0:
@@ -894,7 +932,12 @@ class CollisionExecutive:
         return best
 
     # ------------------------------------------------------------ joint tests
-    def _hazards(self, tracks: Sequence[Track]) -> list[Hazard]:
+    def _hazards(self, tracks: Sequence[Track], rover: XY | None = None) -> list[Hazard]:
+        """The confirmed moving tracks old enough to predict.  With the arbiter and a
+        ``rover`` position, a track within ``arbiter_near_m`` that is predicted on a learned
+        route also counts as a second hazard going straight on at its measured velocity for
+        ``arbiter_straight_s`` (a route end seen short, a turn not where learned), and one
+        on no learned route as sweeping its line both ways (it may turn back at any moment)."""
         p = self.params
         out = []
         for t in tracks:
@@ -907,6 +950,21 @@ class CollisionExecutive:
             clr = 0.5 * (p.rover_diameter_m + do)
             t_rw = max(p.rover_diameter_m / p.rover_speed_m_s, do / m.speed_m_s if m.speed_m_s > 0 else 0.0)
             out.append(Hazard(t.id, m, clr, clr + p.wait_margin_m, t_rw))
+            speed = float(t.speed_m_s)
+            if (p.joint_arbiter and rover is not None and m.kind == "reciprocating" and p.arbiter_straight_s > 0
+                    and speed >= p.min_obstacle_speed_m_s and math.dist(rover, (t.x_m, t.y_m)) <= p.arbiter_near_m):
+                reach = speed * p.arbiter_straight_s
+                end = (t.x_m + t.vx_m_s / speed * reach, t.y_m + t.vy_m_s / speed * reach)
+                ray = ObstacleMotion("ray", (float(t.x_m), float(t.y_m)), (float(end[0]), float(end[1])), 0.0, True, speed)
+                out.append(Hazard(t.id, ray, clr, clr + p.wait_margin_m, t_rw))
+            if (p.joint_arbiter and rover is not None and m.kind == "linear" and p.arbiter_straight_s > 0
+                    and math.dist(rover, (t.x_m, t.y_m)) <= p.arbiter_near_m):
+                # route ends unknown: it may turn back at any moment
+                reach = m.speed_m_s * p.arbiter_straight_s
+                d = np.subtract(m.b, m.a) / max(m.length_m, 1e-9)
+                end = (float(t.x_m + d[0] * reach), float(t.y_m + d[1] * reach))
+                sweep = ObstacleMotion("sweep", (float(t.x_m), float(t.y_m)), end, 0.0, True, m.speed_m_s)
+                out.append(Hazard(t.id, sweep, clr, clr + p.wait_margin_m, t_rw))
         return out
 
     def _joint(self, now, rover, poly: Polyline, grid, tracks, v_r, trail: Polyline | None,
@@ -1015,8 +1073,9 @@ class CollisionExecutive:
         """The joint motion arbiter over every track's band (``joint_arbiter``;
         :mod:`iaco_onboard.arbiter`).  Returns (its decision, or None when no band lies
         ahead; the worst margin (m) of standing here for the arbiter's horizon)."""
+        self._stand_contact_s = math.inf
         p = self.params
-        hazards = self._hazards(tracks)
+        hazards = self._hazards(tracks, rover)
         stretch = joint_stretch(poly, hazards) if hazards else None
         if stretch is None:
             return None, math.inf
@@ -1025,10 +1084,13 @@ class CollisionExecutive:
         # an unknown speed is taken for cruising (the runtime always knows it)
         v_now = v_r if v_meas is None or not math.isfinite(v_meas) else min(max(float(v_meas), 0.0), v_r)
         # in a WAIT the rover is braking already: no reaction time before it
-        ch = choose_motion(lane, hazards, s_in, s_out, v_now, p, braking=self._hold is not None)
+        ch = choose_motion(lane, hazards, s_in, s_out, v_now, p, braking=self._hold is not None,
+                           prefer=self._least_bad_kind)
+        self._least_bad_kind = None if ch.clear else ch.kind
+        self._stand_contact_s = ch.stand_contact_s
         stand_ok = ch.stand_margin_m >= p.passage_margin_m
         by_id = {h.track_id: h for h in hazards}
-        ids = ", ".join(str(h.track_id) for h in hazards)
+        ids = ", ".join(str(i) for i in sorted({h.track_id for h in hazards}))
         at = self._cell_label(grid, grid.xy_to_cell(*rover))
         c_cell = grid.xy_to_cell(*poly.point_at(s_in)[0])
         common = dict(stamp_s=now, conflict_cells=(grid.cell_number(c_cell),) if grid.in_bounds(c_cell) else (),
