@@ -152,6 +152,23 @@ def _drive(lane: Lane, s_from: float, s_to: float, v0: float, v_cap: float, p: "
     return t, s_from + sign * u
 
 
+def stop_zone_hits(rel: np.ndarray, direction: np.ndarray, speed_m_s: np.ndarray, obstacle_diameter_m: float,
+                   p: "ExecutiveParams") -> np.ndarray:
+    """Where an obstacle centre at ``rel`` (m, obstacle minus rover, (..., 2)) lies in the
+    safety layer's stop zone of a rover moving along the unit vector ``direction`` (its
+    direction of travel) at ``speed_m_s``: ahead, within ``Dr/2 + stop_zone_margin_m`` of
+    the travel line and ``Dr/2 + margin + v t_r + v² / 2 b`` of the rover — both widened by
+    Do/2, since the safety layer sees the obstacle's surface (:mod:`iaco_onboard.safety`)."""
+    v = np.abs(speed_m_s)
+    half_body = 0.5 * p.rover_diameter_m + p.stop_zone_margin_m
+    half_obs = 0.5 * obstacle_diameter_m
+    along = np.sum(rel * direction, axis=-1)
+    lat = np.abs(rel[..., 0] * direction[..., 1] - rel[..., 1] * direction[..., 0])
+    dist = np.hypot(rel[..., 0], rel[..., 1])
+    reach = half_body + v * p.stop_zone_reaction_s + v * v / (2.0 * p.stop_zone_decel_m_s2) + half_obs
+    return (v >= 0.02) & (along > 0.0) & (lat <= half_body + half_obs) & (dist <= reach)
+
+
 def _brake(ts: np.ndarray, s0: float, v0: float, p: "ExecutiveParams", braking: bool = False
            ) -> tuple[np.ndarray, float, float]:
     """σ(t) braking from ``v0`` (forward) after the reaction time (none when ``braking``
@@ -188,8 +205,6 @@ class _Scorer:
         self.s_exit, self.threshold, self.drive_extra = s_exit, threshold_m, drive_extra_m
         self.obs = [h.motion.positions(ts) for h in hazards]
         self.do = [max(2.0 * h.clearance_m - p.rover_diameter_m, 0.0) for h in hazards]
-        # the safety layer's corridor for returns (rover radius + margin), for centres: + Do/2
-        self.zone_half = 0.5 * p.rover_diameter_m + p.stop_zone_margin_m
 
     def score(self, sig: np.ndarray, drive_from_s: np.ndarray, zone_on: np.ndarray) -> tuple[np.ndarray, ...]:
         """Per row of σ(t): (worst margin, its track index, zone violated, arrival time,
@@ -245,11 +260,7 @@ class _Scorer:
             worst = np.where(better, m, worst)
             who = np.where(better, i, who)
             if tan is not None:
-                along = np.sum(rel * tan, axis=2)
-                lat = np.abs(rel[..., 0] * tan[..., 1] - rel[..., 1] * tan[..., 0])
-                half = 0.5 * self.do[i]
-                stop_d = self.zone_half + np.abs(v) * p.stop_zone_reaction_s + v * v / (2.0 * p.stop_zone_decel_m_s2) + half
-                hit = moving & window & (along > 0.0) & (lat <= self.zone_half + half) & (dist <= stop_d)
+                hit = moving & window & stop_zone_hits(rel, tan, v, self.do[i], p)
                 zone |= hit.any(axis=1)
         clear = (slack >= self.threshold) & ~zone
         return worst, who, zone, arrival, clear, soon, hit_t

@@ -42,7 +42,9 @@ driving on clears it, CONTINUE — stopping there is the worst option.  Entering
 prediction that shifts by a few cm once inside does not become a back-out; a rover that
 is (nearly, <= 0.3 V_R) standing inside a band where standing stays clear of every track
 for ``stand_horizon_s`` WAITs there (test ``"stand"``) instead of backing out; a RETREAT
-ends ``retreat_margin_m`` (0.5 m) outside every band.  On a collision the
+ends ``retreat_margin_m`` (0.5 m) outside every band.  A passage during which a track
+would stand in the safety layer's stop zone (``stop_zone``; the safety layer would stop
+the rover half-way, inside the band) is not clear either.  On a collision the
 rover WAITs ``T_RW = max(Dr / V_R, Do / V_DO)`` (Eq 5, V_DO the track's cruise speed); the
 wait is a state held until ``until_s`` and re-checked when it ends (possibly another wait).
 The WAIT is decided when the rover can still stop outside the band: when
@@ -104,7 +106,7 @@ from typing import Callable, Sequence
 
 import numpy as np
 
-from .arbiter import Lane
+from .arbiter import Lane, stop_zone_hits
 from .arbiter import choose as choose_motion
 from .config import require
 from .grid import Cell, OccupancyGrid, inflate, shorten_with_clearance, supercover_cells
@@ -179,7 +181,7 @@ class ExecutiveParams:
     min_speed_m_s: float = 0.1             # the follower's least speed while moving
     turn_in_place_rad: float = 0.6         # the follower turns in place beyond this heading error
     corner_pause_s: float = 0.2            # extra time at each sharp vertex
-    stop_zone: bool = True                 # rollouts keep tracks out of the safety layer's stop zone
+    stop_zone: bool = True                 # passages / rollouts keep tracks out of the safety layer's stop zone
     stop_zone_margin_m: float = 0.2        # SafetyParams.margin_m
     stop_zone_reaction_s: float = 0.15     # SafetyParams.reaction_time_s
     stop_zone_decel_m_s2: float = 1.0      # SafetyParams.decel_m_s2
@@ -704,6 +706,35 @@ def joint_passage(poly: Polyline, hazards: Sequence[Hazard], s_in: float, s_out:
     return worst, who
 
 
+def passage_zone_blocked(poly: Polyline, hazards: Sequence[Hazard], s_in: float, s_out: float, v_r: float,
+                         lag_s: float, step_s: float, dwells: Sequence[tuple[float, float]],
+                         params: ExecutiveParams) -> int | None:
+    """The id of a track that would stand in the safety layer's stop zone
+    (:func:`iaco_onboard.arbiter.stop_zone_hits`) while the rover drives ``s_in`` to
+    ``s_out`` as :func:`joint_passage` samples it, or None: a passage the safety layer
+    would stop half-way (inside a band) is no passage."""
+    if not hazards or not params.stop_zone or len(poly.seg) == 0:
+        return None
+    t_hi = lag_s + s_out / v_r + sum(dw for sc, dw in dwells if 0 < sc <= s_out) + step_s
+    ts = np.arange(0.0, t_hi + step_s, step_s)
+    arc = rover_arc_at(ts, v_r, lag_s, dwells)
+    speed = np.gradient(arc, ts) if len(ts) > 1 else np.zeros(len(ts))
+    keep = (arc >= s_in - 1e-9) & (arc <= s_out + 1e-9)
+    if not np.any(keep):
+        return None
+    ts, arc, speed = ts[keep], arc[keep], speed[keep]
+    rov = poly.point_at(arc)
+    i = poly._index(np.clip(arc, 0.0, poly.total))
+    ln = np.where(poly.seg_len[i] > 0, poly.seg_len[i], 1.0)
+    direction = poly.seg[i] / ln[:, None]
+    for h in hazards:
+        rel = h.motion.positions(ts) - rov
+        if np.any(stop_zone_hits(rel, direction, speed, max(2.0 * h.clearance_m - params.rover_diameter_m, 0.0),
+                                 params)):
+            return h.track_id
+    return None
+
+
 def plan_retreat(trail: Polyline | None, hazards: Sequence[Hazard], params: ExecutiveParams,
                  lag_s: float) -> tuple[tuple[XY, ...], float, int | None] | None:
     """Backing out along the trail already driven (``trail``: rover first, then older
@@ -728,9 +759,11 @@ def plan_retreat(trail: Polyline | None, hazards: Sequence[Hazard], params: Exec
     if len(wps) < 2:
         wps = [tuple(map(float, trail.p[0])), (float(end[0]), float(end[1]))]
     v = p.retreat_speed_m_s
-    t_end = lag_s + s_back / v
+    # the follower stops and turns at the trail's sharp vertices (a turn in place left one)
+    dwells = [(sc, dw) for sc, dw in corner_dwells(trail, p) if 0 < sc < s_back]
+    t_end = lag_s + s_back / v + sum(dw for _, dw in dwells)
     ts = np.arange(0.0, t_end + p.retreat_hold_s + p.sim_step_s, p.sim_step_s)
-    arc = np.clip(v * (ts - lag_s), 0.0, s_back)
+    arc = np.clip(rover_arc_at(ts, v, lag_s, dwells), 0.0, s_back)
     rov = trail.point_at(arc)
     worst, who = math.inf, None
     for h in hazards:
@@ -996,6 +1029,9 @@ class CollisionExecutive:
             lags = (lag_now, lag_stand)
             res = [joint_passage(poly, hazards, s_in, s_out, v_r, lag, p.sim_step_s, dwells) for lag in lags]
             worst, who = min(res, key=lambda r: r[0])
+            blocker = passage_zone_blocked(poly, hazards, s_in, s_out, v_r, lag_now, p.sim_step_s, dwells, p)
+            if blocker is not None and worst > p.passage_margin_m + p.entry_hysteresis_m:
+                worst, who = min(worst, p.passage_margin_m), blocker   # the safety layer would stop it in the band
             # entering wants entry_hysteresis_m more margin than going on inside does: a
             # prediction that shifts by a few cm once in the band must not turn into a back-out
             if worst > p.passage_margin_m + p.entry_hysteresis_m:
@@ -1016,6 +1052,10 @@ class CollisionExecutive:
         lags = (lag_now, lag_stand) if v_meas is None else (lag_now,)
         fwd, fwho = min((joint_passage(poly, hazards, 0.0, s_out, v_r, lag, p.sim_step_s, dwells) for lag in lags),
                         key=lambda r: r[0])
+        blocker = passage_zone_blocked(poly, hazards, 0.0, s_out, v_r, lag_now, p.sim_step_s, dwells, p)
+        if blocker is not None and fwd > p.passage_margin_m:
+            # going on would be stopped by the safety layer inside the band: not a way out
+            fwd, fwho = p.passage_margin_m, blocker
         if fwd > p.passage_margin_m:
             return Decision(Action.CONTINUE, 2, f"inside the bands of tracks {ids}: going on clears them in "
                             f"{s_out:.2f} m (margin {fwd:.2f} m): continue (never stop in a band)", track_id=fwho,
@@ -1046,7 +1086,7 @@ class CollisionExecutive:
                                f"going on (margin {fwd:.2f} m): back out {back:.2f} m along the trail from {at} "
                                f"(margin {rmargin:.2f} m)", track_id=rwho, test="retreat", c_doc_m=rmargin,
                                retreat_xy=wps, wait_s=t_rw, **common)
-            if rmargin > 0.0:
+            if rmargin > p.passage_margin_m:
                 return retreat, retreat
             if rmargin > stay + 0.1:
                 retreat_better = retreat

@@ -260,6 +260,7 @@ class State(str, enum.Enum):
 
 TRAIL_M = 6.0          # the trail kept for retreats (m)
 TRAIL_STEP_M = 0.1
+RESUME_CONFIRM_S = 0.3  # a hold is reported over once the link has been healthy this long (wall s)
 
 
 class Runtime:
@@ -308,6 +309,7 @@ class Runtime:
         self.safety_stop_reason = ""
         self.state = State.WAIT_VEHICLE
         self.hold_reason = ""
+        self._healthy_since_wall: float | None = None
         self._last_sp_wall = -math.inf
         self._last_hb_wall = -math.inf
         self._last_engage_wall = -math.inf
@@ -716,9 +718,17 @@ class Runtime:
             return f"pose stale ({now - self.last_pose_wall:.2f} s old)"
         return ""
 
-    def _set_hold(self, reason: str) -> None:
+    def _set_hold(self, reason: str, now: float) -> None:
         """Report a hold once when it starts (or its cause changes) and once when it ends;
-        the age in the reason ("pose stale (0.52 s old)") is not a new cause."""
+        the age in the reason ("pose stale (0.52 s old)") is not a new cause, and a hold
+        only ends once the link has been healthy for ``RESUME_CONFIRM_S`` (wall clock): one
+        late datagram from a silent vehicle is not a resumption."""
+        if not reason and self.hold_reason:
+            if self._healthy_since_wall is None:
+                self._healthy_since_wall = now
+            if now - self._healthy_since_wall < RESUME_CONFIRM_S:
+                return
+        self._healthy_since_wall = None
         if reason.partition(" (")[0] != self.hold_reason.partition(" (")[0]:
             if reason:
                 self.events.emit("event", self.t_s, f"holding: {reason}", Severity.WARNING)
@@ -730,7 +740,7 @@ class Runtime:
         """Compute and send one setpoint (zero unless healthy, engaged and driving)."""
         hold = self._health_hold(now)
         if self.vehicle is not None:  # before the first heartbeat there is nothing to hold from
-            self._set_hold(hold)
+            self._set_hold(hold, now)
         if hold or self.active_path is None or self.pose is None or self.goal_xy is None:
             self._send_setpoint(now, 0.0, 0.0)
             return

@@ -429,3 +429,17 @@ def test_frontal_detour_waits_until_the_route_is_seen_end_to_end():
     for q in d.detour_xy[1:]:
         t = np.clip(np.dot(np.asarray(q) - a, b - a) / np.dot(b - a, b - a), 0.0, 1.0)
         assert math.dist(q, a + t * (b - a)) >= band - 1e-9
+
+
+def test_inside_a_band_a_passage_the_safety_layer_would_stop_is_no_way_out():
+    # rover inside the band of a track that moves slowly away south; going on passes its
+    # centre 1.15 m off (clear of the 1.0 m clearance) but its body would be in the safety
+    # layer's corridor ahead, which would stop the rover in the band: standing is chosen
+    x, y = c(212)
+    rover = (x + 1.3, y)
+    path = [(x + 6.0, y)]
+    tr = track(4, (x + 1.5, y - 1.15), (0.0, -0.2), ((x + 1.5, y - 1.15), (x + 1.5, y - 6.0)))
+    d = CollisionExecutive().step(0.0, *rover, path, G, [tr], measured_speed_m_s=1.0)
+    assert d.action is Action.WAIT and "standing" in d.reason
+    d = CollisionExecutive(ExecutiveParams(stop_zone=False)).step(0.0, *rover, path, G, [tr], measured_speed_m_s=1.0)
+    assert d.action is Action.CONTINUE and "going on clears" in " ".join(o[3] for o in d.others)
