@@ -91,10 +91,11 @@ retreat tests above are replaced by :mod:`iaco_onboard.arbiter`, which rolls out
 wait-τ and retreat-then-wait behaviours against every track (a near track also as going
 straight on, or, on no learned route, as possibly turning back at any moment) and the
 safety layer's stop zone; a frontal (Case 3) conflict keeps the paper's answer unless
-standing is hit within ``arbiter_frontal_defer_s``.  On the first 60 campaign seeds it had
-contacts in 4 runs against 7 for the default, but it is too cautious for the paper map:
-paper_frontal timed out in 2 of 3 runs and paper_combined in 3 of 3 (it backs out and
-waits for a crossing window it never accepts), so it is not the default yet.
+standing is hit within ``arbiter_frontal_defer_s``.  In the 200-run campaign it had
+contacts in 12 runs (the default: 10) and reached 98.5% of goals (the default: 97.0%), and
+it is too cautious for the paper map: paper_frontal timed out in 2 of 3 runs and
+paper_combined in 3 of 3 (it backs out and waits for a crossing window it never accepts),
+so it is not the default.
 """
 
 from __future__ import annotations
