@@ -42,9 +42,11 @@ driving on clears it, CONTINUE — stopping there is the worst option.  Entering
 prediction that shifts by a few cm once inside does not become a back-out; a rover that
 is (nearly, <= 0.3 V_R) standing inside a band where standing stays clear of every track
 for ``stand_horizon_s`` WAITs there (test ``"stand"``) instead of backing out; a RETREAT
-ends ``retreat_margin_m`` (0.5 m) outside every band.  A passage during which a track
-would stand in the safety layer's stop zone (``stop_zone``; the safety layer would stop
-the rover half-way, inside the band) is not clear either.  On a collision the
+ends ``retreat_margin_m`` (0.5 m) outside every band.  With ``passage_stop_zone`` (off by
+default) a passage during which a track would stand in the safety layer's stop zone (the
+safety layer would stop the rover half-way, inside the band) is not clear either: the
+200-run campaign with it on had 10 runs with contacts and 97.0% of goals (14 and 99.0%
+before it and the retreat fix), and paper_frontal then sometimes waits past the HIL timeout.  On a collision the
 rover WAITs ``T_RW = max(Dr / V_R, Do / V_DO)`` (Eq 5, V_DO the track's cruise speed); the
 wait is a state held until ``until_s`` and re-checked when it ends (possibly another wait).
 The WAIT is decided when the rover can still stop outside the band: when
@@ -182,7 +184,8 @@ class ExecutiveParams:
     min_speed_m_s: float = 0.1             # the follower's least speed while moving
     turn_in_place_rad: float = 0.6         # the follower turns in place beyond this heading error
     corner_pause_s: float = 0.2            # extra time at each sharp vertex
-    stop_zone: bool = True                 # passages / rollouts keep tracks out of the safety layer's stop zone
+    stop_zone: bool = True                 # the arbiter's rollouts keep tracks out of the safety layer's stop zone
+    passage_stop_zone: bool = False        # ...and so does the joint passage test (fewer contacts, longer waits)
     stop_zone_margin_m: float = 0.2        # SafetyParams.margin_m
     stop_zone_reaction_s: float = 0.15     # SafetyParams.reaction_time_s
     stop_zone_decel_m_s2: float = 1.0      # SafetyParams.decel_m_s2
@@ -714,7 +717,7 @@ def passage_zone_blocked(poly: Polyline, hazards: Sequence[Hazard], s_in: float,
     (:func:`iaco_onboard.arbiter.stop_zone_hits`) while the rover drives ``s_in`` to
     ``s_out`` as :func:`joint_passage` samples it, or None: a passage the safety layer
     would stop half-way (inside a band) is no passage."""
-    if not hazards or not params.stop_zone or len(poly.seg) == 0:
+    if not hazards or not params.passage_stop_zone or len(poly.seg) == 0:
         return None
     t_hi = lag_s + s_out / v_r + sum(dw for sc, dw in dwells if 0 < sc <= s_out) + step_s
     ts = np.arange(0.0, t_hi + step_s, step_s)

@@ -439,7 +439,8 @@ def test_inside_a_band_a_passage_the_safety_layer_would_stop_is_no_way_out():
     rover = (x + 1.3, y)
     path = [(x + 6.0, y)]
     tr = track(4, (x + 1.5, y - 1.15), (0.0, -0.2), ((x + 1.5, y - 1.15), (x + 1.5, y - 6.0)))
-    d = CollisionExecutive().step(0.0, *rover, path, G, [tr], measured_speed_m_s=1.0)
+    d = CollisionExecutive(ExecutiveParams(passage_stop_zone=True)).step(0.0, *rover, path, G, [tr],
+                                                                          measured_speed_m_s=1.0)
     assert d.action is Action.WAIT and "standing" in d.reason
-    d = CollisionExecutive(ExecutiveParams(stop_zone=False)).step(0.0, *rover, path, G, [tr], measured_speed_m_s=1.0)
+    d = CollisionExecutive().step(0.0, *rover, path, G, [tr], measured_speed_m_s=1.0)
     assert d.action is Action.CONTINUE and "going on clears" in " ".join(o[3] for o in d.others)
