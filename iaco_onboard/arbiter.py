@@ -227,13 +227,7 @@ class _Scorer:
         slack = np.full(n_c, math.inf)
         tan = None
         if p.stop_zone:
-            poly = self.lane.poly
-            if len(poly.seg):
-                i = poly._index(np.clip(flat, 0.0, poly.total))
-                unit = poly.seg[i] / poly.seg_len[i][:, None]
-            else:
-                unit = np.zeros((len(flat), 2))
-            tan = unit.reshape(n_c, n_t, 2) * np.sign(v)[:, :, None]
+            tan = self.lane.poly.directions_at(flat).reshape(n_c, n_t, 2) * np.sign(v)[:, :, None]
         worst = np.full(n_c, math.inf)
         soon = np.full(n_c, math.inf)
         hit_t = np.full(n_c, math.inf)

@@ -109,7 +109,7 @@ from typing import Callable, Sequence
 
 import numpy as np
 
-from .arbiter import Lane, stop_zone_hits
+from .arbiter import Lane, MotionChoice, stop_zone_hits
 from .arbiter import choose as choose_motion
 from .config import require
 from .grid import Cell, OccupancyGrid, inflate, shorten_with_clearance, supercover_cells
@@ -412,6 +412,16 @@ class Polyline:
                 out[k] = self.seg[j] / self.seg_len[j]
         return out
 
+    def directions_at(self, s) -> np.ndarray:
+        """(n, 2) unit direction of the segment holding each arc length (zeros on a
+        zero-length segment); vectorised, unlike :meth:`tangent_at`, which skips those."""
+        s = np.clip(np.atleast_1d(np.asarray(s, dtype=float)), 0.0, self.total)
+        if len(self.seg) == 0:
+            return np.zeros((len(s), 2))
+        i = self._index(s)
+        ln = self.seg_len[i]
+        return self.seg[i] / np.where(ln > 0, ln, 1.0)[:, None]
+
     def project(self, xy) -> tuple[float, float]:
         """(arc length of the closest point, distance to it)."""
         q = np.asarray(xy, dtype=float)
@@ -685,6 +695,18 @@ def joint_stretch(poly: Polyline, hazards: Sequence[Hazard], step_m: float = 0.0
     return (0.0 if i == 0 else float(ss[i])), float(ss[j])
 
 
+def _passage_samples(s_in: float, s_out: float, v_r: float, lag_s: float, step_s: float,
+                     dwells: Sequence[tuple[float, float]]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(times, arc lengths, speeds) of the rover's drive while its centre is in
+    ``[s_in, s_out]``, sampled every ``step_s`` from now (empty when it never is)."""
+    t_hi = lag_s + s_out / v_r + sum(dw for sc, dw in dwells if 0 < sc <= s_out) + step_s
+    ts = np.arange(0.0, t_hi + step_s, step_s)
+    arc = rover_arc_at(ts, v_r, lag_s, dwells)
+    speed = np.gradient(arc, ts) if len(ts) > 1 else np.zeros(len(ts))
+    keep = (arc >= s_in - 1e-9) & (arc <= s_out + 1e-9)
+    return ts[keep], arc[keep], speed[keep]
+
+
 def joint_passage(poly: Polyline, hazards: Sequence[Hazard], s_in: float, s_out: float, v_r: float,
                   lag_s: float, step_s: float, dwells: Sequence[tuple[float, float]] = ()) -> tuple[float, int | None]:
     """Worst predicted margin (m: distance minus that track's clearance, negative = a
@@ -694,14 +716,10 @@ def joint_passage(poly: Polyline, hazards: Sequence[Hazard], s_in: float, s_out:
     its centre leaves ``s_out``."""
     if not hazards:
         return math.inf, None
-    # time the rover reaches s_out
-    t_hi = lag_s + s_out / v_r + sum(dw for sc, dw in dwells if 0 < sc <= s_out) + step_s
-    ts = np.arange(0.0, t_hi + step_s, step_s)
-    arc = rover_arc_at(ts, v_r, lag_s, dwells)
-    keep = (arc >= s_in - 1e-9) & (arc <= s_out + 1e-9)
-    if not np.any(keep):
+    ts, arc, _ = _passage_samples(s_in, s_out, v_r, lag_s, step_s, dwells)
+    if len(ts) == 0:
         return math.inf, None
-    ts, rov = ts[keep], poly.point_at(arc[keep])
+    rov = poly.point_at(arc)
     worst, who = math.inf, None
     for h in hazards:
         m = float(np.min(np.hypot(*(rov - h.motion.positions(ts)).T))) - h.clearance_m
@@ -719,18 +737,10 @@ def passage_zone_blocked(poly: Polyline, hazards: Sequence[Hazard], s_in: float,
     would stop half-way (inside a band) is no passage."""
     if not hazards or not params.passage_stop_zone or len(poly.seg) == 0:
         return None
-    t_hi = lag_s + s_out / v_r + sum(dw for sc, dw in dwells if 0 < sc <= s_out) + step_s
-    ts = np.arange(0.0, t_hi + step_s, step_s)
-    arc = rover_arc_at(ts, v_r, lag_s, dwells)
-    speed = np.gradient(arc, ts) if len(ts) > 1 else np.zeros(len(ts))
-    keep = (arc >= s_in - 1e-9) & (arc <= s_out + 1e-9)
-    if not np.any(keep):
+    ts, arc, speed = _passage_samples(s_in, s_out, v_r, lag_s, step_s, dwells)
+    if len(ts) == 0:
         return None
-    ts, arc, speed = ts[keep], arc[keep], speed[keep]
-    rov = poly.point_at(arc)
-    i = poly._index(np.clip(arc, 0.0, poly.total))
-    ln = np.where(poly.seg_len[i] > 0, poly.seg_len[i], 1.0)
-    direction = poly.seg[i] / ln[:, None]
+    rov, direction = poly.point_at(arc), poly.directions_at(arc)
     for h in hazards:
         rel = h.motion.positions(ts) - rov
         if np.any(stop_zone_hits(rel, direction, speed, max(2.0 * h.clearance_m - params.rover_diameter_m, 0.0),
@@ -868,7 +878,6 @@ class CollisionExecutive:
         self.detour_base_grid: OccupancyGrid | None = None
         self._hold: Decision | None = None
         self._least_bad_kind: str | None = None   # the arbiter's last choice when nothing was clear
-        self._stand_contact_s = math.inf
 
     def reset(self) -> None:
         self._hold = None
@@ -901,6 +910,7 @@ class CollisionExecutive:
         rs = path_cells(grid, poly)
         evals = [self._evaluate(now_s, rover, poly, rs, pts, grid, t, v_r) for t in confirmed]
         retreat = None
+        hazard_ids: frozenset[int] = frozenset()   # the tracks the arbiter rolled out
         stand_margin = math.inf      # the arbiter's: standing here stays this clear (m)...
         stand_contact = math.inf     # ...and is first hit this many seconds from now
         if p.joint_test and p.window_test and confirmed:
@@ -910,9 +920,10 @@ class CollisionExecutive:
                 if len(tp) >= 2:
                     trail = Polyline(np.vstack([np.asarray(rover)[None, :], tp]))
             if p.joint_arbiter:
-                joint, stand_margin = self._joint_rollout(now_s, rover, poly, grid, confirmed, v_r, trail,
-                                                          measured_speed_m_s)
-                stand_contact = self._stand_contact_s
+                joint, choice, hazard_ids = self._joint_rollout(now_s, rover, poly, grid, confirmed, v_r, trail,
+                                                                measured_speed_m_s)
+                if choice is not None:
+                    stand_margin, stand_contact = choice.stand_margin_m, choice.stand_contact_s
                 retreat = joint if joint is not None and joint.action is Action.RETREAT else None
             else:
                 joint, retreat = self._joint(now_s, rover, poly, grid, confirmed, v_r, trail, measured_speed_m_s)
@@ -943,7 +954,7 @@ class CollisionExecutive:
             if joint is not None:
                 evals.append(joint)
             if p.joint_arbiter and best.action is Action.STOP and best.test == "clearance" and joint is not None \
-                    and best.track_id in {h.track_id for h in self._hazards(confirmed)}:
+                    and best.track_id in hazard_ids:
                 # the arbiter has rolled this track out with the rest: its verdict, not a stop on the spot
                 best = replace(joint, reason=f"{best.reason.split(':')[0]}: " + joint.reason)
             if best.action is Action.STOP and best.test == "clearance" and retreat is not None:
@@ -1113,16 +1124,16 @@ class CollisionExecutive:
                         track_id=swho, test="joint", c_doc_m=stay, wait_s=t_rw, **common), retreat_better
 
     def _joint_rollout(self, now, rover, poly: Polyline, grid, tracks, v_r, trail: Polyline | None,
-               v_meas: float | None) -> tuple[Decision | None, float]:
+                       v_meas: float | None) -> tuple[Decision | None, MotionChoice | None, frozenset[int]]:
         """The joint motion arbiter over every track's band (``joint_arbiter``;
-        :mod:`iaco_onboard.arbiter`).  Returns (its decision, or None when no band lies
-        ahead; the worst margin (m) of standing here for the arbiter's horizon)."""
-        self._stand_contact_s = math.inf
+        :mod:`iaco_onboard.arbiter`).  Returns (its decision and its choice, both None when
+        no band lies ahead; the ids of the tracks it rolled out)."""
         p = self.params
         hazards = self._hazards(tracks, rover)
+        hazard_ids = frozenset(h.track_id for h in hazards)
         stretch = joint_stretch(poly, hazards) if hazards else None
         if stretch is None:
-            return None, math.inf
+            return None, None, hazard_ids
         s_in, s_out = stretch
         lane = Lane(poly, trail if p.retreat_speed_m_s > 0 else None, p.corner_angle_rad)
         # an unknown speed is taken for cruising (the runtime always knows it)
@@ -1131,7 +1142,6 @@ class CollisionExecutive:
         ch = choose_motion(lane, hazards, s_in, s_out, v_now, p, braking=self._hold is not None,
                            prefer=self._least_bad_kind)
         self._least_bad_kind = None if ch.clear else ch.kind
-        self._stand_contact_s = ch.stand_contact_s
         stand_ok = ch.stand_margin_m >= p.passage_margin_m
         by_id = {h.track_id: h for h in hazards}
         ids = ", ".join(str(i) for i in sorted({h.track_id for h in hazards}))
@@ -1146,18 +1156,18 @@ class CollisionExecutive:
         least = "" if ch.clear else ", no clear way: the least bad"
         if ch.kind == "go":
             return Decision(Action.CONTINUE, 2, f"{head}: going on is clear ({margin}): continue" if ch.clear else
-                            f"{head}{least} is going on ({margin}): continue", test="joint", **common), ch.stand_margin_m
+                            f"{head}{least} is going on ({margin}): continue", test="joint", **common), ch, hazard_ids
         if ch.kind == "wait":
             d_act = p.stop_distance_m(v_now) + v_r * p.sim_step_s
             why = "track in the stop zone" if ch.zone_blocked else f"going on: margin {ch.go_margin_m:.2f} m"
             if ch.clear and s_in > d_act and stand_ok:
                 return Decision(Action.CONTINUE, 2, f"{head}: not clear now ({why}); continue, re-checked every scan "
-                                f"({s_in:.2f} m to the first band)", test="joint", **common), ch.stand_margin_m
+                                f"({s_in:.2f} m to the first band)", test="joint", **common), ch, hazard_ids
             t_rw = by_id[ch.track_id].t_rw_s if ch.track_id in by_id else p.rover_diameter_m / v_r
             wait = min(ch.wait_s, t_rw) if ch.clear else t_rw
             return Decision(Action.WAIT, 2, f"{head}: {why}; standing {ch.wait_s:.1f} s then going on is "
                             f"{'clear' if ch.clear else 'the least bad'} ({margin}): wait {wait:.1f} s at {at}",
-                            test="joint", wait_s=wait, **common), ch.stand_margin_m
+                            test="joint", wait_s=wait, **common), ch, hazard_ids
         if (s_in > 0.0 or not ch.clear) and ch.stand_contact_s > p.retreat_urgent_s:
             # time to spare (outside the bands, or no clear way out anyway): stand, re-checked
             # every scan (the per-track tests may detour as the track comes closer), rather
@@ -1165,13 +1175,13 @@ class CollisionExecutive:
             t_rw = by_id[ch.track_id].t_rw_s if ch.track_id in by_id else p.rover_diameter_m / v_r
             return Decision(Action.WAIT, 2, f"{head}: no clear way on; standing meets track {ch.track_id} only in "
                             f"{ch.stand_contact_s:.1f} s: wait {t_rw:.1f} s at {at}, re-checked every scan",
-                            test="joint", wait_s=t_rw, **common), ch.stand_margin_m
+                            test="joint", wait_s=t_rw, **common), ch, hazard_ids
         back = float(sum(math.dist(ch.retreat_xy[i], ch.retreat_xy[i + 1]) for i in range(len(ch.retreat_xy) - 1)))
         t_rw = by_id[ch.track_id].t_rw_s if ch.track_id in by_id else p.rover_diameter_m / v_r
         return Decision(Action.RETREAT, 2, f"{head}: neither going on (margin {ch.go_margin_m:.2f} m) nor standing is "
                         f"clear: back out {back:.2f} m along the trail from {at}, stand {ch.wait_s:.1f} s, go on "
                         f"({margin}{least})", test="retreat", retreat_xy=ch.retreat_xy, wait_s=t_rw,
-                        **common), ch.stand_margin_m
+                        **common), ch, hazard_ids
 
     # ---------------------------------------------------------------- per track
     def _evaluate(self, now, rover, poly, rs, pts, grid, track: Track, v_r: float) -> Decision:
