@@ -41,6 +41,20 @@ def _shared_dir() -> Path:
     return Path(env) if env else REPO.parent / "shared"
 
 
+def _shared_maps_missing() -> str | None:
+    """Why the reference maps cannot be read (None when they can): the static_* scenarios
+    point at ``../shared/maps/literature`` beside the checkout, which the project does not copy."""
+    d = REPO.parent / "shared" / "maps" / "literature"
+    if not (d / "INDEX.tsv").is_file():
+        return f"the static_* scenarios read {d}, which is not there (clone beside ../shared)"
+    return None
+
+
+def pytest_runtest_setup(item: pytest.Item) -> None:
+    if item.get_closest_marker("needs_shared_maps") and (why := _shared_maps_missing()):
+        pytest.skip(why)
+
+
 @pytest.fixture(scope="session")
 def shared_dir() -> Path:
     """The shared data directory (env IACO_SHARED_DIR, else <repo>/../shared)."""

@@ -32,7 +32,7 @@ from sim.hil import REPO, _bin, _stop, free_port
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from relay import TO_PLANNER, TO_SIM, UdpRelay  # noqa: E402
 
-pytestmark = pytest.mark.hil
+pytestmark = [pytest.mark.hil, pytest.mark.needs_shared_maps]  # STATIC_G1 reads ../shared
 
 SCENARIOS = REPO / "configs" / "scenarios"
 STATIC_G1 = SCENARIOS / "static_g1.toml"

@@ -67,6 +67,7 @@ def _distance_to_polyline(p, poly) -> float:
     return best
 
 
+@pytest.mark.needs_shared_maps
 @pytest.mark.parametrize("scenario", ["static_g1", "static_g2", "static_yiqun2"])
 def test_static_literature_map_reaches_goal_without_contact_near_the_optimum(tmp_path, scenario, maps_dir):
     run, report = _run(tmp_path, scenario, rerun=False)

@@ -35,6 +35,7 @@ def wait_ack(conn, command, timeout=5.0):
     raise AssertionError(f"no COMMAND_ACK for {command}")
 
 
+@pytest.mark.needs_shared_maps
 def test_scripted_pymavlink_client_drives_sim(tmp_path):
     port = free_udp_port()
     report = tmp_path / "report.json"

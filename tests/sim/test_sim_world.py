@@ -146,6 +146,7 @@ def test_bad_scenarios_name_file_and_key(tmp_path, world, needle):
     assert str(path) in msg and needle in msg, msg
 
 
+@pytest.mark.needs_shared_maps
 def test_shipped_scenarios_load():
     names = sorted(p.stem for p in SCENARIOS.glob("*.toml"))
     assert {"paper_side", "paper_frontal", "paper_combined", "static_g1", "static_g2", "static_yiqun2"} <= set(names)
