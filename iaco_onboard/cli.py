@@ -139,6 +139,7 @@ def _setup(args) -> Runtime:
             recorder = RerunRecorder(path, args.rerun_url)
         except ImportError:
             raise ConfigError("--rerun needs rerun-sdk (install the 'log' extra) or pass --no-rerun") from None
+        logging.getLogger("iaco_onboard").info("recording the run to %s", path)
     options = {"limits": VehicleLimits(config.vehicle.max_speed_m_s, config.vehicle.max_reverse_speed_m_s,
                                        config.vehicle.max_yaw_rate_rad_s)}
     if args.signing_key is not None:

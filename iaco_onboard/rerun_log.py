@@ -13,7 +13,8 @@ Entity paths (documented in the README; scripts read decisions back from ``decis
 ``plan/detour``                 the latest local detour
 ``plan/convergence/{best,iteration_best,mean}``  IACO convergence curve on ``iteration``
 ``plan/pheromone``              the final pheromone field (max over directions) as an image
-``rover/pose``                  rover position; ``rover/trail`` the path driven so far
+``rover/pose``                  rover position at 10 Hz of vehicle time; ``rover/trail`` the path driven so far
+                                (a point every 0.1 s, re-logged each second and at the end)
 ``rover/setpoint``              commanded speed (m/s) and yaw rate (rad/s) as scalars
 ``scan/points``                 scan returns in the map frame; ``scan/unexplained`` those not on the static map
 ``tracks/<id>``                 tracked obstacles (circle), ``tracks/<id>/route`` predicted route
@@ -31,6 +32,10 @@ from pathlib import Path
 from typing import Any, Sequence
 
 import numpy as np
+
+
+POSE_PERIOD_S = 0.1    # rover/pose and rover/heading: 10 Hz of vehicle time is enough to replay
+TRAIL_RELOG_S = 1.0    # the whole trail is re-logged this often (its size grows with the run)
 
 
 class NullRecorder:
@@ -62,8 +67,8 @@ class RerunRecorder:
             raise ValueError("RerunRecorder needs a path or a url")
         self.rec.set_sinks(*sinks)
         self._trail: list[tuple[float, float]] = []
-        self._trail_every = 5
-        self._pose_count = 0
+        self._last_pose_s = -math.inf
+        self._last_trail_s = -math.inf
         self.path = path
 
     # ---------------------------------------------------------------- helpers
@@ -71,6 +76,8 @@ class RerunRecorder:
         self.rec.set_time("vehicle_time", duration=float(t_s))
 
     def close(self) -> None:
+        if self._trail:
+            self.rec.log("rover/trail", self._rr.LineStrips2D([self._trail], colors=[[0, 160, 255]]))
         self.rec.flush()
         self.rec.disconnect()
 
@@ -113,13 +120,18 @@ class RerunRecorder:
             self.rec.log(f"{name}/pheromone", rr.Image(img))
 
     def log_pose(self, t_s: float, x_m: float, y_m: float, yaw_rad: float) -> None:
+        """Log the pose at most every POSE_PERIOD_S of vehicle time (telemetry comes at up to
+        50 Hz: logging every one made rerun the planner's largest cost in the HIL loop)."""
+        if t_s - self._last_pose_s < POSE_PERIOD_S - 1e-6:
+            return
+        self._last_pose_s = t_s
         rr = self._rr
         self._t(t_s)
         self.rec.log("rover/pose", rr.Points2D([[x_m, y_m]], radii=[0.15], colors=[[0, 160, 255]]))
         self.rec.log("rover/heading", rr.Arrows2D(origins=[[x_m, y_m]], vectors=[[0.5 * math.cos(yaw_rad), 0.5 * math.sin(yaw_rad)]]))
-        self._pose_count += 1
-        if self._pose_count % self._trail_every == 0:
-            self._trail.append((x_m, y_m))
+        self._trail.append((x_m, y_m))
+        if t_s - self._last_trail_s >= TRAIL_RELOG_S - 1e-6:
+            self._last_trail_s = t_s
             self.rec.log("rover/trail", rr.LineStrips2D([self._trail], colors=[[0, 160, 255]]))
 
     def log_setpoint(self, t_s: float, speed_m_s: float, yaw_rate_rad_s: float) -> None:

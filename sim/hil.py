@@ -108,6 +108,8 @@ def run_hil(scenario: Path, link: str = "udp", out_dir: Path | None = None, spee
         if rerun:
             p_cmd += ["--rerun", str(run.planner_rrd)]
             s_cmd += ["--rerun", str(run.sim_rrd)]
+        else:
+            p_cmd += ["--no-rerun"]   # the planner records to logs/ by default
         if seed is not None:
             s_cmd += ["--seed", str(seed)]
         p_cmd += planner_args or []

@@ -84,6 +84,8 @@ def test_static_literature_map_reaches_goal_without_contact_near_the_optimum(tmp
 def test_paper_side_collision_waits_T_RW_before_the_crossing(tmp_path, link):
     run, report = _run(tmp_path, "paper_side", link, rerun=False)
     _assert_clean(run, report)
+    # no .rrd asked for: the planner must not record one (its default is logs/<stamp>.rrd)
+    assert "recording the run to" not in run.planner_log.read_text()
     waits = _decisions(run, case=2, action="wait")
     assert waits, f"no Case 2 wait among {[(e['case'], e['action']) for e in _decisions(run)]}"
     first = waits[0]
@@ -111,6 +113,7 @@ def test_a_run_replays_from_its_rrd_logs(tmp_path):
     """The .rrd files of a frontal run hold what a user needs to see why the rover detoured."""
     run, report = _run(tmp_path, "paper_frontal")
     _assert_clean(run, report)
+    assert f"recording the run to {run.planner_rrd}" in run.planner_log.read_text()
     planner = read_rrd(run.planner_rrd)
     for entity in ("/plan/global", "/plan/detour", "/rover/pose", "/scan/points", "/decisions", "/map/static"):
         assert planner.get(entity), f"{entity} missing from {run.planner_rrd}"
