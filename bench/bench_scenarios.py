@@ -3,7 +3,10 @@
 For each scenario × link × seed: goal reached, contacts (static / moving, from the sim's
 ground truth), time to goal, least centre clearance beyond (Dr + Do)/2 per moving obstacle,
 the decisions taken, and wall time.  Use it to see how reliable a scenario is, not just
-whether one run passed.
+whether one run passed.  The wall time is the whole run as ``iaco-hil`` does it (both
+processes started, loop, reports written): issue 6's "full paper-scenario HIL run under
+5 s" figure, printed per scenario and link at the end (``--rerun`` records both .rrd logs,
+as ``./iaco run`` does).
 
     .venv/bin/python bench/bench_scenarios.py --scenarios paper_side paper_frontal paper_combined --seeds 4
 """
@@ -31,6 +34,7 @@ def main() -> int:
     ap.add_argument("--links", nargs="+", default=["udp", "can"])
     ap.add_argument("--seeds", type=int, default=3)
     ap.add_argument("--timeout-s", type=float, default=150.0)
+    ap.add_argument("--rerun", action="store_true", help="record planner.rrd and sim.rrd (as ./iaco run does)")
     args = ap.parse_args()
     out = Path(tempfile.mkdtemp(prefix="bench-scen-"))
     os.environ.setdefault("XDG_CONFIG_HOME", str(out / "xdg-config"))
@@ -38,11 +42,12 @@ def main() -> int:
     print(f"{'scenario':16s} {'link':4s} {'seed':>4s} {'reached':>7s} {'static':>6s} {'moving':>6s} "
           f"{'t_goal s':>8s} {'min clr m':>9s} {'wall s':>6s}  decisions taken")
     totals = collections.defaultdict(lambda: [0, 0, 0])
+    walls = collections.defaultdict(list)
     for scen in args.scenarios:
         for link in args.links:
             for seed in range(1, args.seeds + 1):
                 run = run_hil(SCEN / f"{scen}.toml", link, out / f"{scen}-{link}-{seed}", seed=seed,
-                              timeout_s=args.timeout_s, rerun=False)
+                              timeout_s=args.timeout_s, rerun=args.rerun)
                 rep = run.report()
                 cols = rep.get("collisions", [])
                 static = sum(1 for c in cols if c.get("kind") == "static")
@@ -54,6 +59,7 @@ def main() -> int:
                 print(f"{scen:16s} {link:4s} {seed:4d} {str(bool(rep.get('reached_goal'))):>7s} {static:6d} {moving:6d} "
                       f"{(f'{t:.1f}' if t else '-'):>8s} {(f'{min(clr):.2f}' if clr else '-'):>9s} {run.wall_s:6.1f}  "
                       + ", ".join(f"{k} x{v}" for k, v in sorted(taken.items())), flush=True)
+                walls[(scen, link)].append(run.wall_s)
                 tot = totals[scen]
                 tot[0] += 1
                 tot[1] += bool(rep.get("reached_goal"))
@@ -61,6 +67,10 @@ def main() -> int:
     print()
     for scen, (n, reached, contact) in totals.items():
         print(f"{scen}: reached {reached}/{n}, runs with any contact {contact}/{n}")
+    print(f"\nwall time per run ({'with' if args.rerun else 'without'} .rrd logs; target < 5 s):")
+    for (scen, link), w in walls.items():
+        w = sorted(w)
+        print(f"  {scen:16s} {link:4s} median {w[len(w) // 2]:5.1f} s  min {w[0]:5.1f} s  max {w[-1]:5.1f} s  (n={len(w)})")
     return 0
 
 

@@ -8,9 +8,12 @@ Pipeline per scan (:meth:`ObstacleTracker.update`):
    ``static_tolerance_m + static_tolerance_per_m * range`` of the square of an occupied cell
    of the **un-inflated** map, or outside the map.  The range term absorbs the bearing
    error of a sector scan (a sector's minimum is reported at its centre angle: up to
-   ``r * tan(increment / 2)`` sideways).  Default 0.5 m + 0.03 m per metre of range: a
-   wall return sits on a cell edge (distance 0), while a 1 m obstacle centred in a free
-   cell next to a wall still shows its near side 0.5 m or more from that wall.
+   ``r * tan(increment / 2)`` sideways: 0.044 m per metre for 5-degree sectors).  Default
+   0.15 m + 0.05 m per metre: a wall return sits on a cell edge (distance 0) plus that
+   bearing error and the range noise.  (It was 0.5 m + 0.03 m/m: but every point of a 1 m
+   corridor lies within 0.5 m of its walls, so an obstacle travelling along a corridor, or
+   beside a wall, was explained away as wall until it left it — and seen first, as a new
+   track, next to the rover.  The campaign's contacts fell from 12 to 7 of 200 runs.)
 3. **Clusters.**  Non-static returns in angular order form one cluster while consecutive
    points are within ``cluster_gap_m + cluster_gap_beams * r * increment`` (adaptive
    breakpoint: neighbouring sectors of one surface at range r lie ``r * increment``
@@ -34,7 +37,10 @@ Pipeline per scan (:meth:`ObstacleTracker.update`):
    observations start tentative tracks; a track is *confirmed* after ``confirm_hits``
    hits.  A tentative track expires when unseen for ``expiry_s``; a confirmed one
    *coasts* (reported at its predicted position, flagged ``coasting``) for up to
-   ``coast_s``, so an obstacle hidden behind a wall keeps its id and history.  **Merges:**
+   ``coast_s`` — ``route_coast_s`` once it has a route — so an obstacle hidden behind a
+   wall keeps its id, history and phase on its route; a coasting track whose predicted disc
+   lies in plain view and empty for ``absent_scans`` scans running is dropped (negative
+   evidence, :meth:`ObstacleTracker._absence`).  **Merges:**
    an observation at least ``merge_factor`` times wider than the tracks whose predictions
    it covers, when it covers two or more confirmed ones, is two obstacles passing each
    other in one cluster: its centre belongs to neither, so those tracks coast on their
@@ -90,8 +96,8 @@ XY = tuple[float, float]
 class TrackerParams:
     """Tracker tuning; defaults suit Do = 1 m obstacles at <= 2 m/s, 1 m cells, 10 Hz scans."""
 
-    static_tolerance_m: float = 0.5
-    static_tolerance_per_m: float = 0.03
+    static_tolerance_m: float = 0.15
+    static_tolerance_per_m: float = 0.05
     min_range_m: float = 0.05
     cluster_gap_m: float = 0.4
     cluster_gap_beams: float = 1.5
@@ -118,6 +124,10 @@ class TrackerParams:
     single_turn_extend_m: float = 2.0   # ..."map" pushes the seen end on by at most this (not to a far wall)
     route_memory_s: float = 120.0       # a lost track's two-turn route is remembered this long for a new track on it
     merge_factor: float = 1.5           # an observation this much wider than two tracks' predictions covering it: merged
+    route_coast_s: float = 30.0         # a confirmed track with a route coasts along it this long unseen...
+    absent_scans: int = 3               # ...until its prediction lies in plain view, empty, this many scans running
+    absent_margin_m: float = 0.3        # "empty": every beam at its bearing reaches this far past its far side
+    absent_view_m: float = 6.0          # beyond this range an empty beam is no evidence (keep below the lidar's range)
 
     def validate(self) -> None:
         require(self.static_tolerance_m >= 0, f"static_tolerance_m must be >= 0, got {self.static_tolerance_m}")
@@ -148,6 +158,10 @@ class TrackerParams:
         require(self.merge_factor >= 1, "merge_factor must be >= 1")
         require(self.route_memory_s >= 0, "route_memory_s must be >= 0")
         require(0 < self.cruise_speed_quantile <= 1, "cruise_speed_quantile must be in (0, 1]")
+        require(self.route_coast_s >= self.coast_s, "route_coast_s must be >= coast_s")
+        require(self.absent_scans >= 1, "absent_scans must be >= 1")
+        require(self.absent_margin_m >= 0, "absent_margin_m must be >= 0")
+        require(self.absent_view_m > 0, "absent_view_m must be > 0")
 
 
 @dataclass(frozen=True)
@@ -286,6 +300,7 @@ class _TrackState:
     heading_to_a: bool = True
     turning: list = field(default_factory=list)
     free_stop: float = math.inf                       # constant-velocity travel the map allows
+    absent: int = 0                                   # scans running its prediction was in view and empty
 
     def predict(self, t: float) -> tuple[float, float, float, float]:
         """(x, y, vx, vy) at ``t``: along the route (folded) when known, else at constant
@@ -360,9 +375,14 @@ class ObstacleTracker:
         self.last_observations = obs
         self._associate(stamp_s, obs)
         self._now = max(self._now, stamp_s)
+        self._absence(stamp_s, np.array([rover_x_m, rover_y_m]), rover_yaw_rad, angles_rad, ranges_m)
         keep = []
         for t in self._tracks:
-            if stamp_s - t.last_seen_s <= (p.coast_s if t.hits >= p.confirm_hits else p.expiry_s):
+            if t.hits < p.confirm_hits:
+                limit = p.expiry_s
+            else:
+                limit = p.route_coast_s if t.route is not None else p.coast_s
+            if stamp_s - t.last_seen_s <= limit and t.absent < p.absent_scans:
                 keep.append(t)
             elif t.hits >= p.confirm_hits and t.route is not None and len(t.turning) >= 2:
                 self._memory.append((stamp_s + p.route_memory_s, t.route))
@@ -426,6 +446,39 @@ class ObstacleTracker:
         return out
 
     # ----------------------------------------------------------- association
+    def _absence(self, t: float, rover: np.ndarray, yaw: float, angles_rad, ranges_m) -> None:
+        """Negative evidence for coasting tracks: a confirmed track not seen in this scan whose
+        predicted disc lies in plain view — every beam within its angular half-width (at least
+        the nearest beam) valid and reaching ``absent_margin_m`` past the disc's far side
+        (inf: nothing within range) — is not where predicted; after ``absent_scans`` such
+        scans running it is dropped.  This is what lets a track with a route coast for
+        ``route_coast_s`` behind walls (an obstacle on a learned reciprocating route keeps
+        its id, route and phase while hidden) without a wrong prediction haunting open ground."""
+        p = self.params
+        ang = np.asarray(angles_rad, dtype=float).reshape(-1)
+        rng = np.asarray(ranges_m, dtype=float).reshape(-1)
+        if ang.size == 0 or ang.size != rng.size:
+            return
+        for tr in self._tracks:
+            if tr.last_seen_s >= t:
+                tr.absent = 0
+                continue
+            if tr.hits < p.confirm_hits:
+                continue
+            px, py, _, _ = tr.predict(t)
+            d = math.hypot(px - rover[0], py - rover[1])
+            radius = 0.5 * (float(np.median([h[3] for h in tr.history])) if tr.history else p.min_diameter_m)
+            if d <= radius or d + radius + p.absent_margin_m > p.absent_view_m:
+                continue   # on top of the rover, or too far to tell: no evidence either way
+            bearing = math.atan2(py - rover[1], px - rover[0]) - yaw
+            diff = np.abs((ang - bearing + math.pi) % (2 * math.pi) - math.pi)
+            half = math.asin(min(1.0, radius / d))
+            beams = diff <= half
+            beams[int(np.argmin(diff))] = True
+            r = rng[beams]
+            clear = bool(np.all(~np.isnan(r)) and np.all(r > d + radius + p.absent_margin_m))
+            tr.absent = tr.absent + 1 if clear else 0
+
     def _associate(self, t: float, obs: list[Observation]) -> None:
         p = self.params
         pairs = []

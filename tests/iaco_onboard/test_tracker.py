@@ -274,7 +274,7 @@ def test_a_new_track_on_a_lost_tracks_route_inherits_it():
     occ = np.zeros((20, 20), dtype=bool)
     occ[0, :] = occ[-1, :] = occ[:, 0] = occ[:, -1] = True
     g = OccupancyGrid(occ)
-    tr = ObstacleTracker(g, TrackerParams(coast_s=2.0))
+    tr = ObstacleTracker(g, TrackerParams(coast_s=2.0, route_coast_s=2.0))
     circles = lambda t: [(triangle(t, 6.0, 12.0, 1.0), 14.5, 0.5)]  # noqa: E731  turns at 12 (t=6), 6 (t=12)
     tracks = run(tr, g, lambda t: (9.0, 8.5, 1.57), circles, 13.0)
     assert len(tracks) == 1 and len(tracks[0].turning_points) >= 2
@@ -290,3 +290,63 @@ def test_a_new_track_on_a_lost_tracks_route_inherits_it():
     assert len(tracks) == 1 and tracks[0].id != first_id
     (ax, _), (bx, _) = tracks[0].route
     assert sorted([ax, bx]) == pytest.approx([6.0, 12.0], abs=0.5)
+
+
+def test_an_obstacle_hidden_on_its_route_coasts_along_it_past_coast_s():
+    """An obstacle reciprocating along y = 13.5 that spends ~9 s behind a wall (x > 10) each
+    period keeps its track — id, route and phase — through the hiding, longer than
+    ``coast_s``: the route coasting of ``route_coast_s``.  With route coasting off it is
+    dropped and comes back as a new id (the re-identification that lost learned routes)."""
+    occ = np.zeros((20, 20), dtype=bool)
+    occ[0, :] = occ[-1, :] = occ[:, 0] = occ[:, -1] = True
+    occ[10, 10:19] = True          # a wall between the rover (south) and x > 10 of the route
+    g = OccupancyGrid(occ)
+    circles = lambda t: [(triangle(t, 3.0, 17.0, 1.0), 13.5, 0.5)]  # noqa: E731  period 28 s
+    # in view for x < ~11: t in [0, 8] (no route yet), [20, 36] (turns at x = 3, t = 28), [48, 60]
+    ids = {}
+    for route_coast_s in (2.0, 30.0):
+        tr = ObstacleTracker(g, TrackerParams(coast_s=2.0, route_coast_s=route_coast_s))
+        at = {}
+        for k in range(0, 601):
+            t = k * 0.1
+            a, r = raycast(g, (5.5, 7.5, 1.57), circles(t))
+            at[k] = {x.id for x in tr.update(t, 5.5, 7.5, 1.57, a, r) if x.confirmed}
+        ids[route_coast_s] = (at[320], at[450], at[550])   # before, during and after the second hiding
+    before, during, after = ids[30.0]
+    assert len(before) == 1 and during == before and after == before, ids
+    before, during, after = ids[2.0]
+    assert len(before) == 1 and after and after != before, ids   # lost in hiding, a new id after it
+
+
+def test_a_coasting_track_whose_prediction_is_in_plain_view_and_empty_is_dropped():
+    """Negative evidence: an obstacle with a learned route that vanishes in open ground (the
+    rover's beams at the predicted disc reach past it) is dropped after ``absent_scans``
+    scans, long before ``route_coast_s``."""
+    g = walled_grid(blocks=())
+    tr = ObstacleTracker(g, TrackerParams(route_coast_s=30.0, absent_scans=3))
+    circles = lambda t: [(triangle(t, 6.0, 12.0, 1.0), 11.5, 0.5)] if t < 13.05 else []  # noqa: E731
+    tracks = run(tr, g, lambda t: (9.0, 8.5, 1.57), circles, 13.0)
+    assert len(tracks) == 1 and tracks[0].route is not None
+    alive = []
+    for k in range(131, 141):
+        a, r = raycast(g, (9.0, 8.5, 1.57), [])
+        alive.append(len(tr.update(k * 0.1, 9.0, 8.5, 1.57, a, r)))
+    assert alive[:2] == [1, 1] and alive[2:] == [0] * 8, alive
+
+
+def test_an_obstacle_driving_down_a_one_metre_corridor_is_tracked():
+    """Every point of a 1 m corridor lies within 0.5 m of its walls: the static test must
+    not explain the obstacle in it away as wall (the old 0.5 m tolerance did: the obstacle
+    was first seen as it left the corridor, next to the rover)."""
+    occ = np.zeros((20, 20), dtype=bool)
+    occ[0, :] = occ[-1, :] = occ[:, 0] = occ[:, -1] = True
+    occ[9, 4:17] = occ[11, 4:17] = True          # corridor: row 10, y in [9, 10), x in [4, 17)
+    g = OccupancyGrid(occ)
+    rover = (2.5, 9.5, 0.0)                      # at the corridor's mouth, looking down it
+    circles = lambda t: [(15.0 - t, 9.5, 0.4)]   # noqa: E731  0.8 m obstacle coming at 1 m/s
+    tracks = run(ObstacleTracker(g), g, lambda t: rover, circles, 6.0)   # from ~6.5 m away
+    assert len(tracks) == 1 and tracks[0].confirmed, tracks
+    assert tracks[0].vx_m_s == pytest.approx(-1.0, abs=0.2) and abs(tracks[0].vy_m_s) < 0.2
+    assert tracks[0].x_m == pytest.approx(9.0, abs=0.3)
+    old = TrackerParams(static_tolerance_m=0.5, static_tolerance_per_m=0.03)
+    assert run(ObstacleTracker(g, old), g, lambda t: rover, circles, 9.0) == []   # not even 3 m away
