@@ -140,6 +140,7 @@ class ExecutiveParams:
     min_obstacle_speed_m_s: float = 0.15   # slower tracks are stationary
     unknown_route_horizon_s: float = 5.0   # straight-line prediction length before a route is learned
     route_stale_m: float = 1.0             # track farther than this from its route: route ignored
+    unseen_end_extend_m: float = 0.0       # a route end the track never turned at is pushed out this far
     sim_step_s: float = 0.05               # sampling of the window / frontal tests
     detour_margin_m: float = 0.0           # extra inflation of the blocked conflict area
     detour_body_clearance_m: float = 0.0   # > 0: shortened detour segments keep this off obstacles
@@ -204,6 +205,7 @@ class ExecutiveParams:
         require(self.min_obstacle_speed_m_s >= 0, "min_obstacle_speed_m_s must be >= 0")
         require(self.unknown_route_horizon_s > 0, "unknown_route_horizon_s must be > 0")
         require(self.route_stale_m > 0, "route_stale_m must be > 0")
+        require(self.unseen_end_extend_m >= 0, "unseen_end_extend_m must be >= 0")
         require(0 < self.sim_step_s <= 0.5, "sim_step_s must be in (0, 0.5]")
         require(self.detour_margin_m >= 0, "detour_margin_m must be >= 0")
         require(self.detour_body_clearance_m >= 0, "detour_body_clearance_m must be >= 0")
@@ -349,6 +351,20 @@ def motion_from_track(track: Track, params: ExecutiveParams) -> ObstacleMotion:
         a, b = (tuple(map(float, track.route[0])), tuple(map(float, track.route[1])))
         ab = np.subtract(b, a)
         length = float(np.hypot(*ab))
+        if params.unseen_end_extend_m > 0 and length > 1e-6:
+            # an end the track was never seen to turn at is a guess (the farthest centre seen,
+            # or the free space ahead): the obstacle may run on past it
+            u = ab / length
+            turns = np.asarray(track.turning_points, dtype=float).reshape(-1, 2)
+            def seen(end) -> bool:
+                return bool(len(turns)) and float(np.min(np.hypot(*(turns - np.asarray(end)).T))) <= 0.4
+            ext = params.unseen_end_extend_m
+            if not seen(a):
+                a = (a[0] - u[0] * ext, a[1] - u[1] * ext)
+            if not seen(b):
+                b = (b[0] + u[0] * ext, b[1] + u[1] * ext)
+            ab = np.subtract(b, a)
+            length = float(np.hypot(*ab))
         if length > 1e-6:
             rel = np.subtract(pos, a)
             u0 = float(np.dot(rel, ab) / length)

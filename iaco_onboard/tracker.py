@@ -13,7 +13,7 @@ Pipeline per scan (:meth:`ObstacleTracker.update`):
    bearing error and the range noise.  (It was 0.5 m + 0.03 m/m: but every point of a 1 m
    corridor lies within 0.5 m of its walls, so an obstacle travelling along a corridor, or
    beside a wall, was explained away as wall until it left it — and seen first, as a new
-   track, next to the rover.  The campaign's contacts fell from 12 to 7 of 200 runs.)
+   track, next to the rover.  Campaign runs with a contact: 12 → 5 of 200.)
 3. **Clusters.**  Non-static returns in angular order form one cluster while consecutive
    points are within ``cluster_gap_m + cluster_gap_beams * r * increment`` (adaptive
    breakpoint: neighbouring sectors of one surface at range r lie ``r * increment``

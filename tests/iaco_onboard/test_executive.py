@@ -444,3 +444,18 @@ def test_inside_a_band_a_passage_the_safety_layer_would_stop_is_no_way_out():
     assert d.action is Action.WAIT and "standing" in d.reason
     d = CollisionExecutive().step(0.0, *rover, path, G, [tr], measured_speed_m_s=1.0)
     assert d.action is Action.CONTINUE and "going on clears" in " ".join(o[3] for o in d.others)
+
+
+def test_a_route_end_never_turned_at_is_pushed_out_by_unseen_end_extend_m():
+    """P1 (229..237) seen to turn at 237 only: its other end (229) is the farthest centre seen,
+    a guess.  With ``unseen_end_extend_m`` the motion model runs 1 m past it; the end the
+    track turned at stays put, and a route seen end to end is not changed."""
+    from iaco_onboard.executive import motion_from_track
+    one_turn = Track(**{**track(1, c(233), (1.0, 0.0), P1).__dict__, "turning_points": (c(237),)})
+    off = motion_from_track(one_turn, ExecutiveParams())
+    on = motion_from_track(one_turn, ExecutiveParams(unseen_end_extend_m=1.0))
+    assert off.a == pytest.approx(c(229)) and off.b == pytest.approx(c(237))
+    assert on.a == pytest.approx((c(229)[0] - 1.0, c(229)[1])) and on.b == pytest.approx(c(237))
+    assert on.kind == "reciprocating" and on.u0_m == pytest.approx(off.u0_m + 1.0)
+    both = motion_from_track(track(1, c(233), (1.0, 0.0), P1), ExecutiveParams(unseen_end_extend_m=1.0))
+    assert both.a == pytest.approx(c(229)) and both.b == pytest.approx(c(237))
