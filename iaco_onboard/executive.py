@@ -1459,9 +1459,14 @@ class CollisionExecutive:
                 area = inflate(grid.with_occupied(blocked), clr + p.detour_margin_m).occupied
             combined = base.occupied | area
             combined[start] = False
+            # a sub-goal never lies on the route's band, even when only the obstacle's stretch
+            # is blocked (near): rejoining the path inside it — e.g. at the route's end cell —
+            # leaves the rover riding the band out with the obstacle coming back to that end
+            on_band = (np.minimum(_point_segment_distance(centres, seg_a, seg_b),
+                                  np.hypot(*(centres - here[None, :]).T)) < reach).reshape(grid.shape)
             candidates = []
             for cell, s, core in rs:
-                if core and s > s_end and grid.in_bounds(cell) and not combined[cell]:
+                if core and s > s_end and grid.in_bounds(cell) and not combined[cell] and not on_band[cell]:
                     if not candidates or s - candidates[-1][1] >= 2.0:
                         candidates.append((cell, s))
                 if len(candidates) >= 3:

@@ -459,3 +459,28 @@ def test_a_route_end_never_turned_at_is_pushed_out_by_unseen_end_extend_m():
     assert on.kind == "reciprocating" and on.u0_m == pytest.approx(off.u0_m + 1.0)
     both = motion_from_track(track(1, c(233), (1.0, 0.0), P1), ExecutiveParams(unseen_end_extend_m=1.0))
     assert both.a == pytest.approx(c(229)) and both.b == pytest.approx(c(237))
+
+
+def test_a_frontal_detour_on_the_paper_map_rejoins_beyond_the_routes_band():
+    """paper_frontal: DO_S2 learned on 170..212 (one cell short of its real end, 233) and coming
+    at the rover at 86.  On the roomy detour base the whole blocked route seals the map, so the
+    detour falls back to blocking only the obstacle's stretch — and then used to rejoin at 233,
+    the route's (extended) end, where the rover waited and backed off in the band for minutes.
+    Its sub-goal must lie off the band."""
+    from pathlib import Path
+    from iaco_onboard.grid import inflate
+    from iaco_onboard.maps import load_map
+    m = load_map(Path(__file__).resolve().parents[2] / "configs" / "maps" / "paper_diag20.txt")
+    static = m.grid if hasattr(m, "grid") else m
+    grid = inflate(static, 0.5)
+    ex = CollisionExecutive(ExecutiveParams(detour_body_clearance_m=0.5), detour_planner=planner)
+    ex.detour_base_grid = inflate(static, 0.7)
+    n = lambda k: grid.number_center_xy(k)  # noqa: E731
+    path = [n(k) for k in (107, 128, 149, 170, 191, 212, 233, 254, 275, 296, 317, 338, 359, 380)]
+    a, b = n(170), n(212)
+    do_s2 = Track(1, *n(191), -1 / SQ2, 1 / SQ2, 1.0, 1.0, 0.0, 10, (b, a), True, -8.0, 1.0, (a, b))
+    d = ex.step(0.0, *n(86), path, grid, [do_s2])
+    assert (d.action, d.case) == (Action.DETOUR, 3), d.reason
+    end = np.asarray(d.detour_xy[-1])
+    far_end = np.asarray(b) + ExecutiveParams().detour_far_end_extend_m * (np.asarray(b) - a) / math.dist(a, b)
+    assert math.dist(end, far_end) >= 1.0 - 1e-9 and grid.cell_number(grid.xy_to_cell(*end)) != 233, d.detour_xy
