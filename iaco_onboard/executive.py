@@ -66,7 +66,9 @@ farther from the rover (the less certain one) pushed on by ``detour_far_end_exte
 or to the obstacle itself (when that seals the map: only to the obstacle, the C1..C2
 cells and the route within ``detour_obstacle_block_m`` of the obstacle); else the old
 rule, the swept route cells inflated by that radius.  From the rover's cell to the first
-free path cell past C2 (or 2 / 4 m further on); it returns the detour waypoints and the
+free path cell past C2 (or 2 / 4 m further on) that lies off the whole route's band, also
+when only the obstacle's stretch is blocked (a sub-goal at the route's end cell left the
+rover waiting in that end's band on paper_frontal); it returns the detour waypoints and the
 index of the remaining path where it rejoins.  The roomy ``detour_base_grid`` (static map
 inflated by Dr/2 + a margin) is the base; the tight planning grid only with
 ``detour_tight_fallback`` (a detour along a zero-margin corridor grazed walls in the
@@ -1390,7 +1392,7 @@ class CollisionExecutive:
         obstacle's whole swept route and its cell; when that seals the map (a corridor),
         only the stretch C1..C2 (``block_cells``), the obstacle's cell and its route within
         ``detour_obstacle_block_m`` of it.  Up to three sub-goals each: the first free
-        path cell past C2, then 2 m and 4 m further on."""
+        path cell past C2 off the whole route's band, then 2 m and 4 m further on."""
         p = self.params
         if self.detour_planner is None:
             return None, "no detour planner configured"
@@ -1430,16 +1432,21 @@ class CollisionExecutive:
             else:
                 ea = ea - p.detour_far_end_extend_m * u_ab
         seg_a, seg_b = (float(ea[0]), float(ea[1])), (float(eb[0]), float(eb[1]))
+        to_obstacle = np.hypot(*(centres - here[None, :]).T)
+        to_route = np.minimum(_point_segment_distance(centres, seg_a, seg_b), to_obstacle)
+        # a sub-goal never lies on the route's band, even when only the obstacle's stretch
+        # is blocked (near): rejoining the path inside it — e.g. at the route's end cell —
+        # leaves the rover riding the band out with the obstacle coming back to that end
+        on_band = (to_route < reach).reshape(grid.shape)
         for base, cells in attempts:
             if p.detour_geometric:
                 # the rover centre must stay clear of the obstacle's body: blocked where a cell
                 # centre is closer than the clearance to the swept route segment
                 # (full) or to the obstacle / the conflict stretch / the route near it (near)
                 if cells is full:
-                    dist = np.minimum(_point_segment_distance(centres, seg_a, seg_b),
-                                      np.hypot(*(centres - here[None, :]).T))
+                    dist = to_route
                 else:
-                    dist = np.hypot(*(centres - here[None, :]).T)
+                    dist = to_obstacle
                     for cell in list(block_cells):
                         cxy = np.asarray(grid.cell_center_xy(cell))
                         dist = np.minimum(dist, np.hypot(*(centres - cxy[None, :]).T))
@@ -1459,11 +1466,6 @@ class CollisionExecutive:
                 area = inflate(grid.with_occupied(blocked), clr + p.detour_margin_m).occupied
             combined = base.occupied | area
             combined[start] = False
-            # a sub-goal never lies on the route's band, even when only the obstacle's stretch
-            # is blocked (near): rejoining the path inside it — e.g. at the route's end cell —
-            # leaves the rover riding the band out with the obstacle coming back to that end
-            on_band = (np.minimum(_point_segment_distance(centres, seg_a, seg_b),
-                                  np.hypot(*(centres - here[None, :]).T)) < reach).reshape(grid.shape)
             candidates = []
             for cell, s, core in rs:
                 if core and s > s_end and grid.in_bounds(cell) and not combined[cell] and not on_band[cell]:

@@ -302,6 +302,10 @@ class _TrackState:
     free_stop: float = math.inf                       # constant-velocity travel the map allows
     absent: int = 0                                   # scans running its prediction was in view and empty
 
+    def diameter(self, default_m: float) -> float:
+        """Median observed diameter (m), ``default_m`` before any observation."""
+        return float(np.median([h[3] for h in self.history])) if self.history else default_m
+
     def predict(self, t: float) -> tuple[float, float, float, float]:
         """(x, y, vx, vy) at ``t``: along the route (folded) when known, else at constant
         velocity until the static map's free space ends."""
@@ -467,7 +471,7 @@ class ObstacleTracker:
                 continue
             px, py, _, _ = tr.predict(t)
             d = math.hypot(px - rover[0], py - rover[1])
-            radius = 0.5 * (float(np.median([h[3] for h in tr.history])) if tr.history else p.min_diameter_m)
+            radius = 0.5 * tr.diameter(p.min_diameter_m)
             if d <= radius or d + radius + p.absent_margin_m > p.absent_view_m:
                 continue   # on top of the rover, or too far to tell: no evidence either way
             bearing = math.atan2(py - rover[1], px - rover[0]) - yaw
@@ -501,7 +505,7 @@ class ObstacleTracker:
                 if tr.hits < p.confirm_hits or ti in used_t:
                     continue
                 px, py, _, _ = tr.predict(t)
-                d_tr = float(np.median([h[3] for h in tr.history])) if tr.history else p.min_diameter_m
+                d_tr = tr.diameter(p.min_diameter_m)
                 if math.hypot(o.x_m - px, o.y_m - py) <= 0.5 * o.diameter_m + 0.5 * d_tr:
                     inside.append((ti, d_tr))
             if len(inside) >= 2 and o.diameter_m >= p.merge_factor * max(d for _, d in inside) - 1e-9:
@@ -709,7 +713,7 @@ class ObstacleTracker:
 
     def _snapshot(self, tr: _TrackState) -> Track:
         p = self.params
-        d = float(np.median([h[3] for h in tr.history])) if tr.history else p.min_diameter_m
+        d = tr.diameter(p.min_diameter_m)
         coasting = self._now > tr.last_seen_s
         x, y, vx, vy = tr.predict(self._now) if coasting else (tr.x, tr.y, tr.vx, tr.vy)
         return Track(tr.id, x, y, vx, vy, d, math.hypot(vx, vy), tr.last_seen_s, tr.hits,
