@@ -12,6 +12,15 @@ Definitions (what the paper leaves to the reader)
   ``(A, B)`` when known, else the straight segment from the obstacle to where its velocity
   takes it in ``unknown_route_horizon_s``.  Each cell gets ``u``, its arc length along the
   route from A.
+* **Motion hypotheses** (beyond the paper; :func:`track_hypotheses`) — where a track's
+  prediction rests on a guess, the executive tests every hypothesis and takes the most
+  restrictive decision (and every hypothesis is a hazard of the joint tests): a route end
+  that is a guess (``Track.route_seen``: the far end after one reversal, or a reversal made
+  out of sight), while the track is coasting unseen (``early_turn_hypothesis``), also as
+  turning at the farthest centres actually seen; a route-less track that slowed to a stop
+  after cruising, within ``turnaround_s``, as setting off again either way at its cruise
+  speed (a reversal, not a parked obstacle); optionally (``reverse_hypothesis_m``) a
+  route-less track near the rover as turning back now.
 * **Intersection points** — the shared cells ``R_s ∩ DO_s`` sorted by ``s`` and split into
   maximal runs wherever consecutive shared cells are more than ``group_gap_m`` apart along
   the path.  A run is a **stretch** (the route runs along the path: the paper's C1..C2)
@@ -42,7 +51,10 @@ driving on clears it, CONTINUE — stopping there is the worst option.  Entering
 prediction that shifts by a few cm once inside does not become a back-out; a rover that
 is (nearly, <= 0.3 V_R) standing inside a band where standing stays clear of every track
 for ``stand_horizon_s`` WAITs there (test ``"stand"``) instead of backing out; a RETREAT
-ends ``retreat_margin_m`` (0.5 m) outside every band.  With ``passage_stop_zone`` (off by
+ends ``retreat_margin_m`` (0.5 m) outside every band.  With ``sidestep`` (off by default) a
+rover in a band that can neither go on nor back out clear drives forward, turning first,
+to a free cell centre within ``sidestep_max_m`` that lies that margin outside every band
+(:func:`plan_sidestep`; a DETOUR with test ``"sidestep"``, rejoining the path ahead).  With ``passage_stop_zone`` (off by
 default) a passage during which a track would stand in the safety layer's stop zone (the
 safety layer would stop the rover half-way, inside the band) is not clear either: the
 200-run campaign with it on had 10 runs with contacts and 97.0% of goals (14 and 99.0%
@@ -143,6 +155,11 @@ class ExecutiveParams:
     unknown_route_horizon_s: float = 5.0   # straight-line prediction length before a route is learned
     route_stale_m: float = 1.0             # track farther than this from its route: route ignored
     unseen_end_extend_m: float = 0.0       # a route end the track never turned at is pushed out this far
+    early_turn_hypothesis: str = "coasting"  # also predict turns at the farthest centres seen (Track.route_seen):
+                                           # "off" | "coasting" (while the track is unseen) | "always"
+    reverse_hypothesis_m: float = 0.0      # a track on no learned route this close to the rover may also turn back now
+    turnaround_s: float = 3.0              # a route-less track that slowed to a stop after cruising is turning, not
+                                           # stationary, for this long (0: off)
     sim_step_s: float = 0.05               # sampling of the window / frontal tests
     detour_margin_m: float = 0.0           # extra inflation of the blocked conflict area
     detour_body_clearance_m: float = 0.0   # > 0: shortened detour segments keep this off obstacles
@@ -168,6 +185,8 @@ class ExecutiveParams:
     detour_far_end_extend_m: float = 1.5   # ...and off the route's far end extended by this much
     detour_tight_fallback: bool = False    # with a roomy detour base: never detour on the tight grid
     retreat_hold_s: float = 1.0            # the retreat's end must stay clear this long after it
+    sidestep: bool = False                 # inside a band with no clear way on or back: drive sideways out of it
+    sidestep_max_m: float = 3.0            # ...to a free cell centre at most this far
     # the joint motion arbiter (iaco_onboard/arbiter.py; experimental, off by default)
     joint_arbiter: bool = False            # rollouts of go / wait / retreat instead of the joint passage test
     arbiter_frontal_defer_s: float = 1.5   # a frontal (Case 3) conflict keeps the paper's answer unless standing is hit sooner
@@ -208,6 +227,10 @@ class ExecutiveParams:
         require(self.unknown_route_horizon_s > 0, "unknown_route_horizon_s must be > 0")
         require(self.route_stale_m > 0, "route_stale_m must be > 0")
         require(self.unseen_end_extend_m >= 0, "unseen_end_extend_m must be >= 0")
+        require(self.reverse_hypothesis_m >= 0, "reverse_hypothesis_m must be >= 0")
+        require(self.turnaround_s >= 0, "turnaround_s must be >= 0")
+        require(self.early_turn_hypothesis in ("off", "coasting", "always"),
+                f"early_turn_hypothesis must be 'off', 'coasting' or 'always', got {self.early_turn_hypothesis!r}")
         require(0 < self.sim_step_s <= 0.5, "sim_step_s must be in (0, 0.5]")
         require(self.detour_margin_m >= 0, "detour_margin_m must be >= 0")
         require(self.detour_body_clearance_m >= 0, "detour_body_clearance_m must be >= 0")
@@ -225,6 +248,7 @@ class ExecutiveParams:
         require(self.retreat_speed_m_s >= 0, "retreat_speed_m_s must be >= 0")
         require(self.retreat_margin_m >= 0, "retreat_margin_m must be >= 0")
         require(self.retreat_hold_s >= 0, "retreat_hold_s must be >= 0")
+        require(self.sidestep_max_m > 0, "sidestep_max_m must be > 0")
         require(self.arbiter_horizon_s >= 1.0, "arbiter_horizon_s must be >= 1")
         require(self.arbiter_frontal_defer_s >= 0, "arbiter_frontal_defer_s must be >= 0")
         require(self.arbiter_near_m >= 0 and self.arbiter_straight_s >= 0, "arbiter_near_m / arbiter_straight_s must be >= 0")
@@ -383,6 +407,37 @@ def motion_from_track(track: Track, params: ExecutiveParams) -> ObstacleMotion:
         end = (pos[0] + u[0] * vdo * params.unknown_route_horizon_s, pos[1] + u[1] * vdo * params.unknown_route_horizon_s)
         return ObstacleMotion("linear", pos, end, 0.0, True, vdo)
     return ObstacleMotion("stationary", pos, pos, 0.0, True, 0.0)
+
+
+def track_hypotheses(track: Track, params: ExecutiveParams, rover: XY | None = None) -> list[Track]:
+    """The track, and — when an end of its route is a guess (``Track.route_seen``: ``A``
+    after a single reversal pushed on through free space, or a reversal made out of sight)
+    and ``early_turn_hypothesis`` asks for it — the same track on the route as seen, turning
+    at the farthest centres actually observed.  The two bound where it can be: a later turn
+    keeps it longer beyond those centres, an earlier one brings it back sooner.  (Campaign
+    seed 1109: a track coasting unseen towards a guessed end 2 m past the real one was
+    predicted away while the obstacle came back at the rover.)"""
+    speed, cruise = float(track.speed_m_s), float(track.cruise_speed_m_s)
+    if (track.route is None and params.turnaround_s > 0 and speed < params.min_obstacle_speed_m_s
+            and cruise >= params.min_obstacle_speed_m_s and speed > 1e-3
+            and track.last_seen_s - track.last_moving_s <= params.turnaround_s):
+        # it has been moving and has slowed to (nearly) nothing: a reversal (Hypothesis 4), not a
+        # new static obstacle — it sets off again at its cruise speed, one way or the other
+        ux, uy = track.vx_m_s / speed, track.vy_m_s / speed
+        return [replace(track, vx_m_s=k * cruise * ux, vy_m_s=k * cruise * uy, speed_m_s=cruise) for k in (1.0, -1.0)]
+    if (track.route is None and params.reverse_hypothesis_m > 0 and rover is not None
+            and math.dist(rover, (track.x_m, track.y_m)) <= params.reverse_hypothesis_m
+            and track.speed_m_s >= params.min_obstacle_speed_m_s):
+        # no reversal seen yet (Hypothesis 4: it reciprocates): near the rover it may turn back now
+        return [track, replace(track, vx_m_s=-track.vx_m_s, vy_m_s=-track.vy_m_s)]
+    mode = params.early_turn_hypothesis
+    if (track.route is None or track.route_seen is None or mode == "off"
+            or (mode == "coasting" and not track.coasting)):
+        return [track]
+    a, b = (tuple(map(float, e)) for e in track.route_seen)
+    if math.dist(a, b) < 0.5:
+        return [track]
+    return [track, replace(track, route=(a, b))]
 
 
 # ------------------------------------------------------------------ geometry
@@ -805,6 +860,51 @@ def plan_retreat(trail: Polyline | None, hazards: Sequence[Hazard], params: Exec
     return tuple(wps), worst, who
 
 
+def plan_sidestep(rover: XY, heading: np.ndarray, grid: OccupancyGrid, hazards: Sequence[Hazard],
+                  params: ExecutiveParams, lag_s: float, v_r: float) -> tuple[XY, float, int | None] | None:
+    """A way out of the bands sideways: straight to the free cell centre (within
+    ``sidestep_max_m``, the segment's cells free on the planning ``grid``) that lies
+    ``retreat_margin_m`` outside every band and keeps the best margin (as
+    :func:`joint_passage`) while the rover turns towards it (from ``heading``, at
+    ``corner_yaw_rate_rad_s``), drives there at ``v_r`` after ``lag_s`` and stands there
+    ``retreat_hold_s``.  Returns (target, worst margin, its track) or None (no such cell)."""
+    p = params
+    here = grid.xy_to_cell(*rover)
+    if not grid.in_bounds(here):
+        return None
+    reach = int(math.ceil(p.sidestep_max_m / grid.resolution_m))
+    rows = np.arange(max(0, here[0] - reach), min(grid.rows, here[0] + reach + 1))
+    cols = np.arange(max(0, here[1] - reach), min(grid.cols, here[1] + reach + 1))
+    cells = np.array([(r, c) for r in rows for c in cols if not grid.occupied[r, c] and (r, c) != here])
+    if len(cells) == 0:
+        return None
+    centres = grid.cells_center_xy(cells)
+    dist = np.hypot(*(centres - np.asarray(rover)[None, :]).T)
+    keep = (dist <= p.sidestep_max_m) & ~band_mask(centres, hazards, p.retreat_margin_m)
+    best = None
+    h = np.asarray(heading, dtype=float)
+    h = h / max(float(np.hypot(*h)), 1e-9)
+    a = p.start_accel_m_s2
+    for cell, xy, d in zip(cells[keep], centres[keep], dist[keep]):
+        if any(grid.occupied[c] for c in supercover_cells(here, (int(cell[0]), int(cell[1])))):
+            continue
+        u = (xy - np.asarray(rover)) / d
+        turn = math.acos(max(-1.0, min(1.0, float(np.dot(h, u)))))
+        t0 = lag_s + (turn / p.corner_yaw_rate_rad_s if turn > p.turn_in_place_rad else 0.0) + v_r / (2.0 * a)
+        t_end = t0 + d / v_r
+        ts = np.arange(0.0, t_end + p.retreat_hold_s + p.sim_step_s, p.sim_step_s)
+        arc = np.clip((ts - t0) * v_r, 0.0, d)
+        rov = np.asarray(rover)[None, :] + arc[:, None] * u[None, :]
+        worst, who = math.inf, None
+        for hz in hazards:
+            m = float(np.min(np.hypot(*(rov - hz.motion.positions(ts)).T))) - hz.clearance_m
+            if m < worst:
+                worst, who = m, hz.track_id
+        if best is None or (worst, -t_end) > (best[1], -best[3]):
+            best = ((float(xy[0]), float(xy[1])), worst, who, t_end)
+    return None if best is None else best[:3]
+
+
 def standing_margin(rover: XY, hazards: Sequence[Hazard], horizon_s: float, step_s: float) -> tuple[float, int | None]:
     """Worst predicted margin (as :func:`joint_passage`) of a rover standing still."""
     ts = np.arange(0.0, horizon_s + step_s, step_s)
@@ -874,6 +974,14 @@ class Decision:
         }
 
 
+def _worst_hypothesis(decisions: Sequence[Decision]) -> Decision:
+    """One track's decision over its motion hypotheses: the most restrictive, and among
+    equals the one predicting it closest (a CONTINUE that foresees a conflict over one
+    that sees none)."""
+    return min(decisions, key=lambda d: (-d.action.severity, d.conflict_time_s,
+                                         d.c_doc_m if d.c_doc_m is not None else math.inf))
+
+
 def most_restrictive(decisions: Sequence[Decision]) -> Decision:
     """STOP > RETREAT > DETOUR > WAIT > CONTINUE; ties to the earliest predicted conflict."""
     if not decisions:
@@ -926,7 +1034,8 @@ class CollisionExecutive:
         poly = Polyline(np.vstack([np.asarray(rover)[None, :], pts]))
         confirmed = [t for t in tracks if t.confirmed]
         rs = path_cells(grid, poly)
-        evals = [self._evaluate(now_s, rover, poly, rs, pts, grid, t, v_r) for t in confirmed]
+        evals = [_worst_hypothesis([self._evaluate(now_s, rover, poly, rs, pts, grid, h, v_r)
+                                    for h in track_hypotheses(t, p, rover)]) for t in confirmed]
         retreat = None
         hazard_ids: frozenset[int] = frozenset()   # the tracks the arbiter rolled out
         stand_margin = math.inf      # the arbiter's: standing here stays this clear (m)...
@@ -988,7 +1097,8 @@ class CollisionExecutive:
         # the WAIT hold: only a STOP overrides it; at its end the situation is re-checked
         if self._hold is not None:
             until = self._hold.until_s if self._hold.until_s is not None else now_s
-            if now_s < until and best.action not in (Action.STOP, Action.RETREAT) and stand_margin >= -0.02:
+            if (now_s < until and best.action not in (Action.STOP, Action.RETREAT) and best.test != "sidestep"
+                    and stand_margin >= -0.02):
                 return replace(self._hold, stamp_s=now_s, wait_s=until - now_s)
             self._hold = None
         if best.action is Action.WAIT:
@@ -1006,7 +1116,7 @@ class CollisionExecutive:
         on no learned route as sweeping its line both ways (it may turn back at any moment)."""
         p = self.params
         out = []
-        for t in tracks:
+        for t in (h for tr in tracks for h in track_hypotheses(tr, p, rover)):
             if t.last_seen_s - t.first_seen_s < p.min_track_age_s:
                 continue
             m = motion_from_track(t, p)
@@ -1039,7 +1149,7 @@ class CollisionExecutive:
         (the joint decision or None when no band lies ahead, a RETREAT that is clear or
         at least better than standing, or None)."""
         p = self.params
-        hazards = self._hazards(tracks)
+        hazards = self._hazards(tracks, rover)
         stretch = joint_stretch(poly, hazards) if hazards else None
         if stretch is None:
             return None, None
@@ -1123,6 +1233,19 @@ class CollisionExecutive:
                 return retreat, retreat
             if rmargin > stay + 0.1:
                 retreat_better = retreat
+        side = None
+        if p.sidestep:
+            lag_side = p.reaction_time_s + v_now / p.stop_decel_m_s2
+            side = plan_sidestep(rover, poly.tangent_at(0.0)[0], grid, hazards, p, lag_side, v_r)
+            if side is not None and (side[1] > p.passage_margin_m or side[1] > max(stay, fwd, ret[1] if ret else -math.inf) + 0.2):
+                target, smargin, swho = side
+                return Decision(Action.DETOUR, 2, f"inside the bands of tracks {ids}: track {fwho} would meet the rover "
+                                f"going on (margin {fwd:.2f} m), standing {stay:.2f} m"
+                                f"{'' if ret is None else f', backing out {ret[1]:.2f} m'}: step aside to "
+                                f"({target[0]:.2f}, {target[1]:.2f}), {math.dist(rover, target):.2f} m, out of the bands "
+                                f"(margin {smargin:.2f} m)", track_id=swho if swho is not None else fwho, test="sidestep",
+                                c_doc_m=smargin, detour_xy=(target,), rejoin_index=0, subgoal_xy=target,
+                                **common), retreat_better
         # no clear way out: the least bad of going on, backing out and standing
         # (moving must beat standing by 0.2 m: a near tie is no reason to drive into it)
         options = [(fwd - 0.2, "forward"), (stay, "stay")] + ([(ret[1] - 0.2, "retreat")] if ret is not None else [])

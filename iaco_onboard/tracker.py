@@ -68,7 +68,11 @@ Pipeline per scan (:meth:`ObstacleTracker.update`):
    space ends (ray-cast on the un-inflated grid, backed off half a cell), but by at most
    ``single_turn_extend_m`` (2 m) — the paper's obstacle runs between walls, but a wall
    far down a long free line (the rover's own diagonal in paper_combined) made false
-   Case 3 stretches; the route is corrected at its next reversal.  Either
+   Case 3 stretches; the route is corrected at its next reversal.  A reversal next to a gap
+   of more than ``unseen_turn_gap_s`` in the sightings (it vanished and came back from where
+   it vanished: it turned out of sight, somewhere beyond) is pushed on the same way — else a
+   wall hiding part of a route made that vanishing point a false end (campaign seed 1109).
+   ``Track.route_seen`` keeps the ends as seen whenever one was pushed.  Either
    end is pushed out to the current centre when the obstacle goes beyond it.  With no turning
    point ``route`` is None (the executive predicts along the velocity).  **Route memory:**
    the route of a confirmed track dropped with two or more turning points is remembered
@@ -128,6 +132,8 @@ class TrackerParams:
     absent_scans: int = 3               # ...until its prediction lies in plain view, empty, this many scans running
     absent_margin_m: float = 0.3        # "empty": every beam at its bearing reaches this far past its far side
     absent_view_m: float = 6.0          # beyond this range an empty beam is no evidence (keep below the lidar's range)
+    unseen_turn_gap_s: float = 0.4      # a reversal next to a gap this long in the sightings was not seen: its
+                                        # end is pushed on through free space like single_turn_end "map" (0: off)
 
     def validate(self) -> None:
         require(self.static_tolerance_m >= 0, f"static_tolerance_m must be >= 0, got {self.static_tolerance_m}")
@@ -162,6 +168,7 @@ class TrackerParams:
         require(self.absent_scans >= 1, "absent_scans must be >= 1")
         require(self.absent_margin_m >= 0, "absent_margin_m must be >= 0")
         require(self.absent_view_m > 0, "absent_view_m must be > 0")
+        require(self.unseen_turn_gap_s >= 0, "unseen_turn_gap_s must be >= 0")
 
 
 @dataclass(frozen=True)
@@ -172,7 +179,13 @@ class Track:
     after a single reversal, the farthest centre seen the other way); None before any
     reversal.  ``cruise_speed_m_s`` is a high quantile of the moving speed (the speed does
     not dip at reversals like ``speed_m_s``).  ``coasting``: not seen in the latest scan;
-    position and velocity are the prediction for the latest scan's stamp."""
+    position and velocity are the prediction for the latest scan's stamp.
+    ``route_seen``: when an end of ``route`` is a guess — ``A`` after a single reversal with
+    ``single_turn_end = "map"``, or a reversal that happened out of sight (next to a gap of
+    ``unseen_turn_gap_s`` in the sightings) — the route with such ends at the farthest centre
+    actually seen: the obstacle may turn anywhere from there on.  None when both ends are
+    reversals seen (or a remembered route).  ``last_moving_s``: the latest stamp at which it
+    was seen at ``min_speed_m_s`` or more (-inf: never)."""
 
     id: int
     x_m: float
@@ -189,6 +202,8 @@ class Track:
     cruise_speed_m_s: float = 0.0
     turning_points: tuple[XY, ...] = ()
     coasting: bool = False
+    route_seen: tuple[XY, XY] | None = None
+    last_moving_s: float = -math.inf
 
     def predicted_segment(self, horizon_s: float) -> tuple[XY, XY]:
         """Straight-line prediction: from now to ``horizon_s`` ahead at constant velocity."""
@@ -298,6 +313,8 @@ class _TrackState:
     route: tuple[XY, XY] | None = None
     axis: np.ndarray | None = None                    # motion line direction once the centres lie on one
     heading_to_a: bool = True
+    route_seen: tuple[XY, XY] | None = None           # Track.route_seen
+    last_moving_s: float = -math.inf                  # Track.last_moving_s
     turning: list = field(default_factory=list)
     free_stop: float = math.inf                       # constant-velocity travel the map allows
     absent: int = 0                                   # scans running its prediction was in view and empty
@@ -560,6 +577,8 @@ class ObstacleTracker:
         tr.last_seen_s = t
         tr.hits += 1
         speed = math.hypot(tr.vx, tr.vy)
+        if speed >= p.min_speed_m_s:
+            tr.last_moving_s = t
         if speed >= p.min_speed_m_s and len(h) >= 3 and ts[-1] - ts[0] >= 0.8 * p.velocity_window_s:
             # a full window of steady observation: a cruise sample (reversals and re-acquisitions dip)
             tr.speeds.append(speed)
@@ -605,25 +624,38 @@ class ObstacleTracker:
                 sign, ext_i = -sign, i
         # a turning point is the raw extreme around the smoothed one
         half = max(n, 2)
-        tq = []
+        times = np.asarray(tr.centres, dtype=float)[:, 0]
+        tq, tq_seen = [], []
         for i, sg in turns:
-            seg = q[max(0, i + off - half):min(len(q), i + off + half + 1)]
-            tq.append(float(seg.max() if sg > 0 else seg.min()))
+            lo, hi = max(0, i + off - half), min(len(q), i + off + half + 1)
+            seg = q[lo:hi]
+            v = float(seg.max() if sg > 0 else seg.min())
+            tq_seen.append(v)
+            # a gap in the sightings around the extreme (a partly hidden body's centre is biased:
+            # the extreme need not be the last sighting before the gap)
+            gap = float(np.max(np.diff(times[lo:hi]))) if hi - lo >= 2 else 0.0
+            if p.unseen_turn_gap_s > 0 and gap > p.unseen_turn_gap_s:
+                # it turned while out of sight: somewhere beyond the last centre seen
+                v += sg * min(self._ray_free(mean + v * axis, sg * axis), p.single_turn_extend_m)
+            tq.append(v)
         tr.turning = [tuple(map(float, mean + v * axis)) for v in tq][-4:]
         if len(tq) < 2:
             known = self._known_route(tr, axis, q, mean)
             if known is not None:
                 tr.route, tr.heading_to_a = known
                 tr.turning = list(known[0])   # both ends known (seen by the track that learned them)
+                tr.route_seen = None
                 return
+        tr.route_seen = None
         if not tq:
             tr.route = None
             return
         qb, b_is_max = tq[-1], turns[-1][1] > 0
+        qb_seen = tq_seen[-1]
         if len(tq) >= 2:
-            qa = tq[-2]
+            qa, qa_seen = tq[-2], tq_seen[-2]
         else:  # one reversal: the farthest centre seen on the other side of B
-            qa = float(q.min()) if b_is_max else float(q.max())
+            qa = qa_seen = float(q.min()) if b_is_max else float(q.max())
             if p.single_turn_end == "map":
                 toward_a = -axis if b_is_max else axis
                 extra = min(self._ray_free(mean + qa * axis, toward_a), p.single_turn_extend_m)
@@ -631,8 +663,13 @@ class ObstacleTracker:
         # beyond an end: the route is longer than seen so far
         qa = min(qa, float(q.min())) if b_is_max else max(qa, float(q.max()))
         qb = max(qb, float(q[-1])) if b_is_max else min(qb, float(q[-1]))
+        qa_seen = min(qa_seen, float(q.min())) if b_is_max else max(qa_seen, float(q.max()))
+        qb_seen = max(qb_seen, float(q[-1])) if b_is_max else min(qb_seen, float(q[-1]))
         a_xy, b_xy = mean + qa * axis, mean + qb * axis
         tr.route = ((float(a_xy[0]), float(a_xy[1])), (float(b_xy[0]), float(b_xy[1])))
+        if abs(qa - qa_seen) > 1e-6 or abs(qb - qb_seen) > 1e-6:
+            sa, sb = mean + qa_seen * axis, mean + qb_seen * axis
+            tr.route_seen = ((float(sa[0]), float(sa[1])), (float(sb[0]), float(sb[1])))
         # heading: by the smoothed trend since the last turn
         recent = qs[-min(len(qs), 3):]
         trend = float(recent[-1] - recent[0]) if len(recent) >= 2 else 0.0
@@ -718,7 +755,8 @@ class ObstacleTracker:
         x, y, vx, vy = tr.predict(self._now) if coasting else (tr.x, tr.y, tr.vx, tr.vy)
         return Track(tr.id, x, y, vx, vy, d, math.hypot(vx, vy), tr.last_seen_s, tr.hits,
                      tr.route, tr.hits >= p.confirm_hits, tr.first_seen_s, tr.cruise,
-                     tuple((float(a), float(b)) for a, b in tr.turning), coasting)
+                     tuple((float(a), float(b)) for a, b in tr.turning), coasting, tr.route_seen,
+                     tr.last_moving_s)
 
 
 def _principal(rel: np.ndarray) -> np.ndarray:

@@ -484,3 +484,106 @@ def test_a_frontal_detour_on_the_paper_map_rejoins_beyond_the_routes_band():
     end = np.asarray(d.detour_xy[-1])
     far_end = np.asarray(b) + ExecutiveParams().detour_far_end_extend_m * (np.asarray(b) - a) / math.dist(a, b)
     assert math.dist(end, far_end) >= 1.0 - 1e-9 and grid.cell_number(grid.xy_to_cell(*end)) != 233, d.detour_xy
+
+
+def test_a_track_coasting_towards_a_guessed_route_end_may_also_turn_where_it_was_last_seen():
+    """Row 11 (cells 227..237): the track turned at 237 and heads back; its other end A (227)
+    is the tracker's guess (free space pushed on past the farthest centre seen, 231).  It is
+    coasting (unseen) at col 9.5.  Turning at 227 it is far from 233 when the rover crosses
+    there; turning where it was last seen (231) it meets the rover at 233.  With
+    ``early_turn_hypothesis`` = "coasting" (default) the executive takes the worse of the two;
+    "off", or a track in view, keeps the single prediction."""
+    from iaco_onboard.executive import track_hypotheses
+    route = (c(227), c(237))
+    base = track(1, (c(231)[0] - 0.5, c(231)[1]), (-1.0, 0.0), route)
+    guessed = Track(**{**base.__dict__, "turning_points": (c(237),), "route_seen": (c(231), c(237)), "coasting": True})
+    in_view = Track(**{**guessed.__dict__, "coasting": False})
+    on = ExecutiveParams()
+    assert len(track_hypotheses(guessed, on)) == 2
+    assert track_hypotheses(guessed, on)[1].route == (c(231), c(237))
+    assert len(track_hypotheses(in_view, on)) == 1
+    assert len(track_hypotheses(in_view, ExecutiveParams(early_turn_hypothesis="always"))) == 2
+    assert len(track_hypotheses(guessed, ExecutiveParams(early_turn_hypothesis="off"))) == 1
+
+    def decide(params, tr):
+        return CollisionExecutive(params, planner).step(0.0, *c(191), path_from(191), G, [tr])
+
+    single = decide(ExecutiveParams(early_turn_hypothesis="off"), guessed)
+    assert single.action is Action.CONTINUE and single.c_doc_m > 2.0       # far down the row at T_RC
+    both = decide(on, guessed)
+    assert both.track_id == 1 and both.c_doc_m < 1.0                       # back at 233 with the rover
+    assert "side collision" in both.reason and "no side collision" not in both.reason
+    assert decide(on, in_view).c_doc_m == pytest.approx(single.c_doc_m)
+    with pytest.raises(ValueError, match="early_turn_hypothesis"):
+        ExecutiveParams(early_turn_hypothesis="sometimes").validate()
+
+
+def test_a_near_track_on_no_learned_route_may_turn_back_now_with_reverse_hypothesis_m():
+    """A track on row 11 at col 14 heading +x, no reversal seen yet (linear): the rover's
+    diagonal crosses row 11 at 233 (col 12), behind it.  Straight on, it never comes back;
+    turned back now (Hypothesis 4: it reciprocates) it is at 233 with the rover.  Within
+    ``reverse_hypothesis_m`` of the rover both count; farther away, or off (default), one."""
+    from iaco_onboard.executive import track_hypotheses
+    tr = track(1, c(235), (1.0, 0.0))
+    near = ExecutiveParams(reverse_hypothesis_m=5.0)
+    hyps = track_hypotheses(tr, near, c(191))
+    assert len(hyps) == 2 and (hyps[1].vx_m_s, hyps[1].vy_m_s) == (-1.0, 0.0)
+    assert len(track_hypotheses(tr, ExecutiveParams(reverse_hypothesis_m=4.0), c(191))) == 1  # 4.47 m away
+    assert len(track_hypotheses(tr, ExecutiveParams(), c(191))) == 1
+
+    def decide(params):
+        return CollisionExecutive(params, planner).step(0.0, *c(191), path_from(191), G, [tr])
+
+    off = decide(ExecutiveParams())
+    assert off.action is Action.CONTINUE and off.case == 1            # no intersection ahead of it
+    on = decide(near)
+    assert on.track_id == 1 and on.case == 2 and on.c_doc_m < 0.9     # back at 233 with the rover
+
+
+def test_with_sidestep_a_rover_with_no_way_on_or_back_steps_out_of_the_band():
+    """The head-on case above with no trail: going on meets the track, backing out is not
+    possible, standing is hit.  With ``sidestep`` the rover drives to a free cell out of the
+    route's band (and its margin) instead of standing in it; without, it stands."""
+    tr = track(2, c(296), (-1 / SQ2, 1 / SQ2), (c(233), c(317)))
+    d = CollisionExecutive(ExecutiveParams(sidestep=True)).step(0.0, *c(233), path_from(233), G, [tr],
+                                                                measured_speed_m_s=0.0)
+    assert d.action is Action.DETOUR and d.test == "sidestep" and d.c_doc_m > ExecutiveParams().passage_margin_m
+    target = np.asarray(d.detour_xy[0])
+    assert d.rejoin_index == 0 and math.dist(target, c(233)) <= 3.0
+    a, b = np.asarray(c(233)), np.asarray(c(317))
+    u = (b - a) / np.linalg.norm(b - a)
+    along = float(np.clip(np.dot(target - a, u), 0.0, np.linalg.norm(b - a)))
+    assert float(np.linalg.norm(target - (a + along * u))) >= 1.2 + ExecutiveParams().retreat_margin_m - 1e-6
+    off = CollisionExecutive().step(0.0, *c(233), path_from(233), G, [tr], measured_speed_m_s=0.0)
+    assert off.action is Action.WAIT
+    # walled in (every neighbour within 3 m blocked): no sidestep, it stands as before
+    occ = np.ones((20, 20), dtype=bool)
+    for n in [233] + DIAG[DIAG.index(233):]:
+        occ[G.cell_from_number(n)] = False
+    walled = OccupancyGrid(occ)
+    d = CollisionExecutive(ExecutiveParams(sidestep=True)).step(0.0, *c(233), path_from(233), walled, [tr],
+                                                                measured_speed_m_s=0.0)
+    assert d.action is Action.WAIT
+
+
+def test_a_track_that_slowed_to_a_stop_after_cruising_is_turning_not_parked():
+    """No route learned yet; it cruised at 1 m/s and is at 0.05 m/s now, 0.5 s after it last
+    moved: a reversal (Hypothesis 4), predicted setting off again either way at its cruise
+    speed — not a stationary obstacle to detour around.  Slow for longer than
+    ``turnaround_s``, it is stationary."""
+    from iaco_onboard.executive import motion_from_track, track_hypotheses
+    base = track(1, c(234), (0.05, 0.0))
+    turning = Track(**{**base.__dict__, "cruise_speed_m_s": 1.0, "last_seen_s": 0.0, "last_moving_s": -0.5})
+    parked = Track(**{**turning.__dict__, "last_moving_s": -10.0})
+    p = ExecutiveParams()
+    hyps = track_hypotheses(turning, p)
+    assert [(h.vx_m_s, h.speed_m_s) for h in hyps] == [(1.0, 1.0), (-1.0, 1.0)]
+    assert {motion_from_track(h, p).kind for h in hyps} == {"linear"}
+    assert track_hypotheses(parked, p) == [parked] and motion_from_track(parked, p).kind == "stationary"
+    assert track_hypotheses(turning, ExecutiveParams(turnaround_s=0.0)) == [turning]
+    # on the rover's diagonal at 234, next to 233: parked, the rover detours around it;
+    # turning, it is a moving conflict on row 11 and nothing to detour around
+    d_parked = CollisionExecutive(p, planner).step(0.0, *c(191), path_from(191), G, [parked])
+    assert d_parked.action is Action.DETOUR and d_parked.test == "stationary"
+    d_turning = CollisionExecutive(p, planner).step(0.0, *c(191), path_from(191), G, [turning])
+    assert d_turning.test != "stationary" and d_turning.case in (2, 3)

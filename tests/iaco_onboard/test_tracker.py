@@ -251,6 +251,13 @@ def test_single_reversal_map_end_is_capped_near_what_was_seen():
     (ax, _), (bx, _) = tracks[0].route
     assert abs(bx - 13.0) < 0.4
     assert 6.6 <= ax <= 9.3                # seen 9, at most 2 m beyond it: not the wall at x = 1
+    # the executive's early-turn hypothesis needs what was really seen, not the guess
+    (sx, sy), (sbx, _) = tracks[0].route_seen
+    assert abs(sx - 9.0) < 0.4 and abs(sy - 14.5) < 0.3 and sx - ax > 0.5
+    assert sbx == pytest.approx(bx, abs=1e-6)           # B, a reversal seen, is not a guess
+    seen = ObstacleTracker(g, TrackerParams(single_turn_end="seen"))
+    tracks = run(seen, g, lambda t: (11.0, 8.5, 1.57), circles, 5.5)
+    assert tracks[0].route is not None and tracks[0].route_seen is None     # A is what was seen
 
 
 def test_two_obstacles_passing_each_other_keep_their_tracks():
@@ -350,3 +357,25 @@ def test_an_obstacle_driving_down_a_one_metre_corridor_is_tracked():
     assert tracks[0].x_m == pytest.approx(9.0, abs=0.3)
     old = TrackerParams(static_tolerance_m=0.5, static_tolerance_per_m=0.03)
     assert run(ObstacleTracker(g, old), g, lambda t: rover, circles, 9.0) == []   # not even 3 m away
+
+
+def test_a_reversal_made_out_of_sight_is_not_taken_for_the_route_end():
+    """The obstacle reciprocates on x = 7..12 (y = 14.5); a wall (row 7, x = 5..10) hides the
+    left part of its route from the rover, so it vanishes near x = 9.8 and comes back from
+    there.  That apparent reversal next to a gap in the sightings is not a route end: the end
+    is pushed on through free space (at most ``single_turn_extend_m``) and ``route_seen``
+    keeps what was really seen.  With ``unseen_turn_gap_s = 0`` the false end stays."""
+    g = walled_grid(blocks=[(7, c) for c in range(5, 10)])
+    circles = lambda t: [(triangle(t, 7.0, 12.0, 1.0), 14.5, 0.5)]  # noqa: E731
+    ends = {}
+    for gap in (0.0, 0.4):
+        tracks = run(ObstacleTracker(g, TrackerParams(unseen_turn_gap_s=gap)), g, lambda t: (11.0, 8.5, 1.57),
+                     circles, 16.0)
+        assert len(tracks) == 1 and len(tracks[0].turning_points) >= 2
+        xs = sorted(p[0] for p in tracks[0].route)
+        ends[gap] = (xs, tracks[0].route_seen)
+    (lo_off, hi_off), seen_off = ends[0.0]
+    (lo_on, hi_on), seen_on = ends[0.4]
+    assert 9.3 <= lo_off <= 10.3 and seen_off is None       # the vanishing point taken for the end
+    assert 7.0 <= lo_on <= 8.3 and abs(hi_on - 12.0) < 0.4   # pushed towards the real end (7)
+    assert 9.3 <= min(p[0] for p in seen_on) <= 10.3         # ...and what was seen is kept
