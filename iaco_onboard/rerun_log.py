@@ -17,7 +17,11 @@ Entity paths (documented in the README; scripts read decisions back from ``decis
                                 (a point every 0.1 s, re-logged each second and at the end)
 ``rover/setpoint``              commanded speed (m/s) and yaw rate (rad/s) as scalars
 ``scan/points``                 scan returns in the map frame; ``scan/unexplained`` those not on the static map
-``tracks/<id>``                 tracked obstacles (circle), ``tracks/<id>/route`` predicted route
+``scan/raw``                    the scan as received (``ranges_m``, body ``angles_rad``) and the pose it was
+                                projected from (``pose_m_rad`` = x, y, yaw): input of ``iaco-replay``
+``tracks/<id>``                 tracked obstacles (circle; label says ``coasting`` while predicted unseen),
+                                ``tracks/<id>/route`` predicted route; cleared when the track is dropped
+``tracks/log``                  each dropped track and why (unseen too long, or seen absent)
 ``executive/intersections``     intersection points of the latest non-trivial decision
 ``decisions``                   every decision and event as a text log entry (JSON payload)
 ==============================  ==========================================================
@@ -146,15 +150,29 @@ class RerunRecorder:
         self.rec.log("scan/points", rr.Points2D(np.asarray(points_xy).reshape(-1, 2), radii=[0.05], colors=[[180, 180, 180]]))
         self.rec.log("scan/unexplained", rr.Points2D(np.asarray(unexplained_xy).reshape(-1, 2), radii=[0.08], colors=[[255, 60, 60]]))
 
-    def log_tracks(self, t_s: float, tracks: Sequence[Any]) -> None:
+    def log_raw_scan(self, t_s: float, x_m: float, y_m: float, yaw_rad: float, angles_rad, ranges_m) -> None:
+        """The tracker's exact input, so :mod:`iaco_onboard.replay` can run it again offline."""
+        rr = self._rr
+        self._t(t_s)
+        self.rec.log("scan/raw", rr.AnyValues(pose_m_rad=[float(x_m), float(y_m), float(yaw_rad)],
+                                              angles_rad=np.asarray(angles_rad, dtype=float),
+                                              ranges_m=np.asarray(ranges_m, dtype=float)))
+
+    def log_tracks(self, t_s: float, tracks: Sequence[Any], dropped: Sequence[tuple[int, str]] = ()) -> None:
+        """Live tracks (label: id, speed, ``coasting`` when predicted unseen); a dropped
+        track's entities are cleared and the drop and its reason go to ``tracks/log``."""
         rr = self._rr
         self._t(t_s)
         for tr in tracks:
+            state = " coasting" if getattr(tr, "coasting", False) else ""
             self.rec.log(f"tracks/{tr.id}", rr.Points2D([[tr.x_m, tr.y_m]], radii=[tr.diameter_m / 2],
-                                                       labels=[f"track {tr.id} {tr.speed_m_s:.2f} m/s"],
+                                                       labels=[f"track {tr.id} {tr.speed_m_s:.2f} m/s{state}"],
                                                        colors=[[255, 0, 180]]))
             if tr.route is not None:
                 self.rec.log(f"tracks/{tr.id}/route", rr.LineStrips2D([list(tr.route)], colors=[[255, 0, 180]]))
+        for tid, why in dropped:
+            self.rec.log(f"tracks/{tid}", rr.Clear(recursive=True))
+            self.rec.log("tracks/log", rr.TextLog(f"track {tid} dropped: {why}", level="INFO"))
 
     def log_decision(self, t_s: float, record: dict, level: str = "INFO") -> None:
         rr = self._rr

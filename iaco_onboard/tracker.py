@@ -367,6 +367,7 @@ class ObstacleTracker:
         self._radii = np.linspace(0.5 * self.params.min_diameter_m, 0.5 * self.params.max_diameter_m, 10)
         self.last_scan: ScanPoints | None = None
         self.last_observations: list[Observation] = []
+        self.last_dropped: list[tuple[int, str]] = []   # (id, why) of the tracks the latest scan dropped
         self._now = -math.inf
 
     # ------------------------------------------------------------------ public
@@ -375,6 +376,7 @@ class ObstacleTracker:
         self._memory = []
         self.last_scan = None
         self.last_observations = []
+        self.last_dropped = []
         self._now = -math.inf
 
     @property
@@ -398,14 +400,19 @@ class ObstacleTracker:
         self._now = max(self._now, stamp_s)
         self._absence(stamp_s, np.array([rover_x_m, rover_y_m]), rover_yaw_rad, angles_rad, ranges_m)
         keep = []
+        self.last_dropped = []
         for t in self._tracks:
             if t.hits < p.confirm_hits:
-                limit = p.expiry_s
+                limit, kind = p.expiry_s, "tentative, expired"
             else:
-                limit = p.route_coast_s if t.route is not None else p.coast_s
+                limit, kind = (p.route_coast_s, "route coasting") if t.route is not None else (p.coast_s, "coasting")
             if stamp_s - t.last_seen_s <= limit and t.absent < p.absent_scans:
                 keep.append(t)
-            elif t.hits >= p.confirm_hits and t.route is not None and len(t.turning) >= 2:
+                continue
+            unseen = stamp_s - t.last_seen_s
+            self.last_dropped.append((t.id, f"unseen {unseen:.1f} s ({kind} limit {limit:.1f} s)" if unseen > limit
+                                      else f"predicted disc in plain view and empty for {t.absent} scans"))
+            if t.hits >= p.confirm_hits and t.route is not None and len(t.turning) >= 2:
                 self._memory.append((stamp_s + p.route_memory_s, t.route))
         self._tracks = keep
         self._memory = [m for m in self._memory if m[0] >= stamp_s][-8:]
