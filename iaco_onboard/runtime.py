@@ -501,8 +501,11 @@ class Runtime:
             return
         if d.action is Action.DETOUR and d.detour_xy:
             rejoin = d.rejoin_index if d.rejoin_index is not None else len(ahead)
+            tail = ahead[rejoin:]
+            if len(tail):
+                tail = np.vstack([self._junction(d.detour_xy[-1], tail[0]), tail])
             new_path = np.vstack([np.asarray([[self.pose.x_m, self.pose.y_m]]), np.asarray(d.detour_xy, dtype=float),
-                                  ahead[rejoin:]])
+                                  tail])
             self.active_path = new_path
             self.progress_m = 0.0
             self.recorder.log_plan(self.t_s, "plan/detour", d.detour_xy)
@@ -611,6 +614,26 @@ class Runtime:
                     if best is None or d < best[0]:
                         best = (d, (r, c))
         return best[1] if best else cell
+
+    def _junction(self, a_xy, b_xy) -> np.ndarray:
+        """Waypoints (k, 2) to insert between a detour's sub-goal ``a_xy`` and the path waypoint
+        ``b_xy`` where it rejoins, so that the join keeps the global path's body clearance
+        (Dr/2 + ``smoothing_margin_m``) off the static map: none when the straight join does.
+        The sub-goal is a path *cell* near the path's line, not on it, so the straight join is a
+        new segment nobody checked (campaign seed 1026 grazed a wall on one, 3 of 3 runs)."""
+        from .grid import segment_clearance_m
+
+        clearance = 0.5 * self.cfg.vehicle.rover_diameter_m + self.cfg.planning.smoothing_margin_m
+        if segment_clearance_m(self.static_grid, a_xy, b_xy, search_m=clearance + 0.5) >= clearance:
+            return np.zeros((0, 2))
+        ca, cb = self.grid.xy_to_cell(*a_xy), self.grid.xy_to_cell(*b_xy)
+        if not (self.grid.is_free(ca) and self.grid.is_free(cb)):
+            return np.zeros((0, 2))
+        result = astar.plan(self.grid, ca, cb, self.rule)
+        if not result.ok or len(result.path) < 3:
+            return np.zeros((0, 2))
+        cells = shorten_with_clearance(self.static_grid, list(result.path), clearance)
+        return self.grid.cells_center_xy(np.asarray(cells[1:-1])).reshape(-1, 2)
 
     def _waypoints(self, result: PlanResult, goal: tuple[float, float]) -> np.ndarray:
         """Map-frame waypoints from a cell path: shortened where a round body keeps

@@ -251,3 +251,37 @@ def test_goal_from_a_ground_station_is_checked_answered_and_driven_to(kind, tmp_
         assert [r for r in h.vehicle.goal_responses if r.request_id == 8][0].accepted
         h.thread.join(timeout=30)
         assert h.outcome is not None and h.outcome.code is ExitCode.REACHED, h.event_reasons()[-5:]
+
+
+JOIN_MAP = """
+..........
+..........
+......#...
+..........
+..........
+..........
+"""
+
+
+def test_a_detour_rejoining_the_path_keeps_the_paths_body_clearance(tmp_path):
+    """A detour's sub-goal is a path cell near the path's line, not on it: the straight join to
+    the next path waypoint is a new segment.  Here it would pass 0.375 m under the wall cell
+    (x 6..7, y 3..4) — less than the 0.4 m radius of a 0.8 m rover (campaign seed 1026 grazed a
+    wall so).  The runtime inserts waypoints that keep the global path's clearance
+    (Dr/2 + smoothing_margin_m); a join that is clear already gets none."""
+    from iaco_onboard.grid import segment_clearance_m
+    rows = JOIN_MAP.strip().splitlines()
+    static = OccupancyGrid(np.array([[ch == "#" for ch in r] for r in rows]), 1.0)
+    link = open_link(f"can:virtual:join-{uuid.uuid4().hex[:8]}", "companion")
+    try:
+        rt = Runtime(link, config(), static, (0.5, 0.5), events_path=tmp_path / "events.jsonl")
+        a, b = (6.5, 2.5), (2.5, 3.5)
+        assert segment_clearance_m(static, a, b) < 0.4
+        inserted = rt._junction(a, b)
+        assert len(inserted) >= 1
+        pts = np.vstack([[a], inserted, [b]])
+        need = 0.4 + rt.cfg.planning.smoothing_margin_m
+        assert min(segment_clearance_m(static, p, q) for p, q in zip(pts[:-1], pts[1:])) >= need - 1e-9
+        assert len(rt._junction(a, (2.5, 2.5))) == 0          # clear already: the straight join stays
+    finally:
+        link.close()
