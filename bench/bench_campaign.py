@@ -15,6 +15,10 @@ feasible), contact rate, time to goal relative to the obstacle-free optimum
 (optimum length / V_R), decisions by case and action, and wall time per run.
 
     .venv/bin/python bench/bench_campaign.py --n 200 --jobs 2
+    .venv/bin/python bench/bench_campaign.py --seeds 1109 1158 --repeat 4 --rerun   # hard cases, replayable
+
+Runs are not deterministic (two processes, OS scheduling), so a seed with a contact is worth
+repeating; ``--rerun`` keeps each run's planner.rrd for ``iaco-replay``.
 """
 
 from __future__ import annotations
@@ -130,12 +134,13 @@ def make_case(seed: int, out_dir: Path) -> Case:
     return Case(seed, path, feasible, why, optimum_m, len(obstacles))
 
 
-def run_case(case: Case, out_dir: Path) -> dict:
+def run_case(case: Case, out_dir: Path, repeat: int = 0, rerun: bool = False) -> dict:
     t0 = time.monotonic()
-    run = run_hil(case.path, "udp", out_dir / f"run_{case.seed}", timeout_s=150.0, rerun=False)
+    name = f"run_{case.seed}" + (f"_{repeat}" if repeat else "")
+    run = run_hil(case.path, "udp", out_dir / name, timeout_s=150.0, rerun=rerun)
     rep = run.report()
     decisions = [e for e in run.events() if e.get("kind") == "decision"]
-    return {"seed": case.seed, "feasible": case.feasible, "why": case.why, "reached": bool(rep.get("reached_goal")),
+    return {"seed": case.seed, "repeat": repeat, "feasible": case.feasible, "why": case.why, "reached": bool(rep.get("reached_goal")),
             "contacts": len(rep.get("collisions", [])), "time_to_goal_s": rep.get("time_to_goal_s"),
             "optimum_s": case.optimum_m / V_R, "planner_rc": run.planner_rc, "wall_s": time.monotonic() - t0,
             "decisions": collections.Counter((d.get("case"), d.get("action")) for d in decisions),
@@ -148,15 +153,22 @@ def main() -> int:
     ap.add_argument("--jobs", type=int, default=2)
     ap.add_argument("--first-seed", type=int, default=1000)
     ap.add_argument("--out", type=Path, default=None)
+    ap.add_argument("--seeds", type=int, nargs="+", default=None,
+                    help="run these seeds instead of --first-seed..+n (e.g. the ones with contacts last time)")
+    ap.add_argument("--repeat", type=int, default=1, help="run every scenario this many times (the loop is not "
+                    "deterministic: process timing varies), as run_SEED_K")
+    ap.add_argument("--rerun", action="store_true", help="record planner.rrd / sim.rrd per run (for iaco-replay)")
     args = ap.parse_args()
     out = args.out or Path(tempfile.mkdtemp(prefix="campaign-"))
     out.mkdir(parents=True, exist_ok=True)
     os.environ.setdefault("XDG_CONFIG_HOME", str(out / "xdg-config"))
     os.environ.setdefault("XDG_DATA_HOME", str(out / "xdg-data"))
-    cases = [make_case(s, out) for s in range(args.first_seed, args.first_seed + args.n)]
+    seeds = args.seeds or list(range(args.first_seed, args.first_seed + args.n))
+    cases = [make_case(s, out) for s in seeds]
+    jobs = [(c, k if args.repeat > 1 else 0) for c in cases for k in range(1, args.repeat + 1)]
     t0 = time.monotonic()
     with ThreadPoolExecutor(max_workers=args.jobs) as pool:
-        results = list(pool.map(lambda c: run_case(c, out), cases))
+        results = list(pool.map(lambda j: run_case(j[0], out, j[1], args.rerun), jobs))
     wall = time.monotonic() - t0
     feas = [r for r in results if r["feasible"]]
     reached = [r for r in feas if r["reached"]]
@@ -165,8 +177,10 @@ def main() -> int:
     by = collections.Counter()
     for r in results:
         by.update(r["decisions"])
-    print(f"## campaign: {len(results)} scenarios (seeds {args.first_seed}..{args.first_seed + args.n - 1}), "
-          f"{args.jobs} in parallel, {wall:.0f} s wall; out: {out}")
+    span = (f"seeds {seeds[0]}..{seeds[-1]}" if args.seeds is None else f"seeds {' '.join(map(str, seeds))}")
+    print(f"## campaign: {len(results)} runs of {len(cases)} scenarios ({span}"
+          f"{f', each {args.repeat} times' if args.repeat > 1 else ''}), {args.jobs} in parallel, {wall:.0f} s wall; "
+          f"out: {out}")
     print(f"feasible: {len(feas)} ({len(results) - len(feas)} infeasible: "
           f"{dict(collections.Counter(r['why'] for r in results if not r['feasible']))})")
     print(f"goal reached among feasible: {len(reached)}/{len(feas)} = {100 * len(reached) / max(1, len(feas)):.1f}% "
@@ -180,8 +194,8 @@ def main() -> int:
     print(f"wall time per run: median {statistics.median(walls):.1f} s, max {max(walls):.1f} s")
     print("decisions by (case, action): " + ", ".join(f"{k}: {v}" for k, v in sorted(by.items(), key=str)))
     failed = [r for r in feas if not r["reached"] or r["contacts"]]
-    for r in failed[:15]:
-        print(f"  seed {r['seed']}: reached={r['reached']} contacts={r['contacts']} planner_rc={r['planner_rc']} {r['out']}")
+    for r in failed[:40]:
+        print(f"  seed {r['seed']}{'' if not r['repeat'] else ' #' + str(r['repeat'])}: reached={r['reached']} contacts={r['contacts']} planner_rc={r['planner_rc']} {r['out']}")
     for r in results:
         r["decisions"] = {f"case {k[0]} {k[1]}": v for k, v in r["decisions"].items()}
     (out / "results.json").write_text(json.dumps(results, indent=1))
