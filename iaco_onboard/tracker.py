@@ -70,7 +70,8 @@ Pipeline per scan (:meth:`ObstacleTracker.update`):
    far down a long free line (the rover's own diagonal in paper_combined) made false
    Case 3 stretches; the route is corrected at its next reversal.  A reversal next to a gap
    of more than ``unseen_turn_gap_s`` in the sightings (it vanished and came back from where
-   it vanished: it turned out of sight, somewhere beyond) is pushed on the same way — else a
+   it vanished: it turned out of sight, somewhere beyond) is pushed on the same way, by at
+   most half the gap at its cruise speed (out and back) — else a
    wall hiding part of a route made that vanishing point a false end (campaign seed 1109).
    ``Track.route_seen`` keeps the ends as seen whenever one was pushed.  Either
    end is pushed out to the current centre when the obstacle goes beyond it.  With no turning
@@ -642,8 +643,11 @@ class ObstacleTracker:
             # the extreme need not be the last sighting before the gap)
             gap = float(np.max(np.diff(times[lo:hi]))) if hi - lo >= 2 else 0.0
             if p.unseen_turn_gap_s > 0 and gap > p.unseen_turn_gap_s:
-                # it turned while out of sight: somewhere beyond the last centre seen
-                v += sg * min(self._ray_free(mean + v * axis, sg * axis), p.single_turn_extend_m)
+                # it turned while out of sight: somewhere beyond the last centre seen, at most as far
+                # as its cruise speed takes it out and back in the gap (a flickering phantom or a
+                # lossy link makes short gaps; they must not stretch a route by metres)
+                reach = min(p.single_turn_extend_m, 0.5 * tr.cruise * gap)
+                v += sg * min(self._ray_free(mean + v * axis, sg * axis), reach)
             tq.append(v)
         tr.turning = [tuple(map(float, mean + v * axis)) for v in tq][-4:]
         if len(tq) < 2:

@@ -232,13 +232,18 @@ def assert_no_motion_between(tap: Tap, t0: float, t1: float, what: str) -> int:
 
 # ----------------------------------------------------------------------------- 1. lossy link
 def test_lossy_link_drops_duplicates_reorders_and_delays_yet_reaches_goal(procs):
-    """20 % loss each way, 5 % duplicates, uniform 0-50 ms delay (so reordering), seeded."""
+    """20 % loss each way, 5 % duplicates, uniform 0-50 ms delay (so reordering), seeded.
+
+    Under this impairment the planner sees phantom tracks on this static map (a scan may be
+    projected from a pose up to SCAN_POSE_MAX_SKEW_US away) and waits for some of them: runs
+    took 20-80 s of wall time here and 2 of about 20 passed 90 s, so the limit is 150 s (a
+    hang guard; the claim is that it gets there)."""
     planner_port = free_port()
     with UdpRelay(planner_port, drop=0.2, dup=0.05, max_delay_s=0.05, seed=20250606) as relay:
         planner = procs.planner(f"udp:127.0.0.1:{planner_port}")
         time.sleep(0.2)
         sim = procs.sim(f"udpout:127.0.0.1:{relay.port}")
-        wait_exit(planner, 90.0, sim)
+        wait_exit(planner, 150.0, sim)
         terminate(sim)
         stats = dict(relay.stats)
     report = sim.read_report()
