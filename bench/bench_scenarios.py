@@ -16,6 +16,7 @@ from __future__ import annotations
 import argparse
 import collections
 import os
+import statistics
 import sys
 import tempfile
 from pathlib import Path
@@ -69,8 +70,8 @@ def main() -> int:
         print(f"{scen}: reached {reached}/{n}, runs with any contact {contact}/{n}")
     print(f"\nwall time per run ({'with' if args.rerun else 'without'} .rrd logs; target < 5 s):")
     for (scen, link), w in walls.items():
-        w = sorted(w)
-        print(f"  {scen:16s} {link:4s} median {w[len(w) // 2]:5.1f} s  min {w[0]:5.1f} s  max {w[-1]:5.1f} s  (n={len(w)})")
+        print(f"  {scen:16s} {link:4s} median {statistics.median(w):5.1f} s  min {min(w):5.1f} s  max {max(w):5.1f} s  "
+              f"(n={len(w)})")
     return 0
 
 

@@ -88,6 +88,14 @@ def main(argv: list[str] | None = None) -> int:
     return int(outcome.code)
 
 
+def load_config(path: Path | None) -> OnboardConfig:
+    """The planner config at ``path``, else ``configs/onboard.toml`` when the checkout has it,
+    else the built-in defaults (raises ConfigError on a bad file)."""
+    if path is not None or DEFAULT_CONFIG.exists():
+        return OnboardConfig.load(path or DEFAULT_CONFIG)
+    return OnboardConfig()
+
+
 class _LinkFailure(RuntimeError):
     pass
 
@@ -95,7 +103,7 @@ class _LinkFailure(RuntimeError):
 def _setup(args) -> Runtime:
     from firmware_iface import LinkError, VehicleLimits, open_link
 
-    config = OnboardConfig.load(args.config or DEFAULT_CONFIG) if (args.config or DEFAULT_CONFIG.exists()) else OnboardConfig()
+    config = load_config(args.config)
     goal_xy = None
     if args.scenario is not None:
         from .scenario import load_mission

@@ -410,13 +410,19 @@ def motion_from_track(track: Track, params: ExecutiveParams) -> ObstacleMotion:
 
 
 def track_hypotheses(track: Track, params: ExecutiveParams, rover: XY | None = None) -> list[Track]:
-    """The track, and — when an end of its route is a guess (``Track.route_seen``: ``A``
-    after a single reversal pushed on through free space, or a reversal made out of sight)
-    and ``early_turn_hypothesis`` asks for it — the same track on the route as seen, turning
-    at the farthest centres actually observed.  The two bound where it can be: a later turn
-    keeps it longer beyond those centres, an earlier one brings it back sooner.  (Campaign
-    seed 1109: a track coasting unseen towards a guessed end 2 m past the real one was
-    predicted away while the obstacle came back at the rover.)"""
+    """The motion hypotheses of one track (module docstring, "Motion hypotheses"): the
+    executive evaluates each and keeps the most restrictive decision.
+
+    * A route-less track that slowed below ``min_obstacle_speed_m_s`` after cruising, within
+      ``turnaround_s`` of last moving: it is reversing (Hypothesis 4), so two tracks setting
+      off at its cruise speed one way and the other — not a stationary obstacle (seed 1042).
+    * A route-less moving track within ``reverse_hypothesis_m`` of ``rover`` (off by
+      default): itself, and turned back now.
+    * A track whose route has a guessed end (``Track.route_seen``; while coasting, or always,
+      by ``early_turn_hypothesis``): itself, and on the route as seen, turning at the
+      farthest centres observed.  The two bound where it can be (seed 1109: a track coasting
+      towards a guessed end 2 m past the real one was predicted away from the rover).
+    * Otherwise the track alone."""
     speed, cruise = float(track.speed_m_s), float(track.cruise_speed_m_s)
     if (track.route is None and params.turnaround_s > 0 and speed < params.min_obstacle_speed_m_s
             and cruise >= params.min_obstacle_speed_m_s and speed > 1e-3
@@ -780,6 +786,18 @@ def _passage_samples(s_in: float, s_out: float, v_r: float, lag_s: float, step_s
     return ts[keep], arc[keep], speed[keep]
 
 
+def worst_margin(rover_xy: np.ndarray, ts: np.ndarray, hazards: Sequence[Hazard]) -> tuple[float, int | None]:
+    """Worst predicted margin (m: distance minus that track's clearance, negative = a
+    collision) between the rover at ``rover_xy`` ((n, 2) at times ``ts``, or (1, 2) standing)
+    and every hazard at those times, and the id of the track that sets it (inf, None: none)."""
+    worst, who = math.inf, None
+    for h in hazards:
+        m = float(np.min(np.hypot(*(rover_xy - h.motion.positions(ts)).T))) - h.clearance_m
+        if m < worst:
+            worst, who = m, h.track_id
+    return worst, who
+
+
 def joint_passage(poly: Polyline, hazards: Sequence[Hazard], s_in: float, s_out: float, v_r: float,
                   lag_s: float, step_s: float, dwells: Sequence[tuple[float, float]] = ()) -> tuple[float, int | None]:
     """Worst predicted margin (m: distance minus that track's clearance, negative = a
@@ -793,12 +811,7 @@ def joint_passage(poly: Polyline, hazards: Sequence[Hazard], s_in: float, s_out:
     if len(ts) == 0:
         return math.inf, None
     rov = poly.point_at(arc)
-    worst, who = math.inf, None
-    for h in hazards:
-        m = float(np.min(np.hypot(*(rov - h.motion.positions(ts)).T))) - h.clearance_m
-        if m < worst:
-            worst, who = m, h.track_id
-    return worst, who
+    return worst_margin(rov, ts, hazards)
 
 
 def passage_zone_blocked(poly: Polyline, hazards: Sequence[Hazard], s_in: float, s_out: float, v_r: float,
@@ -852,11 +865,7 @@ def plan_retreat(trail: Polyline | None, hazards: Sequence[Hazard], params: Exec
     ts = np.arange(0.0, t_end + p.retreat_hold_s + p.sim_step_s, p.sim_step_s)
     arc = np.clip(rover_arc_at(ts, v, lag_s, dwells), 0.0, s_back)
     rov = trail.point_at(arc)
-    worst, who = math.inf, None
-    for h in hazards:
-        m = float(np.min(np.hypot(*(rov - h.motion.positions(ts)).T))) - h.clearance_m
-        if m < worst:
-            worst, who = m, h.track_id
+    worst, who = worst_margin(rov, ts, hazards)
     return tuple(wps), worst, who
 
 
@@ -895,11 +904,7 @@ def plan_sidestep(rover: XY, heading: np.ndarray, grid: OccupancyGrid, hazards: 
         ts = np.arange(0.0, t_end + p.retreat_hold_s + p.sim_step_s, p.sim_step_s)
         arc = np.clip((ts - t0) * v_r, 0.0, d)
         rov = np.asarray(rover)[None, :] + arc[:, None] * u[None, :]
-        worst, who = math.inf, None
-        for hz in hazards:
-            m = float(np.min(np.hypot(*(rov - hz.motion.positions(ts)).T))) - hz.clearance_m
-            if m < worst:
-                worst, who = m, hz.track_id
+        worst, who = worst_margin(rov, ts, hazards)
         if best is None or (worst, -t_end) > (best[1], -best[3]):
             best = ((float(xy[0]), float(xy[1])), worst, who, t_end)
     return None if best is None else best[:3]
@@ -908,12 +913,7 @@ def plan_sidestep(rover: XY, heading: np.ndarray, grid: OccupancyGrid, hazards: 
 def standing_margin(rover: XY, hazards: Sequence[Hazard], horizon_s: float, step_s: float) -> tuple[float, int | None]:
     """Worst predicted margin (as :func:`joint_passage`) of a rover standing still."""
     ts = np.arange(0.0, horizon_s + step_s, step_s)
-    worst, who = math.inf, None
-    for h in hazards:
-        m = float(np.min(np.hypot(*(h.motion.positions(ts) - np.asarray(rover)[None, :]).T))) - h.clearance_m
-        if m < worst:
-            worst, who = m, h.track_id
-    return worst, who
+    return worst_margin(np.asarray(rover, dtype=float)[None, :], ts, hazards)
 
 
 # ------------------------------------------------------------------ decisions
@@ -1233,7 +1233,6 @@ class CollisionExecutive:
                 return retreat, retreat
             if rmargin > stay + 0.1:
                 retreat_better = retreat
-        side = None
         if p.sidestep:
             lag_side = p.reaction_time_s + v_now / p.stop_decel_m_s2
             side = plan_sidestep(rover, poly.tangent_at(0.0)[0], grid, hazards, p, lag_side, v_r)

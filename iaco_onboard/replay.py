@@ -118,18 +118,24 @@ def compare(steps: Iterable[ReplayStep], logged: dict[tuple[int, int], tuple[flo
     return n, worst, len(set(logged) - seen)
 
 
+def describe_route(tr: Track) -> str:
+    """``(ax,ay)-(bx,by) turns N [seen (..)-(..)]``; empty when the track has no route."""
+    if tr.route is None:
+        return ""
+    (ax, ay), (bx, by) = tr.route
+    text = f"({ax:.2f},{ay:.2f})-({bx:.2f},{by:.2f}) turns {len(tr.turning_points)}"
+    if tr.route_seen is not None:
+        (sax, say), (sbx, sby) = tr.route_seen
+        text += f" seen ({sax:.2f},{say:.2f})-({sbx:.2f},{sby:.2f})"
+    return text
+
+
 def describe(tr: Track) -> str:
-    route = ""
-    if tr.route is not None:
-        (ax, ay), (bx, by) = tr.route
-        route = f" route ({ax:.2f},{ay:.2f})-({bx:.2f},{by:.2f}) turns {len(tr.turning_points)}"
-        if tr.route_seen is not None:
-            (sax, say), (sbx, sby) = tr.route_seen
-            route += f" seen ({sax:.2f},{say:.2f})-({sbx:.2f},{sby:.2f})"
+    route = describe_route(tr)
     state = " coasting" if tr.coasting else ""
     state += "" if tr.confirmed else " tentative"
     return (f"T{tr.id} ({tr.x_m:.2f},{tr.y_m:.2f}) v ({tr.vx_m_s:+.2f},{tr.vy_m_s:+.2f}) "
-            f"|{tr.speed_m_s:.2f}| m/s d {tr.diameter_m:.2f}{state}{route}")
+            f"|{tr.speed_m_s:.2f}| m/s d {tr.diameter_m:.2f}{state}{' route ' + route if route else ''}")
 
 
 def _apply_sets(params: TrackerParams, sets: list[str]) -> TrackerParams:
@@ -166,11 +172,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--check", action="store_true", help="fail unless the replay reproduces the logged tracks")
     args = ap.parse_args(argv)
     try:
-        from .cli import DEFAULT_CONFIG
-        from .runtime import OnboardConfig
+        from .cli import load_config
 
-        cfg_path = args.config or DEFAULT_CONFIG
-        config = OnboardConfig.load(cfg_path) if (args.config or Path(cfg_path).exists()) else OnboardConfig()
+        config = load_config(args.config)
         if args.scenario is not None:
             from .scenario import load_mission
 
@@ -198,7 +202,7 @@ def main(argv: list[str] | None = None) -> int:
             turns = len(tr.turning_points) if tr.route is not None else 0
             if tr.route is not None and k.get("turns", -1) != turns:
                 k["turns"] = turns
-                print(f"{st.stamp_s:8.2f}  track {tr.id} route: {describe(tr).split(' route ', 1)[-1]}")
+                print(f"{st.stamp_s:8.2f}  track {tr.id} route: {describe_route(tr)}")
         for tid, why in st.dropped:
             print(f"{st.stamp_s:8.2f}  track {tid} dropped: {why}")
         if not args.events_only and args.t_from <= st.stamp_s <= args.t_to:

@@ -46,7 +46,7 @@ from firmware_iface import (CommandAck, CommandKind, CompanionHeartbeat, Compani
 from .config import ConfigError, from_dict, read_toml, require
 from .executive import CollisionExecutive, Decision, ExecutiveParams
 from .follower import FollowerCommand, FollowerParams, PathFollower
-from .grid import MoveRule, OccupancyGrid, inflate, shorten_with_clearance
+from .grid import MoveRule, OccupancyGrid, inflate, segment_clearance_m, shorten_with_clearance
 from .planners import astar, iaco
 from .planners.base import PlanResult, PlanStatus
 from .rerun_log import NullRecorder, json_default
@@ -615,15 +615,19 @@ class Runtime:
                         best = (d, (r, c))
         return best[1] if best else cell
 
+    @property
+    def _body_clearance_m(self) -> float:
+        """How far (m) a shortened path segment keeps the rover's centre off the static map:
+        Dr/2 + ``smoothing_margin_m``."""
+        return 0.5 * self.cfg.vehicle.rover_diameter_m + self.cfg.planning.smoothing_margin_m
+
     def _junction(self, a_xy, b_xy) -> np.ndarray:
         """Waypoints (k, 2) to insert between a detour's sub-goal ``a_xy`` and the path waypoint
         ``b_xy`` where it rejoins, so that the join keeps the global path's body clearance
         (Dr/2 + ``smoothing_margin_m``) off the static map: none when the straight join does.
         The sub-goal is a path *cell* near the path's line, not on it, so the straight join is a
         new segment nobody checked (campaign seed 1026 grazed a wall on one, 3 of 3 runs)."""
-        from .grid import segment_clearance_m
-
-        clearance = 0.5 * self.cfg.vehicle.rover_diameter_m + self.cfg.planning.smoothing_margin_m
+        clearance = self._body_clearance_m
         if segment_clearance_m(self.static_grid, a_xy, b_xy, search_m=clearance + 0.5) >= clearance:
             return np.zeros((0, 2))
         ca, cb = self.grid.xy_to_cell(*a_xy), self.grid.xy_to_cell(*b_xy)
@@ -641,8 +645,7 @@ class Runtime:
         enough), raw cell steps elsewhere; first the rover's own position, last the goal."""
         cells = list(result.path)
         if self.cfg.planning.smooth and len(cells) > 2:
-            clearance = 0.5 * self.cfg.vehicle.rover_diameter_m + self.cfg.planning.smoothing_margin_m
-            cells = shorten_with_clearance(self.static_grid, cells, clearance)
+            cells = shorten_with_clearance(self.static_grid, cells, self._body_clearance_m)
         xy = self.grid.cells_center_xy(np.asarray(cells))
         pts = np.vstack([[[self.pose.x_m, self.pose.y_m]], xy[1:-1], [goal]]) if len(xy) >= 2 else \
             np.array([[self.pose.x_m, self.pose.y_m], goal])

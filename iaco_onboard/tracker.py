@@ -650,14 +650,13 @@ class ObstacleTracker:
                 v += sg * min(self._ray_free(mean + v * axis, sg * axis), reach)
             tq.append(v)
         tr.turning = [tuple(map(float, mean + v * axis)) for v in tq][-4:]
+        tr.route_seen = None
         if len(tq) < 2:
             known = self._known_route(tr, axis, q, mean)
             if known is not None:
                 tr.route, tr.heading_to_a = known
                 tr.turning = list(known[0])   # both ends known (seen by the track that learned them)
-                tr.route_seen = None
                 return
-        tr.route_seen = None
         if not tq:
             tr.route = None
             return
@@ -671,11 +670,13 @@ class ObstacleTracker:
                 toward_a = -axis if b_is_max else axis
                 extra = min(self._ray_free(mean + qa * axis, toward_a), p.single_turn_extend_m)
                 qa = qa - extra if b_is_max else qa + extra
-        # beyond an end: the route is longer than seen so far
-        qa = min(qa, float(q.min())) if b_is_max else max(qa, float(q.max()))
-        qb = max(qb, float(q[-1])) if b_is_max else min(qb, float(q[-1]))
-        qa_seen = min(qa_seen, float(q.min())) if b_is_max else max(qa_seen, float(q.max()))
-        qb_seen = max(qb_seen, float(q[-1])) if b_is_max else min(qb_seen, float(q[-1]))
+        def beyond(qa_: float, qb_: float) -> tuple[float, float]:
+            """Ends pushed out to the centres seen beyond them: the route is longer than seen so far."""
+            if b_is_max:
+                return min(qa_, float(q.min())), max(qb_, float(q[-1]))
+            return max(qa_, float(q.max())), min(qb_, float(q[-1]))
+        qa, qb = beyond(qa, qb)
+        qa_seen, qb_seen = beyond(qa_seen, qb_seen)
         a_xy, b_xy = mean + qa * axis, mean + qb * axis
         tr.route = ((float(a_xy[0]), float(a_xy[1])), (float(b_xy[0]), float(b_xy[1])))
         if abs(qa - qa_seen) > 1e-6 or abs(qb - qb_seen) > 1e-6:
