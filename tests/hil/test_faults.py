@@ -238,7 +238,8 @@ def test_lossy_link_drops_duplicates_reorders_and_delays_yet_reaches_goal(procs)
     projected from a pose up to SCAN_POSE_MAX_SKEW_US away) and waits for some of them: runs
     took 20-80 s of wall time here, and 4 of 36 runs of one stop's code variants went past
     90 s (0 of 4 before it), so the limit is 150 s (a hang guard; the claim is that it gets
-    there)."""
+    there).  Known flaky even so: one fresh-clone run reached the goal only at 288 s of
+    vehicle time, after 150 s of wall time, with 392 phantom track ids (see the README)."""
     planner_port = free_port()
     with UdpRelay(planner_port, drop=0.2, dup=0.05, max_delay_s=0.05, seed=20250606) as relay:
         planner = procs.planner(f"udp:127.0.0.1:{planner_port}")
