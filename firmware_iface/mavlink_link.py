@@ -9,8 +9,10 @@ Profile (ArduPilot Rover conventions; the frame transform itself is defined once
   (vx/vy + yaw rate; position, vz, accelerations and yaw ignored).  Yaw rate on the wire
   is NED/FRD (clockwise positive): ``yaw_rate_wire = -yaw_rate_rad_s``.
 * Pose + Velocity ↔ LOCAL_POSITION_NED (position, NED velocity) + ATTITUDE (yaw, yaw
-  rate); the companion emits a Pose/Velocity per LOCAL_POSITION_NED using the latest
-  ATTITUDE.  ``stamp_us = time_boot_ms * 1000`` (1 ms resolution).
+  rate); the companion emits a Pose/Velocity per LOCAL_POSITION_NED with the heading of the
+  ATTITUDE nearest in ``time_boot_ms``, advanced by its yaw rate to the position's instant
+  (none within ``ATTITUDE_MAX_SKEW_US``: no pose — a lost or reordered ATTITUDE must not turn
+  the rover).  ``stamp_us = time_boot_ms * 1000`` (1 ms resolution).
 * ObstacleScan ↔ OBSTACLE_DISTANCE (72 sectors, cm, MAV_FRAME_BODY_FRD, clockwise angles;
   UINT16_MAX = unknown ↔ nan, ``max_distance + 1`` = nothing seen ↔ inf).
 * VehicleState ↔ HEARTBEAT (Rover custom modes MANUAL 0, HOLD 4, AUTO 10, GUIDED 15,
@@ -78,6 +80,16 @@ STREAM_IDS = {"HEARTBEAT": 0, "SYS_STATUS": 1, "ATTITUDE": 30, "LOCAL_POSITION_N
 STREAM_NAMES = {v: k for k, v in STREAM_IDS.items()}
 DEFAULT_COMPANION_RATES_HZ = {"LOCAL_POSITION_NED": 50.0, "ATTITUDE": 50.0,
                               "OBSTACLE_DISTANCE": 10.0, "SYS_STATUS": 1.0}
+#: A position takes its heading from an ATTITUDE at most this far from it in time (us).
+ATTITUDE_MAX_SKEW_US = 100_000
+#: Telemetry rate requests go one at a time (a COMMAND_ACK names no stream), each retried
+#: after RATE_RETRY_S (s) up to RATE_TRIES times.
+RATE_RETRY_S = 0.5
+RATE_TRIES = 3
+#: Every RATE_CHECK_S (s) the companion compares each stream it asked for (at >= 2 Hz) with
+#: what arrived and asks again for any arriving at less than half the rate: a request or its
+#: ack lost on the way, or a vehicle that restarted unnoticed, must not leave it at 1 Hz.
+RATE_CHECK_S = 2.0
 #: ArduPilot streams 1 Hz until asked for more.
 DEFAULT_VEHICLE_RATE_HZ = 1.0
 
@@ -535,7 +547,7 @@ class MavlinkLink(Link):
         # shared protocol state (I/O thread + sender thread → _state_lock)
         self._state_lock = threading.RLock()
         self._vclock_us = 0                    # best known vehicle clock
-        self._att: tuple[float, float] | None = None  # (yaw_ned, yawspeed_frd)
+        self._atts: collections.deque = collections.deque(maxlen=16)  # (stamp_us, yaw_ned, yawspeed_frd)
         self._last_pose: Pose | None = None
         self._last_vel: Velocity | None = None
         self._text_id = 0
@@ -545,6 +557,8 @@ class MavlinkLink(Link):
         self._rate_pending: collections.deque = collections.deque()  # (msgid, interval_us, user)
         self._rate_next_try = math.inf
         self._rate_tries = 0
+        self._rate_check_at = math.inf
+        self._stream_seen: collections.Counter = collections.Counter()  # msgid -> count since last check
         self._vehicle_hb_at = -math.inf
         self._user_cmds: dict[int, collections.deque] = collections.defaultdict(collections.deque)
         self._dl: dict | None = None           # mission download state
@@ -717,9 +731,14 @@ class MavlinkLink(Link):
                 return self._refuse(f"unknown telemetry stream {cmd.message!r}")
             iv = self._interval_us(cmd.rate_hz)
             with self._state_lock:
+                if iv is None:
+                    self._rate_wanted.pop(cmd.message, None)
+                else:
+                    self._rate_wanted[cmd.message] = cmd.rate_hz   # the watchdog keeps this one
                 self._rate_pending.append((STREAM_IDS[cmd.message], -1 if iv is None else iv, True))
-                self._rate_next_try = time.monotonic() + 1.0
-            self._request_rate(STREAM_IDS[cmd.message], -1 if iv is None else iv)
+                first = len(self._rate_pending) == 1
+            if first:
+                self._send_rate_head(time.monotonic())
             return
         with self._state_lock:
             self._user_cmds[number].append(k)
@@ -733,13 +752,22 @@ class MavlinkLink(Link):
 
     def _request_all_rates(self) -> None:
         with self._state_lock:
+            user = [x for x in self._rate_pending if x[2]]
             self._rate_pending = collections.deque(
-                (STREAM_IDS[n], self._interval_us(hz) or -1, False) for n, hz in self._rate_wanted.items())
-            self._rate_tries = 1
-            self._rate_next_try = time.monotonic() + 1.0
-            todo = list(self._rate_pending)
-        for mid, iv, _ in todo:
-            self._request_rate(mid, iv)
+                [(STREAM_IDS[n], self._interval_us(hz) or -1, False) for n, hz in self._rate_wanted.items()] + user)
+            self._rate_tries = 0
+        self._send_rate_head(time.monotonic())
+
+    def _send_rate_head(self, now: float) -> None:
+        """(Re)send the oldest rate request; the next goes once it is acknowledged."""
+        with self._state_lock:
+            if not self._rate_pending:
+                self._rate_next_try = math.inf
+                return
+            mid, iv, _ = self._rate_pending[0]
+            self._rate_tries += 1
+            self._rate_next_try = now + RATE_RETRY_S
+        self._request_rate(mid, iv)
 
     def _send_goal_response(self, r: GoalResponse) -> None:
         with self._state_lock:
@@ -1000,6 +1028,8 @@ class MavlinkLink(Link):
         from_peer = (src == (self.target_sysid, self.target_compid)) if self.companion else True
         if from_peer:
             self._heard()
+            if self.companion:
+                self._stream_seen[m.get_msgId()] += 1
         if handler is not None:
             handler(m, src)
 
@@ -1067,7 +1097,7 @@ class MavlinkLink(Link):
             if stamp + 1_000_000 < self._vclock_us:
                 restarted = True
                 self._vclock_us = stamp
-                self._att = None
+                self._atts.clear()
             elif stamp > self._vclock_us:
                 self._vclock_us = stamp
         if restarted and self._rate_wanted:
@@ -1081,19 +1111,20 @@ class MavlinkLink(Link):
         if not (math.isfinite(m.yaw) and math.isfinite(m.yawspeed)) or abs(m.yawspeed) > 100:
             self._count_bad(f"ATTITUDE with invalid yaw {m.yaw!r} / yawspeed {m.yawspeed!r}")
             return
-        self._vehicle_time(m.time_boot_ms)
+        stamp = self._vehicle_time(m.time_boot_ms)
         with self._state_lock:
-            self._att = (m.yaw, m.yawspeed)
+            self._atts.append((stamp, m.yaw, m.yawspeed))
 
     def _c_LOCAL_POSITION_NED(self, m, src) -> None:
         if src != (self.target_sysid, self.target_compid):
             return
         stamp = self._vehicle_time(m.time_boot_ms)
         with self._state_lock:
-            att = self._att
-        if att is None:
-            return  # no heading yet: a pose without yaw is no pose
-        yaw_ned, yawspeed = att
+            att = min(self._atts, key=lambda a: abs(a[0] - stamp), default=None)
+        if att is None or abs(att[0] - stamp) > ATTITUDE_MAX_SKEW_US:
+            return  # no heading of that instant: a pose without yaw is no pose
+        att_us, yaw_ned, yawspeed = att
+        yaw_ned += yawspeed * (stamp - att_us) / 1e6
         pose = Pose(stamp, x_m=m.y, y_m=m.x, yaw_rad=wrap_angle_rad(math.pi / 2 - yaw_ned))
         vel = Velocity(stamp, vx_m_s=m.vy, vy_m_s=m.vx, yaw_rate_rad_s=-yawspeed)
         with self._state_lock:
@@ -1136,10 +1167,14 @@ class MavlinkLink(Link):
         reason = "" if ok else mav2.enums["MAV_RESULT"][m.result].name if m.result in mav2.enums["MAV_RESULT"] \
             else f"result {m.result}"
         if m.command == mav2.MAV_CMD_SET_MESSAGE_INTERVAL:
+            now = time.monotonic()
             with self._state_lock:
                 item = self._rate_pending.popleft() if self._rate_pending else None
-                if not self._rate_pending:
-                    self._rate_next_try = math.inf
+                self._rate_tries = 0
+                if not self._rate_pending:      # measure the rates from here
+                    self._stream_seen.clear()
+                    self._rate_check_at = now + RATE_CHECK_S
+            self._send_rate_head(now)
             if item is not None and item[2]:
                 self._emit(CommandAck(CommandKind.SET_MESSAGE_RATE, ok, reason))
             elif not ok:
@@ -1152,24 +1187,36 @@ class MavlinkLink(Link):
             self._emit(CommandAck(kind, ok, reason))
 
     def _tick_rates(self, now: float) -> None:
+        failed = None
         with self._state_lock:
-            if not self._rate_pending or now < self._rate_next_try:
-                return
-            if self._rate_tries >= 3:
-                self._note_error(f"vehicle did not acknowledge {len(self._rate_pending)} telemetry rate requests")
-                user = [x for x in self._rate_pending if x[2]]
-                self._rate_pending.clear()
-                self._rate_next_try = math.inf
+            if self._rate_pending and now >= self._rate_next_try:
+                if self._rate_tries >= RATE_TRIES:
+                    failed = self._rate_pending.popleft()
+                    self._rate_tries = 0
+                resend = True
             else:
-                user = []
-                self._rate_tries += 1
-                self._rate_next_try = now + 1.0
-                todo = list(self._rate_pending)
-        for _ in user:
-            self._emit(CommandAck(CommandKind.SET_MESSAGE_RATE, False, "no answer"))
-        if not user and self._rate_pending:
-            for mid, iv, _ in todo:
-                self._request_rate(mid, iv)
+                resend = False
+                if not self._rate_pending and now >= self._rate_check_at:
+                    self._rate_check_at = now + RATE_CHECK_S
+                    if now - self._vehicle_hb_at <= self.peer_timeout_s:
+                        seen = {n: self._stream_seen[STREAM_IDS[n]] for n in self._rate_wanted}
+                        slow = [(STREAM_IDS[n], self._interval_us(hz), n, seen[n] / RATE_CHECK_S)
+                                for n, hz in self._rate_wanted.items()
+                                if hz >= 2.0 and seen[n] < 0.5 * hz * RATE_CHECK_S]
+                        self._stream_seen.clear()
+                        if slow:
+                            self._rate_pending.extend((mid, iv, False) for mid, iv, _, _ in slow)
+                            self._rate_tries = 0
+                            resend = True
+                            self._note_error("telemetry below the requested rate, asking again: " + ", ".join(
+                                f"{n} {seen:.1f} Hz" for _, _, n, seen in slow))
+        if failed is not None:
+            if failed[2]:
+                self._emit(CommandAck(CommandKind.SET_MESSAGE_RATE, False, "no answer"))
+            else:
+                self._note_error(f"vehicle did not acknowledge the rate of {STREAM_NAMES.get(failed[0], failed[0])}")
+        if resend:
+            self._send_rate_head(now)
 
     def _c_STATUSTEXT(self, m, src) -> None:
         self._decode_statustext(m, src)

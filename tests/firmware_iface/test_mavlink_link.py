@@ -105,6 +105,48 @@ def test_setpoint_wire_format_and_rate_requests(companion_and_ardupilot):
     assert raw_recv(ap, "COMMAND_LONG", where=lambda m: m.command == 511) is not None
 
 
+def test_rate_requests_go_one_at_a_time_and_slow_streams_are_asked_again(companion_and_ardupilot):
+    """A COMMAND_ACK names no stream, so one SET_MESSAGE_INTERVAL is outstanding at a time
+    (an ack lost on a lossy link cannot be taken for another stream's); and a stream that
+    arrives at less than half the asked rate (its request or ack lost, the vehicle restarted
+    unnoticed) is asked for again after RATE_CHECK_S — only that one."""
+    from firmware_iface.mavlink_link import RATE_CHECK_S, STREAM_IDS
+    link, ap = companion_and_ardupilot
+    rover_heartbeat(ap)
+    assert recv_type(link, VehicleState)
+    first = raw_recv(ap, "COMMAND_LONG", where=lambda m: m.command == 511)
+    assert first is not None
+    assert raw_recv(ap, "COMMAND_LONG", timeout=0.3, where=lambda m: m.command == 511) is None, \
+        "a second rate request before the first was acknowledged"
+    asked = [int(first.param1)]
+    ap.mav.command_ack_send(511, 0, 0, 0, 1, 195)
+    for _ in range(3):
+        m = raw_recv(ap, "COMMAND_LONG", where=lambda m: m.command == 511)
+        asked.append(int(m.param1))
+        ap.mav.command_ack_send(511, 0, 0, 0, 1, 195)
+    assert sorted(asked) == sorted([32, 30, 330, 1])
+    # the vehicle now streams positions and scans as asked, but ATTITUDE at 1 Hz
+    t0 = time.monotonic()
+    again = []
+    k = 0
+    while time.monotonic() - t0 < RATE_CHECK_S + 1.5 and not again:
+        k += 1
+        ms = 1000 + 20 * k          # sent at about twice the asked rates: a loaded machine is slower
+        ap.mav.local_position_ned_send(ms, 1.0, 2.0, 0.0, 0.0, 0.0, 0.0)
+        ap.mav.local_position_ned_send(ms + 10, 1.0, 2.0, 0.0, 0.0, 0.0, 0.0)
+        if k % 2 == 0:
+            ap.mav.obstacle_distance_send(ms * 1000, 0, [500] * 72, 5, 10, 1000, 5.0, 0.0, mav2.MAV_FRAME_BODY_FRD)
+        if k % 5 == 0:
+            rover_heartbeat(ap)
+        if k % 50 == 0:
+            ap.mav.attitude_send(ms, 0.0, 0.0, 0.3, 0.0, 0.0, 0.0)
+        again = [int(m.param1) for m in iter(lambda: ap.recv_match(type="COMMAND_LONG", blocking=False), None)
+                 if m.command == 511]
+        time.sleep(0.02)
+    assert again == [STREAM_IDS["ATTITUDE"]], f"re-requested {again} after {time.monotonic() - t0:.1f} s"
+    assert "ATTITUDE" in link.health().last_error
+
+
 def test_gcs_heartbeat_is_not_a_vehicle(companion_and_ardupilot):
     link, ap = companion_and_ardupilot
     gcs = raw(ap.address if False else f"udpout:{link.url[4:]}", 255, 190)
@@ -131,6 +173,30 @@ def test_ned_map_transform(companion_and_ardupilot):
     by_angle = {round(math.degrees(math.remainder(a, 2 * math.pi))): r
                 for a, r in zip(scan.sector_angles_rad(), scan.ranges_m)}
     assert by_angle[0] == 1.0 and by_angle[-90] == 2.0 and math.isinf(by_angle[-5]) and math.isnan(by_angle[45])
+
+
+def test_pose_heading_is_the_attitude_of_its_instant(companion_and_ardupilot):
+    """LOCAL_POSITION_NED and ATTITUDE are separate datagrams: either can be lost, late or
+    reordered.  A position takes the heading of the ATTITUDE nearest in time_boot_ms, advanced
+    by its yaw rate over the difference — not simply the latest one to arrive — and no pose is
+    made when no ATTITUDE is within ATTITUDE_MAX_SKEW_US of it."""
+    from firmware_iface.mavlink_link import ATTITUDE_MAX_SKEW_US
+    link, ap = companion_and_ardupilot
+    rover_heartbeat(ap)
+    assert recv_type(link, VehicleState)
+    ap.mav.attitude_send(7000, 0.0, 0.0, 0.3, 0.0, 0.0, 0.5)
+    ap.mav.attitude_send(7100, 0.0, 0.0, 0.8, 0.0, 0.0, 0.5)      # arrives first, is newer
+    ap.mav.local_position_ned_send(7020, 1.0, 2.0, 0.0, 0.0, 0.0, 0.0)
+    pose = recv_type(link, Pose)
+    assert pose.stamp_us == 7_020_000
+    assert pose.yaw_rad == pytest.approx(math.pi / 2 - (0.3 + 0.5 * 0.020), abs=1e-6)
+    late_ms = 7100 + ATTITUDE_MAX_SKEW_US // 1000 + 50
+    ap.mav.local_position_ned_send(late_ms, 1.0, 2.0, 0.0, 0.0, 0.0, 0.0)   # its ATTITUDE was lost
+    ap.mav.attitude_send(late_ms + 200, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0)
+    ap.mav.local_position_ned_send(late_ms + 200, 1.0, 2.0, 0.0, 0.0, 0.0, 0.0)
+    pose = recv_type(link, Pose)
+    assert pose.stamp_us == (late_ms + 200) * 1000, "a pose was made without a heading of its instant"
+    assert pose.yaw_rad == pytest.approx(math.pi / 2 - 1.0, abs=1e-6)
 
 
 def test_vehicle_encodes_ned(vehicle_and_peer):
