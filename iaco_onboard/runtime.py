@@ -57,8 +57,16 @@ log = logging.getLogger("iaco_onboard")
 
 #: Consecutive poses more than 1 s behind the newest that mean the vehicle restarted.
 RESTART_CONFIRM_POSES = 3
-#: A scan is used only with a pose stamped within this of it (us); else it is dropped.
-SCAN_POSE_MAX_SKEW_US = 100_000
+#: A scan is projected from a pose stamped within SCAN_POSE_EXACT_US of it, else from the
+#: pose interpolated at its stamp between two poses at most SCAN_POSE_MAX_GAP_US apart; it
+#: waits for them (late poses included) until a pose SCAN_POSE_WAIT_US newer than it has
+#: arrived, and is dropped then: wall returns seen from a pose 100 ms off on a turning rover
+#: land in free space as phantom obstacles.  All in us of the vehicle clock.
+SCAN_POSE_EXACT_US = 2_000
+SCAN_POSE_MAX_GAP_US = 60_000
+SCAN_POSE_WAIT_US = 100_000
+#: Scans waiting for their poses (more means the pose stream stopped): the oldest is dropped.
+SCAN_PENDING_MAX = 4
 #: ...and whose first stamp is within this of boot, or this far behind the newest (us).
 RESTART_BOOT_WINDOW_US = 3_000_000
 RESTART_MIN_JUMP_US = 5_000_000
@@ -321,8 +329,10 @@ class Runtime:
         self.summary_text = ""
         self.out_of_order_poses = 0
         self.dropped_scans = 0
+        self.used_scans = 0
         self._last_scan_stamp_us = -1
         self._pose_history: collections.deque = collections.deque(maxlen=64)
+        self._pending_scans: list[ObstacleScan] = []
         self._behind_poses: list[tuple[float, Pose]] = []
 
     # --------------------------------------------------------------- control
@@ -355,7 +365,8 @@ class Runtime:
         self._send_stop()
         self.summary_text = outcome.summary
         self.events.emit("summary", self.t_s, outcome.summary, send_text=True, text=outcome.summary,
-                         exit_code=int(outcome.code))
+                         exit_code=int(outcome.code), scans_used=self.used_scans,
+                         scans_dropped=self.dropped_scans, poses_out_of_order=self.out_of_order_poses)
         self.events.close()
         return outcome
 
@@ -405,6 +416,9 @@ class Runtime:
             # further than delayed datagrams can lag; one stray pose must not reset us.
             if msg.stamp_us + 1_000_000 >= self.pose.stamp_us:
                 self.out_of_order_poses += 1
+                self._remember_late_pose(msg)
+                if self._pending_scans:
+                    self._project_pending_scans()
                 return
             run = self._behind_poses
             if run and msg.stamp_us <= run[-1][1].stamp_us:
@@ -421,6 +435,7 @@ class Runtime:
                              "resetting tracks and replanning from the current pose", Severity.WARNING)
             self.tracker.reset()
             self._pose_history.clear()
+            self._pending_scans.clear()
             self._last_scan_stamp_us = -1
             self.executive.reset()
             if self.goal_xy is not None:
@@ -439,27 +454,88 @@ class Runtime:
         self.t_s = msg.stamp_us / 1e6
         self.last_pose_wall = now
         self.recorder.log_pose(self.t_s, msg.x_m, msg.y_m, msg.yaw_rad)
+        if self._pending_scans:
+            self._project_pending_scans()
         self._control(now)
 
+    def _remember_late_pose(self, msg: Pose) -> None:
+        """A late pose is not where the rover is, but it is where it was: kept in stamp order
+        for projecting scans (with delays of tens of ms on a 50 Hz stream most poses of a
+        lossy link arrive out of order)."""
+        hist = self._pose_history
+        i = len(hist)
+        while i > 0 and hist[i - 1].stamp_us > msg.stamp_us:
+            i -= 1
+        if i > 0 and hist[i - 1].stamp_us == msg.stamp_us or (i == 0 and len(hist) == hist.maxlen):
+            return                                  # a duplicate, or older than what we keep
+        if len(hist) == hist.maxlen:
+            hist.popleft()
+            i -= 1
+        hist.insert(i, msg)
+
+    def scan_pose(self, stamp_us: int) -> tuple[float, float, float] | None:
+        """Where the rover was at ``stamp_us`` (vehicle clock) by the poses received so far:
+        ``(x_m, y_m, yaw_rad)``, or None when the poses around that instant are missing (not
+        arrived yet, or lost) or too far apart to say."""
+        before = after = None
+        for p in reversed(self._pose_history):
+            if p.stamp_us >= stamp_us:
+                after = p
+            else:
+                before = p
+                break
+        near = min((p for p in (before, after) if p is not None),
+                   key=lambda p: abs(p.stamp_us - stamp_us), default=None)
+        if near is not None and abs(near.stamp_us - stamp_us) <= SCAN_POSE_EXACT_US:
+            return near.x_m, near.y_m, near.yaw_rad
+        if before is None or after is None or after.stamp_us - before.stamp_us > SCAN_POSE_MAX_GAP_US:
+            return None
+        f = (stamp_us - before.stamp_us) / (after.stamp_us - before.stamp_us)
+        dyaw = math.remainder(after.yaw_rad - before.yaw_rad, math.tau)
+        return (before.x_m + f * (after.x_m - before.x_m), before.y_m + f * (after.y_m - before.y_m),
+                math.remainder(before.yaw_rad + f * dyaw, math.tau))
+
     def _on_scan(self, msg: ObstacleScan) -> None:
-        if self.pose is None:
-            return
-        t0 = time.perf_counter()
-        t_s = msg.stamp_us / 1e6
-        # project the scan from the pose taken when it was (vehicle clock), not the latest:
-        # a late or reordered scan seen from the wrong place makes phantom obstacles
-        at = min(self._pose_history, key=lambda p: abs(p.stamp_us - msg.stamp_us), default=None)
-        if at is None or abs(at.stamp_us - msg.stamp_us) > SCAN_POSE_MAX_SKEW_US or \
-                msg.stamp_us <= self._last_scan_stamp_us:
+        pending = self._pending_scans
+        if self.pose is None or msg.stamp_us <= self._last_scan_stamp_us or \
+                any(p.stamp_us == msg.stamp_us for p in pending):
             self.dropped_scans += 1
             return
+        pending.append(msg)
+        pending.sort(key=lambda p: p.stamp_us)
+        if len(pending) > SCAN_PENDING_MAX:
+            del pending[0]
+            self.dropped_scans += 1
+        self._project_pending_scans()
+
+    def _project_pending_scans(self) -> None:
+        """Use the waiting scans, oldest first, each from where the rover was at its stamp
+        (vehicle clock), not from the latest pose: a late, early or reordered scan seen from
+        the wrong place makes phantom obstacles out of walls.  The oldest scan still waiting
+        for its poses holds back the newer ones (the tracker takes scans in time order)."""
+        pending = self._pending_scans
+        while pending:
+            at = self.scan_pose(pending[0].stamp_us)
+            if at is None:
+                if self.pose.stamp_us < pending[0].stamp_us + SCAN_POSE_WAIT_US:
+                    return
+                del pending[0]
+                self.dropped_scans += 1
+                continue
+            self._use_scan(pending.pop(0), at)
+
+    def _use_scan(self, msg: ObstacleScan, at: tuple[float, float, float]) -> None:
+        t0 = time.perf_counter()
+        t_s = msg.stamp_us / 1e6
+        x_m, y_m, yaw_rad = at
         self._last_scan_stamp_us = msg.stamp_us
+        self.used_scans += 1
         angles = np.array(msg.sector_angles_rad())
         ranges = np.array(msg.ranges_m)
-        tracks = self.tracker.update(t_s, at.x_m, at.y_m, at.yaw_rad, angles, ranges)
+        tracks = self.tracker.update(t_s, x_m, y_m, yaw_rad, angles, ranges)
         scan = self.tracker.last_scan
         if self.recorder.enabled:
-            self.recorder.log_raw_scan(t_s, at.x_m, at.y_m, at.yaw_rad, angles, ranges)
+            self.recorder.log_raw_scan(t_s, x_m, y_m, yaw_rad, angles, ranges)
             self.recorder.log_scan(t_s, scan.points_xy, scan.points_xy[~scan.static])
             self.recorder.log_tracks(t_s, tracks, self.tracker.last_dropped)
         # also while the safety layer holds the rover: standing may be the danger (back out)

@@ -203,6 +203,10 @@ def summarize(run: HilRun) -> str:
     summary = [e for e in events if e.get("kind") == "summary"]
     if summary:
         lines.append(f"planner: {summary[-1].get('text')}")
+        if "scans_dropped" in summary[-1]:
+            lines.append(f"link: {summary[-1].get('scans_used', 0)} scans used, {summary[-1]['scans_dropped']} dropped "
+                         f"(no pose at their stamp, late or duplicated), "
+                         f"{summary[-1].get('poses_out_of_order', 0)} poses late or duplicated")
     lines.append(f"planner exit {run.planner_rc}, sim exit {run.sim_rc}, wall time {run.wall_s:.1f} s")
     lines.append(f"logs: {run.out_dir}")
     if run.planner_rrd.exists() or run.sim_rrd.exists():

@@ -234,18 +234,17 @@ def assert_no_motion_between(tap: Tap, t0: float, t1: float, what: str) -> int:
 def test_lossy_link_drops_duplicates_reorders_and_delays_yet_reaches_goal(procs):
     """20 % loss each way, 5 % duplicates, uniform 0-50 ms delay (so reordering), seeded.
 
-    Under this impairment the planner sees phantom tracks on this static map (a scan may be
-    projected from a pose up to SCAN_POSE_MAX_SKEW_US away) and waits for some of them: runs
-    took 20-80 s of wall time here, and 4 of 36 runs of one stop's code variants went past
-    90 s (0 of 4 before it), so the limit is 150 s (a hang guard; the claim is that it gets
-    there).  Known flaky even so: one fresh-clone run reached the goal only at 288 s of
-    vehicle time, after 150 s of wall time, with 392 phantom track ids (see the README)."""
+    The rover must get there without seeing obstacles that are not there: each pose carries
+    the heading of its own instant and each scan is projected from the pose at its stamp
+    (a heading or pose 50 ms off on a turning rover puts wall returns in free space, and the
+    planner waited for such phantom tracks — once for 288 s of vehicle time).  This map has
+    no moving obstacle, so every decision about a track is a phantom's."""
     planner_port = free_port()
     with UdpRelay(planner_port, drop=0.2, dup=0.05, max_delay_s=0.05, seed=20250606) as relay:
         planner = procs.planner(f"udp:127.0.0.1:{planner_port}")
         time.sleep(0.2)
         sim = procs.sim(f"udpout:127.0.0.1:{relay.port}")
-        wait_exit(planner, 150.0, sim)
+        wait_exit(planner, 90.0, sim)
         terminate(sim)
         stats = dict(relay.stats)
     report = sim.read_report()
@@ -258,6 +257,10 @@ def test_lossy_link_drops_duplicates_reorders_and_delays_yet_reaches_goal(procs)
     events = planner.read_events()
     restarts = [e["t_s"] for e in events if "clock went back" in e.get("reason", "")]
     assert restarts == [], f"late or duplicated poses were taken for a vehicle restart at vehicle t = {restarts} s"
+    phantoms = [e["reason"] for e in events if e.get("kind") == "decision" and "track" in e.get("reason", "")]
+    assert phantoms == [], f"decisions about obstacles that are not there: {phantoms[:5]}"
+    summary = [e for e in events if e.get("kind") == "summary"][-1]
+    assert summary["scans_used"] > 150 and summary["scans_dropped"] < 0.4 * summary["scans_used"], summary
 
 
 # ----------------------------------------------------------------------------- 2. planner killed

@@ -285,3 +285,60 @@ def test_a_detour_rejoining_the_path_keeps_the_paths_body_clearance(tmp_path):
         assert len(rt._junction(a, (2.5, 2.5))) == 0          # clear already: the straight join stays
     finally:
         link.close()
+
+
+def test_a_scan_is_projected_from_the_pose_at_its_stamp_or_not_at_all(tmp_path):
+    """Poses stream at 50 Hz, scans at 10 Hz, and a lossy link drops, delays and reorders
+    both.  A scan is seen from where the rover was at the scan's stamp: the pose of that
+    instant, else interpolated between the poses around it (yaw across ±pi the short way).
+    A scan waits for those poses — late ones included — until a pose SCAN_POSE_WAIT_US newer
+    has arrived; then it is dropped rather than projected from a pose 100 ms away (a turning
+    rover's walls would become phantom obstacles)."""
+    from firmware_iface import ObstacleScan
+    from iaco_onboard.runtime import SCAN_POSE_WAIT_US
+    link = open_link(f"can:virtual:scanpose-{uuid.uuid4().hex[:8]}", "companion")
+    try:
+        rt = Runtime(link, config(), grid(), (8.5, 6.5), events_path=tmp_path / "events.jsonl")
+
+        def scan(stamp_us):
+            return ObstacleScan(stamp_us, 0.0, 2 * math.pi / 8, (math.inf,) * 8, 0.1, 10.0)
+
+        def used():
+            return rt._last_scan_stamp_us, rt.dropped_scans
+
+        for stamp, x, yaw in ((1_000_000, 1.0, 3.10), (1_020_000, 1.2, -3.10)):
+            rt.handle(Pose(stamp, x, 1.5, yaw))
+        x, y, yaw = rt.scan_pose(1_015_000)
+        assert x == pytest.approx(1.15) and y == pytest.approx(1.5)
+        assert abs(yaw) > 3.1 and yaw == pytest.approx(math.remainder(3.10 + 0.75 * (2 * math.pi - 6.2), math.tau))
+        assert rt.scan_pose(1_020_500) == (1.2, 1.5, -3.10)       # within SCAN_POSE_EXACT_US
+        assert rt.scan_pose(1_030_000) is None                    # no pose that new yet
+
+        rt.handle(scan(1_010_000))
+        assert used() == (1_010_000, 0)
+        rt.handle(scan(1_030_000))                                # waits for the next pose...
+        assert used() == (1_010_000, 0)
+        rt.handle(Pose(1_040_000, 1.4, 1.5, -3.10))               # ...and is used with it
+        assert used() == (1_030_000, 0)
+        rt.handle(scan(1_030_000))                                # a duplicate
+        assert used() == (1_030_000, 1)
+
+        rt.handle(Pose(1_120_000, 1.6, 1.5, 0.0))                 # the poses between are late
+        rt.handle(scan(1_070_000))                                # 80 ms between its poses: waits
+        assert used() == (1_030_000, 1)
+        rt.handle(Pose(1_060_000, 1.5, 1.5, 0.0))                 # a late pose: not where we are...
+        assert rt.pose.stamp_us == 1_120_000 and rt.out_of_order_poses == 1
+        assert used() == (1_070_000, 1)                           # ...but where we were
+        rt.handle(scan(1_100_000))
+        assert used() == (1_100_000, 1)
+        assert rt.tracker.last_scan is not None
+        assert rt.scan_pose(1_100_000)[0] == pytest.approx(1.5 + 0.1 * 40 / 60)
+        assert [p.stamp_us for p in rt._pose_history] == sorted(p.stamp_us for p in rt._pose_history)
+
+        rt.handle(scan(1_130_000))
+        rt.handle(Pose(1_130_000 + SCAN_POSE_WAIT_US - 10_000, 1.7, 1.5, 0.0))
+        assert used() == (1_100_000, 1)                           # still hoping for a pose between
+        rt.handle(Pose(1_130_000 + SCAN_POSE_WAIT_US, 1.7, 1.5, 0.0))
+        assert used() == (1_100_000, 2)                           # they were lost: dropped
+    finally:
+        link.close()
