@@ -90,6 +90,11 @@ RATE_TRIES = 3
 #: what arrived and asks again for any arriving at less than half the rate: a request or its
 #: ack lost on the way, or a vehicle that restarted unnoticed, must not leave it at 1 Hz.
 RATE_CHECK_S = 2.0
+#: The vehicle clock went back (restart) after this many increasing stamps > 1 s behind it,
+#: the first within RESTART_BOOT_WINDOW_US of boot or RESTART_MIN_JUMP_US behind (us).
+RESTART_CONFIRM = 3
+RESTART_BOOT_WINDOW_US = 3_000_000
+RESTART_MIN_JUMP_US = 5_000_000
 #: ArduPilot streams 1 Hz until asked for more.
 DEFAULT_VEHICLE_RATE_HZ = 1.0
 
@@ -547,6 +552,7 @@ class MavlinkLink(Link):
         # shared protocol state (I/O thread + sender thread → _state_lock)
         self._state_lock = threading.RLock()
         self._vclock_us = 0                    # best known vehicle clock
+        self._behind_stamps: list[int] = []    # distinct stamps of a run of messages > 1 s behind it
         self._atts: collections.deque = collections.deque(maxlen=16)  # (stamp_us, yaw_ned, yawspeed_frd)
         self._last_pose: Pose | None = None
         self._last_vel: Velocity | None = None
@@ -1090,16 +1096,29 @@ class MavlinkLink(Link):
                                 failsafe=m.system_status in (mav2.MAV_STATE_CRITICAL, mav2.MAV_STATE_EMERGENCY)))
 
     def _vehicle_time(self, time_boot_ms: int) -> int:
-        """Track the vehicle clock; a jump back by > 1 s = the vehicle restarted."""
+        """Track the vehicle clock.  It went back (the vehicle restarted) when RESTART_CONFIRM
+        messages in a row, of increasing stamps, are more than 1 s behind it and the first of
+        them is near boot or far behind: one datagram delayed on the way is not a restart (a
+        sim running faster than real time makes a 50 ms delay seconds of vehicle time)."""
         stamp = int(time_boot_ms) * 1000
         restarted = False
         with self._state_lock:
+            run = self._behind_stamps
             if stamp + 1_000_000 < self._vclock_us:
-                restarted = True
-                self._vclock_us = stamp
-                self._atts.clear()
-            elif stamp > self._vclock_us:
-                self._vclock_us = stamp
+                if run and stamp < run[-1]:
+                    run.clear()
+                if not run or stamp > run[-1]:
+                    run.append(stamp)
+                if len(run) >= RESTART_CONFIRM and (run[0] < RESTART_BOOT_WINDOW_US
+                                                    or self._vclock_us - run[0] > RESTART_MIN_JUMP_US):
+                    restarted = True
+                    self._vclock_us = stamp
+                    self._atts.clear()
+                    run.clear()
+            else:
+                run.clear()
+                if stamp > self._vclock_us:
+                    self._vclock_us = stamp
         if restarted and self._rate_wanted:
             self._note_error("vehicle clock went back: vehicle restarted, re-requesting telemetry")
             self._request_all_rates()

@@ -65,6 +65,9 @@ RESTART_CONFIRM_POSES = 3
 SCAN_POSE_EXACT_US = 2_000
 SCAN_POSE_MAX_GAP_US = 60_000
 SCAN_POSE_WAIT_US = 100_000
+#: Poses kept for projecting scans (at 50 Hz about 5 s: a sim running many times faster than
+#: real time turns a link's 50 ms of wall-clock delay into seconds of vehicle time).
+POSE_HISTORY = 256
 #: Scans waiting for their poses (more means the pose stream stopped): the oldest is dropped.
 SCAN_PENDING_MAX = 4
 #: ...and whose first stamp is within this of boot, or this far behind the newest (us).
@@ -331,7 +334,7 @@ class Runtime:
         self.dropped_scans = 0
         self.used_scans = 0
         self._last_scan_stamp_us = -1
-        self._pose_history: collections.deque = collections.deque(maxlen=64)
+        self._pose_history: collections.deque = collections.deque(maxlen=POSE_HISTORY)
         self._pending_scans: list[ObstacleScan] = []
         self._behind_poses: list[tuple[float, Pose]] = []
 

@@ -99,9 +99,13 @@ def test_setpoint_wire_format_and_rate_requests(companion_and_ardupilot):
     link.send(CompanionHeartbeat(0, CompanionState.DRIVING))
     hb = raw_recv(ap, "HEARTBEAT")
     assert (hb.type, hb.autopilot) == (mav2.MAV_TYPE_ONBOARD_CONTROLLER, mav2.MAV_AUTOPILOT_INVALID)
-    # a vehicle restart (clock goes back) triggers new rate requests
+    # a vehicle restart (clock goes back) triggers new rate requests; one late datagram does not
     ap.mav.attitude_send(100_000, 0, 0, 0, 0, 0, 0)
     ap.mav.attitude_send(500, 0, 0, 0, 0, 0, 0)
+    ap.mav.attitude_send(100_020, 0, 0, 0, 0, 0, 0)
+    assert raw_recv(ap, "COMMAND_LONG", timeout=0.3, where=lambda m: m.command == 511) is None
+    for ms in (500, 520, 540):
+        ap.mav.attitude_send(ms, 0, 0, 0, 0, 0, 0)
     assert raw_recv(ap, "COMMAND_LONG", where=lambda m: m.command == 511) is not None
 
 

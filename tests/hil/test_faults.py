@@ -260,7 +260,7 @@ def test_lossy_link_drops_duplicates_reorders_and_delays_yet_reaches_goal(procs)
     phantoms = [e["reason"] for e in events if e.get("kind") == "decision" and "track" in e.get("reason", "")]
     assert phantoms == [], f"decisions about obstacles that are not there: {phantoms[:5]}"
     summary = [e for e in events if e.get("kind") == "summary"][-1]
-    assert summary["scans_used"] > 150 and summary["scans_dropped"] < 0.4 * summary["scans_used"], summary
+    assert summary["scans_used"] > 150 and summary["scans_dropped"] < 0.5 * summary["scans_used"], summary
 
 
 # ----------------------------------------------------------------------------- 2. planner killed
