@@ -40,6 +40,7 @@ import numpy as np
 
 POSE_PERIOD_S = 0.1    # rover/pose and rover/heading: 10 Hz of vehicle time is enough to replay
 TRAIL_RELOG_S = 1.0    # the whole trail is re-logged this often (its size grows with the run)
+SETPOINT_BATCH = 50    # setpoints go to rerun in columns of this many (about 1 s at 50 Hz)
 
 
 class NullRecorder:
@@ -71,6 +72,8 @@ class RerunRecorder:
             raise ValueError("RerunRecorder needs a path or a url")
         self.rec.set_sinks(*sinks)
         self._trail: list[tuple[float, float]] = []
+        self._setpoints: list[tuple[float, float, float]] = []
+        self._routes: dict[int, tuple] = {}    # track id -> route last logged
         self._last_pose_s = -math.inf
         self._last_trail_s = -math.inf
         self.path = path
@@ -80,8 +83,9 @@ class RerunRecorder:
         self.rec.set_time("vehicle_time", duration=float(t_s))
 
     def close(self) -> None:
+        self._flush_setpoints()
         if self._trail:
-            self.rec.log("rover/trail", self._rr.LineStrips2D([self._trail], colors=[[0, 160, 255]]))
+            self.rec.log("rover/trail", self._rr.LineStrips2D([np.asarray(self._trail)], colors=[[0, 160, 255]]))
         self.rec.flush()
         self.rec.disconnect()
 
@@ -136,13 +140,25 @@ class RerunRecorder:
         self._trail.append((x_m, y_m))
         if t_s - self._last_trail_s >= TRAIL_RELOG_S - 1e-6:
             self._last_trail_s = t_s
-            self.rec.log("rover/trail", rr.LineStrips2D([self._trail], colors=[[0, 160, 255]]))
+            self.rec.log("rover/trail", rr.LineStrips2D([np.asarray(self._trail)], colors=[[0, 160, 255]]))
 
     def log_setpoint(self, t_s: float, speed_m_s: float, yaw_rate_rad_s: float) -> None:
+        """Every setpoint, sent to rerun in columns of SETPOINT_BATCH (one ``log`` per
+        setpoint cost 0.1 ms, the planner's largest logging cost at 50 Hz)."""
+        self._setpoints.append((float(t_s), float(speed_m_s), float(yaw_rate_rad_s)))
+        if len(self._setpoints) >= SETPOINT_BATCH:
+            self._flush_setpoints()
+
+    def _flush_setpoints(self) -> None:
+        if not self._setpoints:
+            return
         rr = self._rr
-        self._t(t_s)
-        self.rec.log("rover/setpoint/speed_m_s", rr.Scalars(float(speed_m_s)))
-        self.rec.log("rover/setpoint/yaw_rate_rad_s", rr.Scalars(float(yaw_rate_rad_s)))
+        t, speed, yaw_rate = (np.array(c) for c in zip(*self._setpoints))
+        self._setpoints = []
+        times = [rr.TimeColumn("vehicle_time", duration=t)]
+        self.rec.send_columns("rover/setpoint/speed_m_s", indexes=times, columns=rr.Scalars.columns(scalars=speed))
+        self.rec.send_columns("rover/setpoint/yaw_rate_rad_s", indexes=times,
+                              columns=rr.Scalars.columns(scalars=yaw_rate))
 
     def log_scan(self, t_s: float, points_xy: np.ndarray, unexplained_xy: np.ndarray) -> None:
         rr = self._rr
@@ -168,9 +184,12 @@ class RerunRecorder:
             self.rec.log(f"tracks/{tr.id}", rr.Points2D([[tr.x_m, tr.y_m]], radii=[tr.diameter_m / 2],
                                                        labels=[f"track {tr.id} {tr.speed_m_s:.2f} m/s{state}"],
                                                        colors=[[255, 0, 180]]))
-            if tr.route is not None:
-                self.rec.log(f"tracks/{tr.id}/route", rr.LineStrips2D([list(tr.route)], colors=[[255, 0, 180]]))
+            route = None if tr.route is None else tuple(map(tuple, tr.route))
+            if route is not None and self._routes.get(tr.id) != route:   # logged when it changes
+                self._routes[tr.id] = route
+                self.rec.log(f"tracks/{tr.id}/route", rr.LineStrips2D([list(route)], colors=[[255, 0, 180]]))
         for tid, why in dropped:
+            self._routes.pop(tid, None)
             self.rec.log(f"tracks/{tid}", rr.Clear(recursive=True))
             self.rec.log("tracks/log", rr.TextLog(f"track {tid} dropped: {why}", level="INFO"))
 

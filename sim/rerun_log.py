@@ -6,7 +6,7 @@ the sim clock).  Entities (2-D, map frame, metres):
 
 * ``world/map/obstacles``   Boxes2D of the merged static boxes (static)
 * ``world/map/goal``, ``world/map/start``  Points2D (static)
-* ``world/rover``           Points2D with radius Dr/2, at ``pose_rate_hz``
+* ``world/rover``           Points2D with radius Dr/2, at ``pose_rate_hz`` (sent in columns once a second)
 * ``world/rover/trail``     LineStrips2D of the path so far (re-logged each second and at the end)
 * ``world/obstacles/NAME``  Points2D with radius Do/2; ``world/obstacles/NAME/route`` static
 * ``world/lidar/hits``, ``world/lidar/rays``  Points2D / LineStrips2D per scan (sector minima)
@@ -37,6 +37,7 @@ class Recorder:
         self._ncontacts = 0
         self._nfailsafe = 0
         self._last_scan = None
+        self._rows: list[tuple] = []        # (t, rover xy, heading strip, obstacle xys) not yet sent
 
     def _t(self, t_s: float) -> None:
         self.rec.set_time("sim_time", duration=t_s)
@@ -53,6 +54,11 @@ class Recorder:
         for tr in sim.scenario.tracks:
             rec.log(f"world/obstacles/{tr.spec.name}/route",
                     rr.LineStrips2D([tr.route_xy_m], colors=[(255, 150, 0)]), static=True)
+        rec.log("world/rover", rr.Points2D.from_fields(radii=w.rover_radius_m, colors=[(30, 80, 230)]), static=True)
+        rec.log("world/rover/heading", rr.LineStrips2D.from_fields(colors=[(30, 80, 230)]), static=True)
+        for i, name in enumerate(w.obstacle_names):
+            rec.log(f"world/obstacles/{name}", rr.Points2D.from_fields(radii=float(w.obstacle_radius[i]),
+                                                                       colors=[(230, 40, 30)], labels=[name]), static=True)
         self.log_step(sim, [], [])
 
     def log_step(self, sim, contacts, outbox) -> None:
@@ -61,18 +67,13 @@ class Recorder:
         rec = self.rec
         if t + 1e-9 >= self._next_pose:
             self._next_pose += self.pose_period
-            self._t(t)
             self._trail.append((st.x_m, st.y_m))
-            rec.log("world/rover", rr.Points2D([(st.x_m, st.y_m)], radii=sim.world.rover_radius_m,
-                                               colors=[(30, 80, 230)]))
             h = (st.x_m + 0.6 * math.cos(st.yaw_rad), st.y_m + 0.6 * math.sin(st.yaw_rad))
-            rec.log("world/rover/heading", rr.LineStrips2D([[(st.x_m, st.y_m), h]], colors=[(30, 80, 230)]))
-            for i, name in enumerate(sim.world.obstacle_names):
-                rec.log(f"world/obstacles/{name}", rr.Points2D([sim.world.obstacle_xy[i]],
-                                                               radii=float(sim.world.obstacle_radius[i]),
-                                                               colors=[(230, 40, 30)], labels=[name]))
+            self._rows.append((t, (st.x_m, st.y_m), ((st.x_m, st.y_m), h),
+                               [tuple(sim.world.obstacle_xy[i]) for i in range(len(sim.world.obstacle_names))]))
         if t + 1e-9 >= self._next_trail:
             self._next_trail += self.trail_period
+            self._flush_rows(sim)
             self._log_trail(t)
         if sim.last_scan is not None and sim.last_scan is not self._last_scan:
             self._last_scan = sim.last_scan
@@ -102,6 +103,22 @@ class Recorder:
                                                    f"{' (' + m.reason + ')' if m.reason else ''}",
                                                    level=rr.TextLogLevel.DEBUG))
 
+    def _flush_rows(self, sim) -> None:
+        """The rover, its heading and the obstacles at ``pose_rate_hz``, sent to rerun in
+        columns once per trail period (one ``log`` per entity and row was most of the sim's
+        logging cost); their radii, colours and labels are static (see :meth:`log_world`)."""
+        if not self._rows:
+            return
+        t, rover, heading, obstacles = zip(*self._rows)
+        self._rows = []
+        times = [rr.TimeColumn("sim_time", duration=np.array(t))]
+        self.rec.send_columns("world/rover", indexes=times, columns=rr.Points2D.columns(positions=np.array(rover)))
+        self.rec.send_columns("world/rover/heading", indexes=times,
+                              columns=rr.LineStrips2D.columns(strips=np.array(heading)[:, None]))
+        for i, name in enumerate(sim.world.obstacle_names):
+            self.rec.send_columns(f"world/obstacles/{name}", indexes=times,
+                                  columns=rr.Points2D.columns(positions=np.array([o[i] for o in obstacles])))
+
     def _log_scan(self, t: float, scan: ObstacleScan, st) -> None:
         self._t(t)
         r = np.asarray(scan.ranges_m)
@@ -109,15 +126,16 @@ class Recorder:
         ok = np.isfinite(r)
         pts = np.column_stack([st.x_m + r[ok] * np.cos(ang[ok]), st.y_m + r[ok] * np.sin(ang[ok])])
         self.rec.log("world/lidar/hits", rr.Points2D(pts, radii=0.05, colors=[(255, 200, 0)]))
-        origin = np.array([st.x_m, st.y_m])
-        self.rec.log("world/lidar/rays", rr.LineStrips2D([[origin, p] for p in pts], colors=[(255, 230, 120)]))
+        rays = np.stack([np.broadcast_to([st.x_m, st.y_m], pts.shape), pts], axis=1)   # (n, 2, 2): 4x cheaper
+        self.rec.log("world/lidar/rays", rr.LineStrips2D(rays, colors=[(255, 230, 120)]))
 
     def _log_trail(self, t: float) -> None:
         if len(self._trail) >= 2:
             self._t(t)
-            self.rec.log("world/rover/trail", rr.LineStrips2D([self._trail], colors=[(30, 80, 230)]))
+            self.rec.log("world/rover/trail", rr.LineStrips2D([np.asarray(self._trail)], colors=[(30, 80, 230)]))
 
     def close(self, sim) -> None:
+        self._flush_rows(sim)
         self._log_trail(sim.t_s)
         self.rec.flush()
         self.rec.disconnect()

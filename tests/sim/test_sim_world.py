@@ -225,3 +225,8 @@ def test_rerun_recording_reads_back(tmp_path, driver_factory, monkeypatch):
               "/world/lidar/hits", "/world/contacts", "/world/events"):
         assert p in paths, (p, sorted(paths))
     assert any("sim_time" in c.timeline_names for c in chunks)
+    from iaco_onboard.rerun_log import read_rrd
+    rows = read_rrd(rrd)
+    rover = [r for r in rows["/world/rover"] if r.get("Points2D:positions")]
+    assert 14 * 20 - 5 <= len(rover) <= 14 * 20 + 5, len(rover)      # pose_rate_hz, all of it sent
+    assert any(r.get("Points2D:radii") for r in rows["/world/rover"])  # the static radius Dr/2
