@@ -313,6 +313,8 @@ class Runtime:
         self.progress_m = 0.0
         self.decision: Decision | None = None
         self.trail: list[tuple[float, float]] = []      # positions driven, oldest first
+        # (resume path, [(arc length on it (m), trail point)]): see _extend_trail
+        self._trail_replay: tuple[np.ndarray, list] | None = None
         self.speed_m_s: float | None = None             # measured forward speed
         self.retreat_path: np.ndarray | None = None     # rover-first waypoints being backed along
         self.retreat_progress_m = 0.0
@@ -445,21 +447,40 @@ class Runtime:
                 self.pending_goal = (self.goal_xy, None)
             self.global_path = self.active_path = None
             self.trail = []
+            self._trail_replay = None
             self._end_retreat(None)
         self._behind_poses.clear()
         self.pose = msg
         self._pose_history.append(msg)
         if self.state is not State.RETREATING:
-            if not self.trail or math.hypot(msg.x_m - self.trail[-1][0], msg.y_m - self.trail[-1][1]) >= TRAIL_STEP_M:
-                self.trail.append((msg.x_m, msg.y_m))
-                if len(self.trail) > int(TRAIL_M / TRAIL_STEP_M) + 1:
-                    del self.trail[0]
+            self._extend_trail(msg.x_m, msg.y_m)
         self.t_s = msg.stamp_us / 1e6
         self.last_pose_wall = now
         self.recorder.log_pose(self.t_s, msg.x_m, msg.y_m, msg.yaw_rad)
         if self._pending_scans:
             self._project_pending_scans()
         self._control(now)
+
+    def _extend_trail(self, x_m: float, y_m: float) -> None:
+        """Add the rover's position to the trail every TRAIL_STEP_M.  Driving forward again
+        over a stretch it backed out along, the trail gets that stretch's own points back,
+        not the positions driven: backing along a trail and following it forward each leave
+        a few cm of tracking error, and re-recording them made the trail (and the rover with
+        it) creep sideways on every back-out / wait cycle - into a wall, in one campaign run."""
+        replay = self._trail_replay
+        if replay is not None and self.active_path is not replay[0]:
+            replay = self._trail_replay = None       # replanned, detoured: the stretch is gone
+        if replay is not None:
+            points = replay[1]
+            while points and self.progress_m + 1e-9 >= points[0][0]:
+                self.trail.append(points.pop(0)[1])
+            if points:
+                return
+            self._trail_replay = None
+        if not self.trail or math.hypot(x_m - self.trail[-1][0], y_m - self.trail[-1][1]) >= TRAIL_STEP_M:
+            self.trail.append((x_m, y_m))
+        if len(self.trail) > int(TRAIL_M / TRAIL_STEP_M) + 1:
+            del self.trail[:len(self.trail) - int(TRAIL_M / TRAIL_STEP_M) - 1]
 
     def _remember_late_pose(self, msg: Pose) -> None:
         """A late pose is not where the rover is, but it is where it was: kept in stamp order
@@ -572,6 +593,10 @@ class Runtime:
                 if acc > length + 1e-6:
                     kept.append(q)
             self.trail = kept[::-1] + [tuple(map(float, back[-1]))]
+            fwd = back[::-1]
+            arc = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(fwd, axis=0).T))])
+            self._trail_replay = (self.resume_path, [(float(a), (float(q[0]), float(q[1])))
+                                                     for a, q in zip(arc[1:], fwd[1:])])
             self.state = State.RETREATING
             self.recorder.log_plan(self.t_s, "plan/retreat", d.retreat_xy)
             self.events.emit("decision", self.t_s, d.reason, Severity.WARNING, fields=d.as_dict())

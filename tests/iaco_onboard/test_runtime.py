@@ -342,3 +342,37 @@ def test_a_scan_is_projected_from_the_pose_at_its_stamp_or_not_at_all(tmp_path):
         assert used() == (1_100_000, 2)                           # they were lost: dropped
     finally:
         link.close()
+
+
+def test_driving_forward_over_a_backed_out_stretch_gives_the_trail_its_own_points_back(tmp_path):
+    """Backing along the trail and driving forward over it again each leave a few cm of
+    tracking error; re-recording the positions driven made the trail, and the rover with it,
+    creep sideways on every back-out / wait cycle (campaign seed 1100: 24 wall grazes in 680 s
+    of back-out / wait cycles).  The stretch driven again gets its own trail points back; once
+    past it (or on another path) the positions driven are recorded again."""
+    from iaco_onboard.executive import Action, Decision
+    link = open_link(f"can:virtual:trail-{uuid.uuid4().hex[:8]}", "companion")
+    try:
+        rt = Runtime(link, config(), grid(), (8.5, 6.5), events_path=tmp_path / "events.jsonl")
+        rt.handle(Pose(1_000_000, 1.0, 1.5, 0.0))
+        rt.trail = [(0.5 + 0.1 * i, 1.5) for i in range(11)]          # driven east to x = 1.5
+        rt.pose = Pose(1_010_000, 1.5, 1.5, 0.0)
+        rt.active_path = np.array([[1.5, 1.5], [6.5, 1.5]])
+        rt.progress_m = 0.0
+        rt.state = rt.state.__class__.DRIVING
+        back = tuple((1.5 - 0.1 * i, 1.5) for i in range(6))           # back out 0.5 m to x = 1.0
+        d = Decision(Action.RETREAT, 2, "test back-out", 1.01, retreat_xy=back)
+        rt._apply_decision(d, rt.active_path)
+        assert rt.state.value == "retreating" and rt.trail[-1] == pytest.approx((1.0, 1.5))
+        rt._end_retreat("backed out")
+        assert rt.active_path[0] == pytest.approx((1.0, 1.5))         # the resume path: the stretch again
+        # forward again 4 cm to the side of the stretch (tracking error), then on beyond it
+        for k, x in enumerate(np.arange(1.0, 2.05, 0.05)):
+            rt.progress_m = x - 1.0
+            rt._extend_trail(float(x), 1.54)
+        again = [q for q in rt.trail if 1.0 < q[0] <= 1.5 + 1e-9]
+        assert again and all(q[1] == pytest.approx(1.5) for q in again), again
+        beyond = [q for q in rt.trail if q[0] > 1.55]
+        assert beyond and all(q[1] == pytest.approx(1.54) for q in beyond), beyond
+    finally:
+        link.close()
