@@ -107,6 +107,7 @@ class PathFollower:
     def __init__(self, params: FollowerParams | None = None):
         self.params = params or FollowerParams()
         self.params.validate()
+        self._geometry_cache: tuple | None = None
 
     stop = staticmethod(stop_command)
 
@@ -128,25 +129,13 @@ class PathFollower:
         pts = np.asarray(path, dtype=float).reshape(-1, 2)
         if len(pts) == 0 or not np.all(np.isfinite(pts)):
             return stop_command(progress_m, "invalid")
-        # drop repeated points so every segment has a direction
-        keep = np.concatenate([[True], np.hypot(*np.diff(pts, axis=0).T) > 1e-9])
-        pts = pts[keep]
+        pts, seg, ln, cum, corners = self._geometry(pts)
         rover = np.array([x_m, y_m])
         goal = pts[-1]
         if len(pts) == 1:
             return self._toward(rover, yaw_rad, goal, float(np.hypot(*(goal - rover))), 0.0, progress_m, True)
-        seg = np.diff(pts, axis=0)
-        ln = np.hypot(seg[:, 0], seg[:, 1])
-        cum = np.concatenate([[0.0], np.cumsum(ln)])
         total = float(cum[-1])
         progress = min(max(progress_m, 0.0), total)
-        # sharp corners (arc lengths)
-        corners = []
-        for i in range(1, len(pts) - 1):
-            a, b = seg[i - 1] / ln[i - 1], seg[i] / ln[i]
-            turn = math.acos(max(-1.0, min(1.0, float(np.dot(a, b)))))
-            if turn > p.corner_angle_rad:
-                corners.append(float(cum[i]))
         # progress: projection in a window, monotone
         lo, hi = progress - 0.5, progress + p.progress_window_m
         nxt = next((c for c in corners if c > progress + 1e-9), None)
@@ -182,6 +171,29 @@ class PathFollower:
         return self._toward(rover, yaw_rad, target, d_stop, progress, progress, False)
 
     # ---------------------------------------------------------------- helpers
+    def _geometry(self, pts: np.ndarray) -> tuple:
+        """The path without repeated points (every segment has a direction), its segments,
+        their lengths (m), cumulative arc length (m) and the arc lengths of corners sharper
+        than ``corner_angle_rad``.  The same path comes at every pose (50 Hz): the last one
+        is kept."""
+        key = pts.tobytes()
+        if self._geometry_cache is not None and self._geometry_cache[0] == key:
+            return self._geometry_cache[1]
+        keep = np.concatenate([[True], np.hypot(*np.diff(pts, axis=0).T) > 1e-9])
+        pts = pts[keep]
+        seg = np.diff(pts, axis=0)
+        ln = np.hypot(seg[:, 0], seg[:, 1])
+        cum = np.concatenate([[0.0], np.cumsum(ln)])
+        corners = []
+        for i in range(1, len(pts) - 1):
+            a, b = seg[i - 1] / ln[i - 1], seg[i] / ln[i]
+            turn = math.acos(max(-1.0, min(1.0, float(np.dot(a, b)))))
+            if turn > self.params.corner_angle_rad:
+                corners.append(float(cum[i]))
+        out = (pts, seg, ln, cum, corners)
+        self._geometry_cache = (key, out)
+        return out
+
     @staticmethod
     def _point(pts, seg, ln, cum, s: float) -> np.ndarray:
         i = int(np.clip(np.searchsorted(cum, s, side="right") - 1, 0, len(seg) - 1))
