@@ -90,6 +90,7 @@ RATE_TRIES = 3
 #: what arrived and asks again for any arriving at less than half the rate: a request or its
 #: ack lost on the way, or a vehicle that restarted unnoticed, must not leave it at 1 Hz.
 RATE_CHECK_S = 2.0
+RATE_REASKS = 3        # ...at most this many times in a row (a vehicle may lack the stream)
 #: The vehicle clock went back (restart) after this many increasing stamps > 1 s behind it,
 #: the first within RESTART_BOOT_WINDOW_US of boot or RESTART_MIN_JUMP_US behind (us).
 RESTART_CONFIRM = 3
@@ -564,6 +565,7 @@ class MavlinkLink(Link):
         self._rate_next_try = math.inf
         self._rate_tries = 0
         self._rate_check_at = math.inf
+        self._rate_reasks: dict[str, int] = {}  # stream name -> re-asks in a row, see RATE_CHECK_S
         self._stream_seen: collections.Counter = collections.Counter()  # msgid -> count since last check
         self._vehicle_hb_at = -math.inf
         self._user_cmds: dict[int, collections.deque] = collections.defaultdict(collections.deque)
@@ -1206,7 +1208,7 @@ class MavlinkLink(Link):
             self._emit(CommandAck(kind, ok, reason))
 
     def _tick_rates(self, now: float) -> None:
-        failed = None
+        failed = note = None
         with self._state_lock:
             if self._rate_pending and now >= self._rate_next_try:
                 if self._rate_tries >= RATE_TRIES:
@@ -1219,16 +1221,22 @@ class MavlinkLink(Link):
                     self._rate_check_at = now + RATE_CHECK_S
                     if now - self._vehicle_hb_at <= self.peer_timeout_s:
                         seen = {n: self._stream_seen[STREAM_IDS[n]] for n in self._rate_wanted}
-                        slow = [(STREAM_IDS[n], self._interval_us(hz), n, seen[n] / RATE_CHECK_S)
-                                for n, hz in self._rate_wanted.items()
-                                if hz >= 2.0 and seen[n] < 0.5 * hz * RATE_CHECK_S]
                         self._stream_seen.clear()
+                        slow = []
+                        for n, hz in self._rate_wanted.items():
+                            if hz < 2.0 or seen[n] >= 0.5 * hz * RATE_CHECK_S:
+                                self._rate_reasks.pop(n, None)
+                            elif self._rate_reasks.get(n, 0) < RATE_REASKS:   # a stream it lacks: not forever
+                                self._rate_reasks[n] = self._rate_reasks.get(n, 0) + 1
+                                slow.append((STREAM_IDS[n], self._interval_us(hz), n, seen[n] / RATE_CHECK_S))
                         if slow:
                             self._rate_pending.extend((mid, iv, False) for mid, iv, _, _ in slow)
                             self._rate_tries = 0
                             resend = True
-                            self._note_error("telemetry below the requested rate, asking again: " + ", ".join(
-                                f"{n} {seen:.1f} Hz" for _, _, n, seen in slow))
+                            note = "telemetry below the requested rate, asking again: " + ", ".join(
+                                f"{n} {hz:.1f} Hz" for _, _, n, hz in slow)
+        if note:
+            self._note_error(note)
         if failed is not None:
             if failed[2]:
                 self._emit(CommandAck(CommandKind.SET_MESSAGE_RATE, False, "no answer"))

@@ -151,6 +151,26 @@ def test_rate_requests_go_one_at_a_time_and_slow_streams_are_asked_again(compani
     assert "ATTITUDE" in link.health().last_error
 
 
+def test_a_stream_the_vehicle_lacks_is_asked_for_again_only_a_few_times(companion_and_ardupilot):
+    """A vehicle without, say, a proximity sensor never sends OBSTACLE_DISTANCE: the rate
+    watchdog asks RATE_REASKS times in a row, then leaves it (and the log) alone."""
+    from firmware_iface.mavlink_link import RATE_CHECK_S, RATE_REASKS
+    link, _ = companion_and_ardupilot
+    asked = []
+    now = time.monotonic()
+    for k in range(RATE_REASKS + 3):
+        with link._state_lock:
+            link._rate_pending.clear()               # every request acknowledged
+            link._vehicle_hb_at = now                # the vehicle is there
+            link._rate_check_at = now
+            link._stream_seen.update({32: 100, 30: 100, 330: 0})   # positions, headings: no scans
+        link._tick_rates(now)
+        with link._state_lock:
+            asked.append(sorted(mid for mid, _, _ in link._rate_pending))
+        now += RATE_CHECK_S
+    assert asked == [[330]] * RATE_REASKS + [[]] * 3, asked
+
+
 def test_gcs_heartbeat_is_not_a_vehicle(companion_and_ardupilot):
     link, ap = companion_and_ardupilot
     gcs = raw(ap.address if False else f"udpout:{link.url[4:]}", 255, 190)
