@@ -6,7 +6,8 @@ Both processes import this package and nothing else of each other: typed message
 for them.
 """
 
-from .link import BACKENDS, Link, LinkError, LinkHealth, Role, VehicleLimits, backend_for, open_link
+from .link import (BACKENDS, RESTART_BEHIND_US, Link, LinkError, LinkHealth, Role, VehicleLimits, backend_for,
+                   clock_went_back, open_link)
 from .messages import *  # noqa: F401,F403  (the message vocabulary is the package's API)
 from .messages import __all__ as _msg_all  # type: ignore[attr-defined]
 

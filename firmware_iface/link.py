@@ -30,6 +30,25 @@ from .messages import COMPANION_SENDS, VEHICLE_SENDS, Message, VelocitySetpoint
 log = logging.getLogger(__name__)
 
 
+#: A vehicle restart shows as its clock going back: messages stamped more than
+#: RESTART_BEHIND_US behind the newest stamp seen, RESTART_CONFIRM of them in a row with
+#: increasing stamps, the first within RESTART_BOOT_WINDOW_US of boot or more than
+#: RESTART_MIN_JUMP_US behind (one datagram delayed on the way is not a restart; a sim running
+#: faster than real time makes 50 ms of delay seconds of vehicle time).  All us.
+RESTART_BEHIND_US = 1_000_000
+RESTART_CONFIRM = 3
+RESTART_BOOT_WINDOW_US = 3_000_000
+RESTART_MIN_JUMP_US = 5_000_000
+
+
+def clock_went_back(behind_stamps_us: "list[int]", newest_us: int) -> bool:
+    """Whether a run of increasing stamps, each more than RESTART_BEHIND_US behind the
+    newest stamp ``newest_us``, confirms a vehicle restart (see RESTART_CONFIRM).  The caller
+    keeps the run: what breaks it differs between a link's message streams and poses."""
+    return len(behind_stamps_us) >= RESTART_CONFIRM and (
+        behind_stamps_us[0] < RESTART_BOOT_WINDOW_US or newest_us - behind_stamps_us[0] > RESTART_MIN_JUMP_US)
+
+
 class Role(str, Enum):
     """Which end of the link this process is."""
 

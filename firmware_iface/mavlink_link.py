@@ -52,7 +52,7 @@ from dataclasses import dataclass
 
 from pymavlink.dialects.v20 import ardupilotmega as mav2
 
-from .link import Link, LinkError, Role, VehicleLimits
+from .link import RESTART_BEHIND_US, Link, LinkError, Role, VehicleLimits, clock_went_back
 from .messages import (CommandAck, CommandKind, CompanionHeartbeat, CompanionState, GoalRequest,
                        GoalResponse, GoalSource, Message, ObstacleScan, Pose, Severity, StatusText,
                        Velocity, VehicleCommand, VehicleMode, VehicleState, VelocitySetpoint,
@@ -91,11 +91,6 @@ RATE_TRIES = 3
 #: ack lost on the way, or a vehicle that restarted unnoticed, must not leave it at 1 Hz.
 RATE_CHECK_S = 2.0
 RATE_REASKS = 3        # ...at most this many times in a row (a vehicle may lack the stream)
-#: The vehicle clock went back (restart) after this many increasing stamps > 1 s behind it,
-#: the first within RESTART_BOOT_WINDOW_US of boot or RESTART_MIN_JUMP_US behind (us).
-RESTART_CONFIRM = 3
-RESTART_BOOT_WINDOW_US = 3_000_000
-RESTART_MIN_JUMP_US = 5_000_000
 #: ArduPilot streams 1 Hz until asked for more.
 DEFAULT_VEHICLE_RATE_HZ = 1.0
 
@@ -1098,21 +1093,19 @@ class MavlinkLink(Link):
                                 failsafe=m.system_status in (mav2.MAV_STATE_CRITICAL, mav2.MAV_STATE_EMERGENCY)))
 
     def _vehicle_time(self, time_boot_ms: int) -> int:
-        """Track the vehicle clock.  It went back (the vehicle restarted) when RESTART_CONFIRM
-        messages in a row, of increasing stamps, are more than 1 s behind it and the first of
-        them is near boot or far behind: one datagram delayed on the way is not a restart (a
-        sim running faster than real time makes a 50 ms delay seconds of vehicle time)."""
+        """Track the vehicle clock and whether it went back (:func:`~.link.clock_went_back`).
+        Any message not far behind breaks a run; messages of one instant (ATTITUDE and
+        LOCAL_POSITION_NED share ``time_boot_ms``) count once."""
         stamp = int(time_boot_ms) * 1000
         restarted = False
         with self._state_lock:
             run = self._behind_stamps
-            if stamp + 1_000_000 < self._vclock_us:
+            if stamp + RESTART_BEHIND_US < self._vclock_us:
                 if run and stamp < run[-1]:
                     run.clear()
                 if not run or stamp > run[-1]:
                     run.append(stamp)
-                if len(run) >= RESTART_CONFIRM and (run[0] < RESTART_BOOT_WINDOW_US
-                                                    or self._vclock_us - run[0] > RESTART_MIN_JUMP_US):
+                if clock_went_back(run, self._vclock_us):
                     restarted = True
                     self._vclock_us = stamp
                     self._atts.clear()

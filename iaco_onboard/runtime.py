@@ -39,9 +39,9 @@ from typing import Callable
 
 import numpy as np
 
-from firmware_iface import (CommandAck, CommandKind, CompanionHeartbeat, CompanionState, GoalRequest,
-                            GoalResponse, Link, ObstacleScan, Pose, Severity, StatusText, VehicleCommand,
-                            VehicleMode, VehicleState, Velocity, VelocitySetpoint)
+from firmware_iface import (RESTART_BEHIND_US, CommandAck, CommandKind, CompanionHeartbeat, CompanionState,
+                            GoalRequest, GoalResponse, Link, ObstacleScan, Pose, Severity, StatusText,
+                            VehicleCommand, VehicleMode, VehicleState, Velocity, VelocitySetpoint, clock_went_back)
 
 from .config import ConfigError, from_dict, read_toml, require
 from .executive import CollisionExecutive, Decision, ExecutiveParams
@@ -55,8 +55,6 @@ from .tracker import ObstacleTracker, TrackerParams
 
 log = logging.getLogger("iaco_onboard")
 
-#: Consecutive poses more than 1 s behind the newest that mean the vehicle restarted.
-RESTART_CONFIRM_POSES = 3
 #: A scan is projected from a pose stamped within SCAN_POSE_EXACT_US of it, else from the
 #: pose interpolated at its stamp between two poses at most SCAN_POSE_MAX_GAP_US apart; it
 #: waits for them (late poses included) until a pose SCAN_POSE_WAIT_US newer than it has
@@ -70,9 +68,6 @@ SCAN_POSE_WAIT_US = 100_000
 POSE_HISTORY = 256
 #: Scans waiting for their poses (more means the pose stream stopped): the oldest is dropped.
 SCAN_PENDING_MAX = 4
-#: ...and whose first stamp is within this of boot, or this far behind the newest (us).
-RESTART_BOOT_WINDOW_US = 3_000_000
-RESTART_MIN_JUMP_US = 5_000_000
 
 
 # ----------------------------------------------------------------------- config
@@ -338,7 +333,7 @@ class Runtime:
         self._last_scan_stamp_us = -1
         self._pose_history: collections.deque = collections.deque(maxlen=POSE_HISTORY)
         self._pending_scans: list[ObstacleScan] = []
-        self._behind_poses: list[tuple[float, Pose]] = []
+        self._behind_stamps: list[int] = []     # a run of poses far behind the newest: a restart?
 
     # --------------------------------------------------------------- control
     def stop(self, reason: str = "interrupted") -> None:
@@ -416,22 +411,19 @@ class Runtime:
     def _on_pose(self, msg: Pose, now: float) -> None:
         if self.pose is not None and msg.stamp_us <= self.pose.stamp_us:
             # Late, duplicated or reordered datagrams are dropped.  A restart is an unbroken
-            # run of RESTART_CONFIRM_POSES increasing poses behind the newest one, with no
-            # newer pose in between, whose clock either starts near boot or jumped back
-            # further than delayed datagrams can lag; one stray pose must not reset us.
-            if msg.stamp_us + 1_000_000 >= self.pose.stamp_us:
+            # run of increasing poses far behind the newest one, with no newer pose in
+            # between (firmware_iface.clock_went_back); one stray pose must not reset us.
+            if msg.stamp_us + RESTART_BEHIND_US >= self.pose.stamp_us:
                 self.out_of_order_poses += 1
                 self._remember_late_pose(msg)
                 if self._pending_scans:
                     self._project_pending_scans()
                 return
-            run = self._behind_poses
-            if run and msg.stamp_us <= run[-1][1].stamp_us:
+            run = self._behind_stamps
+            if run and msg.stamp_us <= run[-1]:
                 run.clear()
-            run.append((now, msg))
-            jump_us = self.pose.stamp_us - run[0][1].stamp_us
-            rebooted = run[0][1].stamp_us < RESTART_BOOT_WINDOW_US or jump_us > RESTART_MIN_JUMP_US
-            if len(run) < RESTART_CONFIRM_POSES or not rebooted:
+            run.append(msg.stamp_us)
+            if not clock_went_back(run, self.pose.stamp_us):
                 self.out_of_order_poses += 1
                 return
             run.clear()
@@ -449,7 +441,7 @@ class Runtime:
             self.trail = []
             self._trail_replay = None
             self._end_retreat(None)
-        self._behind_poses.clear()
+        self._behind_stamps.clear()
         self.pose = msg
         self._pose_history.append(msg)
         if self.state is not State.RETREATING:
