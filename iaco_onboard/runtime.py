@@ -10,8 +10,9 @@ Loop, per message:
 
 * ``Pose`` → follow the active path (pure pursuit) → safety layer → setpoint stamped with
   the pose's vehicle time (the sim's lockstep guard keys on that echo).
-* ``ObstacleScan`` → tracker → collision executive (Cases 1/2/3 and the joint passage
-  test) → WAIT / DETOUR / RETREAT / STOP.  The runtime keeps the **trail**, the last
+* ``ObstacleScan`` → projected from the pose at its stamp (interpolated; it waits briefly
+  for late poses, else is dropped: ``SCAN_POSE_*``) → tracker → collision executive (Cases
+  1/2/3 and the joint passage test) → WAIT / DETOUR / RETREAT / STOP.  The runtime keeps the **trail**, the last
   ``TRAIL_M`` metres driven (a point every 0.1 m), for the executive's retreat: a RETREAT
   is a committed manoeuvre — the follower drives the trail backwards (at the vehicle's
   ``max_reverse_speed_m_s``, the safety layer watching behind), then the rover follows
