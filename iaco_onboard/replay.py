@@ -54,8 +54,9 @@ class ReplayStep:
 
 
 def read_raw_scans(path: "str | Path") -> list[RawScan]:
-    """The ``scan/raw`` rows of a planner ``.rrd`` in the order they were logged (needs
-    rerun-sdk; a vehicle restart makes the vehicle clock go back, so not its order).
+    """The ``scan/raw`` rows of a planner ``.rrd`` in the order the tracker used them: their
+    ``scan`` sequence (logs before it: their log time), not vehicle time, which a vehicle
+    restart sends back (needs rerun-sdk).
     Raises ValueError when the log has none (recorded before scans were logged, or a sim log)."""
     from .rerun_log import read_rrd
 
@@ -67,7 +68,7 @@ def read_raw_scans(path: "str | Path") -> list[RawScan]:
             continue
         scan = RawScan(r["vehicle_time"] / 1e9, float(pose[0]), float(pose[1]), float(pose[2]),
                        np.asarray(r["angles_rad"], dtype=float), np.asarray(r["ranges_m"], dtype=float))
-        out.append((r.get("log_time", 0), i, scan))
+        out.append((r.get("scan", r.get("log_time", 0)), i, scan))
     if not out:
         raise ValueError(f"{path}: no scan/raw entries (not a planner log, or one recorded before scans were logged)")
     return [scan for _, _, scan in sorted(out, key=lambda x: (x[0], x[1]))]

@@ -13,18 +13,25 @@ Entity paths (documented in the README; scripts read decisions back from ``decis
 ``plan/detour``                 the latest local detour
 ``plan/convergence/{best,iteration_best,mean}``  IACO convergence curve on ``iteration``
 ``plan/pheromone``              the final pheromone field (max over directions) as an image
-``rover/pose``                  rover position at 10 Hz of vehicle time; ``rover/trail`` the path driven so far
-                                (a point every 0.1 s, re-logged each second and at the end)
+``rover/pose``                  rover position at 10 Hz of vehicle time, ``rover/heading`` an arrow; ``rover/trail``
+                                the path driven so far (a point every 0.1 s, re-logged each second and at the end)
 ``rover/setpoint``              commanded speed (m/s) and yaw rate (rad/s) as scalars
 ``scan/points``                 scan returns in the map frame; ``scan/unexplained`` those not on the static map
 ``scan/raw``                    the scan as received (``ranges_m``, body ``angles_rad``) and the pose it was
-                                projected from (``pose_m_rad`` = x, y, yaw): input of ``iaco-replay``
+                                projected from (``pose_m_rad`` = x, y, yaw): input of ``iaco-replay``;
+                                scan entities also carry a ``scan`` sequence timeline (the order of use)
 ``tracks/<id>``                 tracked obstacles (circle; label says ``coasting`` while predicted unseen),
                                 ``tracks/<id>/route`` predicted route; cleared when the track is dropped
 ``tracks/log``                  each dropped track and why (unseen too long, or seen absent)
 ``executive/intersections``     intersection points of the latest non-trivial decision
 ``decisions``                   every decision and event as a text log entry (JSON payload)
 ==============================  ==========================================================
+
+Per-pose and per-scan rows (pose, heading, scans, tracks, setpoints) are held back and sent
+with ``send_columns`` about once a second of vehicle time (and at close, and before a track
+is cleared): one ``log`` call costs 0.1–0.2 ms of Python-side conversion, and at 50 Hz poses
+plus 10 Hz scans that was a quarter of the planner's CPU in the HIL loop.  Their constant
+radii and colours are logged once, static.
 """
 
 from __future__ import annotations
@@ -41,6 +48,9 @@ import numpy as np
 POSE_PERIOD_S = 0.1    # rover/pose and rover/heading: 10 Hz of vehicle time is enough to replay
 TRAIL_RELOG_S = 1.0    # the whole trail is re-logged this often (its size grows with the run)
 SETPOINT_BATCH = 50    # setpoints go to rerun in columns of this many (about 1 s at 50 Hz)
+SCAN_BATCH = 10        # scans (and the poses and tracks logged with them) per send_columns batch
+POSE_COLOR = [0, 160, 255]
+TRACK_COLOR = [255, 0, 180]
 
 
 class NullRecorder:
@@ -74,6 +84,12 @@ class RerunRecorder:
         self._trail: list[tuple[float, float]] = []
         self._setpoints: list[tuple[float, float, float]] = []
         self._routes: dict[int, tuple] = {}    # track id -> route last logged
+        self._poses: list[tuple[float, float, float, float]] = []     # (t, x, y, yaw) not yet sent
+        self._scans: list[tuple] = []                                  # (t, seq, pose, angles, ranges, points, unexplained)
+        self._track_rows: dict[int, list[tuple]] = {}                  # id -> [(t, x, y, radius, label)]
+        self._route_rows: dict[int, list[tuple]] = {}                  # id -> [(t, route points)]
+        self._scan_seq = 0
+        self._log_styles()
         self._last_pose_s = -math.inf
         self._last_trail_s = -math.inf
         self.path = path
@@ -82,8 +98,22 @@ class RerunRecorder:
     def _t(self, t_s: float) -> None:
         self.rec.set_time("vehicle_time", duration=float(t_s))
 
-    def close(self) -> None:
+    def _log_styles(self) -> None:
+        rr = self._rr
+        self.rec.log("rover/pose", rr.Points2D.from_fields(radii=[0.15], colors=[POSE_COLOR]), static=True)
+        self.rec.log("scan/points", rr.Points2D.from_fields(radii=[0.05], colors=[[180, 180, 180]]), static=True)
+        self.rec.log("scan/unexplained", rr.Points2D.from_fields(radii=[0.08], colors=[[255, 60, 60]]), static=True)
+
+    def flush(self) -> None:
+        """Send every held-back row now (close does this; so does a track's clear)."""
         self._flush_setpoints()
+        self._flush_poses()
+        self._flush_scans()
+        for tid in set(self._track_rows) | set(self._route_rows):
+            self._flush_track(tid)
+
+    def close(self) -> None:
+        self.flush()
         if self._trail:
             self.rec.log("rover/trail", self._rr.LineStrips2D([np.asarray(self._trail)], colors=[[0, 160, 255]]))
         self.rec.flush()
@@ -128,19 +158,31 @@ class RerunRecorder:
             self.rec.log(f"{name}/pheromone", rr.Image(img))
 
     def log_pose(self, t_s: float, x_m: float, y_m: float, yaw_rad: float) -> None:
-        """Log the pose at most every POSE_PERIOD_S of vehicle time (telemetry comes at up to
-        50 Hz: logging every one made rerun the planner's largest cost in the HIL loop)."""
+        """Keep the pose at most every POSE_PERIOD_S of vehicle time (telemetry comes at up to
+        50 Hz; 10 Hz replays fine); sent in columns with the scans."""
         if t_s - self._last_pose_s < POSE_PERIOD_S - 1e-6:
             return
         self._last_pose_s = t_s
-        rr = self._rr
-        self._t(t_s)
-        self.rec.log("rover/pose", rr.Points2D([[x_m, y_m]], radii=[0.15], colors=[[0, 160, 255]]))
-        self.rec.log("rover/heading", rr.Arrows2D(origins=[[x_m, y_m]], vectors=[[0.5 * math.cos(yaw_rad), 0.5 * math.sin(yaw_rad)]]))
+        self._poses.append((float(t_s), float(x_m), float(y_m), float(yaw_rad)))
         self._trail.append((x_m, y_m))
         if t_s - self._last_trail_s >= TRAIL_RELOG_S - 1e-6:
             self._last_trail_s = t_s
-            self.rec.log("rover/trail", rr.LineStrips2D([np.asarray(self._trail)], colors=[[0, 160, 255]]))
+            self._flush_poses()
+            self._t(t_s)
+            self.rec.log("rover/trail", self._rr.LineStrips2D([np.asarray(self._trail)], colors=[POSE_COLOR]))
+
+    def _flush_poses(self) -> None:
+        if not self._poses:
+            return
+        rr = self._rr
+        rows = np.array(self._poses)
+        self._poses = []
+        times = [rr.TimeColumn("vehicle_time", duration=rows[:, 0])]
+        xy = rows[:, 1:3]
+        self.rec.send_columns("rover/pose", indexes=times, columns=rr.Points2D.columns(positions=xy))
+        heading = 0.5 * np.column_stack([np.cos(rows[:, 3]), np.sin(rows[:, 3])])
+        self.rec.send_columns("rover/heading", indexes=times,
+                              columns=rr.Arrows2D.columns(origins=xy, vectors=heading))
 
     def log_setpoint(self, t_s: float, speed_m_s: float, yaw_rate_rad_s: float) -> None:
         """Every setpoint, sent to rerun in columns of SETPOINT_BATCH (one ``log`` per
@@ -160,38 +202,68 @@ class RerunRecorder:
         self.rec.send_columns("rover/setpoint/yaw_rate_rad_s", indexes=times,
                               columns=rr.Scalars.columns(scalars=yaw_rate))
 
-    def log_scan(self, t_s: float, points_xy: np.ndarray, unexplained_xy: np.ndarray) -> None:
-        rr = self._rr
-        self._t(t_s)
-        self.rec.log("scan/points", rr.Points2D(np.asarray(points_xy).reshape(-1, 2), radii=[0.05], colors=[[180, 180, 180]]))
-        self.rec.log("scan/unexplained", rr.Points2D(np.asarray(unexplained_xy).reshape(-1, 2), radii=[0.08], colors=[[255, 60, 60]]))
+    def log_scan(self, t_s: float, x_m: float, y_m: float, yaw_rad: float, angles_rad, ranges_m,
+                 points_xy: np.ndarray, unexplained_xy: np.ndarray) -> None:
+        """One scan as the tracker used it: the scan as received and the pose it was projected
+        from (``scan/raw``, :mod:`iaco_onboard.replay` runs the tracker on it again offline),
+        its returns in the map frame and those the static map does not explain."""
+        self._scans.append((float(t_s), self._scan_seq, (float(x_m), float(y_m), float(yaw_rad)),
+                            np.asarray(angles_rad, dtype=float), np.asarray(ranges_m, dtype=float),
+                            np.asarray(points_xy, dtype=float).reshape(-1, 2),
+                            np.asarray(unexplained_xy, dtype=float).reshape(-1, 2)))
+        self._scan_seq += 1
+        if len(self._scans) >= SCAN_BATCH:
+            self.flush()
 
-    def log_raw_scan(self, t_s: float, x_m: float, y_m: float, yaw_rad: float, angles_rad, ranges_m) -> None:
-        """The tracker's exact input, so :mod:`iaco_onboard.replay` can run it again offline."""
+    def _flush_scans(self) -> None:
+        if not self._scans:
+            return
         rr = self._rr
-        self._t(t_s)
-        self.rec.log("scan/raw", rr.AnyValues(pose_m_rad=[float(x_m), float(y_m), float(yaw_rad)],
-                                              angles_rad=np.asarray(angles_rad, dtype=float),
-                                              ranges_m=np.asarray(ranges_m, dtype=float)))
+        t, seq, pose, angles, ranges, points, unexplained = zip(*self._scans)
+        self._scans = []
+        times = [rr.TimeColumn("vehicle_time", duration=np.array(t)), rr.TimeColumn("scan", sequence=np.array(seq))]
+        lengths = [len(a) for a in angles]
+        raw = [*rr.AnyValues.columns(pose_m_rad=np.array(pose).ravel()).partition([3] * len(pose)),
+               *rr.AnyValues.columns(angles_rad=np.concatenate(angles), ranges_m=np.concatenate(ranges)).partition(lengths)]
+        self.rec.send_columns("scan/raw", indexes=times, columns=raw)
+        for name, pts in (("scan/points", points), ("scan/unexplained", unexplained)):
+            cols = rr.Points2D.columns(positions=np.concatenate(pts)).partition([len(p) for p in pts])
+            self.rec.send_columns(name, indexes=times, columns=cols)
 
     def log_tracks(self, t_s: float, tracks: Sequence[Any], dropped: Sequence[tuple[int, str]] = ()) -> None:
         """Live tracks (label: id, speed, ``coasting`` when predicted unseen); a dropped
         track's entities are cleared and the drop and its reason go to ``tracks/log``."""
         rr = self._rr
-        self._t(t_s)
         for tr in tracks:
             state = " coasting" if getattr(tr, "coasting", False) else ""
-            self.rec.log(f"tracks/{tr.id}", rr.Points2D([[tr.x_m, tr.y_m]], radii=[tr.diameter_m / 2],
-                                                       labels=[f"track {tr.id} {tr.speed_m_s:.2f} m/s{state}"],
-                                                       colors=[[255, 0, 180]]))
+            self._track_rows.setdefault(tr.id, []).append(
+                (float(t_s), float(tr.x_m), float(tr.y_m), float(tr.diameter_m) / 2,
+                 f"track {tr.id} {tr.speed_m_s:.2f} m/s{state}"))
             route = None if tr.route is None else tuple(map(tuple, tr.route))
             if route is not None and self._routes.get(tr.id) != route:   # logged when it changes
                 self._routes[tr.id] = route
-                self.rec.log(f"tracks/{tr.id}/route", rr.LineStrips2D([list(route)], colors=[[255, 0, 180]]))
+                self._route_rows.setdefault(tr.id, []).append((float(t_s), route))
         for tid, why in dropped:
+            self._flush_track(tid)      # its rows before its clear
             self._routes.pop(tid, None)
+            self._t(t_s)
             self.rec.log(f"tracks/{tid}", rr.Clear(recursive=True))
             self.rec.log("tracks/log", rr.TextLog(f"track {tid} dropped: {why}", level="INFO"))
+
+    def _flush_track(self, tid: int) -> None:
+        rr = self._rr
+        rows = self._track_rows.pop(tid, None)
+        if rows:
+            t, x, y, radius, label = zip(*rows)
+            self.rec.send_columns(f"tracks/{tid}", indexes=[rr.TimeColumn("vehicle_time", duration=np.array(t))],
+                                  columns=rr.Points2D.columns(positions=np.column_stack([x, y]), radii=np.array(radius),
+                                                              labels=list(label), colors=[TRACK_COLOR] * len(t)))
+        routes = self._route_rows.pop(tid, None)
+        if routes:
+            t, strips = zip(*routes)
+            self.rec.send_columns(f"tracks/{tid}/route", indexes=[rr.TimeColumn("vehicle_time", duration=np.array(t))],
+                                  columns=rr.LineStrips2D.columns(strips=[np.asarray(r) for r in strips],
+                                                                  colors=[TRACK_COLOR] * len(t)))
 
     def log_decision(self, t_s: float, record: dict, level: str = "INFO") -> None:
         rr = self._rr

@@ -552,8 +552,8 @@ class Runtime:
         tracks = self.tracker.update(t_s, x_m, y_m, yaw_rad, angles, ranges)
         scan = self.tracker.last_scan
         if self.recorder.enabled:
-            self.recorder.log_raw_scan(t_s, x_m, y_m, yaw_rad, angles, ranges)
-            self.recorder.log_scan(t_s, scan.points_xy, scan.points_xy[~scan.static])
+            self.recorder.log_scan(t_s, x_m, y_m, yaw_rad, angles, ranges, scan.points_xy,
+                                   scan.points_xy[~scan.static])
             self.recorder.log_tracks(t_s, tracks, self.tracker.last_dropped)
         # also while the safety layer holds the rover: standing may be the danger (back out)
         if self.active_path is not None and self.state in (State.DRIVING, State.WAITING, State.HOLDING):

@@ -43,7 +43,8 @@ def record(path, grid, params=None, t_end=6.0):
         angles, ranges = (circle_scan(2.0, 2.0, 0.3, cx, 6.0, 0.5) if t < 4.0
                           else (np.arange(SECTORS) * 2 * math.pi / SECTORS, np.full(SECTORS, np.inf)))
         tracks = tracker.update(t, 2.0, 2.0, 0.3, angles, ranges)
-        rec.log_raw_scan(t, 2.0, 2.0, 0.3, angles, ranges)
+        scan = tracker.last_scan
+        rec.log_scan(t, 2.0, 2.0, 0.3, angles, ranges, scan.points_xy, scan.points_xy[~scan.static])
         rec.log_tracks(t, tracks, tracker.last_dropped)
     rec.close()
 

@@ -6,7 +6,12 @@ import pytest
 
 pytest.importorskip("rerun")
 
-from iaco_onboard.rerun_log import RerunRecorder, read_decisions, read_rrd  # noqa: E402
+from types import SimpleNamespace  # noqa: E402
+
+import numpy as np  # noqa: E402
+
+from iaco_onboard.rerun_log import SCAN_BATCH, RerunRecorder, read_decisions, read_rrd  # noqa: E402
+from iaco_onboard.replay import read_raw_scans  # noqa: E402
 
 
 def test_poses_are_decimated_to_10_hz_and_the_trail_ends_complete(tmp_path):
@@ -18,7 +23,7 @@ def test_poses_are_decimated_to_10_hz_and_the_trail_ends_complete(tmp_path):
     rec.log_decision(5.0, {"kind": "decision", "reason": "continue"})
     rec.close()
     rows = read_rrd(path)
-    poses = rows["/rover/pose"]
+    poses = [r for r in rows["/rover/pose"] if "vehicle_time" in r]     # not the static style row
     assert 50 <= len(poses) <= 52, len(poses)            # 10 Hz, not 50
     assert len(rows["/rover/setpoint/speed_m_s"]) == 251  # setpoints stay at full rate
     trails = rows["/rover/trail"]
@@ -26,3 +31,41 @@ def test_poses_are_decimated_to_10_hz_and_the_trail_ends_complete(tmp_path):
     last = trails[-1]["LineStrips2D:strips"][0]
     assert len(last) == len(poses) and last[-1][0] == pytest.approx(250 * 0.004, abs=0.01)
     assert read_decisions(path) == [{"kind": "decision", "reason": "continue"}]
+
+
+def test_batched_scans_and_tracks_come_back_whole_and_in_order(tmp_path):
+    """Rows held back for send_columns: none lost at close (a part batch), scan sizes kept
+    (one scan empty), the replay order is the order of use even when the vehicle clock went
+    back, and a dropped track's rows precede its clear."""
+    path = tmp_path / "planner.rrd"
+    rec = RerunRecorder(path)
+    n_scans = 2 * SCAN_BATCH + 3
+    stamps = [0.1 * k for k in range(15)] + [0.05 + 0.1 * k for k in range(n_scans - 15)]   # restart at scan 15
+    for k, t in enumerate(stamps):
+        n = 0 if k == 4 else 5 + k % 3
+        angles = np.linspace(-1.0, 1.0, 8)
+        ranges = np.full(8, 1.0 + k)
+        pts = np.column_stack([np.full(n, float(k)), np.arange(n, dtype=float)])
+        rec.log_scan(t, 1.0, 2.0, 0.1 * k, angles, ranges, pts, pts[:1])
+        route = [(0.0, 0.0), (float(k // 5), 1.0)]           # changes every 5 scans
+        live = [SimpleNamespace(id=1, x_m=float(k), y_m=0.0, diameter_m=0.6, speed_m_s=0.5, route=route)]
+        if k < 12:
+            live.append(SimpleNamespace(id=2, x_m=0.0, y_m=float(k), diameter_m=0.6, speed_m_s=0.8, route=None))
+        rec.log_tracks(t, live, [(2, "unseen too long")] if k == 12 else [])
+    rec.close()
+    rows = read_rrd(path)
+    points = [r for r in rows["/scan/points"] if "scan" in r]
+    assert [len(r.get("Points2D:positions") or []) for r in sorted(points, key=lambda r: r["scan"])] == \
+        [0 if k == 4 else 5 + k % 3 for k in range(n_scans)]
+    scans = read_raw_scans(path)
+    assert [s.ranges_m[0] for s in scans] == [1.0 + k for k in range(n_scans)]
+    assert [s.stamp_s for s in scans] == pytest.approx(stamps)
+    assert scans[7].yaw_rad == pytest.approx(0.7)
+    assert len([r for r in rows["/tracks/1"] if r.get("Points2D:positions")]) == n_scans
+    routes = [r["LineStrips2D:strips"][0][1][0] for r in rows["/tracks/1/route"]]
+    assert sorted(routes) == [float(k) for k in range((n_scans - 1) // 5 + 1)]    # only the changes, all of them
+    track2 = rows["/tracks/2"]
+    data = [i for i, r in enumerate(track2) if r.get("Points2D:positions")]
+    clears = [i for i, r in enumerate(track2) if not r.get("Points2D:positions")]
+    assert len(data) == 12 and clears and max(data) < min(clears)
+    assert [r["TextLog:text"] for r in rows["/tracks/log"]] == [["track 2 dropped: unseen too long"]]
