@@ -520,24 +520,59 @@ def path_cells(grid: OccupancyGrid, poly: Polyline) -> list[tuple[Cell, float, b
     centre is within half a cell of the path (the cells the path really runs through,
     not the corner contacts of the supercover)."""
     out: dict[Cell, tuple[float, bool]] = {}
-    half = 0.5 * grid.resolution_m + 1e-9
-    for i in range(max(1, len(poly.p) - 1)):
-        a = poly.p[i]
-        b = poly.p[min(i + 1, len(poly.p) - 1)]
-        ca, cb = grid.xy_to_cell(*a), grid.xy_to_cell(*b)
-        seg = b - a
-        ln = float(np.hypot(*seg))
-        u = seg / ln if ln > 0 else np.zeros(2)
-        for cell in supercover_cells(ca, cb):
-            c = np.asarray(grid.cell_center_xy(cell))
-            t = min(max(float(np.dot(c - a, u)), 0.0), ln)
-            dist = float(np.hypot(*(c - (a + t * u))))
-            s = float(poly.cum[i] + t)
-            if cell not in out:
-                out[cell] = (s, dist <= half)
-            elif dist <= half and not out[cell][1]:
-                out[cell] = (out[cell][0], True)
+    pts = poly.p.tolist()
+    cum = poly.cum.tolist()
+    for i in range(max(1, len(pts) - 1)):
+        _add_segment_cells(out, grid, pts[i], pts[min(i + 1, len(pts) - 1)], cum[i])
     return sorted(((c, s, core) for c, (s, core) in out.items()), key=lambda x: x[1])
+
+
+def _add_segment_cells(out: dict[Cell, tuple[float, bool]], grid: OccupancyGrid, a, b, s0_m: float) -> None:
+    """Add the supercover cells of segment a-b (m) to ``out`` (cell -> (s, core)), s from
+    ``s0_m`` at a; a cell already there keeps its s and becomes core if it is one here."""
+    half = 0.5 * grid.resolution_m + 1e-9
+    ax, ay = a
+    dx, dy = b[0] - ax, b[1] - ay
+    ln = math.hypot(dx, dy)
+    ux, uy = (dx / ln, dy / ln) if ln > 0 else (0.0, 0.0)
+    for cell in supercover_cells(grid.xy_to_cell(ax, ay), grid.xy_to_cell(*b)):
+        cx, cy = grid.cell_center_xy(cell)
+        t = min(max((cx - ax) * ux + (cy - ay) * uy, 0.0), ln)
+        core = math.hypot(cx - (ax + t * ux), cy - (ay + t * uy)) <= half
+        had = out.get(cell)
+        if had is None:
+            out[cell] = (s0_m + t, core)
+        elif core and not had[1]:
+            out[cell] = (had[0], True)
+
+
+class _PathCellCache:
+    """:func:`path_cells` of ``[rover] + waypoints`` each scan, reusing the cells of the
+    waypoints, which stay the same from scan to scan while only the rover moves."""
+
+    def __init__(self):
+        self._key: tuple | None = None
+        self._rest: list[tuple[Cell, float, bool]] = []
+
+    def cells(self, grid: OccupancyGrid, poly: Polyline) -> list[tuple[Cell, float, bool]]:
+        if len(poly.p) < 3:
+            return path_cells(grid, poly)
+        key = (tuple(grid.origin_xy_m), grid.resolution_m, grid.rows, poly.p[1:].tobytes())   # cells need no occupancy
+        if key != self._key:
+            rest = poly.p[1:]
+            self._rest = path_cells(grid, Polyline(rest))
+            self._key = key
+        out: dict[Cell, tuple[float, bool]] = {}
+        a, b = poly.p[0].tolist(), poly.p[1].tolist()
+        _add_segment_cells(out, grid, a, b, 0.0)
+        s1 = float(poly.cum[1])
+        for cell, s, core in self._rest:
+            had = out.get(cell)
+            if had is None:
+                out[cell] = (s1 + s, core)
+            elif core and not had[1]:
+                out[cell] = (had[0], True)
+        return sorted(((c, s, core) for c, (s, core) in out.items()), key=lambda x: x[1])
 
 
 def route_cells(grid: OccupancyGrid, a: XY, b: XY) -> dict[Cell, float]:
@@ -1004,6 +1039,7 @@ class CollisionExecutive:
         self.detour_base_grid: OccupancyGrid | None = None
         self._hold: Decision | None = None
         self._least_bad_kind: str | None = None   # the arbiter's last choice when nothing was clear
+        self._path_cells = _PathCellCache()
 
     def reset(self) -> None:
         self._hold = None
@@ -1033,7 +1069,7 @@ class CollisionExecutive:
         pts = np.asarray(path_xy, dtype=float).reshape(-1, 2)
         poly = Polyline(np.vstack([np.asarray(rover)[None, :], pts]))
         confirmed = [t for t in tracks if t.confirmed]
-        rs = path_cells(grid, poly)
+        rs = self._path_cells.cells(grid, poly)
         evals = [_worst_hypothesis([self._evaluate(now_s, rover, poly, rs, pts, grid, h, v_r)
                                     for h in track_hypotheses(t, p, rover)]) for t in confirmed]
         retreat = None

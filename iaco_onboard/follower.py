@@ -34,6 +34,7 @@ arc length (m) along the path already covered, which the caller passes back each
 
 from __future__ import annotations
 
+import bisect
 import math
 from dataclasses import dataclass
 
@@ -126,89 +127,98 @@ class PathFollower:
         p = self.params
         if not all(math.isfinite(v) for v in (x_m, y_m, yaw_rad, progress_m)):
             return stop_command(progress_m, "invalid")
-        pts = np.asarray(path, dtype=float).reshape(-1, 2)
-        if len(pts) == 0 or not np.all(np.isfinite(pts)):
+        geometry = self._geometry(np.asarray(path, dtype=float).reshape(-1, 2))
+        if geometry is None:
             return stop_command(progress_m, "invalid")
-        pts, seg, ln, cum, corners = self._geometry(pts)
-        rover = np.array([x_m, y_m])
-        goal = pts[-1]
-        if len(pts) == 1:
-            return self._toward(rover, yaw_rad, goal, float(np.hypot(*(goal - rover))), 0.0, progress_m, True)
-        total = float(cum[-1])
+        px, py, sx, sy, ln, cum, corners = geometry
+        rx, ry = float(x_m), float(y_m)
+        gx, gy = px[-1], py[-1]
+        if len(px) == 1:
+            return self._toward(rx, ry, yaw_rad, gx, gy, math.hypot(gx - rx, gy - ry), progress_m, True)
+        point = self._point_at
+        total = cum[-1]
         progress = min(max(progress_m, 0.0), total)
         # progress: projection in a window, monotone
         lo, hi = progress - 0.5, progress + p.progress_window_m
         nxt = next((c for c in corners if c > progress + 1e-9), None)
         if nxt is not None:
             hi = min(hi, nxt)  # never project past an unreleased corner
-        best = (math.inf, progress)
-        for i in range(len(seg)):
-            if cum[i + 1] < lo or cum[i] > hi:
-                continue
-            t = float(np.dot(rover - pts[i], seg[i]) / (ln[i] ** 2))
-            s = cum[i] + min(max(t, 0.0), 1.0) * ln[i]
-            s = min(max(s, lo), hi)
-            q = self._point(pts, seg, ln, cum, s)
-            d = float(np.hypot(*(rover - q)))
-            if d < best[0]:
-                best = (d, s)
-        progress = max(progress, best[1])
+        best_d, best_s = math.inf, progress
+        for i in range(max(bisect.bisect_left(cum, lo) - 1, 0), len(ln)):   # segments overlapping [lo, hi]
+            if cum[i] > hi:
+                break
+            t = ((rx - px[i]) * sx[i] + (ry - py[i]) * sy[i]) / (ln[i] ** 2)
+            s = min(max(cum[i] + min(max(t, 0.0), 1.0) * ln[i], lo), hi)
+            qx, qy = point(geometry, s)
+            d = math.hypot(rx - qx, ry - qy)
+            if d < best_d:
+                best_d, best_s = d, s
+        progress = max(progress, best_s)
         # release the next corner once close to it
         while nxt is not None:
-            cxy = self._point(pts, seg, ln, cum, nxt)
-            if float(np.hypot(*(rover - cxy))) <= p.corner_tolerance_m:
+            cx, cy = point(geometry, nxt)
+            if math.hypot(rx - cx, ry - cy) <= p.corner_tolerance_m:
                 progress = max(progress, nxt)
                 nxt = next((c for c in corners if c > progress + 1e-9), None)
             else:
                 break
         stop_s = nxt if nxt is not None else total
-        d_goal = float(np.hypot(*(goal - rover)))
+        d_goal = math.hypot(gx - rx, gy - ry)
         if nxt is None and d_goal <= p.goal_tolerance_m:
-            return FollowerCommand(0.0, 0.0, total, True, "reached", (float(goal[0]), float(goal[1])))
-        s_target = min(progress + p.lookahead_m, stop_s)
-        target = self._point(pts, seg, ln, cum, s_target)
-        d_stop = max(stop_s - progress, float(np.hypot(*(self._point(pts, seg, ln, cum, stop_s) - rover))))
-        return self._toward(rover, yaw_rad, target, d_stop, progress, progress, False)
+            return FollowerCommand(0.0, 0.0, total, True, "reached", (gx, gy))
+        tx, ty = point(geometry, min(progress + p.lookahead_m, stop_s))
+        ex, ey = point(geometry, stop_s)
+        d_stop = max(stop_s - progress, math.hypot(ex - rx, ey - ry))
+        return self._toward(rx, ry, yaw_rad, tx, ty, d_stop, progress, False)
 
     # ---------------------------------------------------------------- helpers
-    def _geometry(self, pts: np.ndarray) -> tuple:
-        """The path without repeated points (every segment has a direction), its segments,
-        their lengths (m), cumulative arc length (m) and the arc lengths of corners sharper
-        than ``corner_angle_rad``.  The same path comes at every pose (50 Hz): the last one
-        is kept."""
+    def _geometry(self, pts: np.ndarray) -> tuple | None:
+        """The path without repeated points (every segment has a direction) as plain float
+        lists (a pose's few dozen scalar operations are several times faster on floats than
+        on numpy scalars): x, y of the points, segment x, y, their lengths (m), cumulative
+        arc length (m) and the arc lengths of corners sharper than ``corner_angle_rad``.
+        None when the path is empty or not finite.  The same path comes at every pose
+        (50 Hz): the last one is kept."""
         key = pts.tobytes()
         if self._geometry_cache is not None and self._geometry_cache[0] == key:
             return self._geometry_cache[1]
-        keep = np.concatenate([[True], np.hypot(*np.diff(pts, axis=0).T) > 1e-9])
-        pts = pts[keep]
-        seg = np.diff(pts, axis=0)
-        ln = np.hypot(seg[:, 0], seg[:, 1])
-        cum = np.concatenate([[0.0], np.cumsum(ln)])
-        corners = []
-        for i in range(1, len(pts) - 1):
-            a, b = seg[i - 1] / ln[i - 1], seg[i] / ln[i]
-            turn = math.acos(max(-1.0, min(1.0, float(np.dot(a, b)))))
-            if turn > self.params.corner_angle_rad:
-                corners.append(float(cum[i]))
-        out = (pts, seg, ln, cum, corners)
+        if len(pts) == 0 or not np.all(np.isfinite(pts)):
+            out = None
+        else:
+            keep = np.concatenate([[True], np.hypot(*np.diff(pts, axis=0).T) > 1e-9])
+            pts = pts[keep]
+            seg = np.diff(pts, axis=0)
+            ln = np.hypot(seg[:, 0], seg[:, 1])
+            cum = np.concatenate([[0.0], np.cumsum(ln)])
+            corners = []
+            for i in range(1, len(pts) - 1):
+                a, b = seg[i - 1] / ln[i - 1], seg[i] / ln[i]
+                turn = math.acos(max(-1.0, min(1.0, float(np.dot(a, b)))))
+                if turn > self.params.corner_angle_rad:
+                    corners.append(float(cum[i]))
+            out = (pts[:, 0].tolist(), pts[:, 1].tolist(), seg[:, 0].tolist(), seg[:, 1].tolist(),
+                   ln.tolist(), cum.tolist(), corners)
         self._geometry_cache = (key, out)
         return out
 
     @staticmethod
-    def _point(pts, seg, ln, cum, s: float) -> np.ndarray:
-        i = int(np.clip(np.searchsorted(cum, s, side="right") - 1, 0, len(seg) - 1))
-        return pts[i] + (min(max(s - cum[i], 0.0), ln[i]) / ln[i]) * seg[i]
+    def _point_at(geometry: tuple, s: float) -> tuple[float, float]:
+        """The point at arc length ``s`` (m) of a path of two or more points."""
+        px, py, sx, sy, ln, cum, _ = geometry
+        i = min(max(bisect.bisect_right(cum, s) - 1, 0), len(ln) - 1)
+        f = min(max(s - cum[i], 0.0), ln[i]) / ln[i]
+        return px[i] + f * sx[i], py[i] + f * sy[i]
 
-    def _toward(self, rover, yaw, target, d_stop, progress, progress_out, single) -> FollowerCommand:
+    def _toward(self, rx, ry, yaw, tx, ty, d_stop, progress_out, single) -> FollowerCommand:
         p = self.params
-        d = target - rover
-        ld = float(np.hypot(*d))
-        tgt = (float(target[0]), float(target[1]))
+        dx, dy = tx - rx, ty - ry
+        ld = math.hypot(dx, dy)
+        tgt = (float(tx), float(ty))
         if single and ld <= p.goal_tolerance_m:
             return FollowerCommand(0.0, 0.0, progress_out, True, "reached", tgt)
         if ld < 1e-9:  # on the target point: nothing to steer at
             return FollowerCommand(0.0, 0.0, progress_out, False, "track", tgt)
-        alpha = _wrap(math.atan2(d[1], d[0]) - yaw)
+        alpha = _wrap(math.atan2(dy, dx) - yaw)
         wmax = p.max_yaw_rate_rad_s
         if abs(alpha) > p.turn_in_place_rad:
             w = max(-wmax, min(wmax, p.yaw_gain_per_s * alpha))
