@@ -641,18 +641,25 @@ class MavlinkLink(Link):
             self._send_vehicle(msg)
 
     # ------------------------------------------------------------------ wire helpers
-    def _write(self, m) -> bool:
-        """Pack with our sysid/compid (and signature) and write; count if not deliverable."""
+    def _write(self, *msgs) -> bool:
+        """Pack with our sysid/compid (and signature) and write; count if not deliverable.
+        Several messages go out in one write (over UDP: one datagram, which MAVLink
+        receivers parse frame by frame): the vehicle side sends a pose's ATTITUDE and
+        LOCAL_POSITION_NED together, half the datagrams of the 50 Hz telemetry."""
         with self._tx_lock:
-            try:
-                buf = m.pack(self._tx)
-            except (struct.error, TypeError, ValueError) as exc:
-                self._count_bad(f"cannot encode {m.get_type()}: {exc}")
+            bufs = []
+            for m in msgs:
+                try:
+                    bufs.append(m.pack(self._tx))
+                except (struct.error, TypeError, ValueError) as exc:
+                    self._count_bad(f"cannot encode {m.get_type()}: {exc}")
+                    continue
+                self._tx.seq = (self._tx.seq + 1) % 256
+            if not bufs:
                 return False
-            self._tx.seq = (self._tx.seq + 1) % 256
-            ok = self._transport.write(buf)
+            ok = self._transport.write(bufs[0] if len(bufs) == 1 else b"".join(bufs))
         if not ok:
-            self._count_unsent(f"{m.get_type()} not sent: no peer connected yet")
+            self._count_unsent(f"{', '.join(m.get_type() for m in msgs)} not sent: no peer connected yet")
         return ok
 
     def _ack(self, command: int, result: int, sysid: int, compid: int) -> None:
@@ -824,11 +831,14 @@ class MavlinkLink(Link):
             ms = (msg.stamp_us // 1000) & 0xFFFFFFFF
             yaw_ned = wrap_angle_rad(math.pi / 2 - msg.yaw_rad)
             yawspeed = -(vel.yaw_rate_rad_s if vel else 0.0)
+            out = []
             if send_att:
-                self._write(mav2.MAVLink_attitude_message(ms, 0.0, 0.0, yaw_ned, 0.0, 0.0, yawspeed))
+                out.append(mav2.MAVLink_attitude_message(ms, 0.0, 0.0, yaw_ned, 0.0, 0.0, yawspeed))
             if send_pos:
                 vn, ve = (vel.vy_m_s, vel.vx_m_s) if vel else (0.0, 0.0)
-                self._write(mav2.MAVLink_local_position_ned_message(ms, msg.y_m, msg.x_m, 0.0, vn, ve, 0.0))
+                out.append(mav2.MAVLink_local_position_ned_message(ms, msg.y_m, msg.x_m, 0.0, vn, ve, 0.0))
+            if out:
+                self._write(*out)
         elif isinstance(msg, ObstacleScan):
             if send_scan:
                 self._write(self._encode_scan(msg))

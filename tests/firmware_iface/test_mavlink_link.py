@@ -238,6 +238,33 @@ def test_vehicle_encodes_ned(vehicle_and_peer):
     assert (hb.type, hb.autopilot, hb.custom_mode) == (mav2.MAV_TYPE_GROUND_ROVER, 3, 15) and hb.base_mode & 128
 
 
+def test_a_pose_goes_out_in_one_datagram_with_the_attitude_of_its_instant():
+    """ATTITUDE and LOCAL_POSITION_NED of one pose share a datagram (half the datagrams at
+    50 Hz, and a lossy link loses or keeps the pair together); a plain MAVLink parser
+    reads both frames out of it."""
+    import socket
+
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as sock:
+        sock.bind(("127.0.0.1", 0))
+        sock.settimeout(2.0)
+        link = open_link(f"udpout:127.0.0.1:{sock.getsockname()[1]}", "vehicle")
+        try:
+            link.send(Velocity(3_000_000, 0.0, 0.0, 0.0))
+            link.send(Pose(3_000_000, 1.0, 2.0, 0.5))
+            datagrams = []
+            deadline = time.monotonic() + 2.0
+            while time.monotonic() < deadline:
+                data = sock.recv(4096)
+                parser = mav2.MAVLink(None)
+                types = [m.get_type() for m in parser.parse_buffer(data) or []]
+                datagrams.append(types)
+                if "LOCAL_POSITION_NED" in types:
+                    break
+        finally:
+            link.close()
+    assert sorted(datagrams[-1]) == ["ATTITUDE", "LOCAL_POSITION_NED"], datagrams
+
+
 def test_vehicle_scheduler_on_vehicle_clock(vehicle_and_peer):
     link, peer = vehicle_and_peer
     peer.mav.heartbeat_send(mav2.MAV_TYPE_ONBOARD_CONTROLLER, mav2.MAV_AUTOPILOT_INVALID, 0, 0, 4)
