@@ -96,6 +96,9 @@ def load_config(path: Path | None) -> OnboardConfig:
     return OnboardConfig()
 
 
+LINK_OPEN = "link open:"   # logged once the link is listening (iaco-hil waits for it before starting the sim)
+
+
 class _LinkFailure(RuntimeError):
     pass
 
@@ -137,17 +140,6 @@ def _setup(args) -> Runtime:
             raise ConfigError(f"goal {goal_xy} lies in an obstacle (cell {grid.cell_number(cell)})")
         if inflate(grid, dr / 2).occupied[cell]:
             raise ConfigError(f"goal {goal_xy} is too close to an obstacle for a {dr} m rover (cell {grid.cell_number(cell)})")
-    if args.no_rerun:
-        recorder = None
-    else:
-        from .rerun_log import RerunRecorder
-
-        path = args.rerun or (REPO / "logs" / f"{time.strftime('%Y%m%d-%H%M%S')}.rrd")
-        try:
-            recorder = RerunRecorder(path, args.rerun_url)
-        except ImportError:
-            raise ConfigError("--rerun needs rerun-sdk (install the 'log' extra) or pass --no-rerun") from None
-        logging.getLogger("iaco_onboard").info("recording the run to %s", path)
     options = {"limits": VehicleLimits(config.vehicle.max_speed_m_s, config.vehicle.max_reverse_speed_m_s,
                                        config.vehicle.max_yaw_rate_rad_s)}
     if args.signing_key is not None:
@@ -160,6 +152,23 @@ def _setup(args) -> Runtime:
         raise ConfigError(f"--link {args.link!r}: {exc}") from None
     except OSError as exc:    # a well-formed link that cannot be opened (port taken, no device)
         raise _LinkFailure(f"cannot open link {args.link!r}: {exc}") from None
+    logging.getLogger("iaco_onboard").info("%s %s", LINK_OPEN, args.link)
+    # the link opens before rerun is imported (0.4 s): a vehicle's first messages find it listening
+    if args.no_rerun:
+        recorder = None
+    else:
+        from .rerun_log import RerunRecorder
+
+        path = args.rerun or (REPO / "logs" / f"{time.strftime('%Y%m%d-%H%M%S')}.rrd")
+        try:
+            recorder = RerunRecorder(path, args.rerun_url)
+        except ImportError:
+            link.close()
+            raise ConfigError("--rerun needs rerun-sdk (install the 'log' extra) or pass --no-rerun") from None
+        except Exception:
+            link.close()
+            raise
+        logging.getLogger("iaco_onboard").info("recording the run to %s", path)
     return Runtime(link, config, grid, goal_xy, engage=args.engage, recorder=recorder,
                    events_path=args.events, exit_on_goal=not args.stay)
 

@@ -268,6 +268,8 @@ class State(str, enum.Enum):
 TRAIL_M = 6.0          # the trail kept for retreats (m)
 TRAIL_STEP_M = 0.1
 RESUME_CONFIRM_S = 0.3  # a hold is reported over once the link has been healthy this long (wall s)
+REACHED_HOLD_S = 3.0    # at the goal, zero is commanded this long (vehicle s) before the planner exits...
+REACHED_QUIET_S = 0.1   # ...or until no pose came for this long (wall s): the vehicle went away (a sim ended)
 
 
 class Runtime:
@@ -323,6 +325,7 @@ class Runtime:
         self._last_hb_wall = -math.inf
         self._last_engage_wall = -math.inf
         self._reached_wall: float | None = None
+        self._reached_t_s = 0.0
         self._last_decision_key: tuple | None = None
         self._started_wall = time.monotonic()
         self.cycle_times_s: list[float] = []
@@ -367,7 +370,8 @@ class Runtime:
         self.summary_text = outcome.summary
         self.events.emit("summary", self.t_s, outcome.summary, send_text=True, text=outcome.summary,
                          exit_code=int(outcome.code), scans_used=self.used_scans,
-                         scans_dropped=self.dropped_scans, poses_out_of_order=self.out_of_order_poses)
+                         scans_dropped=self.dropped_scans, poses_out_of_order=self.out_of_order_poses,
+                         cpu_s=round(time.process_time(), 3))
         self.events.close()
         return outcome
 
@@ -810,7 +814,9 @@ class Runtime:
                 self.link.send(VehicleCommand(CommandKind.SET_MODE, mode=VehicleMode.GUIDED))
             if not self.vehicle.armed:
                 self.link.send(VehicleCommand(CommandKind.ARM))
-        if self._reached_wall is not None and self.exit_on_goal and now - self._reached_wall > 0.5:
+        if self._reached_wall is not None and self.exit_on_goal and (
+                self.t_s - self._reached_t_s >= REACHED_HOLD_S
+                or now - max(self._reached_wall, self.last_pose_wall) >= REACHED_QUIET_S):
             d = math.hypot(self.pose.x_m - self.goal_xy[0], self.pose.y_m - self.goal_xy[1])
             return Outcome(ExitCode.REACHED, f"reached goal ({self.goal_xy[0]:.2f}, {self.goal_xy[1]:.2f}) "
                            f"within {d:.2f} m at t={self.t_s:.2f} s")
@@ -891,6 +897,7 @@ class Runtime:
             if self.state is not State.REACHED:
                 self.state = State.REACHED
                 self._reached_wall = now
+                self._reached_t_s = self.t_s
                 self.events.emit("event", self.t_s, f"goal reached ({d_goal:.2f} m from it)")
             self._send_setpoint(now, 0.0, 0.0)
             return

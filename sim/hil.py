@@ -116,7 +116,7 @@ def run_hil(scenario: Path, link: str = "udp", out_dir: Path | None = None, spee
         s_cmd += sim_args or []
         planner = subprocess.Popen(p_cmd, stdout=open(run.planner_log, "w"), stderr=subprocess.STDOUT, env=penv)
         procs.append(planner)
-        time.sleep(0.2)  # let the listener bind before the sim starts sending
+        _wait_link_open(planner, run.planner_log, PLANNER_READY_S)
         sim = subprocess.Popen(s_cmd, stdout=open(run.sim_log, "w"), stderr=subprocess.STDOUT, env=penv)
         procs.append(sim)
         deadline = t0 + timeout_s
@@ -138,6 +138,26 @@ def run_hil(scenario: Path, link: str = "udp", out_dir: Path | None = None, spee
             _stop(p, 2.0)
     run.wall_s = time.monotonic() - t0
     return run
+
+
+PLANNER_READY_S = 15.0
+
+
+def _wait_link_open(planner: subprocess.Popen, log_path: Path, timeout_s: float) -> None:
+    """Wait until the planner logs that its link is open, so the sim's first messages (its
+    first heartbeat: the vehicle state, 1 Hz over MAVLink) are not sent to a closed port
+    and the lockstep starts at once; returns early if the planner exits (its exit code
+    then tells why) and after ``timeout_s`` whatever happened."""
+    from iaco_onboard.cli import LINK_OPEN
+
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline and planner.poll() is None:
+        try:
+            if LINK_OPEN in log_path.read_text(errors="replace"):
+                return
+        except OSError:
+            pass
+        time.sleep(0.01)
 
 
 def _wait_tcp(port: int, timeout_s: float) -> None:

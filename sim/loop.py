@@ -94,6 +94,8 @@ class Simulation:
         self._next_state_s = 0.0
         self.newest_sp_stamp_us: int | None = None
         self.last_sp_wall: float = -math.inf
+        self.lockstep_wait_wall_s = 0.0    # wall time spent waiting for the planner
+        self.lockstep_grace_runs = 0       # times sim time went on alone after the grace expired
         self.send_errors = 0
         self.last_scan = None
         self.trail: list[tuple[float, float, float]] = []
@@ -214,7 +216,10 @@ class Simulation:
         lead = (self.t_s + self.dt) - self.newest_sp_stamp_us * 1e-6
         if lead <= self.scenario.world.max_setpoint_lead_s + 1e-9:
             return True
-        return time.monotonic() - self.last_sp_wall > self.scenario.world.lockstep_grace_wall_s
+        if time.monotonic() - self.last_sp_wall > self.scenario.world.lockstep_grace_wall_s:
+            self.lockstep_grace_runs += 1
+            return True
+        return False
 
     def run(self, should_stop=lambda: False) -> str:
         """Step until done (or ``should_stop()``); returns the reason."""
@@ -227,8 +232,11 @@ class Simulation:
                 if reason or should_stop():
                     reason = reason or "stopped"
                     break
-                while not self.may_step() and not should_stop():
-                    self.poll(LOCKSTEP_POLL_S)
+                if not self.may_step():
+                    waited = time.monotonic()
+                    while not self.may_step() and not should_stop():
+                        self.poll(LOCKSTEP_POLL_S)
+                    self.lockstep_wait_wall_s += time.monotonic() - waited
                 if should_stop():
                     reason = "stopped"
                     break
@@ -270,6 +278,7 @@ class Simulation:
                         "yaw_rad": round(self.rover.state.yaw_rad, 4)},
             goal_xy_m=list(self.scenario.goal_xy_m), start_xy_m=list(self.scenario.start_xy_m),
             steps=self.steps, physics_dt_s=self.dt, send_errors=self.send_errors,
+            lockstep_wait_wall_s=round(self.lockstep_wait_wall_s, 3), lockstep_grace_runs=self.lockstep_grace_runs,
         )
 
     def close(self) -> None:

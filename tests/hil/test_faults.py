@@ -273,9 +273,12 @@ def test_planner_killed_vehicle_fails_safe_then_restarted_planner_replans_and_fi
         time.sleep(0.2)
         sim = procs.sim(f"udpout:127.0.0.1:{relay.port}", extra=["--no-exit-on-goal"])
         wait_for(engaged(p1), 30.0, "the vehicle to be engaged", p1, sim)
-        # drive until the rover is well under way (and far from the goal)
+        # drive until the rover is well under way (and far from the goal), then kill the
+        # planner while its newest setpoint commands > 0.5 m/s (body vx): the vehicle holds
+        # that setpoint until its timeout, so the failsafe must stop a moving rover (at
+        # --speed max a fixed wall delay here is seconds of vehicle time: maybe at a corner)
         wait_for(lambda: any(s > 0.5 for *_, s in positions(to_planner)), 20.0, "the rover to move", p1, sim)
-        time.sleep(0.3)
+        wait_for(lambda: (sps := setpoints(to_sim)) and sps[-1][1].vx > 0.5, 20.0, "a fast setpoint", p1, sim)
         t_kill = time.monotonic()
         p1.popen.kill()  # SIGKILL: no stop setpoint, nothing
         p1.popen.wait(timeout=5.0)

@@ -124,3 +124,33 @@ def test_a_run_replays_from_its_rrd_logs(tmp_path):
     assert any(d["case"] == 3 and d["action"] == "detour" for d in logged)
     sim = read_rrd(run.sim_rrd)
     assert any(k.startswith("/world/") for k in sim), sorted(sim)[:10]
+
+
+def test_the_sim_starts_once_the_planner_says_its_link_is_open(tmp_path):
+    """run_hil starts the sim only after the planner logged ``link open:`` (a vehicle's first
+    heartbeat sent to a closed port is lost, and the lockstep then stalls), and does not
+    wait for a planner that exited instead."""
+    import subprocess
+    import sys
+    import time
+
+    from iaco_onboard.cli import LINK_OPEN
+    from sim.hil import _wait_link_open
+
+    log = tmp_path / "planner.log"
+    script = f"import time; time.sleep(0.5); print({LINK_OPEN!r} + ' udp:x', flush=True); time.sleep(30)"
+    with open(log, "w") as out:
+        p = subprocess.Popen([sys.executable, "-c", script], stdout=out)
+    try:
+        t0 = time.monotonic()
+        _wait_link_open(p, log, 10.0)
+        waited = time.monotonic() - t0
+        assert 0.4 <= waited < 5.0 and p.poll() is None, waited
+    finally:
+        p.kill()
+        p.wait()
+    with open(log, "w") as out:
+        p = subprocess.Popen([sys.executable, "-c", "raise SystemExit(2)"], stdout=out)
+    t0 = time.monotonic()
+    _wait_link_open(p, log, 10.0)
+    assert time.monotonic() - t0 < 5.0 and p.returncode == 2

@@ -19,7 +19,7 @@ import pytest
 from firmware_iface import (CommandAck, CommandKind, GoalRequest, GoalResponse, GoalSource, Pose, StatusText,
                             VehicleCommand, VehicleMode, VehicleState, VelocitySetpoint, open_link)
 from iaco_onboard.grid import OccupancyGrid
-from iaco_onboard.runtime import ExitCode, LinkParams, OnboardConfig, Runtime
+from iaco_onboard.runtime import REACHED_HOLD_S, ExitCode, LinkParams, OnboardConfig, Runtime
 
 MAP = """
 ..........
@@ -181,6 +181,28 @@ def test_drives_to_the_goal_and_exits_reached(kind, tmp_path):
         assert h.outcome.code is ExitCode.REACHED, h.outcome.summary
         assert math.hypot(h.vehicle.x - 8.5, h.vehicle.y - 6.5) <= 0.35
         assert h.vehicle.setpoints[-1][1].speed_m_s == 0.0  # ends with a stop
+
+
+@pytest.mark.parametrize("kind", KINDS)
+def test_at_the_goal_zero_is_held_for_its_vehicle_time_or_until_the_vehicle_goes_quiet(kind, tmp_path):
+    """After the goal the planner commands zero for REACHED_HOLD_S of vehicle time (this
+    vehicle's clock is real time) and exits; if the vehicle stops sending poses first (a
+    sim that ended), it exits REACHED_QUIET_S after the last one instead of waiting."""
+    for quiet in (False, True):
+        (tmp_path / str(quiet)).mkdir()
+        with Harness(kind, tmp_path / str(quiet), goal=(3.5, 1.5)) as h:
+            h.wait(lambda: any(r.startswith("goal reached") for r in h.event_reasons()), 30, "the goal")
+            reached = time.monotonic()
+            if quiet:
+                h.vehicle.pose_on = False
+            h.thread.join(timeout=REACHED_HOLD_S + 5)
+            took = time.monotonic() - reached
+            assert h.outcome is not None and h.outcome.code is ExitCode.REACHED, h.outcome
+            assert not h.vehicle.moving_setpoints_between(reached + IN_FLIGHT_S, math.inf)
+            if quiet:
+                assert took < REACHED_HOLD_S / 2, f"waited {took:.2f} s for a vehicle that went quiet"
+            else:
+                assert REACHED_HOLD_S - 0.1 <= took <= REACHED_HOLD_S + 1.0, took
 
 
 @pytest.mark.parametrize("kind", KINDS)

@@ -133,8 +133,10 @@ def test_lockstep_guard(tmp_path, driver_factory):
     assert d.sim.may_step()
     d.run(0.2)                        # sim runs on, no new setpoints (their stamps fall behind)
     assert not d.sim.may_step()       # leads the newest setpoint stamp by > 0.1 s
+    assert d.sim.lockstep_grace_runs == 0
     time.sleep(0.25)
     assert d.sim.may_step()           # planner silent for the grace time: proceed alone
+    assert d.sim.lockstep_grace_runs == 1 and d.sim.report("test")["lockstep_grace_runs"] == 1
     # unstamped links pace at <= 10x
     d.clink.send(VelocitySetpoint(0, 0.0, 0.0))
     d.sim.poll()
