@@ -688,7 +688,8 @@ def find_intersections(grid: OccupancyGrid, poly: Polyline, a: XY, b: XY, params
     return out
 
 
-def _point_segment_distance(pts: np.ndarray, a: XY, b: XY) -> np.ndarray:
+def point_segment_distance(pts: np.ndarray, a: XY, b: XY) -> np.ndarray:
+    """Distance (m) from each of the (n, 2) points to the segment a-b (map frame, m)."""
     A, B = np.asarray(a, dtype=float), np.asarray(b, dtype=float)
     ab = B - A
     ln2 = float(np.dot(ab, ab))
@@ -704,7 +705,7 @@ def band_interval(poly: "Polyline", a: XY, b: XY, band_m: float, s_c: float, ste
     may not stop while the obstacle can come.  ``s_in`` is 0 when the rover is in it."""
     s_hi = min(poly.total, s_c + 4.0 * band_m + 2.0)
     ss = np.arange(0.0, s_hi + step_m, step_m)
-    inside = _point_segment_distance(poly.point_at(ss), a, b) < band_m
+    inside = point_segment_distance(poly.point_at(ss), a, b) < band_m
     k = int(np.clip(np.searchsorted(ss, s_c), 0, len(ss) - 1))
     if not inside[k]:  # C itself outside the band (a grazing run): take the nearest inside sample
         idx = np.nonzero(inside)[0]
@@ -785,7 +786,7 @@ def band_mask(pts: np.ndarray, hazards: Sequence[Hazard], extra_m: float = 0.0) 
     inside = np.zeros(len(pts), dtype=bool)
     for h in hazards:
         a, b = h.motion.swept_segment()
-        inside |= _point_segment_distance(pts, a, b) < h.band_m + extra_m
+        inside |= point_segment_distance(pts, a, b) < h.band_m + extra_m
     return inside
 
 
@@ -1591,7 +1592,7 @@ class CollisionExecutive:
                 ea = ea - p.detour_far_end_extend_m * u_ab
         seg_a, seg_b = (float(ea[0]), float(ea[1])), (float(eb[0]), float(eb[1]))
         to_obstacle = np.hypot(*(centres - here[None, :]).T)
-        to_route = np.minimum(_point_segment_distance(centres, seg_a, seg_b), to_obstacle)
+        to_route = np.minimum(point_segment_distance(centres, seg_a, seg_b), to_obstacle)
         # a sub-goal never lies on the route's band, even when only the obstacle's stretch
         # is blocked (near): rejoining the path inside it — e.g. at the route's end cell —
         # leaves the rover riding the band out with the obstacle coming back to that end
@@ -1614,7 +1615,7 @@ class CollisionExecutive:
                     if hi > lo:
                         d0 = np.asarray(a) + lo * motion._dir()
                         d1 = np.asarray(a) + hi * motion._dir()
-                        dist = np.minimum(dist, _point_segment_distance(centres, tuple(d0), tuple(d1)))
+                        dist = np.minimum(dist, point_segment_distance(centres, tuple(d0), tuple(d1)))
                 area = (dist < reach).reshape(grid.shape)
             else:
                 blocked = np.zeros(grid.shape, dtype=bool)

@@ -45,7 +45,7 @@ from firmware_iface import (RESTART_BEHIND_US, CommandAck, CommandKind, Companio
                             VehicleCommand, VehicleMode, VehicleState, Velocity, VelocitySetpoint, clock_went_back)
 
 from .config import ConfigError, from_dict, read_toml, require
-from .executive import CollisionExecutive, Decision, ExecutiveParams
+from .executive import CollisionExecutive, Decision, ExecutiveParams, point_segment_distance
 from .follower import FollowerCommand, FollowerParams, PathFollower
 from .grid import MoveRule, OccupancyGrid, inflate, segment_clearance_m, shorten_with_clearance
 from .planners import astar, iaco
@@ -129,6 +129,10 @@ class PlanningParams:
     smoothing_margin_m: float = 0.1      # shortened segments keep Dr/2 + this off obstacles
     detour_clearance_margin_m: float = 0.1  # detours (and the global plan) first try a map inflated by Dr/2 + this
     roomy_max_extra: float = 0.03        # ...the global plan only when that costs at most this much length
+    stuck_replan_s: float = 30.0         # no progress along the path this long (vehicle s): replan around
+                                         # the known routes of the tracks (0 = never)
+    stuck_progress_m: float = 0.5        # ...progress meaning: the path left to drive got this much shorter
+    stuck_route_margin_m: float = 0.2    # a replan keeps the centre (Dr + Do)/2 + this off each route
     iaco: iaco.IacoParams = field(default_factory=iaco.IacoParams)
 
     def validate(self) -> None:
@@ -140,6 +144,9 @@ class PlanningParams:
         require(self.smoothing_margin_m >= 0, "smoothing_margin_m must be >= 0")
         require(self.detour_clearance_margin_m >= 0, "detour_clearance_margin_m must be >= 0")
         require(self.roomy_max_extra >= 0, "roomy_max_extra must be >= 0")
+        require(self.stuck_replan_s >= 0, "stuck_replan_s must be >= 0")
+        require(self.stuck_progress_m > 0, "stuck_progress_m must be > 0")
+        require(self.stuck_route_margin_m >= 0, "stuck_route_margin_m must be >= 0")
 
 
 @dataclass(frozen=True)
@@ -326,6 +333,7 @@ class Runtime:
         self._last_engage_wall = -math.inf
         self._reached_wall: float | None = None
         self._reached_t_s = 0.0
+        self._stuck_best: tuple[float, float] | None = None   # (path left m, vehicle s): the last progress
         self._last_decision_key: tuple | None = None
         self._started_wall = time.monotonic()
         self.cycle_times_s: list[float] = []
@@ -567,6 +575,8 @@ class Runtime:
                 decision = self.executive.step(t_s, self.pose.x_m, self.pose.y_m, ahead, self.grid, tracks,
                                                trail_xy=trail, measured_speed_m_s=self.speed_m_s)
                 self._apply_decision(decision, ahead)
+        if self.active_path is not None and self.state is not State.REACHED:
+            self._check_stuck(tracks)
         self.cycle_times_s.append(time.perf_counter() - t0)
 
     def _apply_decision(self, d: Decision, ahead: np.ndarray) -> None:
@@ -609,6 +619,7 @@ class Runtime:
                                   tail])
             self.active_path = new_path
             self.progress_m = 0.0
+            self._stuck_best = None      # a detour is a new path: progress is measured on it
             self.recorder.log_plan(self.t_s, "plan/detour", d.detour_xy)
             self.recorder.log_plan(self.t_s, "plan/active", new_path)
             if d.detour_time_s is not None:
@@ -622,6 +633,80 @@ class Runtime:
                 self.events.emit("decision", self.t_s, d.reason, fields=d.as_dict(),
                                  send_text=d.action is not Action.CONTINUE)
         self._last_decision_key = key
+
+    def _path_left_m(self) -> float:
+        seg = np.diff(np.asarray(self.active_path, dtype=float), axis=0)
+        return float(np.sum(np.hypot(seg[:, 0], seg[:, 1]))) - self.progress_m
+
+    def _check_stuck(self, tracks) -> None:
+        """Livelock breaker.  Waits and back-outs leave the path left to drive as long as it
+        was (a retreat's resume path is the trail back plus the path from where it began), so
+        when it has not got ``stuck_progress_m`` shorter for ``stuck_replan_s`` of vehicle time,
+        the rover is replanned (A*) from where it stands on the planning grid with the band of
+        every confirmed track's known route blocked (centre within (Dr + Do)/2 +
+        ``stuck_route_margin_m`` of the route).  Seen on paper_combined: waiting at a gap
+        between two reciprocating obstacles whose joint passage never opened, for minutes,
+        while a way round both routes was free.  No such path: the timer restarts."""
+        p = self.cfg.planning
+        if not p.stuck_replan_s:
+            return
+        left = self._path_left_m()
+        if self._stuck_best is None or left < self._stuck_best[0] - p.stuck_progress_m:
+            self._stuck_best = (left, self.t_s)
+            return
+        since_s = self._stuck_best[1]
+        if self.t_s - since_s < p.stuck_replan_s:
+            return
+        self._stuck_best = (left, self.t_s)       # try again only after another stuck period
+        routed = [t for t in tracks if t.confirmed and t.route is not None]
+        if not routed or self.goal_xy is None:
+            return
+        centres = self.grid.cells_center_xy(np.argwhere(np.ones(self.grid.shape, dtype=bool))).reshape(-1, 2)
+        band = np.zeros(self.grid.shape, dtype=bool)
+        for t in routed:
+            a, b = (tuple(map(float, e)) for e in t.route)
+            reach = 0.5 * (self.cfg.vehicle.rover_diameter_m + t.diameter_m) + p.stuck_route_margin_m
+            band |= (point_segment_distance(centres, a, b) < reach).reshape(self.grid.shape)
+        here = self.grid.xy_to_cell(self.pose.x_m, self.pose.y_m)
+        goal = self.grid.xy_to_cell(*self.goal_xy)
+        ids = ", ".join(str(t.id) for t in routed)
+        stuck_s = self.t_s - since_s
+        result, why = None, "the goal is on one" if band[goal] else "the rover is off the planning grid"
+        if not band[goal] and self.grid.is_free(here):
+            # the roomy map first (Dr/2 + a margin off walls), as the global plan does
+            for base in (self.executive.detour_base_grid, self.grid):
+                if base is None or base.shape != self.grid.shape:
+                    continue
+                blocked = base.occupied | band
+                # the rover waits at a band's edge: its own cell and neighbours may be in one
+                # (the executive still checks the new path against every track)
+                r0, c0 = here
+                near = (slice(max(r0 - 1, 0), r0 + 2), slice(max(c0 - 1, 0), c0 + 2))
+                blocked[near] = base.occupied[near]
+                blocked[here] = False
+                result = astar.plan(OccupancyGrid(blocked, base.resolution_m, base.origin_xy_m), here, goal, self.rule)
+                if result.ok:
+                    break
+            why = result.status.value if result is not None else why
+        if result is None or not result.ok:
+            self.events.emit("event", self.t_s, f"no progress for {stuck_s:.0f} s; no way round the routes of "
+                             f"tracks {ids} ({why}): waiting on")
+            return
+        cells = np.asarray(result.path)
+        new_path = np.vstack([[[self.pose.x_m, self.pose.y_m]], self.grid.cells_center_xy(cells[1:-1]).reshape(-1, 2),
+                              [self.goal_xy]])
+        if self.state is State.RETREATING:
+            self._end_retreat(None)
+        self.active_path = new_path
+        self.progress_m = 0.0
+        self.decision = None
+        self.executive.reset()
+        self.state = State.DRIVING
+        self._stuck_best = None
+        self.recorder.log_plan(self.t_s, "plan/active", new_path)
+        self.events.emit("plan", self.t_s, f"no progress for {stuck_s:.0f} s: replanned round the routes of "
+                         f"tracks {ids} ({len(cells)} cells, {result.length:.1f} cells long)", Severity.WARNING,
+                         stuck_s=round(stuck_s, 1), track_ids=[t.id for t in routed])
 
     def _end_retreat(self, reason: str | None) -> None:
         """Back on the path after a retreat (``reason``: logged), or cancelled (None)."""
@@ -775,6 +860,7 @@ class Runtime:
         self.global_path = self._waypoints(result, goal)
         self.active_path = self.global_path
         self.progress_m = 0.0
+        self._stuck_best = None
         self.executive.reset()
         self._reached_wall = None
         self.recorder.log_plan(self.t_s, "plan/global", self.global_path, result)

@@ -398,3 +398,63 @@ def test_driving_forward_over_a_backed_out_stretch_gives_the_trail_its_own_point
         assert beyond and all(q[1] == pytest.approx(1.54) for q in beyond), beyond
     finally:
         link.close()
+
+
+STUCK_MAP = """
+..........
+..........
+..........
+..........
+###.####..
+..........
+..........
+..........
+..........
+"""
+
+
+def test_no_progress_for_stuck_replan_s_replans_round_the_tracks_routes(tmp_path):
+    """The livelock breaker on its own: a rover held before a gap that a track's route runs
+    across (waits and back-outs leave the path left to drive as it was) is replanned round
+    the route's band once stuck_replan_s of vehicle time have passed without progress, not
+    earlier, and not for an unconfirmed track."""
+    from iaco_onboard.runtime import State
+    from iaco_onboard.tracker import Track
+
+    rows = STUCK_MAP.strip().splitlines()
+    g = OccupancyGrid(np.array([[ch == "#" for ch in r] for r in rows]), 1.0)
+    url = f"can:virtual:stuck-{uuid.uuid4().hex[:8]}"
+    link = open_link(url, "companion")
+    try:
+        rt = Runtime(link, config(), g, (3.5, 1.5), events_path=tmp_path / "events.jsonl")
+        stuck_s = rt.cfg.planning.stuck_replan_s
+        direct = np.array([[3.5, 6.5], [3.5, 4.5], [3.5, 1.5]])       # through the left gap
+        route = ((1.0, 3.5), (6.0, 3.5))                                # runs along under it
+
+        def track(confirmed):
+            return Track(7, 2.0, 3.5, 1.0, 0.0, 0.6, 1.0, 0.0, 10, route, confirmed)
+
+        def hold(seconds, tracks, t0=0.0):
+            for k in range(int(round(seconds / 0.1)) + 1):
+                rt.t_s = t0 + 0.1 * k
+                rt._check_stuck(tracks)
+
+        rt.pose = Pose(1, 3.5, 6.5, -math.pi / 2)
+        rt.goal_xy, rt.active_path, rt.progress_m, rt.state = (3.5, 1.5), direct, 0.0, State.WAITING
+        hold(stuck_s, [track(False)])
+        assert rt.active_path is direct                                  # unconfirmed: no replan
+        rt._stuck_best = None
+        hold(stuck_s - 1.0, [track(True)], t0=100.0)
+        assert rt.active_path is direct                                  # not stuck long enough yet
+        hold(1.5, [track(True)], t0=100.0 + stuck_s - 1.0)
+        new = rt.active_path
+        assert new is not direct and rt.state is State.DRIVING
+        assert tuple(new[0]) == (3.5, 6.5) and tuple(new[-1]) == (3.5, 1.5)
+        from iaco_onboard.executive import point_segment_distance
+        reach = 0.5 * (0.8 + 0.6) + rt.cfg.planning.stuck_route_margin_m
+        assert point_segment_distance(new[1:-1], *route).min() >= reach - 1e-9, new
+        assert max(x for x, _ in new) >= 7.5                             # through the right-hand gap
+        plans = [r for r in rt.events.records if r.get("kind") == "plan"]
+        assert plans and "replanned round the routes of tracks 7" in plans[-1]["reason"]
+    finally:
+        link.close()
