@@ -217,6 +217,10 @@ def summarize(run: HilRun) -> str:
             lines.append(f"  … {len(acted) - 15} more in {run.events_path}")
     elif decisions:
         lines.append("decisions taken: none (every conflict cleared by itself: continue)")
+    replans = [e for e in events if e.get("kind") == "plan" and "stuck_s" in e]
+    if replans:
+        lines.append(f"replans when stuck ({len(replans)}):")
+        lines.extend(f"  t={e.get('t_s', 0):7.2f} s  {e.get('reason')}" for e in replans)
     if safety:
         lines.append(f"safety-layer stops: {len(safety)} (first at t={safety[0].get('t_s', 0):.2f} s: "
                      f"{safety[0].get('reason')})")
