@@ -30,7 +30,7 @@ import numpy as np
 REPO = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(REPO))
 
-from firmware_iface import ObstacleScan, Pose  # noqa: E402
+from firmware_iface import VelocitySetpoint  # noqa: E402
 from iaco_onboard.rerun_log import RerunRecorder  # noqa: E402
 from iaco_onboard.runtime import OnboardConfig, Runtime  # noqa: E402
 from iaco_onboard.scenario import load_mission  # noqa: E402
@@ -53,7 +53,8 @@ def control_cycle(scenario_name: str, out_dir: Path) -> dict:
     cfg = OnboardConfig.load(REPO / "configs" / "onboard.toml").with_rover(mission.spec.rover_diameter_m)
     port = free_port()
     link = open_link(f"udp:127.0.0.1:{port}", "companion",
-                     limits=VehicleLimits(cfg.vehicle.max_speed_m_s, 0.0, cfg.vehicle.max_yaw_rate_rad_s))
+                     limits=VehicleLimits(cfg.vehicle.max_speed_m_s, cfg.vehicle.max_reverse_speed_m_s,
+                                          cfg.vehicle.max_yaw_rate_rad_s))   # as iaco-onboard does
     report = out_dir / "cycle_report.json"
     sim = subprocess.Popen(_bin("iaco-sim") + ["--scenario", str(scen), "--link", f"udpout:127.0.0.1:{port}",
                                                "--speed", "max", "--report", str(report)],
@@ -61,26 +62,32 @@ def control_cycle(scenario_name: str, out_dir: Path) -> dict:
     recorder = RerunRecorder(out_dir / "bench_planner.rrd")
     rt = Runtime(link, cfg, mission.grid, mission.goal_xy_m, engage=True, recorder=recorder)
     times: dict[str, list[float]] = defaultdict(list)
-    scan_times, replan_scan_times, cycles = [], [], []
+    replan_cycles, cycles = [], []
     orig = rt.handle
-    pending_scan = {"t": None}
+    send = link.send
+    sent_at: list[float] = []
+
+    def send_timed(msg):          # when the setpoint left: logging after it is not latency
+        send(msg)
+        if isinstance(msg, VelocitySetpoint):
+            sent_at.append(time.perf_counter())
+
+    link.send = send_timed
 
     def timed(msg):
+        # a scan is used when a pose at or after its stamp has arrived (the runtime projects it
+        # from the pose at its stamp): its work runs inside that pose's handling, then the
+        # setpoint for that pose goes out. So a cycle is a pose handled with a scan used in it.
+        # (a detour planned counts as replanning even when the executive then waits instead)
+        n_used, n_plans, n_sent = len(rt.cycle_times_s), rt.executive.detour_plans, len(sent_at)
         t0 = time.perf_counter()
-        n_detours = len(rt.detour_times_s)
         orig(msg)
         dt = time.perf_counter() - t0
-        times[type(msg).__name__].append(dt)
-        if isinstance(msg, ObstacleScan):
-            if len(rt.detour_times_s) > n_detours:
-                replan_scan_times.append(dt)
-                pending_scan["t"] = None
-            else:
-                scan_times.append(dt)
-                pending_scan["t"] = dt
-        elif isinstance(msg, Pose) and pending_scan["t"] is not None:
-            cycles.append(pending_scan["t"] + dt)
-            pending_scan["t"] = None
+        if len(rt.cycle_times_s) > n_used:
+            latency = (sent_at[n_sent] - t0) if len(sent_at) > n_sent else dt
+            (replan_cycles if rt.executive.detour_plans > n_plans else cycles).append(latency)
+        else:
+            times[type(msg).__name__].append(dt)
 
     rt.handle = timed
     try:
@@ -92,7 +99,7 @@ def control_cycle(scenario_name: str, out_dir: Path) -> dict:
     import json
     rep = json.loads(report.read_text()) if report.exists() else {}
     return {"outcome": outcome.summary, "reached": rep.get("reached_goal"), "collisions": len(rep.get("collisions", [])),
-            "cycle": cycles, "scan": scan_times, "scan_replan": replan_scan_times,
+            "cycle": cycles, "scan": list(rt.cycle_times_s), "scan_replan": replan_cycles,
             "pose": times.get("Pose", []), "by_type": times}
 
 
@@ -145,12 +152,12 @@ def main() -> int:
     print(f"## control cycle, {args.scenario}, planner in this process, sim as its own process over UDP, "
           f"rerun on: {r['outcome']} "
           f"(sim: reached={r['reached']}, contacts={r['collisions']})")
-    print(f"{'what':42s} {'n':>6s} {'median ms':>10s} {'p99 ms':>8s} {'max ms':>8s}")
-    for label, vals in (("scan in -> setpoint out (no replanning)", r["cycle"]),
-                        ("  scan handling (tracker+executive+log)", r["scan"]),
-                        ("  pose handling (follower+safety+send)", r["pose"]),
-                        ("scan handling with a detour replan", r["scan_replan"])):
-        print(f"{label:42s} {len(vals):6d} {pct(vals, 50):10.3f} {pct(vals, 99):8.3f} "
+    print(f"{'what':48s} {'n':>6s} {'median ms':>10s} {'p99 ms':>8s} {'max ms':>8s}")
+    for label, vals in (("scan used -> its setpoint sent (no replanning)", r["cycle"]),
+                        ("  scan work, every scan (tracker+executive+log)", r["scan"]),
+                        ("  pose alone (follower+safety+send)", r["pose"]),
+                        ("scan used with a detour planned -> setpoint", r["scan_replan"])):
+        print(f"{label:48s} {len(vals):6d} {pct(vals, 50):10.3f} {pct(vals, 99):8.3f} "
               f"{(max(vals) * 1e3 if vals else float('nan')):8.3f}")
     p99 = pct(r["cycle"], 99)
     print(f"target p99 cycle <= 5 ms without replanning: {'met' if p99 <= 5 else 'MISSED'} ({p99:.2f} ms)")

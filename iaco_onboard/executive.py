@@ -1041,6 +1041,7 @@ class CollisionExecutive:
         self._hold: Decision | None = None
         self._least_bad_kind: str | None = None   # the arbiter's last choice when nothing was clear
         self._path_cells = _PathCellCache()
+        self.detour_plans = 0      # times a detour was planned (adopted or not): for benchmarks
 
     def reset(self) -> None:
         self._hold = None
@@ -1555,6 +1556,7 @@ class CollisionExecutive:
         p = self.params
         if self.detour_planner is None:
             return None, "no detour planner configured"
+        self.detour_plans += 1
         t0 = time.perf_counter()
         start = grid.xy_to_cell(*rover)
         if not grid.is_free(start):

@@ -28,8 +28,9 @@ Entity paths (documented in the README; scripts read decisions back from ``decis
 ==============================  ==========================================================
 
 Per-pose and per-scan rows (pose, heading, scans, tracks, setpoints) are held back and sent
-with ``send_columns`` about once a second of vehicle time (and at close, and before a track
-is cleared): one ``log`` call costs 0.1–0.2 ms of Python-side conversion, and at 50 Hz poses
+with ``send_columns`` about once a second of vehicle time (:meth:`RerunRecorder.flush_due`,
+which the runtime calls after a setpoint has gone out; and at close, and before a track is
+cleared): one ``log`` call costs 0.1–0.2 ms of Python-side conversion, and at 50 Hz poses
 plus 10 Hz scans that was a quarter of the planner's CPU in the HIL loop.  Their constant
 radii and colours are logged once, static.
 """
@@ -212,6 +213,10 @@ class RerunRecorder:
                             np.asarray(points_xy, dtype=float).reshape(-1, 2),
                             np.asarray(unexplained_xy, dtype=float).reshape(-1, 2)))
         self._scan_seq += 1
+
+    def flush_due(self) -> None:
+        """Send the held-back rows once SCAN_BATCH scans are waiting (the runtime calls this
+        after a pose's setpoint has gone out: a flush takes several ms)."""
         if len(self._scans) >= SCAN_BATCH:
             self.flush()
 

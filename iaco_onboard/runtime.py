@@ -461,10 +461,12 @@ class Runtime:
             self._extend_trail(msg.x_m, msg.y_m)
         self.t_s = msg.stamp_us / 1e6
         self.last_pose_wall = now
-        self.recorder.log_pose(self.t_s, msg.x_m, msg.y_m, msg.yaw_rad)
         if self._pending_scans:
             self._project_pending_scans()
         self._control(now)
+        # logging after the setpoint is out, so it never delays one (a batch flush takes ms)
+        self.recorder.log_pose(self.t_s, msg.x_m, msg.y_m, msg.yaw_rad)
+        self.recorder.flush_due()
 
     def _extend_trail(self, x_m: float, y_m: float) -> None:
         """Add the rover's position to the trail every TRAIL_STEP_M.  Driving forward again

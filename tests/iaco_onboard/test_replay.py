@@ -46,6 +46,7 @@ def record(path, grid, params=None, t_end=6.0):
         scan = tracker.last_scan
         rec.log_scan(t, 2.0, 2.0, 0.3, angles, ranges, scan.points_xy, scan.points_xy[~scan.static])
         rec.log_tracks(t, tracks, tracker.last_dropped)
+        rec.flush_due()
     rec.close()
 
 

@@ -52,6 +52,7 @@ def test_batched_scans_and_tracks_come_back_whole_and_in_order(tmp_path):
         if k < 12:
             live.append(SimpleNamespace(id=2, x_m=0.0, y_m=float(k), diameter_m=0.6, speed_m_s=0.8, route=None))
         rec.log_tracks(t, live, [(2, "unseen too long")] if k == 12 else [])
+        rec.flush_due()                                    # as the runtime does after each pose
     rec.close()
     rows = read_rrd(path)
     points = [r for r in rows["/scan/points"] if "scan" in r]
