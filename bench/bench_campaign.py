@@ -144,6 +144,7 @@ def run_case(case: Case, out_dir: Path, repeat: int = 0, rerun: bool = False) ->
             "contacts": len(rep.get("collisions", [])), "time_to_goal_s": rep.get("time_to_goal_s"),
             "optimum_s": case.optimum_m / V_R, "planner_rc": run.planner_rc, "wall_s": time.monotonic() - t0,
             "decisions": collections.Counter((d.get("case"), d.get("action")) for d in decisions),
+            "stuck_replans": sum(1 for e in run.events() if e.get("kind") == "plan" and "stuck_s" in e),
             "out": str(run.out_dir)}
 
 
@@ -193,6 +194,9 @@ def main() -> int:
     walls = [r["wall_s"] for r in results]
     print(f"wall time per run: median {statistics.median(walls):.1f} s, max {max(walls):.1f} s")
     print("decisions by (case, action): " + ", ".join(f"{k}: {v}" for k, v in sorted(by.items(), key=str)))
+    stuck = [r for r in results if r.get("stuck_replans")]
+    print(f"runs that replanned when stuck (no progress for stuck_replan_s): {len(stuck)}, "
+          f"{sum(r['stuck_replans'] for r in stuck)} replans; with a contact: {len([r for r in stuck if r['contacts']])}")
     failed = [r for r in feas if not r["reached"] or r["contacts"]]
     for r in failed[:40]:
         print(f"  seed {r['seed']}{'' if not r['repeat'] else ' #' + str(r['repeat'])}: reached={r['reached']} contacts={r['contacts']} planner_rc={r['planner_rc']} {r['out']}")
