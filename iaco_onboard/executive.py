@@ -538,12 +538,17 @@ def _add_segment_cells(out: dict[Cell, tuple[float, bool]], grid: OccupancyGrid,
     for cell in supercover_cells(grid.xy_to_cell(ax, ay), grid.xy_to_cell(*b)):
         cx, cy = grid.cell_center_xy(cell)
         t = min(max((cx - ax) * ux + (cy - ay) * uy, 0.0), ln)
-        core = math.hypot(cx - (ax + t * ux), cy - (ay + t * uy)) <= half
-        had = out.get(cell)
-        if had is None:
-            out[cell] = (s0_m + t, core)
-        elif core and not had[1]:
-            out[cell] = (had[0], True)
+        _merge_cell(out, cell, s0_m + t, math.hypot(cx - (ax + t * ux), cy - (ay + t * uy)) <= half)
+
+
+def _merge_cell(out: dict[Cell, tuple[float, bool]], cell: Cell, s_m: float, core: bool) -> None:
+    """R_s bookkeeping: a cell keeps the s of its first occurrence along the path and is core
+    if any occurrence is."""
+    had = out.get(cell)
+    if had is None:
+        out[cell] = (s_m, core)
+    elif core and not had[1]:
+        out[cell] = (had[0], True)
 
 
 class _PathCellCache:
@@ -567,11 +572,7 @@ class _PathCellCache:
         _add_segment_cells(out, grid, a, b, 0.0)
         s1 = float(poly.cum[1])
         for cell, s, core in self._rest:
-            had = out.get(cell)
-            if had is None:
-                out[cell] = (s1 + s, core)
-            elif core and not had[1]:
-                out[cell] = (had[0], True)
+            _merge_cell(out, cell, s1 + s, core)
         return sorted(((c, s, core) for c, (s, core) in out.items()), key=lambda x: x[1])
 
 
@@ -1576,11 +1577,7 @@ class CollisionExecutive:
             bases = bases[:1]  # a detour along a zero-margin corridor grazes walls: wait instead
         attempts = [(base, cells) for base in bases for cells in ((full, near) if block_cells else (full,))]
         # cell centres (map frame) for the geometric blocking below
-        rr, cc = np.meshgrid(np.arange(grid.rows), np.arange(grid.cols), indexing="ij")
-        ox, oy = grid.origin_xy_m
-        cell_m = grid.resolution_m
-        centres = np.stack([ox + (cc.reshape(-1) + 0.5) * cell_m, oy + (grid.rows - rr.reshape(-1) - 0.5) * cell_m],
-                           axis=1)
+        centres = grid.all_cells_center_xy()
         reach = clr + p.detour_margin_m - 1e-9
         # the route's end farther from the rover is the less certain one (seen at long range,
         # or the sensor's range limit taken for a turn): blocked a little beyond it

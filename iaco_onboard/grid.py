@@ -155,6 +155,12 @@ class OccupancyGrid:
         y = oy + (self.rows - cells[:, 0] - 0.5) * res
         return np.stack([x, y], axis=1)
 
+    def all_cells_center_xy(self) -> np.ndarray:
+        """(rows * cols, 2) metric centres of every cell, row-major (reshape a per-cell
+        result to ``shape``)."""
+        r, c = np.meshgrid(np.arange(self.rows), np.arange(self.cols), indexing="ij")
+        return self.cells_center_xy(np.column_stack([r.reshape(-1), c.reshape(-1)]))
+
     def xy_to_cell(self, x_m: float, y_m: float) -> Cell:
         """The cell containing a metric point (may be out of bounds: check with in_bounds)."""
         ox, oy = self.origin_xy_m

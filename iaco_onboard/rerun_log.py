@@ -116,7 +116,7 @@ class RerunRecorder:
     def close(self) -> None:
         self.flush()
         if self._trail:
-            self.rec.log("rover/trail", self._rr.LineStrips2D([np.asarray(self._trail)], colors=[[0, 160, 255]]))
+            self._log_trail()
         self.rec.flush()
         self.rec.disconnect()
 
@@ -170,7 +170,10 @@ class RerunRecorder:
             self._last_trail_s = t_s
             self._flush_poses()
             self._t(t_s)
-            self.rec.log("rover/trail", self._rr.LineStrips2D([np.asarray(self._trail)], colors=[POSE_COLOR]))
+            self._log_trail()
+
+    def _log_trail(self) -> None:
+        self.rec.log("rover/trail", self._rr.LineStrips2D([np.asarray(self._trail)], colors=[POSE_COLOR]))
 
     def _flush_poses(self) -> None:
         if not self._poses:

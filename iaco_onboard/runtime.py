@@ -663,7 +663,7 @@ class Runtime:
         routed = [t for t in tracks if t.confirmed and t.route is not None]
         if not routed or self.goal_xy is None:
             return
-        centres = self.grid.cells_center_xy(np.argwhere(np.ones(self.grid.shape, dtype=bool))).reshape(-1, 2)
+        centres = self.grid.all_cells_center_xy()
         band = np.zeros(self.grid.shape, dtype=bool)
         for t in routed:
             a, b = (tuple(map(float, e)) for e in t.route)
@@ -694,9 +694,7 @@ class Runtime:
             self.events.emit("event", self.t_s, f"no progress for {stuck_s:.0f} s; no way round the routes of "
                              f"tracks {ids} ({why}): waiting on")
             return
-        cells = np.asarray(result.path)
-        new_path = np.vstack([[[self.pose.x_m, self.pose.y_m]], self.grid.cells_center_xy(cells[1:-1]).reshape(-1, 2),
-                              [self.goal_xy]])
+        new_path = self._waypoints(result, self.goal_xy, smooth=False)   # shortcuts could cut a band
         if self.state is State.RETREATING:
             self._end_retreat(None)
         self.active_path = new_path
@@ -707,7 +705,7 @@ class Runtime:
         self._stuck_best = None
         self.recorder.log_plan(self.t_s, "plan/active", new_path)
         self.events.emit("plan", self.t_s, f"no progress for {stuck_s:.0f} s: replanned round the routes of "
-                         f"tracks {ids} ({len(cells)} cells, {result.length:.1f} cells long)", Severity.WARNING,
+                         f"tracks {ids} ({len(result.path)} cells, {result.length:.1f} cells long)", Severity.WARNING,
                          stuck_s=round(stuck_s, 1), track_ids=[t.id for t in routed])
 
     def _end_retreat(self, reason: str | None) -> None:
@@ -827,12 +825,13 @@ class Runtime:
         cells = shorten_with_clearance(self.static_grid, list(result.path), clearance)
         return self.grid.cells_center_xy(np.asarray(cells[1:-1])).reshape(-1, 2)
 
-    def _waypoints(self, result: PlanResult, goal: tuple[float, float]) -> np.ndarray:
-        """Map-frame waypoints from a cell path: shortened where a round body keeps
-        ``body_clearance_m`` off the *static* map (a point robot's line of sight is not
-        enough), raw cell steps elsewhere; first the rover's own position, last the goal."""
+    def _waypoints(self, result: PlanResult, goal: tuple[float, float], smooth: bool | None = None) -> np.ndarray:
+        """Map-frame waypoints from a cell path: shortened (``smooth``, default the config's)
+        where a round body keeps ``body_clearance_m`` off the *static* map (a point robot's
+        line of sight is not enough), raw cell steps elsewhere; first the rover's own
+        position, last the goal."""
         cells = list(result.path)
-        if self.cfg.planning.smooth and len(cells) > 2:
+        if (self.cfg.planning.smooth if smooth is None else smooth) and len(cells) > 2:
             cells = shorten_with_clearance(self.static_grid, cells, self._body_clearance_m)
         xy = self.grid.cells_center_xy(np.asarray(cells))
         pts = np.vstack([[[self.pose.x_m, self.pose.y_m]], xy[1:-1], [goal]]) if len(xy) >= 2 else \
