@@ -1,10 +1,13 @@
 """Benchmark the onboard planner process (issue 5): control cycle, detour time, memory.
 
 1. Control cycle: the runtime (``iaco_onboard.runtime.Runtime``) in this process on a real
-   MAVLink/UDP link, ``iaco-sim`` as its own process at ``--speed max``.  Every ``Runtime.handle`` call is timed by message type; "scan in → setpoint out" is the
-   scan's handling (tracker + executive + rerun) plus the next pose's handling
-   (follower + safety + setpoint encode/send).  Scans whose decision planned a detour are
-   reported separately ("with replanning").
+   MAVLink/UDP link, ``iaco-sim`` as its own process at ``--speed max``.  A scan is used
+   inside the handling of the first pose at or after its stamp (it is projected from the
+   pose at its stamp), so a cycle is such a pose's ``Runtime.handle`` call timed from its
+   start to its setpoint leaving (``link.send`` wrapped; rerun logging comes after that):
+   tracker + executive + follower + safety + encode/send.  Cycles that planned a detour
+   (the executive's ``detour_plans``, adopted or not) are reported separately; "scan work"
+   is the runtime's own ``cycle_times_s``.
 2. Local detour time: ``Decision.detour_time_s`` of every Case 3 detour in HIL runs of
    ``paper_frontal`` (two OS processes over MAVLink/UDP) for several seeds.
 3. Memory: peak resident set (VmHWM) of the ``iaco-onboard`` process in a HIL run of
