@@ -829,14 +829,26 @@ class Runtime:
         """Map-frame waypoints from a cell path: shortened (``smooth``, default the config's)
         where a round body keeps ``body_clearance_m`` off the *static* map (a point robot's
         line of sight is not enough), raw cell steps elsewhere; first the rover's own
-        position, last the goal."""
+        position, last the goal.  The rover's cell centre stays in when the rover is off it
+        and the straight lead-in to the next waypoint would come closer to the static map than
+        the lead-in through the centre (a replan from where the rover stopped: campaign seed
+        1047 cut a wall's corner from 0.33 m beside its cell centre, 4 of 4 runs)."""
         cells = list(result.path)
         if (self.cfg.planning.smooth if smooth is None else smooth) and len(cells) > 2:
             cells = shorten_with_clearance(self.static_grid, cells, self._body_clearance_m)
         xy = self.grid.cells_center_xy(np.asarray(cells))
-        pts = np.vstack([[[self.pose.x_m, self.pose.y_m]], xy[1:-1], [goal]]) if len(xy) >= 2 else \
-            np.array([[self.pose.x_m, self.pose.y_m], goal])
-        return pts
+        rover = np.array([self.pose.x_m, self.pose.y_m])
+        if len(xy) < 2:
+            return np.array([rover, goal], dtype=float)
+        ahead = np.vstack([xy[1:-1], [goal]])
+        search = self._body_clearance_m + self.grid.resolution_m
+        direct = segment_clearance_m(self.static_grid, rover, ahead[0], search_m=search)
+        if direct < self._body_clearance_m and math.dist(rover, xy[0]) > 1e-6:
+            via = min(segment_clearance_m(self.static_grid, rover, xy[0], search_m=search),
+                      segment_clearance_m(self.static_grid, xy[0], ahead[0], search_m=search))
+            if via > direct:
+                return np.vstack([[rover], [xy[0]], ahead])
+        return np.vstack([[rover], ahead])
 
     def _detour_planner(self, grid: OccupancyGrid, start, goal) -> PlanResult:
         p = self.cfg.planning

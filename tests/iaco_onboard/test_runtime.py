@@ -309,6 +309,45 @@ def test_a_detour_rejoining_the_path_keeps_the_paths_body_clearance(tmp_path):
         link.close()
 
 
+LEAD_IN_MAP = """
+.....
+.....
+...#.
+.....
+"""
+
+
+def test_a_replan_from_off_its_cell_centre_keeps_the_lead_in_off_the_walls(tmp_path):
+    """A path planned from where the rover stands (a stuck replan, a restarted planner) starts
+    at the rover, not at its cell centre: the straight lead-in to the next cell centre is a
+    segment the planner never checked.  Here the rover stands 0.33 m right of its centre
+    (2.5, 1.5) and the next waypoint is the centre below-left; the direct lead-in passes
+    0.33 m from the wall cell's corner (3, 1) — less than the 0.4 m radius (campaign seed 1047
+    grazed a wall so, 4 of 4 runs).  The cell centre is kept as a waypoint; from the centre
+    itself, or where the direct lead-in is clear, it is not."""
+    from iaco_onboard.grid import segment_clearance_m
+    from iaco_onboard.planners import astar
+    rows = LEAD_IN_MAP.strip().splitlines()
+    static = OccupancyGrid(np.array([[ch == "#" for ch in r] for r in rows]), 1.0)
+    link = open_link(f"can:virtual:lead-{uuid.uuid4().hex[:8]}", "companion")
+    try:
+        rt = Runtime(link, config(), static, (2.5, 0.5), events_path=tmp_path / "events.jsonl")
+        plan = astar.plan(rt.grid, (1, 2), (3, 2), "strict")            # (2.5, 2.5) down to (2.5, 0.5)
+        assert plan.ok and plan.path[1] == (2, 2)
+        rt.pose = Pose(1, 2.83, 2.5, -math.pi / 2)
+        assert segment_clearance_m(static, (2.83, 2.5), (2.5, 1.5)) < 0.4
+        pts = rt._waypoints(plan, (2.5, 0.5), smooth=False)
+        assert tuple(pts[0]) == (2.83, 2.5) and tuple(pts[1]) == (2.5, 2.5), pts
+        assert min(segment_clearance_m(static, p, q) for p, q in zip(pts[:-1], pts[1:])) >= 0.4
+        rt.pose = Pose(1, 2.5, 2.5, -math.pi / 2)                        # at the centre: no extra point
+        assert len(rt._waypoints(plan, (2.5, 0.5), smooth=False)) == len(plan.path)
+        rt.pose = Pose(1, 2.3, 2.5, -math.pi / 2)                        # off it, away from the wall
+        pts = rt._waypoints(plan, (2.5, 0.5), smooth=False)
+        assert len(pts) == len(plan.path) and tuple(pts[0]) == (2.3, 2.5)
+    finally:
+        link.close()
+
+
 def test_a_scan_is_projected_from_the_pose_at_its_stamp_or_not_at_all(tmp_path):
     """Poses stream at 50 Hz, scans at 10 Hz, and a lossy link drops, delays and reorders
     both.  A scan is seen from where the rover was at the scan's stamp: the pose of that
