@@ -134,10 +134,11 @@ def make_case(seed: int, out_dir: Path) -> Case:
     return Case(seed, path, feasible, why, optimum_m, len(obstacles))
 
 
-def run_case(case: Case, out_dir: Path, repeat: int = 0, rerun: bool = False) -> dict:
+def run_case(case: Case, out_dir: Path, repeat: int = 0, rerun: bool = False, config: Path | None = None) -> dict:
     t0 = time.monotonic()
     name = f"run_{case.seed}" + (f"_{repeat}" if repeat else "")
-    run = run_hil(case.path, "udp", out_dir / name, timeout_s=150.0, rerun=rerun)
+    run = run_hil(case.path, "udp", out_dir / name, timeout_s=150.0, rerun=rerun,
+                  planner_args=["--config", str(config)] if config else None)
     rep = run.report()
     decisions = [e for e in run.events() if e.get("kind") == "decision"]
     return {"seed": case.seed, "repeat": repeat, "feasible": case.feasible, "why": case.why, "reached": bool(rep.get("reached_goal")),
@@ -159,6 +160,8 @@ def main() -> int:
     ap.add_argument("--repeat", type=int, default=1, help="run every scenario this many times (the loop is not "
                     "deterministic: process timing varies), as run_SEED_K")
     ap.add_argument("--rerun", action="store_true", help="record planner.rrd / sim.rrd per run (for iaco-replay)")
+    ap.add_argument("--config", type=Path, default=None, help="planner config TOML (default configs/onboard.toml): "
+                    "an A/B of a parameter without touching the default")
     args = ap.parse_args()
     out = args.out or Path(tempfile.mkdtemp(prefix="campaign-"))
     out.mkdir(parents=True, exist_ok=True)
@@ -169,7 +172,7 @@ def main() -> int:
     jobs = [(c, k if args.repeat > 1 else 0) for c in cases for k in range(1, args.repeat + 1)]
     t0 = time.monotonic()
     with ThreadPoolExecutor(max_workers=args.jobs) as pool:
-        results = list(pool.map(lambda j: run_case(j[0], out, j[1], args.rerun), jobs))
+        results = list(pool.map(lambda j: run_case(j[0], out, j[1], args.rerun, args.config), jobs))
     wall = time.monotonic() - t0
     feas = [r for r in results if r["feasible"]]
     reached = [r for r in feas if r["reached"]]
