@@ -139,7 +139,8 @@ def describe(tr: Track) -> str:
             f"|{tr.speed_m_s:.2f}| m/s d {tr.diameter_m:.2f}{state}{' route ' + route if route else ''}")
 
 
-def _apply_sets(params: TrackerParams, sets: list[str]) -> TrackerParams:
+def apply_sets(params: TrackerParams, sets: list[str]) -> TrackerParams:
+    """``params`` with the ``tracker.KEY=VALUE`` overrides of ``sets`` (validated; ConfigError names a bad one)."""
     names = {f.name: f for f in fields(TrackerParams)}
     changes = {}
     for item in sets:
@@ -184,7 +185,7 @@ def main(argv: list[str] | None = None) -> int:
             from .maps import load_map
 
             grid = load_map(args.map, args.resolution_m)
-        params = _apply_sets(config.tracker, args.set)
+        params = apply_sets(config.tracker, args.set)
         scans = read_raw_scans(args.rrd)
     except (ConfigError, ValueError, OSError) as exc:
         print(f"iaco-replay: {exc}", file=sys.stderr)
