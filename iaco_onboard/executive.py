@@ -187,6 +187,7 @@ class ExecutiveParams:
     retreat_hold_s: float = 1.0            # the retreat's end must stay clear this long after it
     sidestep: bool = False                 # inside a band with no clear way on or back: drive sideways out of it
     sidestep_max_m: float = 3.0            # ...to a free cell centre at most this far
+    least_bad_move_penalty_m: float = 0.2  # no clear way out: going on / backing out must beat standing by this
     # the joint motion arbiter (iaco_onboard/arbiter.py; experimental, off by default)
     joint_arbiter: bool = False            # rollouts of go / wait / retreat instead of the joint passage test
     arbiter_frontal_defer_s: float = 1.5   # a frontal (Case 3) conflict keeps the paper's answer unless standing is hit sooner
@@ -229,6 +230,7 @@ class ExecutiveParams:
         require(self.unseen_end_extend_m >= 0, "unseen_end_extend_m must be >= 0")
         require(self.reverse_hypothesis_m >= 0, "reverse_hypothesis_m must be >= 0")
         require(self.turnaround_s >= 0, "turnaround_s must be >= 0")
+        require(self.least_bad_move_penalty_m >= 0, "least_bad_move_penalty_m must be >= 0")
         require(self.early_turn_hypothesis in ("off", "coasting", "always"),
                 f"early_turn_hypothesis must be 'off', 'coasting' or 'always', got {self.early_turn_hypothesis!r}")
         require(0 < self.sim_step_s <= 0.5, "sim_step_s must be in (0, 0.5]")
@@ -1285,8 +1287,9 @@ class CollisionExecutive:
                                 c_doc_m=smargin, detour_xy=(target,), rejoin_index=0, subgoal_xy=target,
                                 **common), retreat_better
         # no clear way out: the least bad of going on, backing out and standing
-        # (moving must beat standing by 0.2 m: a near tie is no reason to drive into it)
-        options = [(fwd - 0.2, "forward"), (stay, "stay")] + ([(ret[1] - 0.2, "retreat")] if ret is not None else [])
+        # (moving must beat standing by least_bad_move_penalty_m: a near tie is no reason to drive into it)
+        k = p.least_bad_move_penalty_m
+        options = [(fwd - k, "forward"), (stay, "stay")] + ([(ret[1] - k, "retreat")] if ret is not None else [])
         m, how = max(options)
         if how == "retreat":
             retreat = replace(retreat, reason=retreat.reason + ", the least bad way out")
