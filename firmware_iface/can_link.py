@@ -6,6 +6,8 @@ Link strings::
     can:socketcan:vcan0        Linux SocketCAN (real CAN or vcan)
     can:remote:HOST:PORT       python-can-remote client of a :mod:`firmware_iface.can_hub`
                                (loopback only: HOST in 127.0.0.0/8, ::1 or localhost)
+    can:udp:HOST:PORT          a two-node bus over loopback UDP (:mod:`firmware_iface.can_udp`):
+                               the companion binds PORT, the vehicle PORT + 1; no hub process
 
 An optional ``?schedule=off`` suffix turns the vehicle-side feedback scheduler off (see below).
 The buses are always opened with ``ignore_config=True`` (no ``~/.canrc`` leaks in) and frames
@@ -43,6 +45,7 @@ import can
 from .can_codec import (COMPANION_IDS, VEHICLE_IDS, ID_MOTION_STATE, ID_POSE, ID_SCAN, ID_SYSTEM_STATE, Decoder, Encoder,
                         EncodeRefused, frame_period_us)
 from .can_hub import check_loopback
+from .can_udp import UdpPairBus, pair_ports
 from .link import Link, LinkError, Role, VehicleLimits
 from .messages import Message, ObstacleScan, Pose, Velocity, VehicleState
 
@@ -60,8 +63,8 @@ def parse_can_url(url: str) -> tuple[str, dict, dict]:
         opts[k] = v
     parts = body.split(":", 2)
     if len(parts) != 3 or parts[0] != "can" or not parts[2]:
-        raise LinkError(f"bad CAN link string {url!r}: want can:virtual:NAME, can:socketcan:IFACE "
-                        f"or can:remote:HOST:PORT")
+        raise LinkError(f"bad CAN link string {url!r}: want can:virtual:NAME, can:socketcan:IFACE, "
+                        f"can:remote:HOST:PORT or can:udp:HOST:PORT")
     kind, rest = parts[1], parts[2]
     if kind == "virtual":
         return "virtual", {"channel": rest, "receive_own_messages": False}, opts
@@ -76,7 +79,16 @@ def parse_can_url(url: str) -> tuple[str, dict, dict]:
             raise LinkError(f"{url}: {exc}") from None
         netloc = f"[{host}]" if ":" in host else host
         return "remote", {"channel": f"ws://{netloc}:{port_n}/"}, opts
-    raise LinkError(f"{url}: unknown CAN interface {kind!r} (virtual, socketcan, remote)")
+    if kind == "udp":
+        host, _, port = rest.rpartition(":")
+        try:
+            host = check_loopback(host)
+            port_n = int(port)
+            pair_ports(port_n, "companion")
+        except ValueError as exc:
+            raise LinkError(f"{url}: {exc}") from None
+        return "udp", {"channel": f"{host}:{port_n}"}, opts
+    raise LinkError(f"{url}: unknown CAN interface {kind!r} (virtual, socketcan, remote, udp)")
 
 
 class CanLink(Link):
@@ -103,7 +115,12 @@ class CanLink(Link):
         self._held_velocity: Velocity | None = None
         self._transport_error = ""
         try:
-            self._bus = bus if bus is not None else can.Bus(interface=interface, ignore_config=True, **kwargs)
+            if bus is not None:
+                self._bus = bus
+            elif interface == "udp":
+                self._bus = UdpPairBus(kwargs["channel"], self.role.value)
+            else:
+                self._bus = can.Bus(interface=interface, ignore_config=True, **kwargs)
         except Exception as exc:  # noqa: BLE001 - any driver failure is a LinkError
             self._open = False
             raise LinkError(f"{url}: cannot open CAN bus: {type(exc).__name__}: {exc}") from None

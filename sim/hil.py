@@ -7,8 +7,10 @@ event log.  Nothing here imports the planner or the sim: it only starts them, ex
 user would, so what passes here passes with two terminals.
 
 Links: ``--link udp`` (MAVLink over UDP: the planner listens on ``udp:127.0.0.1:PORT``, the
-sim sends to it with ``udpout:``) or ``--link can`` (CAN through a loopback-only
-python-can-remote hub started here; both sides join it with ``can:remote:127.0.0.1:PORT``).
+sim sends to it with ``udpout:``), ``--link can`` (CAN frames on the two-node loopback UDP bus,
+both sides given ``can:udp:127.0.0.1:PORT``) or ``--link can-hub`` (CAN through a loopback-only
+python-can-remote hub started here, both sides joining it with ``can:remote:127.0.0.1:PORT``:
+a third process, for more than two nodes; each frame is a websocket message, so it is slower).
 """
 
 from __future__ import annotations
@@ -93,6 +95,10 @@ def run_hil(scenario: Path, link: str = "udp", out_dir: Path | None = None, spee
             port = free_port()
             planner_link, sim_link = f"udp:127.0.0.1:{port}", f"udpout:127.0.0.1:{port}"
         elif link == "can":
+            from firmware_iface.can_udp import free_pair_port
+
+            planner_link = sim_link = f"can:udp:127.0.0.1:{free_pair_port()}"
+        elif link == "can-hub":
             port = free_port(socket.SOCK_STREAM)
             hub = subprocess.Popen(_bin("iaco-can-hub") + ["--host", "127.0.0.1", "--port", str(port)],
                                    stdout=subprocess.DEVNULL, stderr=open(out_dir / "hub.log", "w"), env=penv)
@@ -100,7 +106,7 @@ def run_hil(scenario: Path, link: str = "udp", out_dir: Path | None = None, spee
             _wait_tcp(port, 10.0)
             planner_link = sim_link = f"can:remote:127.0.0.1:{port}"
         else:
-            raise ValueError(f"unknown link kind {link!r}; expected udp or can")
+            raise ValueError(f"unknown link kind {link!r}; expected udp, can or can-hub")
         p_cmd = _bin("iaco-onboard") + ["--link", planner_link, "--scenario", str(scenario), "--engage",
                                         "--events", str(run.events_path)]
         s_cmd = _bin("iaco-sim") + ["--scenario", str(scenario), "--link", sim_link, "--speed", speed,
@@ -245,7 +251,7 @@ def _fmt(v, unit: str) -> str:
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="iaco-hil", description=__doc__.splitlines()[0])
     ap.add_argument("--scenario", type=Path, default=DEFAULT_SCENARIO)
-    ap.add_argument("--link", choices=("udp", "can"), default="udp")
+    ap.add_argument("--link", choices=("udp", "can", "can-hub"), default="udp")
     ap.add_argument("--speed", default="max", help="sim pacing: a factor of real time, or max")
     ap.add_argument("--seed", type=int, default=None)
     ap.add_argument("--out-dir", type=Path, default=None)

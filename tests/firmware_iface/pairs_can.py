@@ -4,6 +4,7 @@ yielding ``(companion_link, vehicle_link)``.
 * ``can-virtual``   python-can virtual bus, unique channel per call, one process.
 * ``can-remote``    a :class:`firmware_iface.can_hub.CanHub` on a free 127.0.0.1 port, both
                     links as websocket clients of it (the cross-process transport, here in-process).
+* ``can-udp``       ``can:udp:127.0.0.1:PORT``, the two-node loopback UDP bus (free port pair).
 * ``can-socketcan`` ``can:socketcan:vcan0``; skipped where ``/sys/class/net/vcan0`` is absent.
 
 ``URL_PAIRS``: name -> ``urls()`` returning ``(companion_url, vehicle_url, options)`` for the
@@ -29,6 +30,7 @@ import pytest
 
 from firmware_iface import Link, Role, open_link
 from firmware_iface.can_hub import CanHub
+from firmware_iface.can_udp import free_pair_port
 
 VCAN = Path("/sys/class/net/vcan0")
 TEST_PEER_TIMEOUT_S = 0.5
@@ -78,6 +80,17 @@ def can_remote(tmp_path: Path | None = None, **options) -> Iterator[tuple[Link, 
 
 
 @contextlib.contextmanager
+def can_udp(tmp_path: Path | None = None, **options) -> Iterator[tuple[Link, Link]]:
+    with _closing(*_pair(f"can:udp:127.0.0.1:{free_pair_port()}", **options)) as pair:
+        yield pair
+
+
+def can_udp_urls() -> tuple[str, str, dict]:
+    url = f"can:udp:127.0.0.1:{free_pair_port()}"
+    return url, url, {}
+
+
+@contextlib.contextmanager
 def can_socketcan(tmp_path: Path | None = None, **options) -> Iterator[tuple[Link, Link]]:
     if not VCAN.exists():
         pytest.skip(SOCKETCAN_SKIP)
@@ -109,10 +122,11 @@ def can_socketcan_urls() -> tuple[str, str, dict]:
     return "can:socketcan:vcan0", "can:socketcan:vcan0", {}
 
 
-URL_PAIRS = {"can-remote": can_remote_urls, "can-socketcan": can_socketcan_urls}
+URL_PAIRS = {"can-remote": can_remote_urls, "can-udp": can_udp_urls, "can-socketcan": can_socketcan_urls}
 
 PAIRS: dict[str, Callable[..., ContextManager[tuple[Link, Link]]]] = {
     "can-virtual": can_virtual,
     "can-remote": can_remote,
+    "can-udp": can_udp,
     "can-socketcan": can_socketcan,
 }

@@ -302,9 +302,43 @@ def test_feedback_schedule_can_be_turned_off_in_the_url():
 
 def test_bad_link_strings():
     for url in ("can:", "can:virtual:", "can:bogus:x", "can:remote:10.1.2.3:5000", "can:remote:example.com:1",
-                "can:remote:127.0.0.1:notaport"):
+                "can:remote:127.0.0.1:notaport", "can:udp:10.1.2.3:5000", "can:udp:0.0.0.0:5000",
+                "can:udp:127.0.0.1:65535", "can:udp:127.0.0.1:x"):
         with pytest.raises(LinkError):
             open_link(url, "companion")
+
+
+def test_udp_pair_ends_bind_their_own_ports_and_a_taken_port_is_a_link_error():
+    """can:udp:H:P — the companion end binds P and sends to P + 1, the vehicle end the reverse
+    (one frame per datagram, a node does not hear itself); a second companion on the same pair
+    cannot bind: a LinkError naming the link, not a traceback."""
+    import socket
+
+    from firmware_iface.can_udp import FRAME, free_pair_port
+    port = free_pair_port()
+    url = f"can:udp:127.0.0.1:{port}"
+    comp = open_link(url, "companion")
+    try:
+        with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as spy:
+            spy.bind(("127.0.0.1", port + 1))            # stands where the vehicle end would
+            spy.settimeout(2.0)
+            comp.send(VelocitySetpoint(7, 0.5, 0.1))
+            frames = {}
+            spy.settimeout(0.3)
+            try:
+                while True:
+                    raw = spy.recv(256)
+                    _, fid, flags, dlc = FRAME.unpack_from(raw)
+                    assert flags == 0 and dlc == len(raw) - FRAME.size <= 8, raw
+                    frames[fid] = dlc
+            except socket.timeout:
+                pass
+        assert frames.get(0x111) == 8, frames                  # the AgileX motion command, one datagram
+        assert comp.recv(0.2) is None                          # its own frame is not echoed back
+        with pytest.raises(LinkError, match=url):
+            open_link(url, "companion")
+    finally:
+        comp.close()
 
 
 # ------------------------------------------------------------------ hub / remote
