@@ -215,7 +215,6 @@ class CanLink(Link):
             return False
         if isinstance(msg, Pose):
             self._last_pose_stamp = max(self._last_pose_stamp, msg.stamp_us)
-            self._last_pose_sent_us = max(self._last_pose_sent_us, msg.stamp_us)
         if now_us is not None:
             kind, period = type(msg), self._periods.get(type(msg), 0)
             slot = self._next_slot_us.get(kind)

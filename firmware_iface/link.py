@@ -127,16 +127,8 @@ class Link(ABC):
         self._bad = self._rejected = self._dropped = self._clamped = self._refused = 0
         self._unsent = 0
         self._last_error = ""
-        self._last_pose_sent_us = 0     # backends set it when a Pose goes on the wire
 
     # ------------------------------------------------------------------ public API
-    @property
-    def last_pose_sent_us(self) -> int:
-        """Vehicle side: the stamp of the newest Pose actually put on the wire (0: none yet).
-        Telemetry is rate-limited by the vehicle clock, so most Poses a sim hands to
-        :meth:`send` are not sent; this is the newest one a companion can have seen."""
-        return self._last_pose_sent_us
-
     def send(self, msg: Message) -> bool:
         """Encode and send one message; returns False (and counts it) when the message
         is not one this role sends.  Setpoints are clamped to ``limits`` first."""

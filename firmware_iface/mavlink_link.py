@@ -570,7 +570,6 @@ class MavlinkLink(Link):
         self._goal_id = 0
         self._goal_reply: dict[int, tuple] = {}  # request_id -> (source, sysid, compid, command)
         # vehicle
-        self._last_att_sent_us = -(1 << 62)     # stamp of the last ATTITUDE sent (Link.last_pose_sent_us)
         self._streams: dict[int, list] = {}    # msgid -> [interval_us, next_due_us]
         if not self.companion:
             for name, mid in STREAM_IDS.items():
@@ -840,11 +839,6 @@ class MavlinkLink(Link):
                 out.append(mav2.MAVLink_local_position_ned_message(ms, msg.y_m, msg.x_m, 0.0, vn, ve, 0.0))
             if out:
                 self._write(*out)
-            if send_att:
-                self._last_att_sent_us = msg.stamp_us
-            if send_pos and abs(msg.stamp_us - self._last_att_sent_us) <= ATTITUDE_MAX_SKEW_US:
-                # the companion makes a pose of a LOCAL_POSITION_NED with an ATTITUDE that near it
-                self._last_pose_sent_us = max(self._last_pose_sent_us, msg.stamp_us)
         elif isinstance(msg, ObstacleScan):
             if send_scan:
                 self._write(self._encode_scan(msg))

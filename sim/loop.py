@@ -9,9 +9,7 @@ physics step never changes.
 Lockstep (for ``speed = inf`` and high factors): the planner echoes, in
 ``VelocitySetpoint.stamp_us``, the vehicle stamp of the pose it computed from.  Sim time
 may lead the newest setpoint stamp by at most ``max_setpoint_lead_s``; beyond that the sim
-waits for the planner — unless that stamp is the newest pose the link has sent (telemetry
-slower than the lead, e.g. default 1 Hz streams before the planner asks for more: the
-planner has nothing newer to answer).  If no setpoint arrives for ``lockstep_grace_wall_s`` of *wall*
+waits for the planner.  If no setpoint arrives for ``lockstep_grace_wall_s`` of *wall*
 time, sim time proceeds alone (so a dead planner still leads to the failsafe in sim time).
 Unstamped links (newest setpoint has ``stamp_us == 0``) and the time before the first
 setpoint arrives: no lockstep is possible, so the sim paces by wall time at
@@ -212,16 +210,11 @@ class Simulation:
         return self.speed if self._stamped() else min(self.speed, UNSTAMPED_MAX_FACTOR)
 
     def may_step(self) -> bool:
-        """Lockstep guard: False while sim time would lead the planner too far — unless the
-        planner has answered the newest pose the link actually sent (telemetry rate-limited
-        below 1 / ``max_setpoint_lead_s``, as a vehicle's default 1 Hz streams are until the
-        planner's rate requests arrive: there is nothing to wait for until the next pose)."""
+        """Lockstep guard: False while sim time would lead the planner too far."""
         if not self._stamped():
             return True
         lead = (self.t_s + self.dt) - self.newest_sp_stamp_us * 1e-6
         if lead <= self.scenario.world.max_setpoint_lead_s + 1e-9:
-            return True
-        if self.newest_sp_stamp_us >= self.link.last_pose_sent_us > 0:
             return True
         if time.monotonic() - self.last_sp_wall > self.scenario.world.lockstep_grace_wall_s:
             self.lockstep_grace_runs += 1

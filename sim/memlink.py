@@ -33,8 +33,6 @@ class MemLink(Link):
                 return
             self._last_us[name] = stamp
         self._tx.put(msg)
-        if name == "Pose":
-            self._last_pose_sent_us = max(self._last_pose_sent_us, msg.stamp_us)
 
     def _recv_internal(self, timeout_s):
         try:

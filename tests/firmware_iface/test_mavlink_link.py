@@ -265,37 +265,6 @@ def test_a_pose_goes_out_in_one_datagram_with_the_attitude_of_its_instant():
     assert sorted(datagrams[-1]) == ["ATTITUDE", "LOCAL_POSITION_NED"], datagrams
 
 
-def test_last_pose_sent_counts_only_positions_a_companion_can_make_a_pose_of():
-    """Link.last_pose_sent_us on the MAVLink vehicle side: a LOCAL_POSITION_NED sent at most
-    ATTITUDE_MAX_SKEW_US after an ATTITUDE (the companion drops the others: no heading, no pose).  With
-    positions at 50 Hz and attitudes still at the default 1 Hz — the moment after the planner's
-    first rate request — only the poses next to an attitude count; the sim's lockstep relies on
-    it to tell a planner that has answered every pose from one that is behind."""
-    import socket
-
-    from firmware_iface.mavlink_link import ATTITUDE_MAX_SKEW_US
-
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as sock:
-        sock.bind(("127.0.0.1", 0))
-        link = open_link(f"udpout:127.0.0.1:{sock.getsockname()[1]}", "vehicle",
-                         telemetry_rates_hz={"LOCAL_POSITION_NED": 50.0, "ATTITUDE": 1.0})
-        try:
-            assert link.last_pose_sent_us == 0
-            counted = []
-            for i in range(1, 151):                          # 3 s of vehicle time, a pose every 20 ms
-                stamp = i * 20_000
-                link.send(Pose(stamp, 0.0, 0.0, 0.0))
-                if link.last_pose_sent_us == stamp:
-                    counted.append(stamp)
-        finally:
-            link.close()
-    attitudes = [20_000, 1_020_000, 2_020_000]               # 1 Hz from the first pose on
-    # the companion pairs a position with the attitudes it has when the position arrives: at or before it
-    assert counted == [s for s in range(20_000, 3_000_001, 20_000)
-                       if min(s - a for a in attitudes if a <= s) <= ATTITUDE_MAX_SKEW_US], counted
-    assert 0 < len(counted) < 150
-
-
 def test_vehicle_scheduler_on_vehicle_clock(vehicle_and_peer):
     link, peer = vehicle_and_peer
     peer.mav.heartbeat_send(mav2.MAV_TYPE_ONBOARD_CONTROLLER, mav2.MAV_AUTOPILOT_INVALID, 0, 0, 4)

@@ -143,26 +143,6 @@ def test_lockstep_guard(tmp_path, driver_factory):
     assert d.sim.may_step() and d.sim.pace_factor() == 10.0
 
 
-def test_lockstep_does_not_wait_for_a_planner_that_answered_the_newest_pose_sent(tmp_path, driver_factory):
-    """Poses rate-limited to 1 Hz (a vehicle's default streams before the planner's rate
-    requests arrive) and a planner echoing the newest pose it got: the sim may step on past
-    the 0.1 s lead — nothing newer has been sent for the planner to answer — instead of
-    stalling until the grace time runs out.  Once a newer pose is sent and not answered, it
-    waits again."""
-    path = write_scenario(tmp_path, open_map(20), "start_cell = 211\nstart_yaw_rad = 0.0\nlockstep_grace_wall_s = 30.0\n")
-    d = driver_factory(path, rates={"Pose": 1.0})
-    d.arm_guided()
-    d.run(0.5, lambda t, p: (0.0, 0.0))          # one pose (t = 0.01) went out; answered
-    assert d.sim.link.last_pose_sent_us == d.pose.stamp_us == 10_000
-    d.sim.poll()
-    assert d.sim.t_s - d.sim.newest_sp_stamp_us * 1e-6 > 0.1
-    assert d.sim.may_step() and d.sim.lockstep_grace_runs == 0
-    d.run(0.6)                                    # the 1 s pose goes out; no answer this time
-    d.sim.poll()
-    assert d.sim.link.last_pose_sent_us > d.sim.newest_sp_stamp_us
-    assert not d.sim.may_step()
-
-
 def test_determinism_same_seed(tmp_path, driver_factory):
     rows = open_map(20)
     rows[8] = "1" * 20          # a wall 1.5 m to the left of the start
