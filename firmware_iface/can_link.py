@@ -71,24 +71,27 @@ def parse_can_url(url: str) -> tuple[str, dict, dict]:
     if kind == "socketcan":
         return "socketcan", {"channel": rest}, opts
     if kind == "remote":
-        host, _, port = rest.rpartition(":")
-        try:
-            host = check_loopback(host)
-            port_n = int(port)
-        except ValueError as exc:
-            raise LinkError(f"{url}: {exc}") from None
+        host, port_n = _loopback_host_port(url, rest)
         netloc = f"[{host}]" if ":" in host else host
         return "remote", {"channel": f"ws://{netloc}:{port_n}/"}, opts
     if kind == "udp":
-        host, _, port = rest.rpartition(":")
-        try:
-            host = check_loopback(host)
-            port_n = int(port)
-            pair_ports(port_n, "companion")
-        except ValueError as exc:
-            raise LinkError(f"{url}: {exc}") from None
+        host, port_n = _loopback_host_port(url, rest, pair=True)
         return "udp", {"channel": f"{host}:{port_n}"}, opts
     raise LinkError(f"{url}: unknown CAN interface {kind!r} (virtual, socketcan, remote, udp)")
+
+
+def _loopback_host_port(url: str, rest: str, pair: bool = False) -> tuple[str, int]:
+    """``HOST:PORT`` of a cross-process CAN link string, HOST on loopback (``pair``: PORT and
+    PORT + 1 must both be ports); LinkError naming the link otherwise."""
+    host, _, port = rest.rpartition(":")
+    try:
+        host = check_loopback(host)
+        port_n = int(port)
+        if pair:
+            pair_ports(port_n, "companion")
+    except ValueError as exc:
+        raise LinkError(f"{url}: {exc}") from None
+    return host, port_n
 
 
 class CanLink(Link):

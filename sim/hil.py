@@ -3,8 +3,9 @@
 Starts ``iaco-onboard`` (the companion, listening) and ``iaco-sim`` (the vehicle) on
 loopback, waits for the planner to finish, stops the sim (SIGTERM, so it still writes its
 report), and prints a short summary from the sim's ground-truth report and the planner's
-event log.  Nothing here imports the planner or the sim: it only starts them, exactly as a
-user would, so what passes here passes with two terminals.
+event log.  Nothing here runs the planner or the sim in this process (the one thing it takes
+from the planner is the marker its log prints once the link is open): it only starts them,
+exactly as a user would, so what passes here passes with two terminals.
 
 Links: ``--link udp`` (MAVLink over UDP: the planner listens on ``udp:127.0.0.1:PORT``, the
 sim sends to it with ``udpout:``), ``--link can`` (CAN frames on the two-node loopback UDP bus,
