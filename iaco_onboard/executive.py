@@ -84,7 +84,14 @@ rover waiting in that end's band on paper_frontal); it returns the detour waypoi
 index of the remaining path where it rejoins.  The roomy ``detour_base_grid`` (static map
 inflated by Dr/2 + a margin) is the base; the tight planning grid only with
 ``detour_tight_fallback`` (a detour along a zero-margin corridor grazed walls in the
-HIL runs).  Before a route has been seen to turn at both ends (``turning_points`` < 2),
+HIL runs).  When the runtime also gives ``detour_fine_grid`` (that roomy map on half cells,
+``[planning] detour_subdivision``) detours are planned on it instead: a corridor narrower
+than a map cell between a wall and the route's band is open there (paper_frontal's detour
+went 25 m round a wall block on map cells, 14.5 m on half cells); its path is shortened
+from the rover's own position with exact distances — Dr/2 + a margin off the static map,
+the clearance off the blocked route — not cell by cell.  A detour planned for one motion
+hypothesis of a track keeps off the routes of its other hypotheses too, and the planner
+runs once per blocked grid, start and sub-goal (a WAIT hold re-plans every scan).  Before a route has been seen to turn at both ends (``turning_points`` < 2),
 while the track is younger than ``detour_learn_s`` and the meeting more than
 ``side_act_within_s`` away, the (c) conflict is a WAIT instead (a detour around half a
 route rejoins the path on its unseen rest).  No free sub-goal or no detour →
@@ -116,6 +123,7 @@ so it is not the default.
 
 from __future__ import annotations
 
+import collections
 import math
 import time
 from dataclasses import dataclass, field, replace
@@ -126,7 +134,8 @@ import numpy as np
 from .arbiter import Lane, MotionChoice, stop_zone_hits
 from .arbiter import choose as choose_motion
 from .config import require
-from .grid import Cell, OccupancyGrid, inflate, shorten_with_clearance, supercover_cells
+from .grid import (Cell, OccupancyGrid, inflate, pull_taut, segment_clearance_m, shorten_with_clearance,
+                   supercover_cells)
 from .planners.base import PlanResult
 from .planners.smoothing import shorten
 from .safety import Action
@@ -691,6 +700,37 @@ def find_intersections(grid: OccupancyGrid, poly: Polyline, a: XY, b: XY, params
     return out
 
 
+def _far_end_extended(a: XY, b: XY, rover: XY, extend_m: float) -> tuple[XY, XY]:
+    """Route segment a-b with its end farther from ``rover`` pushed on by ``extend_m``."""
+    ea, eb = np.asarray(a, dtype=float), np.asarray(b, dtype=float)
+    seg_len = float(np.hypot(*(eb - ea)))
+    if seg_len > 1e-6 and extend_m > 0:
+        u_ab = (eb - ea) / seg_len
+        if math.dist(rover, tuple(eb)) >= math.dist(rover, tuple(ea)):
+            eb = eb + extend_m * u_ab
+        else:
+            ea = ea - extend_m * u_ab
+    return (float(ea[0]), float(ea[1])), (float(eb[0]), float(eb[1]))
+
+
+def _shorten_clear_of(xy: np.ndarray, static: OccupancyGrid, body_m: float, keepout: Sequence[tuple[XY, XY]],
+                      reach_m: float, step_m: float = 0.05) -> np.ndarray:
+    """:func:`pull_taut` for a detour's waypoints ``xy`` (m, the rover first): a shortcut is
+    taken when it keeps ``body_m`` off the static map's cells (exact,
+    :func:`segment_clearance_m`) and every point of it (sampled every ``step_m``) keeps
+    ``reach_m`` off each keep-out segment (the obstacle, its route: points are segments of
+    length 0)."""
+
+    def clear(a_xy: np.ndarray, b_xy: np.ndarray) -> bool:
+        if segment_clearance_m(static, a_xy, b_xy, search_m=body_m + static.resolution_m) < body_m:
+            return False
+        n = max(2, int(math.ceil(math.dist(a_xy, b_xy) / step_m)) + 1)
+        samples = a_xy[None, :] + np.linspace(0.0, 1.0, n)[:, None] * (b_xy - a_xy)[None, :]
+        return all(float(point_segment_distance(samples, k0, k1).min()) >= reach_m for k0, k1 in keepout)
+
+    return pull_taut(xy, clear)
+
+
 def point_segment_distance(pts: np.ndarray, a: XY, b: XY) -> np.ndarray:
     """Distance (m) from each of the (n, 2) points to the segment a-b (map frame, m)."""
     A, B = np.asarray(a, dtype=float), np.asarray(b, dtype=float)
@@ -1041,10 +1081,22 @@ class CollisionExecutive:
         #: optional roomier grid tried first for detours (e.g. the static map inflated by
         #: Dr/2 + a margin, so a detour avoids corridors the body only just fits)
         self.detour_base_grid: OccupancyGrid | None = None
+        #: optional: that roomy grid on finer cells (same origin and extent), used for
+        #: detours in its place (see :meth:`OccupancyGrid.subdivided`)
+        self.detour_fine_grid: OccupancyGrid | None = None
+        #: the static map itself (not inflated): shortcuts of a detour on the fine grid keep
+        #: ``detour_body_clearance_m`` off it, and ``(Dr + Do) / 2`` off the blocked area
+        self.static_grid: OccupancyGrid | None = None
         self._hold: Decision | None = None
         self._least_bad_kind: str | None = None   # the arbiter's last choice when nothing was clear
         self._path_cells = _PathCellCache()
         self.detour_plans = 0      # times a detour was planned (adopted or not): for benchmarks
+        #: (blocked grid, start, sub-goal) -> PlanResult: while the rover waits (a WAIT hold
+        #: overrules the detour each scan is re-planning) the blocked grid rarely changes,
+        #: and one IACO run costs tens of ms; an exact key, so a hit changes nothing
+        self._detour_cache: collections.OrderedDict = collections.OrderedDict()
+        #: swept route segments of the track's hypotheses being evaluated (see :meth:`step`)
+        self._sibling_routes: list[tuple[XY, XY]] = []
 
     def reset(self) -> None:
         self._hold = None
@@ -1075,8 +1127,15 @@ class CollisionExecutive:
         poly = Polyline(np.vstack([np.asarray(rover)[None, :], pts]))
         confirmed = [t for t in tracks if t.confirmed]
         rs = self._path_cells.cells(grid, poly)
-        evals = [_worst_hypothesis([self._evaluate(now_s, rover, poly, rs, pts, grid, h, v_r)
-                                    for h in track_hypotheses(t, p, rover)]) for t in confirmed]
+        evals = []
+        for t in confirmed:
+            hyps = track_hypotheses(t, p, rover)
+            # a detour planned for one hypothesis keeps off the routes of the others too (a
+            # route seen short, while the track coasts, put a sub-goal 0.35 m from the real end)
+            self._sibling_routes = [motion_from_track(h, p).swept_segment() for h in hyps
+                                    if h.route is not None] if len(hyps) > 1 else []
+            evals.append(_worst_hypothesis([self._evaluate(now_s, rover, poly, rs, pts, grid, h, v_r) for h in hyps]))
+        self._sibling_routes = []
         retreat = None
         hazard_ids: frozenset[int] = frozenset()   # the tracks the arbiter rolled out
         stand_margin = math.inf      # the arbiter's: standing here stays this clear (m)...
@@ -1550,6 +1609,20 @@ class CollisionExecutive:
                         f"path at waypoint {rejoin}", detour_xy=detour_xy, rejoin_index=rejoin, subgoal_xy=sub,
                         detour_time_s=dt, test=test, **common)
 
+    DETOUR_CACHE_SIZE = 32
+
+    def _cached_detour(self, g: OccupancyGrid, start: Cell, goal: Cell) -> PlanResult:
+        key = (g.shape, g.resolution_m, g.origin_xy_m, np.packbits(g.occupied).tobytes(), start, goal)
+        hit = self._detour_cache.get(key)
+        if hit is not None:
+            self._detour_cache.move_to_end(key)
+            return hit
+        result = self.detour_planner(g, start, goal)
+        self._detour_cache[key] = result
+        if len(self._detour_cache) > self.DETOUR_CACHE_SIZE:
+            self._detour_cache.popitem(last=False)
+        return result
+
     def _plan_detour(self, rover, poly: Polyline, rs, pts, grid: OccupancyGrid, motion: ObstacleMotion, s_end, clr,
                      block_cells=()):
         """The conflict area blocked for the detour, inflated by the clearance: first the
@@ -1571,46 +1644,59 @@ class CollisionExecutive:
         full = [grid.xy_to_cell(*here)] + swept
         near = [grid.xy_to_cell(*here)] + list(block_cells) + \
             [c for c in swept if math.dist(grid.cell_center_xy(c), here) <= p.detour_obstacle_block_m]
-        res = sub = g2 = None
+        res = sub = g2 = kept_out = None
         msgs = []
         # a roomy base first (static map inflated by Dr/2 + margin: no zero-margin corridors),
-        # then the planning grid itself
-        bases = [b for b in (self.detour_base_grid, grid) if b is not None and b.shape == grid.shape]
+        # then the planning grid itself; the roomy base on finer cells when there is one
+        # (``detour_fine_grid``: a gap narrower than a map cell between a wall and the band
+        # is open there — paper_frontal's detour went 20 m round a block without it)
+        roomy = self.detour_base_grid
+        if self.detour_fine_grid is not None and p.detour_geometric and \
+                self.detour_fine_grid.size_m == grid.size_m and self.detour_fine_grid.origin_xy_m == grid.origin_xy_m:
+            roomy = self.detour_fine_grid
+        bases = [b for b in (roomy, grid) if b is not None and b.size_m == grid.size_m]
         if not p.detour_tight_fallback and len(bases) == 2:
             bases = bases[:1]  # a detour along a zero-margin corridor grazes walls: wait instead
         attempts = [(base, cells) for base in bases for cells in ((full, near) if block_cells else (full,))]
-        # cell centres (map frame) for the geometric blocking below
-        centres = grid.all_cells_center_xy()
         reach = clr + p.detour_margin_m - 1e-9
         # the route's end farther from the rover is the less certain one (seen at long range,
         # or the sensor's range limit taken for a turn): blocked a little beyond it
-        ea, eb = np.asarray(a, dtype=float), np.asarray(b, dtype=float)
-        seg_len = float(np.hypot(*(eb - ea)))
-        if seg_len > 1e-6 and p.detour_far_end_extend_m > 0:
-            u_ab = (eb - ea) / seg_len
-            if math.dist(rover, tuple(eb)) >= math.dist(rover, tuple(ea)):
-                eb = eb + p.detour_far_end_extend_m * u_ab
-            else:
-                ea = ea - p.detour_far_end_extend_m * u_ab
-        seg_a, seg_b = (float(ea[0]), float(ea[1])), (float(eb[0]), float(eb[1]))
-        to_obstacle = np.hypot(*(centres - here[None, :]).T)
-        to_route = np.minimum(point_segment_distance(centres, seg_a, seg_b), to_obstacle)
-        # a sub-goal never lies on the route's band, even when only the obstacle's stretch
-        # is blocked (near): rejoining the path inside it — e.g. at the route's end cell —
-        # leaves the rover riding the band out with the obstacle coming back to that end
-        on_band = (to_route < reach).reshape(grid.shape)
+        seg_a, seg_b = _far_end_extended(a, b, rover, p.detour_far_end_extend_m)
+        siblings = [_far_end_extended(sa, sb, rover, p.detour_far_end_extend_m) for sa, sb in self._sibling_routes
+                    if math.dist(sa, a) > 1e-6 or math.dist(sb, b) > 1e-6]
+        block_xy = [np.asarray(grid.cell_center_xy(cell)) for cell in block_cells]
+        geometry: dict[int, tuple] = {}
         for base, cells in attempts:
+            if id(base) not in geometry:
+                # cell centres (map frame) of this base, their distances to the obstacle and
+                # its route, and the path's cells on it
+                centres = base.all_cells_center_xy()
+                to_obstacle = np.hypot(*(centres - here[None, :]).T)
+                to_route = np.minimum(point_segment_distance(centres, seg_a, seg_b), to_obstacle)
+                for sa, sb in siblings:
+                    to_route = np.minimum(to_route, point_segment_distance(centres, sa, sb))
+                base_rs = rs if base.resolution_m == grid.resolution_m else path_cells(base, poly)
+                geometry[id(base)] = (centres, to_obstacle, to_route, base_rs)
+            centres, to_obstacle, to_route, base_rs = geometry[id(base)]
+            start = base.xy_to_cell(*rover)
+            # a sub-goal never lies on the route's band, even when only the obstacle's stretch
+            # is blocked (near): rejoining the path inside it — e.g. at the route's end cell —
+            # leaves the rover riding the band out with the obstacle coming back to that end
+            on_band = (to_route < reach).reshape(base.shape)
             if p.detour_geometric:
                 # the rover centre must stay clear of the obstacle's body: blocked where a cell
                 # centre is closer than the clearance to the swept route segment
                 # (full) or to the obstacle / the conflict stretch / the route near it (near)
+                hx = (float(here[0]), float(here[1]))
                 if cells is full:
                     dist = to_route
+                    keepout = [(seg_a, seg_b), (hx, hx)] + siblings
                 else:
                     dist = to_obstacle
-                    for cell in list(block_cells):
-                        cxy = np.asarray(grid.cell_center_xy(cell))
+                    keepout = [(hx, hx)]
+                    for cxy in block_xy:
                         dist = np.minimum(dist, np.hypot(*(centres - cxy[None, :]).T))
+                        keepout.append((tuple(cxy), tuple(cxy)))
                     u_here = float(np.dot(here - np.asarray(a), np.asarray(motion._dir())))
                     lo = max(0.0, u_here - p.detour_obstacle_block_m)
                     hi = min(motion.length_m, u_here + p.detour_obstacle_block_m)
@@ -1618,7 +1704,8 @@ class CollisionExecutive:
                         d0 = np.asarray(a) + lo * motion._dir()
                         d1 = np.asarray(a) + hi * motion._dir()
                         dist = np.minimum(dist, point_segment_distance(centres, tuple(d0), tuple(d1)))
-                area = (dist < reach).reshape(grid.shape)
+                        keepout.append((tuple(d0), tuple(d1)))
+                area = (dist < reach).reshape(base.shape)
             else:
                 blocked = np.zeros(grid.shape, dtype=bool)
                 for cell in cells:
@@ -1628,8 +1715,8 @@ class CollisionExecutive:
             combined = base.occupied | area
             combined[start] = False
             candidates = []
-            for cell, s, core in rs:
-                if core and s > s_end and grid.in_bounds(cell) and not combined[cell] and not on_band[cell]:
+            for cell, s, core in base_rs:
+                if core and s > s_end and base.in_bounds(cell) and not combined[cell] and not on_band[cell]:
                     if not candidates or s - candidates[-1][1] >= 2.0:
                         candidates.append((cell, s))
                 if len(candidates) >= 3:
@@ -1637,23 +1724,37 @@ class CollisionExecutive:
             if not candidates:
                 msgs.append("no free path cell past the conflict area for a sub-goal")
                 continue
-            g = grid.with_occupied(combined)
+            g = base.with_occupied(combined)
             for cand in candidates:
-                r = self.detour_planner(g, start, cand[0])
+                r = self._cached_detour(g, start, cand[0])
                 if r.ok and r.path:
-                    res, sub, g2 = r, cand, g
+                    res, sub, g2, kept_out = r, cand, g, keepout if p.detour_geometric else None
                     break
                 msgs.append(f"the planner found none: {r.message or r.status.value}")
             if res is not None:
                 break
         if res is None:
             return None, msgs[0] + (f" ({len(msgs)} attempts)" if len(msgs) > 1 else "")
-        if p.detour_body_clearance_m > 0:  # a round body, not a point, must fit the shortcut
+        if p.detour_body_clearance_m > 0 and g2.resolution_m < grid.resolution_m and \
+                self.static_grid is not None and kept_out is not None:
+            # on fine cells the blocked neighbours of every cell lie a quarter cell away: a
+            # shortcut is judged by its true distances to the static map and the blocked area
+            # from the rover itself, not its cell's centre: a fine cell's centre may lie nearer
+            # a wall than the rover (campaign seeds 1157, 1190 grazed one driving to it)
+            xy = g2.cells_center_xy(np.asarray(res.path))
+            xy[0] = rover
+            detour_xy = tuple(tuple(map(float, q)) for q in
+                              _shorten_clear_of(xy, self.static_grid, p.detour_body_clearance_m, kept_out, reach)[1:])
+            wps = None
+            if not detour_xy:   # the sub-goal is the rover's own cell
+                detour_xy = (tuple(map(float, g2.cell_center_xy(sub[0]))),)
+        elif p.detour_body_clearance_m > 0:  # a round body, not a point, must fit the shortcut
             wps = shorten_with_clearance(g2, list(res.path), p.detour_body_clearance_m)
         else:
             wps = shorten(g2, list(res.path))
-        detour_xy = tuple(tuple(map(float, grid.cell_center_xy(c))) for c in wps)
-        s_sub = poly.project(grid.cell_center_xy(sub[0]))[0]
+        if wps is not None:
+            detour_xy = tuple(tuple(map(float, g2.cell_center_xy(c))) for c in wps)
+        s_sub = poly.project(g2.cell_center_xy(sub[0]))[0]
         # path_xy[i] sits at arc length cum[i + 1] of the polyline [rover] + path_xy
         rejoin = int(np.searchsorted(poly.cum[1:], s_sub + 1e-6, side="left"))
         rejoin = min(rejoin, len(pts))

@@ -21,7 +21,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 from enum import Enum
-from typing import Iterable, Sequence
+from typing import Callable, Iterable, Sequence
 
 import numpy as np
 
@@ -126,6 +126,19 @@ class OccupancyGrid:
     def with_occupied(self, occupied: np.ndarray) -> "OccupancyGrid":
         """Same geometry, other occupancy (e.g. inflated)."""
         return OccupancyGrid(occupied, self.resolution_m, self.origin_xy_m, self.name)
+
+    def subdivided(self, factor: int) -> "OccupancyGrid":
+        """The same map in cells ``factor`` times smaller (each cell split into factor x
+        factor cells of its occupancy; origin and extent unchanged).  Inflating the result
+        keeps gaps a whole cell would seal: a planner on cell centres then sees corridors
+        between a wall and a keep-out band that are narrower than one map cell."""
+        k = int(factor)
+        if k < 1 or k != factor:
+            raise ValueError(f"subdivision factor must be a whole number >= 1, got {factor}")
+        if k == 1:
+            return self
+        occ = np.repeat(np.repeat(self.occupied, k, axis=0), k, axis=1)
+        return OccupancyGrid(occ, self.resolution_m / k, self.origin_xy_m, self.name)
 
     # ------------------------------------------------------------ conversions
     def cell_number(self, cell: Cell) -> int:
@@ -394,6 +407,31 @@ def segment_clearance_m(grid: OccupancyGrid, a_xy: Sequence[float], b_xy: Sequen
             t = np.zeros_like(cx)
         best = np.minimum(best, np.hypot(ax + t * dx - cx, ay + t * dy - cy))
     return float(min(search_m, best.min()))
+
+
+def pull_taut(xy: np.ndarray, clear: Callable[[np.ndarray, np.ndarray], bool]) -> np.ndarray:
+    """Greedy string-pulling of a polyline ``xy`` (n, 2) (m): from each kept point, the
+    farthest later point whose straight segment ``clear(a, b)`` accepts is kept next.
+    Consecutive points are always kept (so the result is never worse than the input) and
+    consecutive duplicates dropped; the first and last points stay."""
+    xy = np.asarray(xy, dtype=float).reshape(-1, 2)
+    if len(xy) > 1:
+        keep = np.concatenate([[True], np.hypot(*np.diff(xy, axis=0).T) > 1e-9])
+        keep[-1] = True
+        xy = xy[keep]
+        if len(xy) > 1 and math.dist(xy[-1], xy[-2]) <= 1e-9:
+            xy = np.delete(xy, -2, axis=0)
+    if len(xy) <= 2:
+        return xy
+    out = [0]
+    i = 0
+    while i < len(xy) - 1:
+        j = len(xy) - 1
+        while j > i + 1 and not clear(xy[i], xy[j]):
+            j -= 1
+        out.append(j)
+        i = j
+    return xy[out]
 
 
 def shorten_with_clearance(grid: OccupancyGrid, path: Sequence[Cell], clearance_m: float) -> list[Cell]:

@@ -47,7 +47,7 @@ from firmware_iface import (RESTART_BEHIND_US, CommandAck, CommandKind, Companio
 from .config import ConfigError, from_dict, read_toml, require
 from .executive import CollisionExecutive, Decision, ExecutiveParams, point_segment_distance
 from .follower import FollowerCommand, FollowerParams, PathFollower
-from .grid import MoveRule, OccupancyGrid, inflate, segment_clearance_m, shorten_with_clearance
+from .grid import MoveRule, OccupancyGrid, inflate, pull_taut, segment_clearance_m, shorten_with_clearance
 from .planners import astar, iaco
 from .planners.base import PlanResult, PlanStatus
 from .rerun_log import NullRecorder, json_default
@@ -128,6 +128,7 @@ class PlanningParams:
     goal_tolerance_m: float = 0.3
     smoothing_margin_m: float = 0.1      # shortened segments keep Dr/2 + this off obstacles
     detour_clearance_margin_m: float = 0.1  # detours (and the global plan) first try a map inflated by Dr/2 + this
+    detour_subdivision: int = 2          # detours plan on that map in cells this many times smaller (1 = map cells)
     roomy_max_extra: float = 0.03        # ...the global plan only when that costs at most this much length
     stuck_replan_s: float = 30.0         # no progress along the path this long (vehicle s): replan around
                                          # the known routes of the tracks (0 = never)
@@ -143,6 +144,7 @@ class PlanningParams:
         require(self.goal_tolerance_m > 0, "goal_tolerance_m must be > 0")
         require(self.smoothing_margin_m >= 0, "smoothing_margin_m must be >= 0")
         require(self.detour_clearance_margin_m >= 0, "detour_clearance_margin_m must be >= 0")
+        require(self.detour_subdivision in (1, 2, 3, 4), "detour_subdivision must be 1, 2, 3 or 4")
         require(self.roomy_max_extra >= 0, "roomy_max_extra must be >= 0")
         require(self.stuck_replan_s >= 0, "stuck_replan_s must be >= 0")
         require(self.stuck_progress_m > 0, "stuck_progress_m must be > 0")
@@ -299,8 +301,11 @@ class Runtime:
         self.tracker = ObstacleTracker(static_grid, config.tracker)
         self.safety = SafetyMonitor(config.safety)
         self.executive = CollisionExecutive(config.executive, self._detour_planner)
-        self.executive.detour_base_grid = inflate(
-            static_grid, 0.5 * config.vehicle.rover_diameter_m + config.planning.detour_clearance_margin_m)
+        roomy_m = 0.5 * config.vehicle.rover_diameter_m + config.planning.detour_clearance_margin_m
+        self.executive.detour_base_grid = inflate(static_grid, roomy_m)
+        if config.planning.detour_subdivision > 1:
+            self.executive.detour_fine_grid = inflate(static_grid.subdivided(config.planning.detour_subdivision), roomy_m)
+            self.executive.static_grid = static_grid
         self.rng = np.random.default_rng(config.planning.seed)
         self._stop = threading.Event()
         self._stop_reason = ""
@@ -820,10 +825,15 @@ class Runtime:
         if not (self.grid.is_free(ca) and self.grid.is_free(cb)):
             return np.zeros((0, 2))
         result = astar.plan(self.grid, ca, cb, self.rule)
-        if not result.ok or len(result.path) < 3:
+        if not result.ok:
             return np.zeros((0, 2))
-        cells = shorten_with_clearance(self.static_grid, list(result.path), clearance)
-        return self.grid.cells_center_xy(np.asarray(cells[1:-1])).reshape(-1, 2)
+        # through the cell centres, the two ends' own included: a sub-goal off its cell's
+        # centre (a detour on half cells) next to the waypoint's cell has no cell between
+        # them, and its straight join grazed a wall's corner (campaign seed 1161)
+        pts = np.vstack([[a_xy], self.grid.cells_center_xy(np.asarray(result.path)), [b_xy]])
+        search = clearance + 0.5
+        taut = pull_taut(pts, lambda p, q: segment_clearance_m(self.static_grid, p, q, search_m=search) >= clearance)
+        return taut[1:-1].reshape(-1, 2)
 
     def _waypoints(self, result: PlanResult, goal: tuple[float, float], smooth: bool | None = None) -> np.ndarray:
         """Map-frame waypoints from a cell path: shortened (``smooth``, default the config's)
@@ -855,11 +865,13 @@ class Runtime:
         from dataclasses import replace
         params = replace(p.iaco, ants=p.detour_ants, iterations=p.detour_iterations, smooth=False,
                          time_budget_s=p.detour_time_budget_s)
+        # the exact planner first settles whether a detour exists (a few ms): IACO would spend
+        # its whole budget finding none, for every sub-goal and hypothesis tried in one scan
+        exact = astar.plan(grid, start, goal, self.rule)
+        if not exact.ok:
+            return exact
         result = iaco.plan(grid, start, goal, self.rule, params, rng=self.rng)
-        if not result.path:
-            # IACO found nothing in its budget: the exact planner settles whether a detour exists
-            result = astar.plan(grid, start, goal, self.rule)
-        return result
+        return result if result.ok and result.path else exact   # IACO out of budget: the exact path
 
     def _start_goal(self, goal: tuple[float, float], request_id: int | None) -> Outcome | None:
         result = self._plan_global(goal)

@@ -112,6 +112,25 @@ def test_inflate():
         inflate(g, -1.0)
 
 
+def test_subdivided_keeps_geometry_and_opens_gaps_map_cells_seal():
+    g = OccupancyGrid(np.array([[True, False, False], [False, False, False]]), 2.0, (10.0, -4.0))
+    f = g.subdivided(2)
+    assert f.shape == (4, 6) and f.resolution_m == 1.0 and f.origin_xy_m == g.origin_xy_m
+    assert f.size_m == g.size_m
+    assert f.occupied[:2, :2].all() and f.occupied.sum() == 4
+    for cell in [(0, 0), (1, 2), (3, 5)]:     # every fine cell lies inside the map cell it came from
+        assert g.xy_to_cell(*f.cell_center_xy(cell)) == (cell[0] // 2, cell[1] // 2)
+    assert g.subdivided(1) is g
+    for bad in (0, 1.5, -2):
+        with pytest.raises(ValueError, match="subdivision"):
+            g.subdivided(bad)
+    # a wall row and, 1 m below it, a keep-out: inflated by 0.6 m the map's cell centres
+    # next to the wall are blocked, but half cells 0.75 m off the wall are free
+    wall = OccupancyGrid(np.array([[True] * 4, [False] * 4, [False] * 4]))
+    assert inflate(wall, 0.6).occupied[1].all()
+    assert not inflate(wall.subdivided(2), 0.6).occupied[3].any()
+
+
 def test_line_of_sight():
     g = ascii_grid("""
 ....
@@ -171,3 +190,15 @@ def test_shorten_with_clearance_keeps_a_round_body_off_corners():
     assert ((0, 2), (2, 3)) not in set(zip(wide, wide[1:]))
     thin = shorten_with_clearance(g, path, 0.2)
     assert ((0, 2), (2, 3)) in set(zip(thin, thin[1:]))
+
+
+def test_pull_taut_keeps_ends_drops_duplicates_and_only_takes_clear_shortcuts():
+    from iaco_onboard.grid import pull_taut
+    xy = np.array([[0, 0], [0, 0], [1, 0], [2, 0], [2, 1], [2, 2], [2, 2]], dtype=float)
+    everything = pull_taut(xy, lambda a, b: True)
+    assert everything.tolist() == [[0, 0], [2, 2]]
+    nothing = pull_taut(xy, lambda a, b: False)
+    assert nothing.tolist() == [[0, 0], [1, 0], [2, 0], [2, 1], [2, 2]]
+    # shortcuts only along an axis: the corner at (2, 0) stays
+    axis = pull_taut(xy, lambda a, b: a[0] == b[0] or a[1] == b[1])
+    assert axis.tolist() == [[0, 0], [2, 0], [2, 2]]

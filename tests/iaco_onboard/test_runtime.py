@@ -497,3 +497,64 @@ def test_no_progress_for_stuck_replan_s_replans_round_the_tracks_routes(tmp_path
         assert plans and "replanned round the routes of tracks 7" in plans[-1]["reason"]
     finally:
         link.close()
+
+
+DETOUR_MAP = """
+..........
+..........
+.########.
+..........
+####.#####
+..........
+"""
+
+
+def test_the_detour_planner_asks_the_exact_planner_first_and_never_returns_an_unfinished_path(tmp_path, monkeypatch):
+    """Detours: A* settles whether a path exists (IACO would burn its whole budget finding
+    none, for every sub-goal and hypothesis of a scan); a path IACO leaves unfinished when its
+    budget runs out (status timeout) is replaced by A*'s, so a detour that exists is taken."""
+    from iaco_onboard.planners import iaco
+    from iaco_onboard.planners.base import PlanStatus
+    rows = DETOUR_MAP.strip().splitlines()
+    static = OccupancyGrid(np.array([[ch == "#" for ch in r] for r in rows]), 1.0)
+    link = open_link(f"can:virtual:detour-{uuid.uuid4().hex[:8]}", "companion")
+    try:
+        rt = Runtime(link, config(), static, (0.5, 0.5), events_path=tmp_path / "events.jsonl")
+        calls = []
+        real = iaco.plan
+        monkeypatch.setattr(iaco, "plan", lambda *a, **k: calls.append(a[1:3]) or real(*a, **k))
+        closed = static.with_occupied(static.occupied | (np.arange(10) == 4)[None, :] & (np.arange(6) == 4)[:, None])
+        none = rt._detour_planner(closed, (0, 0), (5, 9))
+        assert not none.ok and calls == []                       # no path: IACO never ran
+        starved = replace(rt.cfg, planning=replace(rt.cfg.planning, detour_time_budget_s=1e-6))
+        rt.cfg = starved
+        r = rt._detour_planner(static, (0, 0), (5, 9))
+        assert len(calls) == 1
+        assert r.ok and r.path[0] == (0, 0) and r.path[-1] == (5, 9), (r.status, r.message)
+        assert real(static, (0, 0), (5, 9), rt.rule, replace(rt.cfg.planning.iaco, time_budget_s=1e-6),
+                    rng=np.random.default_rng(1)).status is PlanStatus.TIMEOUT   # what it replaced
+    finally:
+        link.close()
+
+
+def test_a_join_from_a_sub_goal_off_its_cell_centre_keeps_the_body_clearance(tmp_path):
+    """A detour planned on half cells ends at a sub-goal off its map cell's centre; when the
+    waypoint it rejoins lies in the next cell there is no cell between them, and the straight
+    join passed 0.39 m from the wall cell's corner (9, 2) — less than Dr/2 + 0.1 = 0.5 m for a
+    0.8 m rover (campaign seed 1161 grazed it).  The join goes through the cell centres."""
+    from iaco_onboard.grid import segment_clearance_m
+    occ = np.zeros((3, 12), dtype=bool)
+    occ[0, 8] = True                                    # the box x 8..9, y 2..3
+    static = OccupancyGrid(occ, 1.0)
+    link = open_link(f"can:virtual:join2-{uuid.uuid4().hex[:8]}", "companion")
+    try:
+        rt = Runtime(link, config(), static, (0.5, 0.5), events_path=tmp_path / "events.jsonl")
+        a, b = (9.75, 1.75), (8.5, 1.5)
+        need = 0.4 + rt.cfg.planning.smoothing_margin_m
+        assert segment_clearance_m(static, a, b) < need
+        inserted = rt._junction(a, b)
+        assert len(inserted) >= 1
+        pts = np.vstack([[a], inserted, [b]])
+        assert min(segment_clearance_m(static, p, q) for p, q in zip(pts[:-1], pts[1:])) >= need - 1e-9
+    finally:
+        link.close()
