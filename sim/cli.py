@@ -60,6 +60,9 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--no-exit-on-goal", action="store_true", help="keep running after the goal")
     ap.add_argument("--signing-key", default=None,
                     help="MAVLink 2 signing key file (32 bytes or 64 hex chars), as iaco-onboard --signing-key")
+    ap.add_argument("--go-on-stdin", action="store_true",
+                    help="set up (imports, world, link) and then wait for a line on stdin before the first step: "
+                         "iaco-hil starts the sim while the planner starts and lets it go once the planner's link is open")
     ap.add_argument("--log-level", default="INFO", choices=("DEBUG", "INFO", "WARNING", "ERROR"))
     return ap
 
@@ -112,6 +115,8 @@ def main(argv: list[str] | None = None) -> int:
                          duration_s=args.duration_s, exit_on_goal=not args.no_exit_on_goal, recorder=recorder)
         log.info("scenario %s, link %s, profile %s, speed %s", scenario.name, args.link, sim.vehicle.profile,
                  "max" if math.isinf(args.speed) else args.speed)
+        if args.go_on_stdin:
+            sys.stdin.readline()   # a line or EOF: go (nothing has been sent yet)
         reason = sim.run(lambda: stop["flag"])
         if reason == "stopped" and stop["signal"]:
             reason = stop["signal"]

@@ -1,7 +1,9 @@
 """``iaco-hil``: the main job — sim and planner as two OS processes over a real link.
 
 Starts ``iaco-onboard`` (the companion, listening) and ``iaco-sim`` (the vehicle) on
-loopback, waits for the planner to finish, stops the sim (SIGTERM, so it still writes its
+loopback at once (each spends about a second importing and setting up; the sim, started
+with ``--go-on-stdin``, sends nothing until the planner has logged that its link is open),
+waits for the planner to finish, stops the sim (SIGTERM, so it still writes its
 report), and prints a short summary from the sim's ground-truth report and the planner's
 event log.  Nothing here runs the planner or the sim in this process (the one thing it takes
 from the planner is the marker its log prints once the link is open): it only starts them,
@@ -123,9 +125,17 @@ def run_hil(scenario: Path, link: str = "udp", out_dir: Path | None = None, spee
         s_cmd += sim_args or []
         planner = subprocess.Popen(p_cmd, stdout=open(run.planner_log, "w"), stderr=subprocess.STDOUT, env=penv)
         procs.append(planner)
-        _wait_link_open(planner, run.planner_log, PLANNER_READY_S)
-        sim = subprocess.Popen(s_cmd, stdout=open(run.sim_log, "w"), stderr=subprocess.STDOUT, env=penv)
+        # both start at once (each spends ~1 s importing and setting up, on its own core);
+        # the sim sends nothing until the planner's link is open
+        sim = subprocess.Popen(s_cmd + ["--go-on-stdin"], stdin=subprocess.PIPE, stdout=open(run.sim_log, "w"),
+                               stderr=subprocess.STDOUT, env=penv)
         procs.append(sim)
+        _wait_link_open(planner, run.planner_log, PLANNER_READY_S)
+        try:
+            sim.stdin.write(b"go\n")
+            sim.stdin.close()
+        except OSError:
+            pass  # the sim has exited already: its exit code says why
         deadline = t0 + timeout_s
         while time.monotonic() < deadline:
             if planner.poll() is not None:

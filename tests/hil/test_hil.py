@@ -127,7 +127,7 @@ def test_a_run_replays_from_its_rrd_logs(tmp_path):
 
 
 def test_the_sim_starts_once_the_planner_says_its_link_is_open(tmp_path):
-    """run_hil starts the sim only after the planner logged ``link open:`` (a vehicle's first
+    """run_hil lets the sim go only after the planner logged ``link open:`` (a vehicle's first
     heartbeat sent to a closed port is lost, and the lockstep then stalls), and does not
     wait for a planner that exited instead."""
     import subprocess

@@ -97,3 +97,41 @@ def test_scripted_pymavlink_client_drives_sim(tmp_path):
     assert rep["end_reason"] == "SIGTERM"
     assert rep["setpoints_accepted"] > 10 and rep["distance_m"] > 2.0
     assert rep["collisions"] == [] and rep["profile"] == "ardupilot"
+
+
+def test_with_go_on_stdin_the_sim_sends_nothing_until_told(tmp_path):
+    """``--go-on-stdin`` (what iaco-hil uses to start the sim while the planner is still
+    starting): the sim sets up and opens its link, sends nothing, and steps once a line
+    arrives on stdin."""
+    port = free_udp_port()
+    rx = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    rx.bind(("127.0.0.1", port))
+    rx.settimeout(0.2)
+    env = dict(os.environ, XDG_CONFIG_HOME=str(tmp_path), XDG_DATA_HOME=str(tmp_path))
+    proc = subprocess.Popen([sys.executable, "-m", "sim.cli", "--scenario", str(SCENARIOS / "paper_side.toml"),
+                             "--link", f"udpout:127.0.0.1:{port}", "--speed", "max", "--duration-s", "2",
+                             "--go-on-stdin"], cwd=REPO, env=env, stdin=subprocess.PIPE,
+                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    try:
+        lines = []
+        deadline = time.monotonic() + 30
+        while time.monotonic() < deadline and not any("scenario paper_side" in ln for ln in lines):
+            lines.append(proc.stdout.readline())     # set up: it logs the scenario line
+        assert any("scenario paper_side" in ln for ln in lines), lines
+        quiet_until = time.monotonic() + 1.0
+        while time.monotonic() < quiet_until:
+            try:
+                data = rx.recv(65535)
+            except socket.timeout:
+                continue
+            raise AssertionError(f"the sim sent {len(data)} bytes before it was told to go")
+        proc.stdin.write("go\n")
+        proc.stdin.flush()
+        rx.settimeout(5.0)
+        assert rx.recv(65535), "nothing after go"
+        assert proc.wait(timeout=30) == 0
+    finally:
+        rx.close()
+        if proc.poll() is None:
+            proc.kill()
+        proc.wait()
