@@ -233,7 +233,23 @@ class CanLink(Link):
             self._last_error = reason
 
     # ---------------------------------------------------------------- receive
+    #: frames read at most per recv: a frame that completes no message (one part of a pose,
+    #: a bad frame) is followed by the next one already queued, so that ``recv(0.0)`` returns
+    #: a message that is waiting instead of None (a planner draining its queue stopped at
+    #: the first part frame)
+    MAX_FRAMES_PER_RECV = 64
+
     def _recv_internal(self, timeout_s: float | None) -> Message | None:
+        wait = timeout_s
+        for _ in range(self.MAX_FRAMES_PER_RECV):
+            msg, got_frame = self._recv_frame(wait)
+            if msg is not None or not got_frame:
+                return msg
+            wait = 0.0
+        return None
+
+    def _recv_frame(self, timeout_s: float | None) -> tuple[Message | None, bool]:
+        """One frame from the bus: (its message if it completed one, whether a frame came)."""
         t0 = time.monotonic()
         try:
             frame = self._bus.recv(timeout_s)
@@ -242,25 +258,25 @@ class CanLink(Link):
             # report silence, never spin: wait out the caller's timeout
             wait = 0.05 if timeout_s is None else max(0.0, timeout_s - (time.monotonic() - t0))
             time.sleep(min(wait, 0.25))
-            return None
+            return None, False
         if frame is None:
-            return None
+            return None, False
         data = bytes(frame.data or b"")
         if frame.dlc != len(data):
             self._count_bad(f"0x{frame.arbitration_id:x}: dlc {frame.dlc} but {len(data)} data bytes")
-            return None
+            return None, True
         d = self._dec.decode(frame.arbitration_id, data, time.monotonic(), is_extended=frame.is_extended_id,
                              is_remote=frame.is_remote_frame, is_error=frame.is_error_frame)
         if d.dropped:
             self._count_dropped(d.dropped)
         if d.outcome == "bad":
             self._count_bad(d.reason)
-            return None
+            return None, True
         if d.outcome == "rejected":
             self._count_rejected(d.reason)
-            return None
+            return None, True
         self._heard()
-        return d.msg
+        return d.msg, True
 
     def _close_internal(self) -> None:
         try:

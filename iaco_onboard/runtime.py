@@ -363,13 +363,30 @@ class Runtime:
             while not self._stop.is_set():
                 msg = self.link.recv(timeout_s=0.005)
                 if msg is not None:
-                    self.handle(msg)
-                    # drain what is queued before the timers run
+                    # drain what is queued before the timers run; a pose with a newer one
+                    # behind it in the queue is recorded (scans are placed by it) but not
+                    # answered: the setpoint is computed from the newest (a planner that fell
+                    # behind the fast sim used to answer each stale pose in turn)
+                    batch = [msg]
                     for _ in range(200):
                         msg = self.link.recv(timeout_s=0.0)
                         if msg is None:
                             break
-                        self.handle(msg)
+                        batch.append(msg)
+                    newest = max((i for i, m in enumerate(batch) if isinstance(m, Pose)), default=-1)
+                    owed = False        # a pose was taken and not answered (the last one was dropped)
+                    for i, m in enumerate(batch):
+                        if isinstance(m, Pose) and i != newest:
+                            before = self.pose
+                            self._on_pose(m, time.monotonic(), control=False)
+                            owed = owed or self.pose is not before
+                        else:
+                            before = self.pose
+                            self.handle(m)
+                            if isinstance(m, Pose) and self.pose is not before:
+                                owed = False
+                    if owed:
+                        self._control(time.monotonic())
                 outcome = self.tick(time.monotonic())
                 if outcome is not None:
                     return self._finish(outcome)
@@ -426,7 +443,7 @@ class Runtime:
             self.events.emit("event", self.t_s, f"vehicle {msg.mode.value}, {'armed' if msg.armed else 'disarmed'}",
                              send_text=False, mode=msg.mode.value, armed=msg.armed)
 
-    def _on_pose(self, msg: Pose, now: float) -> None:
+    def _on_pose(self, msg: Pose, now: float, control: bool = True) -> None:
         if self.pose is not None and msg.stamp_us <= self.pose.stamp_us:
             # Late, duplicated or reordered datagrams are dropped.  A restart is an unbroken
             # run of increasing poses far behind the newest one, with no newer pose in
@@ -468,7 +485,8 @@ class Runtime:
         self.last_pose_wall = now
         if self._pending_scans:
             self._project_pending_scans()
-        self._control(now)
+        if control:
+            self._control(now)
         # logging after the setpoint is out, so it never delays one (a batch flush takes ms)
         self.recorder.log_pose(self.t_s, msg.x_m, msg.y_m, msg.yaw_rad)
         self.recorder.flush_due()

@@ -492,3 +492,23 @@ def test_fuzz_link_survives_garbage_stream(frames):
             raw.shutdown()
         h = comp.health()
         assert h.open and h.rx_by_type.get("VelocitySetpoint", 0) == 0
+
+
+def test_recv_without_waiting_returns_a_multi_frame_message_already_queued():
+    """A pose is three frames: ``recv(0.0)`` reads on past its first parts and returns the
+    pose that is waiting (it used to return None after one part frame, so a planner draining
+    its queue with recv(0.0) stopped there)."""
+    from firmware_iface import Pose, open_link
+    name = f"can:virtual:q-{uuid.uuid4().hex[:8]}"
+    companion, vehicle = open_link(name, "companion"), open_link(name, "vehicle")
+    try:
+        vehicle.send(Pose(20_000, 1.0, 2.0, 0.5))
+        vehicle.send(Pose(40_000, 1.1, 2.0, 0.5))
+        time.sleep(0.1)
+        first, second = companion.recv(0.0), companion.recv(0.0)
+        assert isinstance(first, Pose) and first.stamp_us == 20_000
+        assert isinstance(second, Pose) and second.stamp_us == 40_000
+        assert companion.recv(0.0) is None
+    finally:
+        companion.close()
+        vehicle.close()

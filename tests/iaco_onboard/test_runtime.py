@@ -558,3 +558,33 @@ def test_a_join_from_a_sub_goal_off_its_cell_centre_keeps_the_body_clearance(tmp
         assert min(segment_clearance_m(static, p, q) for p, q in zip(pts[:-1], pts[1:])) >= need - 1e-9
     finally:
         link.close()
+
+
+def test_queued_poses_are_recorded_but_only_the_newest_is_answered(tmp_path):
+    """A planner that fell behind a fast sim finds several poses queued: each is recorded (a
+    scan is placed by the pose of its instant) but the setpoint is computed once, from the
+    newest, and echoes its stamp (it used to answer every stale pose in turn)."""
+    comp_url, veh_url = urls("can")
+    companion = open_link(comp_url, "companion")
+    vehicle = open_link(veh_url, "vehicle")
+    try:
+        rt = Runtime(companion, config(), grid(), (8.5, 6.5), events_path=tmp_path / "events.jsonl")
+        stamps = [20_000 * k for k in range(1, 6)]
+        for st in stamps:                       # queued before the planner runs
+            vehicle.send(Pose(st, 1.5 + st * 1e-7, 1.5, 0.0))
+        time.sleep(0.2)
+        th = threading.Thread(target=rt.run, daemon=True)
+        th.start()
+        answered = set()
+        end = time.monotonic() + 1.0
+        while time.monotonic() < end:
+            m = vehicle.recv(0.05)
+            if isinstance(m, VelocitySetpoint) and m.stamp_us:
+                answered.add(m.stamp_us)
+        rt.stop("test over")
+        th.join(timeout=5)
+        assert [p.stamp_us for p in rt._pose_history][-5:] == stamps     # every pose recorded
+        assert answered == {stamps[-1]}, sorted(answered)
+    finally:
+        companion.close()
+        vehicle.close()
