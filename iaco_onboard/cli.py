@@ -96,7 +96,7 @@ def load_config(path: Path | None) -> OnboardConfig:
     return OnboardConfig()
 
 
-LINK_OPEN = "link open:"   # logged once the link is listening (iaco-hil waits for it before starting the sim)
+LINK_OPEN = "link open:"   # logged once the link is listening and the planner set up (iaco-hil then lets the sim go)
 
 
 class _LinkFailure(RuntimeError):
@@ -146,14 +146,19 @@ def _setup(args) -> Runtime:
         if not args.signing_key.is_file():
             raise ConfigError(f"--signing-key {args.signing_key}: file not found")
         options["signing_key"] = args.signing_key
+    if not args.no_rerun:
+        # rerun's import is most of its cost (~0.5 s): before the link opens, so that once the
+        # link is open (and iaco-hil lets the sim go) the planner answers at once
+        try:
+            import rerun  # noqa: F401
+        except ImportError:
+            raise ConfigError("--rerun needs rerun-sdk (install the 'log' extra) or pass --no-rerun") from None
     try:
         link = open_link(args.link, "companion", **options)
     except LinkError as exc:  # the link string or its options are wrong: bad input
         raise ConfigError(f"--link {args.link!r}: {exc}") from None
     except OSError as exc:    # a well-formed link that cannot be opened (port taken, no device)
         raise _LinkFailure(f"cannot open link {args.link!r}: {exc}") from None
-    logging.getLogger("iaco_onboard").info("%s %s", LINK_OPEN, args.link)
-    # the link opens before rerun is imported (0.4 s): a vehicle's first messages find it listening
     if args.no_rerun:
         recorder = None
     else:
@@ -169,8 +174,16 @@ def _setup(args) -> Runtime:
             link.close()
             raise
         logging.getLogger("iaco_onboard").info("recording the run to %s", path)
-    return Runtime(link, config, grid, goal_xy, engage=args.engage, recorder=recorder,
-                   events_path=args.events, exit_on_goal=not args.stay)
+    try:
+        runtime = Runtime(link, config, grid, goal_xy, engage=args.engage, recorder=recorder,
+                          events_path=args.events, exit_on_goal=not args.stay)
+    except Exception:
+        link.close()
+        if recorder is not None:
+            recorder.close()
+        raise
+    logging.getLogger("iaco_onboard").info("%s %s", LINK_OPEN, args.link)
+    return runtime
 
 
 if __name__ == "__main__":

@@ -141,14 +141,16 @@ class RerunRecorder:
         color = {"plan/global": [40, 120, 255], "plan/detour": [255, 140, 0], "plan/active": [0, 200, 120]}.get(name, [200, 200, 200])
         self.rec.log(name, rr.LineStrips2D([pts], colors=[color]))
         if result is not None and getattr(result, "history", None):
-            for rec_ in result.history:
-                self.rec.set_time("iteration", sequence=int(rec_.iteration))
-                for key, val in (("best", rec_.best_so_far), ("iteration_best", rec_.iteration_best),
-                                 ("mean", rec_.iteration_mean)):
-                    if math.isfinite(val):
-                        self.rec.log(f"{name}/convergence/{key}", rr.Scalars(float(val)))
-            self.rec.reset_time()
-            self._t(t_s)
+            # one column per curve (300 single-row logs took ~30 ms, while the sim waits)
+            it = np.array([int(r.iteration) for r in result.history])
+            for key, attr in (("best", "best_so_far"), ("iteration_best", "iteration_best"), ("mean", "iteration_mean")):
+                val = np.array([float(getattr(r, attr)) for r in result.history])
+                ok = np.isfinite(val)
+                if ok.any():
+                    self.rec.send_columns(f"{name}/convergence/{key}",
+                                          indexes=[rr.TimeColumn("iteration", sequence=it[ok]),
+                                                   rr.TimeColumn("vehicle_time", duration=np.full(int(ok.sum()), float(t_s)))],
+                                          columns=rr.Scalars.columns(scalars=val[ok]))
         pher = None if result is None else result.extras.get("pheromone") if result.extras else None
         if pher is not None:
             field = np.asarray(pher, dtype=float)

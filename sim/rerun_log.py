@@ -37,6 +37,7 @@ class Recorder:
         self._ncontacts = 0
         self._nfailsafe = 0
         self._last_scan = None
+        self._scans: list[tuple] = []       # (t, rover xy, hits (n, 2)) not yet sent
         self._rows: list[tuple] = []        # (t, rover xy, heading strip, obstacle xys) not yet sent
 
     def _t(self, t_s: float) -> None:
@@ -56,6 +57,8 @@ class Recorder:
                     rr.LineStrips2D([tr.route_xy_m], colors=[(255, 150, 0)]), static=True)
         rec.log("world/rover", rr.Points2D.from_fields(radii=w.rover_radius_m, colors=[(30, 80, 230)]), static=True)
         rec.log("world/rover/heading", rr.LineStrips2D.from_fields(colors=[(30, 80, 230)]), static=True)
+        rec.log("world/lidar/hits", rr.Points2D.from_fields(radii=0.05, colors=[(255, 200, 0)]), static=True)
+        rec.log("world/lidar/rays", rr.LineStrips2D.from_fields(colors=[(255, 230, 120)]), static=True)
         for i, name in enumerate(w.obstacle_names):
             rec.log(f"world/obstacles/{name}", rr.Points2D.from_fields(radii=float(w.obstacle_radius[i]),
                                                                        colors=[(230, 40, 30)], labels=[name]), static=True)
@@ -104,9 +107,11 @@ class Recorder:
                                                    level=rr.TextLogLevel.DEBUG))
 
     def _flush_rows(self, sim) -> None:
-        """The rover, its heading and the obstacles at ``pose_rate_hz``, sent to rerun in
-        columns once per trail period (one ``log`` per entity and row was most of the sim's
-        logging cost); their radii, colours and labels are static (see :meth:`log_world`)."""
+        """The rover, its heading and the obstacles at ``pose_rate_hz``, and the scans, sent
+        to rerun in columns once per trail period (one ``log`` per entity and row was most of
+        the sim's logging cost); their radii, colours and labels are static (see
+        :meth:`log_world`)."""
+        self._flush_scans()
         if not self._rows:
             return
         t, rover, heading, obstacles = zip(*self._rows)
@@ -120,14 +125,28 @@ class Recorder:
                                   columns=rr.Points2D.columns(positions=np.array([o[i] for o in obstacles])))
 
     def _log_scan(self, t: float, scan: ObstacleScan, st) -> None:
-        self._t(t)
+        """Held back and sent in columns with the poses (one ``log`` pair per scan was the
+        sim's largest logging cost)."""
         r = np.asarray(scan.ranges_m)
         ang = st.yaw_rad + np.asarray(scan.sector_angles_rad())
         ok = np.isfinite(r)
         pts = np.column_stack([st.x_m + r[ok] * np.cos(ang[ok]), st.y_m + r[ok] * np.sin(ang[ok])])
-        self.rec.log("world/lidar/hits", rr.Points2D(pts, radii=0.05, colors=[(255, 200, 0)]))
-        rays = np.stack([np.broadcast_to([st.x_m, st.y_m], pts.shape), pts], axis=1)   # (n, 2, 2): 4x cheaper
-        self.rec.log("world/lidar/rays", rr.LineStrips2D(rays, colors=[(255, 230, 120)]))
+        self._scans.append((t, (st.x_m, st.y_m), pts))
+
+    def _flush_scans(self) -> None:
+        if not self._scans:
+            return
+        t, origin, pts = zip(*self._scans)
+        self._scans = []
+        times = [rr.TimeColumn("sim_time", duration=np.array(t))]
+        lengths = [len(p) for p in pts]
+        hits = np.concatenate(pts).reshape(-1, 2)
+        self.rec.send_columns("world/lidar/hits", indexes=times,
+                              columns=rr.Points2D.columns(positions=hits).partition(lengths))
+        starts = np.repeat(np.asarray(origin, dtype=float).reshape(-1, 2), lengths, axis=0)
+        rays = np.stack([starts, hits], axis=1)                     # (n, 2, 2): one strip per ray
+        self.rec.send_columns("world/lidar/rays", indexes=times,
+                              columns=rr.LineStrips2D.columns(strips=list(rays)).partition(lengths))
 
     def _log_trail(self, t: float) -> None:
         if len(self._trail) >= 2:
