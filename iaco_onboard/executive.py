@@ -700,6 +700,18 @@ def find_intersections(grid: OccupancyGrid, poly: Polyline, a: XY, b: XY, params
     return out
 
 
+def _same_extent(a: OccupancyGrid, b: OccupancyGrid) -> bool:
+    """Same origin and the same map, in cells a whole number of times finer or coarser
+    (compared by cell counts: ``n * (res / 3)`` need not equal ``n * res / 3`` in floats)."""
+    if not (math.isclose(a.origin_xy_m[0], b.origin_xy_m[0], abs_tol=1e-9)
+            and math.isclose(a.origin_xy_m[1], b.origin_xy_m[1], abs_tol=1e-9)):
+        return False
+    fine, coarse = (a, b) if a.resolution_m <= b.resolution_m else (b, a)
+    k = round(coarse.resolution_m / fine.resolution_m)
+    return (k >= 1 and math.isclose(k * fine.resolution_m, coarse.resolution_m, rel_tol=1e-9)
+            and fine.shape == (k * coarse.rows, k * coarse.cols))
+
+
 def _far_end_extended(a: XY, b: XY, rover: XY, extend_m: float) -> tuple[XY, XY]:
     """Route segment a-b with its end farther from ``rover`` pushed on by ``extend_m``."""
     ea, eb = np.asarray(a, dtype=float), np.asarray(b, dtype=float)
@@ -1085,7 +1097,8 @@ class CollisionExecutive:
         #: detours in its place (see :meth:`OccupancyGrid.subdivided`)
         self.detour_fine_grid: OccupancyGrid | None = None
         #: the static map itself (not inflated): shortcuts of a detour on the fine grid keep
-        #: ``detour_body_clearance_m`` off it, and ``(Dr + Do) / 2`` off the blocked area
+        #: ``detour_body_clearance_m`` off it, and the blocking reach (clearance +
+        #: ``detour_margin_m``) off the obstacle and its route
         self.static_grid: OccupancyGrid | None = None
         self._hold: Decision | None = None
         self._least_bad_kind: str | None = None   # the arbiter's last choice when nothing was clear
@@ -1093,7 +1106,9 @@ class CollisionExecutive:
         self.detour_plans = 0      # times a detour was planned (adopted or not): for benchmarks
         #: (blocked grid, start, sub-goal) -> PlanResult: while the rover waits (a WAIT hold
         #: overrules the detour each scan is re-planning) the blocked grid rarely changes,
-        #: and one IACO run costs tens of ms; an exact key, so a hit changes nothing
+        #: and one IACO run costs tens of ms; the key is exact (and names the planner), so a
+        #: hit returns what the planner returned for the same question (a hit draws nothing
+        #: from the planner's generator: runs stay deterministic, not draw-for-draw the same)
         self._detour_cache: collections.OrderedDict = collections.OrderedDict()
         #: swept route segments of the track's hypotheses being evaluated (see :meth:`step`)
         self._sibling_routes: list[tuple[XY, XY]] = []
@@ -1612,7 +1627,8 @@ class CollisionExecutive:
     DETOUR_CACHE_SIZE = 32
 
     def _cached_detour(self, g: OccupancyGrid, start: Cell, goal: Cell) -> PlanResult:
-        key = (g.shape, g.resolution_m, g.origin_xy_m, np.packbits(g.occupied).tobytes(), start, goal)
+        key = (self.detour_planner, g.shape, g.resolution_m, g.origin_xy_m, np.packbits(g.occupied).tobytes(),
+               start, goal)
         hit = self._detour_cache.get(key)
         if hit is not None:
             self._detour_cache.move_to_end(key)
@@ -1649,12 +1665,11 @@ class CollisionExecutive:
         # a roomy base first (static map inflated by Dr/2 + margin: no zero-margin corridors),
         # then the planning grid itself; the roomy base on finer cells when there is one
         # (``detour_fine_grid``: a gap narrower than a map cell between a wall and the band
-        # is open there — paper_frontal's detour went 20 m round a block without it)
+        # is open there — paper_frontal's detour went 25 m round a block without it)
         roomy = self.detour_base_grid
-        if self.detour_fine_grid is not None and p.detour_geometric and \
-                self.detour_fine_grid.size_m == grid.size_m and self.detour_fine_grid.origin_xy_m == grid.origin_xy_m:
+        if self.detour_fine_grid is not None and p.detour_geometric and _same_extent(self.detour_fine_grid, grid):
             roomy = self.detour_fine_grid
-        bases = [b for b in (roomy, grid) if b is not None and b.size_m == grid.size_m]
+        bases = [b for b in (roomy, grid) if b is not None and _same_extent(b, grid)]
         if not p.detour_tight_fallback and len(bases) == 2:
             bases = bases[:1]  # a detour along a zero-margin corridor grazes walls: wait instead
         attempts = [(base, cells) for base in bases for cells in ((full, near) if block_cells else (full,))]

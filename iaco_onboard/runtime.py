@@ -489,7 +489,8 @@ class Runtime:
             self._control(now)
         # logging after the setpoint is out, so it never delays one (a batch flush takes ms)
         self.recorder.log_pose(self.t_s, msg.x_m, msg.y_m, msg.yaw_rad)
-        self.recorder.flush_due()
+        if control:   # not before the newest pose's setpoint is out
+            self.recorder.flush_due()
 
     def _extend_trail(self, x_m: float, y_m: float) -> None:
         """Add the rover's position to the trail every TRAIL_STEP_M.  Driving forward again
@@ -839,7 +840,9 @@ class Runtime:
         clearance = self._body_clearance_m
         if segment_clearance_m(self.static_grid, a_xy, b_xy, search_m=clearance + 0.5) >= clearance:
             return np.zeros((0, 2))
-        ca, cb = self.grid.xy_to_cell(*a_xy), self.grid.xy_to_cell(*b_xy)
+        # a sub-goal on half cells may lie in a map cell the planning grid blocks: from the
+        # nearest free one
+        ca, cb = (self._nearest_free(self.grid.xy_to_cell(*q)) for q in (a_xy, b_xy))
         if not (self.grid.is_free(ca) and self.grid.is_free(cb)):
             return np.zeros((0, 2))
         result = astar.plan(self.grid, ca, cb, self.rule)

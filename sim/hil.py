@@ -152,6 +152,11 @@ def run_hil(scenario: Path, link: str = "udp", out_dir: Path | None = None, spee
         run.sim_rc = _stop(sim, 10.0)
     finally:
         for p in procs:
+            if p.stdin is not None and not p.stdin.closed:
+                try:
+                    p.stdin.close()   # a sim still waiting for its go: EOF lets it reach its stop
+                except OSError:
+                    pass
             _stop(p, 2.0)
     run.wall_s = time.monotonic() - t0
     return run

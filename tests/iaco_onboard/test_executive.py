@@ -685,3 +685,14 @@ def test_a_detour_is_planned_once_for_the_same_blocked_grid():
     shorter = Track(1, *n(191), -1 / SQ2, 1 / SQ2, 1.0, 1.0, 0.0, 10, (b2, a), True, -8.0, 1.0, (a, b2))
     assert ex.step(0.2, *n(86), path, grid, [shorter]).action is Action.DETOUR
     assert len(calls) > k
+
+
+def test_a_fine_detour_grid_is_matched_by_cell_counts_not_float_sizes():
+    """12 cells of 0.1 m in thirds: 36 x (0.1 / 3) m is not 12 x 0.1 m in floats, and the fine
+    grid used to be ignored for it; another origin is another map."""
+    from iaco_onboard.executive import _same_extent
+    g = OccupancyGrid(np.zeros((5, 12), dtype=bool), 0.1, (0.3, -0.2))
+    assert g.subdivided(3).size_m != g.size_m
+    assert _same_extent(g.subdivided(3), g) and _same_extent(g, g.subdivided(3)) and _same_extent(g, g)
+    assert not _same_extent(OccupancyGrid(np.zeros((5, 12), dtype=bool), 0.1, (0.4, -0.2)).subdivided(3), g)
+    assert not _same_extent(OccupancyGrid(np.zeros((5, 13), dtype=bool), 0.1, (0.3, -0.2)).subdivided(3), g)
