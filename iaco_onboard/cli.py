@@ -166,10 +166,7 @@ def _setup(args) -> Runtime:
 
         path = args.rerun or (REPO / "logs" / f"{time.strftime('%Y%m%d-%H%M%S')}.rrd")
         try:
-            recorder = RerunRecorder(path, args.rerun_url)
-        except ImportError:
-            link.close()
-            raise ConfigError("--rerun needs rerun-sdk (install the 'log' extra) or pass --no-rerun") from None
+            recorder = RerunRecorder(path, args.rerun_url)   # rerun is imported already (above)
         except Exception:
             link.close()
             raise

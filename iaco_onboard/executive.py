@@ -738,9 +738,14 @@ def _shorten_clear_of(xy: np.ndarray, static: OccupancyGrid, body_m: float, keep
             return False
         n = max(2, int(math.ceil(math.dist(a_xy, b_xy) / step_m)) + 1)
         samples = a_xy[None, :] + np.linspace(0.0, 1.0, n)[:, None] * (b_xy - a_xy)[None, :]
-        return all(float(point_segment_distance(samples, k0, k1).min()) >= reach_m for k0, k1 in keepout)
+        return float(_keepout_distance(samples, keepout).min()) >= reach_m
 
     return pull_taut(xy, clear)
+
+
+def _keepout_distance(pts: np.ndarray, keepout: Sequence[tuple[XY, XY]]) -> np.ndarray:
+    """Distance (m) from each of the (n, 2) points to the nearest keep-out segment."""
+    return np.min([point_segment_distance(pts, k0, k1) for k0, k1 in keepout], axis=0)
 
 
 def point_segment_distance(pts: np.ndarray, a: XY, b: XY) -> np.ndarray:
@@ -1679,20 +1684,27 @@ class CollisionExecutive:
         seg_a, seg_b = _far_end_extended(a, b, rover, p.detour_far_end_extend_m)
         siblings = [_far_end_extended(sa, sb, rover, p.detour_far_end_extend_m) for sa, sb in self._sibling_routes
                     if math.dist(sa, a) > 1e-6 or math.dist(sb, b) > 1e-6]
-        block_xy = [np.asarray(grid.cell_center_xy(cell)) for cell in block_cells]
+        # what the rover's centre keeps ``reach`` off, as segments (a point is one of length 0):
+        # the whole route (full: its far end extended, the other hypotheses' routes too) and
+        # the obstacle; or (near) the obstacle, the conflict stretch's cells and the route
+        # within detour_obstacle_block_m of it
+        hx = (float(here[0]), float(here[1]))
+        keep_full = [(seg_a, seg_b), (hx, hx)] + siblings
+        keep_near = [(hx, hx)] + [(q, q) for q in (tuple(map(float, grid.cell_center_xy(c))) for c in block_cells)]
+        u_here = float(np.dot(here - np.asarray(a), np.asarray(motion._dir())))
+        lo = max(0.0, u_here - p.detour_obstacle_block_m)
+        hi = min(motion.length_m, u_here + p.detour_obstacle_block_m)
+        if hi > lo:
+            keep_near.append(tuple(tuple(map(float, np.asarray(a) + u * motion._dir())) for u in (lo, hi)))
         geometry: dict[int, tuple] = {}
         for base, cells in attempts:
             if id(base) not in geometry:
-                # cell centres (map frame) of this base, their distances to the obstacle and
-                # its route, and the path's cells on it
+                # cell centres (map frame) of this base, their distances to the whole route
+                # and the obstacle, and the path's cells on it
                 centres = base.all_cells_center_xy()
-                to_obstacle = np.hypot(*(centres - here[None, :]).T)
-                to_route = np.minimum(point_segment_distance(centres, seg_a, seg_b), to_obstacle)
-                for sa, sb in siblings:
-                    to_route = np.minimum(to_route, point_segment_distance(centres, sa, sb))
                 base_rs = rs if base.resolution_m == grid.resolution_m else path_cells(base, poly)
-                geometry[id(base)] = (centres, to_obstacle, to_route, base_rs)
-            centres, to_obstacle, to_route, base_rs = geometry[id(base)]
+                geometry[id(base)] = (centres, _keepout_distance(centres, keep_full), base_rs)
+            centres, to_route, base_rs = geometry[id(base)]
             start = base.xy_to_cell(*rover)
             # a sub-goal never lies on the route's band, even when only the obstacle's stretch
             # is blocked (near): rejoining the path inside it — e.g. at the route's end cell —
@@ -1702,24 +1714,8 @@ class CollisionExecutive:
                 # the rover centre must stay clear of the obstacle's body: blocked where a cell
                 # centre is closer than the clearance to the swept route segment
                 # (full) or to the obstacle / the conflict stretch / the route near it (near)
-                hx = (float(here[0]), float(here[1]))
-                if cells is full:
-                    dist = to_route
-                    keepout = [(seg_a, seg_b), (hx, hx)] + siblings
-                else:
-                    dist = to_obstacle
-                    keepout = [(hx, hx)]
-                    for cxy in block_xy:
-                        dist = np.minimum(dist, np.hypot(*(centres - cxy[None, :]).T))
-                        keepout.append((tuple(cxy), tuple(cxy)))
-                    u_here = float(np.dot(here - np.asarray(a), np.asarray(motion._dir())))
-                    lo = max(0.0, u_here - p.detour_obstacle_block_m)
-                    hi = min(motion.length_m, u_here + p.detour_obstacle_block_m)
-                    if hi > lo:
-                        d0 = np.asarray(a) + lo * motion._dir()
-                        d1 = np.asarray(a) + hi * motion._dir()
-                        dist = np.minimum(dist, point_segment_distance(centres, tuple(d0), tuple(d1)))
-                        keepout.append((tuple(d0), tuple(d1)))
+                keepout = keep_full if cells is full else keep_near
+                dist = to_route if cells is full else _keepout_distance(centres, keep_near)
                 area = (dist < reach).reshape(base.shape)
             else:
                 blocked = np.zeros(grid.shape, dtype=bool)
@@ -1758,17 +1754,14 @@ class CollisionExecutive:
             # a wall than the rover (campaign seeds 1157, 1190 grazed one driving to it)
             xy = g2.cells_center_xy(np.asarray(res.path))
             xy[0] = rover
-            detour_xy = tuple(tuple(map(float, q)) for q in
-                              _shorten_clear_of(xy, self.static_grid, p.detour_body_clearance_m, kept_out, reach)[1:])
-            wps = None
-            if not detour_xy:   # the sub-goal is the rover's own cell
-                detour_xy = (tuple(map(float, g2.cell_center_xy(sub[0]))),)
+            taut = _shorten_clear_of(xy, self.static_grid, p.detour_body_clearance_m, kept_out, reach)[1:]
+            if not len(taut):   # the sub-goal is the rover's own cell
+                taut = g2.cells_center_xy(np.asarray([sub[0]]))
         elif p.detour_body_clearance_m > 0:  # a round body, not a point, must fit the shortcut
-            wps = shorten_with_clearance(g2, list(res.path), p.detour_body_clearance_m)
+            taut = g2.cells_center_xy(np.asarray(shorten_with_clearance(g2, list(res.path), p.detour_body_clearance_m)))
         else:
-            wps = shorten(g2, list(res.path))
-        if wps is not None:
-            detour_xy = tuple(tuple(map(float, g2.cell_center_xy(c))) for c in wps)
+            taut = g2.cells_center_xy(np.asarray(shorten(g2, list(res.path))))
+        detour_xy = tuple(tuple(map(float, q)) for q in taut)
         s_sub = poly.project(g2.cell_center_xy(sub[0]))[0]
         # path_xy[i] sits at arc length cum[i + 1] of the polyline [rover] + path_xy
         rejoin = int(np.searchsorted(poly.cum[1:], s_sub + 1e-6, side="left"))

@@ -409,11 +409,26 @@ def segment_clearance_m(grid: OccupancyGrid, a_xy: Sequence[float], b_xy: Sequen
     return float(min(search_m, best.min()))
 
 
+def taut_indices(n: int, clear: Callable[[int, int], bool]) -> list[int]:
+    """Greedy string-pulling over points 0..n-1: from each kept point ``i`` the farthest later
+    point ``j`` with ``clear(i, j)`` is kept next.  Consecutive points are always kept (so the
+    result is never worse than the input); the first and last stay."""
+    if n <= 2:
+        return list(range(n))
+    out = [0]
+    i = 0
+    while i < n - 1:
+        j = n - 1
+        while j > i + 1 and not clear(i, j):
+            j -= 1
+        out.append(j)
+        i = j
+    return out
+
+
 def pull_taut(xy: np.ndarray, clear: Callable[[np.ndarray, np.ndarray], bool]) -> np.ndarray:
-    """Greedy string-pulling of a polyline ``xy`` (n, 2) (m): from each kept point, the
-    farthest later point whose straight segment ``clear(a, b)`` accepts is kept next.
-    Consecutive points are always kept (so the result is never worse than the input) and
-    consecutive duplicates dropped; the first and last points stay."""
+    """:func:`taut_indices` on a polyline ``xy`` (n, 2) (m), ``clear(a, b)`` judging the
+    straight segment a-b; consecutive duplicates are dropped first."""
     xy = np.asarray(xy, dtype=float).reshape(-1, 2)
     if len(xy) > 1:
         keep = np.concatenate([[True], np.hypot(*np.diff(xy, axis=0).T) > 1e-9])
@@ -421,17 +436,7 @@ def pull_taut(xy: np.ndarray, clear: Callable[[np.ndarray, np.ndarray], bool]) -
         xy = xy[keep]
         if len(xy) > 1 and math.dist(xy[-1], xy[-2]) <= 1e-9:
             xy = np.delete(xy, -2, axis=0)
-    if len(xy) <= 2:
-        return xy
-    out = [0]
-    i = 0
-    while i < len(xy) - 1:
-        j = len(xy) - 1
-        while j > i + 1 and not clear(xy[i], xy[j]):
-            j -= 1
-        out.append(j)
-        i = j
-    return xy[out]
+    return xy[taut_indices(len(xy), lambda i, j: clear(xy[i], xy[j]))]
 
 
 def shorten_with_clearance(grid: OccupancyGrid, path: Sequence[Cell], clearance_m: float) -> list[Cell]:
@@ -442,12 +447,6 @@ def shorten_with_clearance(grid: OccupancyGrid, path: Sequence[Cell], clearance_
     if len(pts) <= 2:
         return pts
     xy = grid.cells_center_xy(np.asarray(pts))
-    out = [pts[0]]
-    i = 0
-    while i < len(pts) - 1:
-        j = len(pts) - 1
-        while j > i + 1 and segment_clearance_m(grid, xy[i], xy[j], search_m=clearance_m + grid.resolution_m) < clearance_m:
-            j -= 1
-        out.append(pts[j])
-        i = j
-    return out
+    search = clearance_m + grid.resolution_m
+    return [pts[k] for k in taut_indices(
+        len(pts), lambda i, j: segment_clearance_m(grid, xy[i], xy[j], search_m=search) >= clearance_m)]

@@ -374,17 +374,15 @@ class Runtime:
                             break
                         batch.append(msg)
                     newest = max((i for i, m in enumerate(batch) if isinstance(m, Pose)), default=-1)
-                    owed = False        # a pose was taken and not answered (the last one was dropped)
+                    owed = False        # the pose taken last was not answered (the newest was dropped)
                     for i, m in enumerate(batch):
-                        if isinstance(m, Pose) and i != newest:
+                        if isinstance(m, Pose):
                             before = self.pose
-                            self._on_pose(m, time.monotonic(), control=False)
-                            owed = owed or self.pose is not before
+                            self._on_pose(m, time.monotonic(), control=i == newest)
+                            if self.pose is not before:
+                                owed = i != newest
                         else:
-                            before = self.pose
                             self.handle(m)
-                            if isinstance(m, Pose) and self.pose is not before:
-                                owed = False
                     if owed:
                         self._control(time.monotonic())
                 outcome = self.tick(time.monotonic())

@@ -14,7 +14,7 @@ import dataclasses
 import math
 from typing import Sequence
 
-from ..grid import Cell, OccupancyGrid, line_of_sight
+from ..grid import Cell, OccupancyGrid, line_of_sight, taut_indices
 from .base import PlanResult
 
 
@@ -23,17 +23,7 @@ def shorten(grid: OccupancyGrid, path: Sequence[Cell]) -> list[Cell]:
     line of sight.  Consecutive raw cells are kept even when LOS rejects them (a corner-cut
     diagonal step), so the result is never worse than the input."""
     pts = [tuple(map(int, p)) for p in path]
-    if len(pts) <= 2:
-        return pts
-    out = [pts[0]]
-    i = 0
-    while i < len(pts) - 1:
-        j = len(pts) - 1
-        while j > i + 1 and not line_of_sight(grid, pts[i], pts[j]):
-            j -= 1
-        out.append(pts[j])
-        i = j
-    return out
+    return [pts[k] for k in taut_indices(len(pts), lambda i, j: line_of_sight(grid, pts[i], pts[j]))]
 
 
 def waypoints_length(waypoints: Sequence[Cell]) -> float:
