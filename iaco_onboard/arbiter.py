@@ -118,7 +118,7 @@ class Lane:
                 self.corners.append((float(p.cum[i]), turn))
 
 
-def _drive(lane: Lane, s_from: float, s_to: float, v0: float, v_cap: float, p: "ExecutiveParams",
+def follower_drive(lane: Lane, s_from: float, s_to: float, v0: float, v_cap: float, p: "ExecutiveParams",
            accel: float) -> tuple[np.ndarray, np.ndarray]:
     """Knots (t, σ) of driving the lane from ``s_from`` to ``s_to`` (either way) starting at
     speed ``v0`` and stopping at ``s_to`` (see the module docstring's driving model)."""
@@ -290,7 +290,7 @@ def choose(lane: Lane, hazards: Sequence["Hazard"], s_in: float, s_out: float, v
         drive_from.append((t_early, t_late))
 
     # go now (the late variant: reaction lag at the current speed, then slower)
-    go = _drive(lane, s0, end, v_now, v_r, p, accel)
+    go = follower_drive(lane, s0, end, v_now, v_r, p, accel)
     early = np.interp(ts, *go)
     late = np.where(ts < late_lag, s0 + v_now * ts,
                     np.interp((ts - late_lag) / late_f, *go) + v_now * late_lag)
@@ -299,7 +299,7 @@ def choose(lane: Lane, hazards: Sequence["Hazard"], s_in: float, s_out: float, v
     brake, s_stop, t_stop = _brake(ts, s0, v_now, p, braking)
     s_stop = min(s_stop, end)
     brake = np.minimum(brake, end)
-    go0 = _drive(lane, s_stop, end, 0.0, v_r, p, accel)
+    go0 = follower_drive(lane, s_stop, end, 0.0, v_r, p, accel)
     taus = np.arange(max(p.arbiter_wait_step_s, math.ceil(t_stop / p.arbiter_wait_step_s) * p.arbiter_wait_step_s),
                      p.arbiter_horizon_s + 1e-9, p.arbiter_wait_step_s)
     if len(taus):
@@ -340,9 +340,9 @@ def choose(lane: Lane, hazards: Sequence["Hazard"], s_in: float, s_out: float, v
         taus_r = np.arange(0.0, p.arbiter_horizon_s + 1e-9, p.arbiter_retreat_wait_step_s)
         for d in ds:
             s_back = max(0.0, s0 - d)
-            back = _drive(lane, s_stop, s_back, 0.0, p.retreat_speed_m_s, p, accel)
+            back = follower_drive(lane, s_stop, s_back, 0.0, p.retreat_speed_m_s, p, accel)
             t_back = float(back[0][-1])
-            fwd = _drive(lane, s_back, end, 0.0, v_r, p, accel)
+            fwd = follower_drive(lane, s_back, end, 0.0, v_r, p, accel)
             b_e = np.where(ts < t_stop, brake, np.interp(ts - t_stop, *back))
             b_l = np.where(ts < t_stop + late_lag, brake, np.interp((ts - t_stop - late_lag) / late_f, *back))
             starts = t_stop + t_back + taus_r

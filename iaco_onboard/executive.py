@@ -131,7 +131,7 @@ from typing import Callable, Sequence
 
 import numpy as np
 
-from .arbiter import Lane, MotionChoice, stop_zone_hits
+from .arbiter import Lane, MotionChoice, follower_drive, stop_zone_hits
 from .arbiter import choose as choose_motion
 from .config import require
 from .grid import (Cell, OccupancyGrid, inflate, pull_taut, segment_clearance_m, shorten_with_clearance,
@@ -781,18 +781,15 @@ def band_interval(poly: "Polyline", a: XY, b: XY, band_m: float, s_c: float, ste
     return (0.0 if i == 0 else float(ss[i])), float(ss[j])
 
 
-def passage_min_distance(poly: "Polyline", motion: "ObstacleMotion", s_in: float, s_out: float, v_r: float,
-                         t_lag_s: float, step_s: float) -> float:
+def passage_min_distance(poly: "Polyline", motion: "ObstacleMotion", s_in: float, s_out: float,
+                         drive: "Drive", step_s: float) -> float:
     """Closest predicted approach (m) of the obstacle to the rover while the rover's
-    centre is in ``[s_in, s_out]``, the rover driving the path at ``v_r`` after losing
-    ``t_lag_s`` (0: at cruise now; ``v_r / 2a``: setting off from standstill)."""
-    t0 = max(0.0, s_in / v_r) + (t_lag_s if s_in > 0 else 0.0)
-    t1 = s_out / v_r + t_lag_s
-    ts = np.arange(t0, t1 + step_s, step_s)
+    centre is in ``[s_in, s_out]``, the rover driving the path as ``drive`` (from
+    :func:`drive_path`: as the follower drives it, from its speed now)."""
+    ts, arc, _ = _passage_samples(drive, s_in, s_out, step_s)
     if len(ts) == 0:
         return math.inf
-    s = np.clip(v_r * (ts - t_lag_s), 0.0, None)
-    return float(np.min(np.hypot(*(poly.point_at(s) - motion.positions(ts)).T)))
+    return float(np.min(np.hypot(*(poly.point_at(arc) - motion.positions(ts)).T)))
 
 
 # ------------------------------------------------------ joint passage, retreat
@@ -870,13 +867,31 @@ def joint_stretch(poly: Polyline, hazards: Sequence[Hazard], step_m: float = 0.0
     return (0.0 if i == 0 else float(ss[i])), float(ss[j])
 
 
-def _passage_samples(s_in: float, s_out: float, v_r: float, lag_s: float, step_s: float,
-                     dwells: Sequence[tuple[float, float]]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """(times, arc lengths, speeds) of the rover's drive while its centre is in
+Drive = tuple  # (t s from now, arc length m) knots of the rover's drive along a path
+
+
+def drive_path(poly: Polyline, v0_m_s: float, v_r: float, params: ExecutiveParams) -> Drive:
+    """Knots (t s from now, arc length m) of the rover driving ``poly`` from its first point
+    as the follower does (:func:`iaco_onboard.arbiter.follower_drive`): from ``v0_m_s``
+    up to ``v_r`` at ``start_accel_m_s2``, ramping down into every sharp vertex at
+    ``follower_decel_m_s2`` (down to ``min_speed_m_s``), turning there, and stopping at the
+    path's end.  A lump dwell at each vertex with V_R up to it put the rover ~0.2 m ahead
+    of where it was 1.5 s before a 30-degree vertex: enough to judge a passage clear that
+    was not (campaign seed 1003)."""
+    lane = Lane(poly, None, params.corner_angle_rad)
+    return follower_drive(lane, 0.0, poly.total, min(max(v0_m_s, 0.0), v_r), v_r, params,
+                          params.start_accel_m_s2)
+
+
+def _passage_samples(drive: Drive, s_in: float, s_out: float,
+                     step_s: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(times, arc lengths, speeds) of the rover's ``drive`` while its centre is in
     ``[s_in, s_out]``, sampled every ``step_s`` from now (empty when it never is)."""
-    t_hi = lag_s + s_out / v_r + sum(dw for sc, dw in dwells if 0 < sc <= s_out) + step_s
+    tk, sk = drive
+    j = int(np.searchsorted(sk, s_out - 1e-9, side="left"))
+    t_hi = float(tk[min(j, len(tk) - 1)]) + step_s
     ts = np.arange(0.0, t_hi + step_s, step_s)
-    arc = rover_arc_at(ts, v_r, lag_s, dwells)
+    arc = np.interp(ts, tk, sk)
     speed = np.gradient(arc, ts) if len(ts) > 1 else np.zeros(len(ts))
     keep = (arc >= s_in - 1e-9) & (arc <= s_out + 1e-9)
     return ts[keep], arc[keep], speed[keep]
@@ -894,32 +909,30 @@ def worst_margin(rover_xy: np.ndarray, ts: np.ndarray, hazards: Sequence[Hazard]
     return worst, who
 
 
-def joint_passage(poly: Polyline, hazards: Sequence[Hazard], s_in: float, s_out: float, v_r: float,
-                  lag_s: float, step_s: float, dwells: Sequence[tuple[float, float]] = ()) -> tuple[float, int | None]:
+def joint_passage(poly: Polyline, hazards: Sequence[Hazard], s_in: float, s_out: float, drive: Drive,
+                  step_s: float) -> tuple[float, int | None]:
     """Worst predicted margin (m: distance minus that track's clearance, negative = a
-    collision) over the rover's drive from ``s_in`` to ``s_out`` at ``v_r`` (after
-    ``lag_s``, with corner dwells), every hazard at once, and the id of the track that
-    sets it.  The rover is sampled from now (it is somewhere before the stretch) until
-    its centre leaves ``s_out``."""
+    collision) over the rover's ``drive`` (:func:`drive_path`) from ``s_in`` to ``s_out``,
+    every hazard at once, and the id of the track that sets it.  The rover is sampled from
+    now (it is somewhere before the stretch) until its centre leaves ``s_out``."""
     if not hazards:
         return math.inf, None
-    ts, arc, _ = _passage_samples(s_in, s_out, v_r, lag_s, step_s, dwells)
+    ts, arc, _ = _passage_samples(drive, s_in, s_out, step_s)
     if len(ts) == 0:
         return math.inf, None
     rov = poly.point_at(arc)
     return worst_margin(rov, ts, hazards)
 
 
-def passage_zone_blocked(poly: Polyline, hazards: Sequence[Hazard], s_in: float, s_out: float, v_r: float,
-                         lag_s: float, step_s: float, dwells: Sequence[tuple[float, float]],
-                         params: ExecutiveParams) -> int | None:
+def passage_zone_blocked(poly: Polyline, hazards: Sequence[Hazard], s_in: float, s_out: float, drive: Drive,
+                         step_s: float, params: ExecutiveParams) -> int | None:
     """The id of a track that would stand in the safety layer's stop zone
     (:func:`iaco_onboard.arbiter.stop_zone_hits`) while the rover drives ``s_in`` to
     ``s_out`` as :func:`joint_passage` samples it, or None: a passage the safety layer
     would stop half-way (inside a band) is no passage."""
     if not hazards or not params.passage_stop_zone or len(poly.seg) == 0:
         return None
-    ts, arc, speed = _passage_samples(s_in, s_out, v_r, lag_s, step_s, dwells)
+    ts, arc, speed = _passage_samples(drive, s_in, s_out, step_s)
     if len(ts) == 0:
         return None
     rov, direction = poly.point_at(arc), poly.directions_at(arc)
@@ -1117,6 +1130,17 @@ class CollisionExecutive:
         self._detour_cache: collections.OrderedDict = collections.OrderedDict()
         #: swept route segments of the track's hypotheses being evaluated (see :meth:`step`)
         self._sibling_routes: list[tuple[XY, XY]] = []
+        #: this scan's :func:`drive_path` results, by (id of the path, v0, V_R)
+        self._drives: dict[tuple[int, float, float], tuple[Polyline, Drive]] = {}
+
+    def _drive(self, poly: Polyline, v0_m_s: float, v_r: float) -> Drive:
+        """:func:`drive_path`, computed once per path and start speed in a scan."""
+        key = (id(poly), float(v0_m_s), float(v_r))
+        hit = self._drives.get(key)
+        if hit is None or hit[0] is not poly:
+            hit = (poly, drive_path(poly, v0_m_s, v_r, self.params))
+            self._drives[key] = hit
+        return hit[1]
 
     def reset(self) -> None:
         self._hold = None
@@ -1142,6 +1166,7 @@ class CollisionExecutive:
         v_r = p.rover_speed_m_s if rover_speed_m_s is None else float(rover_speed_m_s)
         if not (v_r > 0 and math.isfinite(v_r)):
             raise ValueError(f"rover speed must be > 0, got {rover_speed_m_s}")
+        self._drives.clear()
         rover = (float(rover_x_m), float(rover_y_m))
         pts = np.asarray(path_xy, dtype=float).reshape(-1, 2)
         poly = Polyline(np.vstack([np.asarray(rover)[None, :], pts]))
@@ -1274,9 +1299,7 @@ class CollisionExecutive:
         if stretch is None:
             return None, None
         s_in, s_out = stretch
-        dwells = corner_dwells(poly, p)
         a = p.start_accel_m_s2
-        lag_stand = v_r / (2.0 * a)
         if v_meas is None or not math.isfinite(v_meas):
             lag_now, v_now = 0.0, v_r
         else:
@@ -1289,10 +1312,11 @@ class CollisionExecutive:
         common = dict(stamp_s=now, conflict_cells=(grid.cell_number(c_cell),) if grid.in_bounds(c_cell) else (),
                       l_rc_m=s_in, t_rc_s=s_in / v_r)
         if s_in > 0.0:
-            lags = (lag_now, lag_stand)
-            res = [joint_passage(poly, hazards, s_in, s_out, v_r, lag, p.sim_step_s, dwells) for lag in lags]
+            # from the speed now, and from standstill (a wait may come first)
+            drives = (self._drive(poly, v_now, v_r), self._drive(poly, 0.0, v_r))
+            res = [joint_passage(poly, hazards, s_in, s_out, dr, p.sim_step_s) for dr in drives]
             worst, who = min(res, key=lambda r: r[0])
-            blocker = passage_zone_blocked(poly, hazards, s_in, s_out, v_r, lag_now, p.sim_step_s, dwells, p)
+            blocker = passage_zone_blocked(poly, hazards, s_in, s_out, drives[0], p.sim_step_s, p)
             if blocker is not None and worst > p.passage_margin_m + p.entry_hysteresis_m:
                 worst, who = min(worst, p.passage_margin_m), blocker   # the safety layer would stop it in the band
             # entering wants entry_hysteresis_m more margin than going on inside does: a
@@ -1312,10 +1336,11 @@ class CollisionExecutive:
                             track_id=who, test="joint", c_doc_m=worst, wait_s=t_rw, **common), None
         # inside a band: on if that clears it, else back out, never stand in it
         # (an unknown speed: the worse of cruising and setting off from standstill)
-        lags = (lag_now, lag_stand) if v_meas is None else (lag_now,)
-        fwd, fwho = min((joint_passage(poly, hazards, 0.0, s_out, v_r, lag, p.sim_step_s, dwells) for lag in lags),
+        drives = ((self._drive(poly, v_now, v_r), self._drive(poly, 0.0, v_r)) if v_meas is None
+                  else (self._drive(poly, v_now, v_r),))
+        fwd, fwho = min((joint_passage(poly, hazards, 0.0, s_out, dr, p.sim_step_s) for dr in drives),
                         key=lambda r: r[0])
-        blocker = passage_zone_blocked(poly, hazards, 0.0, s_out, v_r, lag_now, p.sim_step_s, dwells, p)
+        blocker = passage_zone_blocked(poly, hazards, 0.0, s_out, drives[0], p.sim_step_s, p)
         if blocker is not None and fwd > p.passage_margin_m:
             # going on would be stopped by the safety layer inside the band: not a way out
             fwd, fwho = p.passage_margin_m, blocker
@@ -1507,9 +1532,9 @@ class CollisionExecutive:
                 hit, test = True, "window"
         band = clr + p.wait_margin_m
         s_in, s_out = band_interval(poly, motion.a, motion.b, band, l_rc)
-        lags = (0.0, v_r / (2.0 * p.start_accel_m_s2))   # set off now at V_R, or from standstill
-        pass_hit = p.window_test and any(passage_min_distance(poly, motion, s_in, s_out, v_r, lag, p.sim_step_s)
-                                         <= clr + p.passage_margin_m for lag in lags)
+        drives = (self._drive(poly, v_r, v_r), self._drive(poly, 0.0, v_r))   # on at V_R, or from standstill
+        pass_hit = p.window_test and any(passage_min_distance(poly, motion, s_in, s_out, dr, p.sim_step_s)
+                                         <= clr + p.passage_margin_m for dr in drives)
         inside = p.window_test and s_in <= 0.0
         if inside:
             # in the band a stop is the worst place to be: only the passage itself counts

@@ -62,22 +62,22 @@ def test_lane_joins_trail_rover_and_path_and_finds_sharp_vertices():
 
 def test_drive_from_standstill_matches_the_acceleration_and_cruise_by_hand():
     lane = arbiter.Lane(Polyline(np.array([[0.0, 0.0], [20.0, 0.0]])), None, P.corner_angle_rad)
-    t, s = arbiter._drive(lane, 0.0, 20.0, 0.0, 1.0, P, accel=1.0)
+    t, s = arbiter.follower_drive(lane, 0.0, 20.0, 0.0, 1.0, P, accel=1.0)
     # 0.5 m to reach 1 m/s (1 s), cruise, 1 m of braking into the end at 0.5 m/s^2 (2 s)
     at_10 = float(np.interp(10.0, s, t))
     assert at_10 == pytest.approx(1.0 + 9.5, abs=0.1)             # (the follower's 0.1 m/s floor helps a little)
     assert t[-1] == pytest.approx(1.0 + 18.5 + 2.0, abs=0.3)
     assert np.all(np.diff(t) >= 0) and s[-1] == pytest.approx(20.0)
     # backwards along the same lane: sigma decreases, same duration
-    tb, sb = arbiter._drive(lane, 20.0, 0.0, 0.0, 1.0, P, accel=1.0)
+    tb, sb = arbiter.follower_drive(lane, 20.0, 0.0, 0.0, 1.0, P, accel=1.0)
     assert sb[-1] == pytest.approx(0.0) and tb[-1] == pytest.approx(t[-1], abs=1e-6)
 
 
 def test_a_sharp_vertex_costs_a_turn_in_place():
     straight = arbiter.Lane(Polyline(np.array([[0.0, 0.0], [4.0, 0.0]])), None, P.corner_angle_rad)
     bent = arbiter.Lane(Polyline(np.array([[0.0, 0.0], [2.0, 0.0], [2.0, 2.0]])), None, P.corner_angle_rad)
-    t_straight = arbiter._drive(straight, 0.0, 4.0, 0.0, 1.0, P, 1.0)[0][-1]
-    t_bent = arbiter._drive(bent, 0.0, 4.0, 0.0, 1.0, P, 1.0)[0][-1]
+    t_straight = arbiter.follower_drive(straight, 0.0, 4.0, 0.0, 1.0, P, 1.0)[0][-1]
+    t_bent = arbiter.follower_drive(bent, 0.0, 4.0, 0.0, 1.0, P, 1.0)[0][-1]
     dwell = (math.pi / 2 - P.turn_in_place_rad) / P.corner_yaw_rate_rad_s + P.corner_pause_s
     assert t_bent - t_straight > dwell          # the turn plus braking into / out of the vertex
 

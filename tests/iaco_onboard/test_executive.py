@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 
 from iaco_onboard.executive import (CollisionExecutive, Decision, ExecutiveParams, ObstacleMotion, Polyline,
-                                    corner_dwells, find_intersections, fold_route_position, joint_passage,
+                                    corner_dwells, drive_path, find_intersections, fold_route_position, joint_passage,
                                     joint_stretch, most_restrictive, path_cells, rover_arc_at)
 from iaco_onboard.grid import OccupancyGrid, supercover_cells
 from iaco_onboard.planners import astar
@@ -199,8 +199,9 @@ def test_joint_passage_considers_both_tracks_together():
     hz = CollisionExecutive(p)._hazards([s1, s2])
     s_in, s_out = joint_stretch(poly, hz)
     assert s_in == 0.0 and s_out > 1.0 + 1.2     # one stretch through both bands
-    alone = [joint_passage(poly, [h], s_in, s_out, 1.0, 0.5, p.sim_step_s)[0] for h in hz]
-    both, who = joint_passage(poly, hz, s_in, s_out, 1.0, 0.5, p.sim_step_s)
+    drive = drive_path(poly, 0.0, 1.0, p)
+    alone = [joint_passage(poly, [h], s_in, s_out, drive, p.sim_step_s)[0] for h in hz]
+    both, who = joint_passage(poly, hz, s_in, s_out, drive, p.sim_step_s)
     assert both == pytest.approx(min(alone)) and who == hz[int(np.argmin(alone))].track_id
     # before the bands (rover at 194, north-east): a joint collision means WAIT outside
     rover = c(194)
