@@ -190,6 +190,8 @@ class ExecutiveParams:
     entry_hysteresis_m: float = 0.2        # entering the bands needs this much more than passage_margin_m
     stand_horizon_s: float = 4.0           # inside a band, standing is an option when clear this long
     detour_learn_s: float = 10.0           # a frontal detour waits for both route ends while the track is younger
+    follow_unlearned_route: bool = False   # follow a track along its route before both its ends are seen
+    unlearned_route_behind_m: float = 10.0  # ...its route is taken to reach this far behind it
     detour_geometric: bool = True          # detours keep cell centres a clearance off the route (else: inflated cells)
     detour_far_end_extend_m: float = 1.5   # ...and off the route's far end extended by this much
     detour_tight_fallback: bool = False    # with a roomy detour base: never detour on the tight grid
@@ -1229,12 +1231,20 @@ class CollisionExecutive:
                     and best.track_id in hazard_ids:
                 # the arbiter has rolled this track out with the rest: its verdict, not a stop on the spot
                 best = replace(joint, reason=f"{best.reason.split(':')[0]}: " + joint.reason)
-            if best.action is Action.STOP and best.test == "clearance" and retreat is not None:
+            if best.action is Action.STOP and best.test == "clearance":
                 tr = next((t for t in confirmed if t.id == best.track_id), None)
-                if tr is not None and (rover[0] - tr.x_m) * tr.vx_m_s + (rover[1] - tr.y_m) * tr.vy_m_s > 0:
+                closing = tr is not None and (rover[0] - tr.x_m) * tr.vx_m_s + (rover[1] - tr.y_m) * tr.vy_m_s > 0
+                going_on = (joint is not None and joint.l_rc_m == 0.0 and joint.action is Action.CONTINUE
+                            and tr is not None and tr.id in {h.track_id for h in self._hazards(confirmed, rover)})
+                if closing and retreat is not None:
                     # it is closing in on a rover standing in a band: back out instead of stopping
                     best = replace(retreat, reason=f"{best.reason.split(':')[0]} and closing in: "
                                    + retreat.reason.split(": ", 1)[-1])
+                elif closing and going_on:
+                    # ...or drive on when the joint test (this track among its hazards) says that
+                    # beats standing: a stop in the band lets it run into the rover (seed 1029)
+                    best = replace(joint, reason=f"{best.reason.split(':')[0]} and closing in: "
+                                   + joint.reason.split(": ", 1)[-1])
             others = tuple((d.track_id, d.action.value, d.case, d.reason) for d in evals if d is not best)
             best = replace(best, others=others)
         else:
@@ -1593,6 +1603,10 @@ class CollisionExecutive:
             test = "(a)" if clear_of_c2 else "(b)"
             why = ("the rover passes C2 before the obstacle reaches it" if clear_of_c2
                    else "the obstacle has left past C2 before the rover gets there")
+            if test == "(b)":
+                learn = self._follow_unlearned(poly, track, motion, do, s1, clr, v_r, span, at, common)
+                if learn is not None:
+                    return learn
             return Decision(Action.CONTINUE, 3, f"no frontal collision with track {track.id} on {span}: {test} {why}: continue",
                             t_rc_s=t2, c_doc_m=float(d.min()) if len(d) else None, test=test, **common)
         k = int(hits[0])
@@ -1602,6 +1616,9 @@ class CollisionExecutive:
         common.update(t_rc_s=t_meet, c_doc_m=float(d[k]), l_doc_m=motion.speed_m_s * t_meet)
         t_rw = max(p.rover_diameter_m / v_r, do / motion.speed_m_s if motion.speed_m_s > 0 else 0.0)
         if rel >= 0:  # beyond the paper: it moves our way ahead of us — follow by waiting
+            learn = self._follow_unlearned(poly, track, motion, do, s1, clr, v_r, span, at, common)
+            if learn is not None:
+                return learn
             if t_meet > p.side_act_within_s:
                 return Decision(Action.CONTINUE, 3, f"track {track.id} ahead on {span} moving the same way, closing in "
                                 f"{t_meet:.1f} s: continue, re-checked every scan", test="same-direction", **common)
@@ -1621,6 +1638,39 @@ class CollisionExecutive:
         return self._detour_or_wait(now, rover, poly, rs, pts, grid, track, motion, s2, clr, t_rw, at,
                                     f"frontal collision with track {track.id} on {span} in {t_meet:.1f} s",
                                     3, "(c)", common, block_cells=it.cells)
+
+    def _follow_unlearned(self, poly, track, motion, do, s1, clr, v_r, span, at, common) -> Decision | None:
+        """Beyond the paper: a track ahead on the path moving the same way (Case 3 (b), or
+        closing in from behind it) whose route has not been seen to turn at both ends may
+        turn back at any moment, and then meets a rover following it along its route
+        head-on, too close to back out of the band (campaign seed 1140: the obstacle turned
+        at a route end 2 m ahead of the rover).  Unless ``follow_unlearned_route``, the
+        rover does not enter the band (clearance + ``wait_margin_m``) of the line it has
+        come along (behind it, up to ``unlearned_route_behind_m``) until both ends are seen or the
+        track is ``detour_learn_s`` old: a WAIT once within stopping distance of the band,
+        as a head-on detour waits to learn the route.  None when that does not apply
+        (learned, old, or the rover in that band already)."""
+        p = self.params
+        if (p.follow_unlearned_route or len(track.turning_points) >= 2
+                or track.last_seen_s - track.first_seen_s >= p.detour_learn_s or motion.speed_m_s <= 0):
+            return None
+        here = np.asarray(motion.positions(0.0)[0])
+        u = np.asarray(motion.velocities(0.0)[0]) / motion.speed_m_s
+        behind = here - p.unlearned_route_behind_m * u
+        ss = np.arange(0.0, min(max(s1, 0.0), poly.total) + 0.05, 0.05)
+        inside = point_segment_distance(poly.point_at(ss), tuple(behind), tuple(here)) < clr + p.wait_margin_m
+        if not np.any(inside) or inside[0]:
+            return None
+        s_band = float(ss[int(np.argmax(inside))])
+        t_rw = max(p.rover_diameter_m / v_r, do / motion.speed_m_s)  # Eq 5
+        d_act = p.stop_distance_m(v_r) + v_r * p.sim_step_s
+        if s_band > d_act:
+            return Decision(Action.CONTINUE, 3, f"track {track.id} ahead on {span} moving the same way, its route not "
+                            f"seen end to end: continue, re-checked every scan ({s_band:.2f} m to the band of "
+                            "its line)", test="follow", **common)
+        return Decision(Action.WAIT, 3, f"track {track.id} ahead on {span} moving the same way: its route is not seen "
+                        f"end to end yet (it may turn back on the path): wait {t_rw:.1f} s at {at}, {s_band:.2f} m "
+                        "before the band of its line", wait_s=t_rw, test="follow", **common)
 
     def _stationary(self, now, rover, poly, rs, pts, grid, track, motion, clr, v_r, at) -> Decision:
         """Beyond the paper: a parked obstacle near the path is a new static obstacle."""

@@ -8,6 +8,7 @@ P2 = 170, 191, 212, 233 (the diagonal the rover drives).  Dr = Do = 1, V_R = V_D
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -187,6 +188,22 @@ def test_a_clearance_stop_becomes_a_retreat_when_the_track_closes_in():
     assert d.action is Action.STOP
 
 
+def test_a_clearance_stop_becomes_going_on_when_that_beats_standing():
+    # rover inside a crossing track's band heading east; the track is 0.96 m off, just ahead,
+    # and closing in from the side: stopping lets it run into the rover, going on gets out of
+    # its way (seed 1029); with no trail to back along, the joint test's verdict stands
+    rover = np.asarray(c(233))
+    east = np.asarray(c(234)) - rover
+    side = np.array([-east[1], east[0]])
+    path = [c(k) for k in range(234, 239)]
+    closing = track(2, tuple(rover + 0.1 * east - 0.95 * side), tuple(0.3 * side), None)
+    d = CollisionExecutive().step(0.0, *rover, path, G, [closing], measured_speed_m_s=1.0)
+    assert (d.action, d.test) == (Action.CONTINUE, "joint") and "closing in" in d.reason
+    leaving = track(2, tuple(rover + 0.1 * east - 0.95 * side), tuple(-0.3 * side), None)
+    d = CollisionExecutive().step(0.0, *rover, path, G, [leaving], measured_speed_m_s=1.0)
+    assert d.action is Action.STOP
+
+
 def test_joint_passage_considers_both_tracks_together():
     # the combined scenario's geometry: the rover comes down from 213 to 233 and on along the
     # diagonal; DO_S1 crosses at 233, DO_S2 turns at 233.  Each alone lets it pass, together not.
@@ -345,6 +362,26 @@ def test_same_direction_obstacle_ahead_makes_the_rover_wait():
     tr = track(4, c(191), (0.2 / SQ2, -0.2 / SQ2), None)
     d = CollisionExecutive(detour_planner=planner).step(0.0, *c(170), path_from(170), G, [tr])
     assert (d.action, d.test) == (Action.WAIT, "same-direction")
+
+
+def test_a_track_ahead_on_an_unlearned_route_is_not_followed_onto_it():
+    # the path comes down the diagonal onto row 10 at 209 and runs east along it; the obstacle
+    # is 2 m further on, moving east a little slower: no meeting on the stretch, Case 3 (b) —
+    # but no turn of it has been seen, so it may turn back on a rover following it (seed 1140)
+    path = [c(188), c(209)] + [c(n) for n in range(210, 219)]
+    rover = tuple((np.asarray(c(167)) + c(188)) / 2)        # 1.41 m off row 10: 0.42 m from its band
+    ahead = track(7, c(211), (0.9, 0.0), None)
+    d = CollisionExecutive(detour_planner=planner).step(0.0, *rover, path, G, [ahead])
+    assert (d.action, d.case, d.test) == (Action.WAIT, 3, "follow") and "not seen end to end" in d.reason
+    far = CollisionExecutive(detour_planner=planner).step(0.0, *c(146), [c(167)] + path, G, [ahead])
+    assert (far.action, far.test) == (Action.CONTINUE, "follow")      # far from the band yet: re-checked
+    old = replace(ahead, first_seen_s=-ExecutiveParams().detour_learn_s - 1.0)
+    d = CollisionExecutive(detour_planner=planner).step(0.0, *rover, path, G, [old])
+    assert (d.action, d.test) == (Action.CONTINUE, "(b)")            # watched long enough: the paper's (b)
+    lax = CollisionExecutive(ExecutiveParams(follow_unlearned_route=True), detour_planner=planner)
+    assert lax.step(0.0, *rover, path, G, [ahead]).test == "(b)"
+    on_row = CollisionExecutive(detour_planner=planner).step(0.0, *c(209), path[2:], G, [ahead])
+    assert on_row.test != "follow"                                    # on its line already: keep following
 
 
 def test_stop_when_already_inside_the_clearance_ahead():
