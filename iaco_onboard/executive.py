@@ -43,9 +43,9 @@ within the clearance of C at any time in ``[T_RC - w, T_RC + w]``, ``w = (Dr + D
 **passage test**: the **band** is the path interval ``[s_in, s_out]`` where the rover
 centre is closer than ``clearance + wait_margin_m`` to the predicted route (where it must
 not stand while the obstacle can come); both motions are sampled over the rover's
-passage of the band, the rover at V_R either now or after setting off from standstill
-(``V_R / 2 start_accel``), and it collides when they come within ``clearance +
-passage_margin_m``.  **Inside the band** (``s_in = 0``) only the passage test counts: if
+passage of the band, the rover driving as the follower does (:func:`drive_path`) either
+on at V_R now or setting off from standstill, and it collides when they come within
+``clearance + passage_margin_m``.  **Inside the band** (``s_in = 0``) only the passage test counts: if
 driving on clears it, CONTINUE — stopping there is the worst option.  Entering the bands
 (joint test) needs ``entry_hysteresis_m`` more margin than going on inside them, so a
 prediction that shifts by a few cm once inside does not become a back-out; a rover that
@@ -96,10 +96,20 @@ while the track is younger than ``detour_learn_s`` and the meeting more than
 ``side_act_within_s`` away, the (c) conflict is a WAIT instead (a detour around half a
 route rejoins the path on its unseen rest).  No free sub-goal or no detour →
 WAIT (the reason says why).  Beyond the paper: a conflict with the obstacle moving the
-*same* way (it is ahead and we would catch it) → WAIT ``T_RW`` (follow at a distance).
+*same* way (it is ahead and we would catch it) → WAIT ``T_RW`` (follow at a distance);
+and a track ahead moving the same way, (b) or caught up with, whose route has not been
+seen to turn at both ends is not followed onto its line: the rover WAITs before the band
+of the line it came along (test ``"follow"``) until both ends are seen or the track is
+``detour_learn_s`` old, since it may turn back at any moment (``follow_unlearned_route``
+restores following it).
+
+Every passage (the per-track passage test, the joint test) is timed on the follower's own
+drive (:func:`drive_path`): from the speed now up to V_R, ramping down into each sharp
+vertex, turning there, speeding up again.
 
 Beyond the paper too: an obstacle already within the clearance ahead of the rover → STOP
-(re-evaluated every scan); tracks seen for less than ``min_track_age_s`` only count for
+(re-evaluated every scan; inside a band, when it is closing in, the joint test's back-out
+or going on instead); tracks seen for less than ``min_track_age_s`` only count for
 that STOP (their velocity is noise), and a slow track is only *stationary* once seen for
 ``min_stationary_age_s``; a *stationary* track (speed below ``min_obstacle_speed_m_s``)
 within the clearance of the path is a new static obstacle → DETOUR around it.
@@ -184,7 +194,7 @@ class ExecutiveParams:
                                            # needs window_test, off in the paper's own mode)
     corner_angle_rad: float = 0.5          # path vertices turning more than this slow the rover (follower's)
     corner_yaw_rate_rad_s: float = 1.5     # ...it turns there at this rate
-    corner_slowdown_s: float = 0.5         # ...and loses this braking into / accelerating out of it
+    corner_slowdown_s: float = 0.5         # ...and, backing out along the trail (corner_dwells), loses this braking and speeding up
     retreat_speed_m_s: float = 0.5         # backing out of a band (0: never retreat)
     retreat_margin_m: float = 0.5          # a retreat ends this far outside every band
     entry_hysteresis_m: float = 0.2        # entering the bands needs this much more than passage_margin_m
