@@ -1364,14 +1364,19 @@ class CollisionExecutive:
         if blocker is not None and fwd > p.passage_margin_m:
             # going on would be stopped by the safety layer inside the band: not a way out
             fwd, fwho = p.passage_margin_m, blocker
-        if fwd > p.passage_margin_m:
-            return Decision(Action.CONTINUE, 2, f"inside the bands of tracks {ids}: going on clears them in "
+        nearly_standing = v_now <= 0.3 * v_r
+        going_on = Decision(Action.CONTINUE, 2, f"inside the bands of tracks {ids}: going on clears them in "
                             f"{s_out:.2f} m (margin {fwd:.2f} m): continue (never stop in a band)", track_id=fwho,
-                            test="joint", c_doc_m=fwd, **common), None
+                            test="joint", c_doc_m=fwd, **common)
+        # a rover (nearly) standing in a band sets off into it as if entering it (it stopped at
+        # the band's edge, a few cm in): with entry_hysteresis_m more, unless standing is no
+        # better (seed 1120: it set off with 0.26 m, the route's far end came 0.3 m short)
+        if fwd > p.passage_margin_m + (p.entry_hysteresis_m if nearly_standing else 0.0):
+            return going_on, None
         lag_back = p.reaction_time_s + v_now / p.stop_decel_m_s2 + p.retreat_speed_m_s / (2.0 * a)
         horizon = max(3.0, lag_now + s_out / v_r)
         stay, swho = standing_margin(rover, hazards, horizon, p.sim_step_s)
-        if p.stand_horizon_s > 0 and v_now <= 0.3 * v_r:
+        if p.stand_horizon_s > 0 and nearly_standing:
             # (nearly) standing where no track comes within its clearance for a while (e.g. just
             # inside a band's edge): wait there, re-checked every scan, rather than back out and
             # come forward again (the back-out / wait cycle at the band edge)
@@ -1383,6 +1388,8 @@ class CollisionExecutive:
                                 f"going on (margin {fwd:.2f} m) but standing stays clear for "
                                 f"{max(horizon, p.stand_horizon_s):.1f} s (margin {calm:.2f} m): wait {t_rw:.1f} s "
                                 f"at {at}", track_id=cwho, test="stand", c_doc_m=calm, wait_s=t_rw, **common), None
+        if fwd > p.passage_margin_m:
+            return going_on, None
         ret = plan_retreat(trail, hazards, p, lag_back)
         retreat = retreat_better = None
         if ret is not None:

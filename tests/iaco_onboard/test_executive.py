@@ -204,6 +204,22 @@ def test_a_clearance_stop_becomes_going_on_when_that_beats_standing():
     assert d.action is Action.STOP
 
 
+def test_a_rover_standing_at_a_band_edge_sets_off_only_with_the_entry_margin():
+    # rover 1.15 m from a crossing route (its band: 1.2 m), the track 0.5 m up it heading away:
+    # going on clears it with 0.25 m, standing stays 0.15 m clear.  Moving, it goes on; standing
+    # (it stopped at the band's edge), setting off is entering: it waits for the entry margin
+    rover = np.asarray(c(233))
+    east = np.asarray(c(234)) - rover
+    side = np.array([-east[1], east[0]])
+    line = rover + 1.15 * east
+    tr = track(3, tuple(line + 0.5 * side), tuple(side), (tuple(line - 3.0 * side), tuple(line + 3.0 * side)))
+    path = [c(k) for k in range(234, 239)]
+    moving = CollisionExecutive().step(0.0, *rover, path, G, [tr], measured_speed_m_s=1.0)
+    assert moving.action is Action.CONTINUE
+    standing = CollisionExecutive().step(0.0, *rover, path, G, [tr], measured_speed_m_s=0.0)
+    assert (standing.action, standing.test) == (Action.WAIT, "stand") and "margin 0.25 m" in standing.reason
+
+
 def test_joint_passage_considers_both_tracks_together():
     # the combined scenario's geometry: the rover comes down from 213 to 233 and on along the
     # diagonal; DO_S1 crosses at 233, DO_S2 turns at 233.  Each alone lets it pass, together not.
