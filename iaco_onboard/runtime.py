@@ -133,7 +133,8 @@ class PlanningParams:
     stuck_replan_s: float = 30.0         # no progress along the path this long (vehicle s): replan around
                                          # the known routes of the tracks (0 = never)
     stuck_progress_m: float = 0.5        # ...progress meaning: the path left to drive got this much shorter
-    stuck_route_margin_m: float = 0.2    # a replan keeps the centre (Dr + Do)/2 + this off each route
+    stuck_route_margin_m: float = 0.2    # a replan keeps the centre the executive's band + this off each route
+                                         # (or, when that finds no way, (Dr + Do)/2 + this)
     iaco: iaco.IacoParams = field(default_factory=iaco.IacoParams)
 
     def validate(self) -> None:
@@ -667,8 +668,9 @@ class Runtime:
         was (a retreat's resume path is the trail back plus the path from where it began), so
         when it has not got ``stuck_progress_m`` shorter for ``stuck_replan_s`` of vehicle time,
         the rover is replanned (A*) from where it stands on the planning grid with the band of
-        every confirmed track's known route blocked (centre within (Dr + Do)/2 +
-        ``stuck_route_margin_m`` of the route).  Seen on paper_combined: waiting at a gap
+        every confirmed track's known route blocked: centre within the executive's band
+        (clearance with its Do floor, plus ``wait_margin_m``) + ``stuck_route_margin_m`` of the
+        route, or, when that leaves no way, within (Dr + Do)/2 + ``stuck_route_margin_m``.  Seen on paper_combined: waiting at a gap
         between two reciprocating obstacles whose joint passage never opened, for minutes,
         while a way round both routes was free.  No such path: the timer restarts."""
         p = self.cfg.planning
@@ -686,17 +688,33 @@ class Runtime:
         if not routed or self.goal_xy is None:
             return
         centres = self.grid.all_cells_center_xy()
-        band = np.zeros(self.grid.shape, dtype=bool)
-        for t in routed:
-            a, b = (tuple(map(float, e)) for e in t.route)
-            reach = 0.5 * (self.cfg.vehicle.rover_diameter_m + t.diameter_m) + p.stuck_route_margin_m
-            band |= (point_segment_distance(centres, a, b) < reach).reshape(self.grid.shape)
+        dr, ex = self.cfg.vehicle.rover_diameter_m, self.executive.params
+
+        def blocked_band(executive_band: bool) -> np.ndarray:
+            # the executive's own band first (its Do floor and wait margin: a path one cell off
+            # a route's end is still in it, and the rover waited there again, seed 1002), then
+            # the tighter (Dr + Do)/2 with the track's own Do
+            band = np.zeros(self.grid.shape, dtype=bool)
+            for t in routed:
+                a, b = (tuple(map(float, e)) for e in t.route)
+                if executive_band:
+                    reach = 0.5 * (dr + max(t.diameter_m, ex.min_obstacle_diameter_m)) + ex.wait_margin_m
+                else:
+                    reach = 0.5 * (dr + t.diameter_m)
+                band |= (point_segment_distance(centres, a, b) < reach + p.stuck_route_margin_m).reshape(self.grid.shape)
+            return band
+
         here = self.grid.xy_to_cell(self.pose.x_m, self.pose.y_m)
         goal = self.grid.xy_to_cell(*self.goal_xy)
         ids = ", ".join(str(t.id) for t in routed)
         stuck_s = self.t_s - since_s
-        result, why = None, "the goal is on one" if band[goal] else "the rover is off the planning grid"
-        if not band[goal] and self.grid.is_free(here):
+        result, why = None, "the rover is off the planning grid"
+        for band in (blocked_band(True), blocked_band(False)):
+            if band[goal]:
+                why = "the goal is on one"
+                continue
+            if not self.grid.is_free(here):
+                break
             # the roomy map first (Dr/2 + a margin off walls), as the global plan does
             for base in (self.executive.detour_base_grid, self.grid):
                 if base is None or base.shape != self.grid.shape:
@@ -712,6 +730,8 @@ class Runtime:
                 if result.ok:
                     break
             why = result.status.value if result is not None else why
+            if result is not None and result.ok:
+                break
         if result is None or not result.ok:
             self.events.emit("event", self.t_s, f"no progress for {stuck_s:.0f} s; no way round the routes of "
                              f"tracks {ids} ({why}): waiting on")

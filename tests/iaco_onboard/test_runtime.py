@@ -490,11 +490,21 @@ def test_no_progress_for_stuck_replan_s_replans_round_the_tracks_routes(tmp_path
         assert new is not direct and rt.state is State.DRIVING
         assert tuple(new[0]) == (3.5, 6.5) and tuple(new[-1]) == (3.5, 1.5)
         from iaco_onboard.executive import point_segment_distance
-        reach = 0.5 * (0.8 + 0.6) + rt.cfg.planning.stuck_route_margin_m
-        assert point_segment_distance(new[1:-1], *route).min() >= reach - 1e-9, new
+        ex = rt.executive.params
+        margin = rt.cfg.planning.stuck_route_margin_m
+        # off the executive's band (Do floored at min_obstacle_diameter_m, + wait_margin_m): a
+        # path inside it would meet the same wait again
+        wide = 0.5 * (0.8 + max(0.6, ex.min_obstacle_diameter_m)) + ex.wait_margin_m + margin
+        assert point_segment_distance(new[1:-1], *route).min() >= wide - 1e-9, new
         assert max(x for x, _ in new) >= 7.5                             # through the right-hand gap
         plans = [r for r in rt.events.records if r.get("kind") == "plan"]
         assert plans and "replanned round the routes of tracks 7" in plans[-1]["reason"]
+        # a goal 1 m off the route lies in that band: the replan falls back to (Dr + Do)/2
+        rt.goal_xy, rt.active_path, rt.state, rt._stuck_best = (3.5, 2.5), direct, State.WAITING, None
+        hold(stuck_s + 0.5, [track(True)], t0=300.0)
+        assert rt.active_path is not direct and tuple(rt.active_path[-1]) == (3.5, 2.5)
+        tight = 0.5 * (0.8 + 0.6) + margin
+        assert point_segment_distance(rt.active_path[1:-1], *route).min() >= tight - 1e-9
     finally:
         link.close()
 
