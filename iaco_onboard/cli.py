@@ -15,6 +15,7 @@ interrupted (SIGINT/SIGTERM: a stop setpoint is sent first).
 from __future__ import annotations
 
 import argparse
+import importlib.util
 import logging
 import signal
 import sys
@@ -146,13 +147,8 @@ def _setup(args) -> Runtime:
         if not args.signing_key.is_file():
             raise ConfigError(f"--signing-key {args.signing_key}: file not found")
         options["signing_key"] = args.signing_key
-    if not args.no_rerun:
-        # rerun's import is most of its cost (~0.5 s): before the link opens, so that once the
-        # link is open (and iaco-hil lets the sim go) the planner answers at once
-        try:
-            import rerun  # noqa: F401
-        except ImportError:
-            raise ConfigError("--rerun needs rerun-sdk (install the 'log' extra) or pass --no-rerun") from None
+    if not args.no_rerun and importlib.util.find_spec("rerun") is None:
+        raise ConfigError("--rerun needs rerun-sdk (install the 'log' extra) or pass --no-rerun")
     try:
         link = open_link(args.link, "companion", **options)
     except LinkError as exc:  # the link string or its options are wrong: bad input
@@ -166,7 +162,7 @@ def _setup(args) -> Runtime:
 
         path = args.rerun or (REPO / "logs" / f"{time.strftime('%Y%m%d-%H%M%S')}.rrd")
         try:
-            recorder = RerunRecorder(path, args.rerun_url)   # rerun is imported already (above)
+            recorder = RerunRecorder(path, args.rerun_url)   # rerun runs in a writer process: not imported here
         except Exception:
             link.close()
             raise

@@ -1,4 +1,5 @@
-"""Rerun recording of the planner's view of a run (shell: imports rerun lazily).
+"""Rerun recording of the planner's view of a run (shell: rerun itself runs in a writer
+process, :mod:`iaco_onboard.rerun_writer`; this process keeps and batches the rows).
 
 Everything is logged on the ``vehicle_time`` timeline (seconds of the vehicle's clock, from
 the stamps that arrived over the link), so a replay lines up with the sim's own log.
@@ -30,9 +31,9 @@ Entity paths (documented in the README; scripts read decisions back from ``decis
 Per-pose and per-scan rows (pose, heading, scans, tracks, setpoints) are held back and sent
 with ``send_columns`` about once a second of vehicle time (:meth:`RerunRecorder.flush_due`,
 which the runtime calls after a setpoint has gone out; and at close, and before a track is
-cleared): one ``log`` call costs 0.1–0.2 ms of Python-side conversion, and at 50 Hz poses
-plus 10 Hz scans that was a quarter of the planner's CPU in the HIL loop.  Their constant
-radii and colours are logged once, static.
+cleared): one ``log`` call costs 0.1–0.2 ms of Python-side conversion (now the writer's
+CPU), and at 50 Hz poses plus 10 Hz scans that was a quarter of the planner's CPU in the HIL
+loop.  Their constant radii and colours are logged once, static.
 """
 
 from __future__ import annotations
@@ -45,6 +46,7 @@ from typing import Any, Sequence
 
 import numpy as np
 
+from .rerun_writer import RerunStream
 
 POSE_PERIOD_S = 0.1    # rover/pose and rover/heading: 10 Hz of vehicle time is enough to replay
 TRAIL_RELOG_S = 1.0    # the whole trail is re-logged this often (its size grows with the run)
@@ -64,24 +66,15 @@ class NullRecorder:
 
 
 class RerunRecorder:
-    """Writes one ``.rrd`` (and optionally streams to a viewer at ``url``)."""
+    """Writes one ``.rrd`` (and optionally streams to a viewer at ``url``) through a child
+    process (:class:`~iaco_onboard.rerun_writer.RerunStream`): this process keeps the rows,
+    batches them and hands each batch over; it never imports rerun."""
 
     enabled = True
 
-    def __init__(self, path: "str | Path | None", url: str | None = None, app_id: str = "iaco-onboard"):
-        import rerun as rr  # lazy: the core never needs it
-
-        self._rr = rr
-        self.rec = rr.RecordingStream(app_id)
-        sinks = []
-        if path is not None:
-            Path(path).parent.mkdir(parents=True, exist_ok=True)
-            sinks.append(rr.FileSink(str(path)))
-        if url:
-            sinks.append(rr.GrpcSink(url))
-        if not sinks:
-            raise ValueError("RerunRecorder needs a path or a url")
-        self.rec.set_sinks(*sinks)
+    def __init__(self, path: "str | Path | None", url: str | None = None, app_id: str = "iaco-onboard",
+                 stream: RerunStream | None = None):
+        self.stream = stream or RerunStream(app_id, path, url)
         self._trail: list[tuple[float, float]] = []
         self._setpoints: list[tuple[float, float, float]] = []
         self._routes: dict[int, tuple] = {}    # track id -> route last logged
@@ -90,20 +83,10 @@ class RerunRecorder:
         self._track_rows: dict[int, list[tuple]] = {}                  # id -> [(t, x, y, radius, label)]
         self._route_rows: dict[int, list[tuple]] = {}                  # id -> [(t, route points)]
         self._scan_seq = 0
-        self._log_styles()
+        self.stream.call(_send_styles)
         self._last_pose_s = -math.inf
         self._last_trail_s = -math.inf
         self.path = path
-
-    # ---------------------------------------------------------------- helpers
-    def _t(self, t_s: float) -> None:
-        self.rec.set_time("vehicle_time", duration=float(t_s))
-
-    def _log_styles(self) -> None:
-        rr = self._rr
-        self.rec.log("rover/pose", rr.Points2D.from_fields(radii=[0.15], colors=[POSE_COLOR]), static=True)
-        self.rec.log("scan/points", rr.Points2D.from_fields(radii=[0.05], colors=[[180, 180, 180]]), static=True)
-        self.rec.log("scan/unexplained", rr.Points2D.from_fields(radii=[0.08], colors=[[255, 60, 60]]), static=True)
 
     def flush(self) -> None:
         """Send every held-back row now (close does this; so does a track's clear)."""
@@ -116,49 +99,37 @@ class RerunRecorder:
     def close(self) -> None:
         self.flush()
         if self._trail:
-            self._log_trail()
-        self.rec.flush()
-        self.rec.disconnect()
+            self.stream.call(_send_trail, None, np.asarray(self._trail))
+        self.stream.close()
 
     # ---------------------------------------------------------------- content
     def log_map(self, grid, inflated) -> None:
-        rr = self._rr
-        for name, g in (("map/static", grid), ("map/inflated", inflated)):
-            img = np.where(g.occupied, 0, 255).astype(np.uint8)
-            self.rec.log(name, rr.Image(img), static=True)
+        images = [(name, np.where(g.occupied, 0, 255).astype(np.uint8))
+                  for name, g in (("map/static", grid), ("map/inflated", inflated))]
         # map-frame boxes of obstacles as well, so paths overlay in metres
         occ = np.argwhere(grid.occupied)
-        if len(occ):
-            centres = grid.cells_center_xy(occ)
-            res = grid.resolution_m
-            self.rec.log("map/obstacles", rr.Boxes2D(centers=centres, half_sizes=[[res / 2, res / 2]] * len(centres),
-                                                     colors=[[60, 60, 60]]), static=True)
+        centres = grid.cells_center_xy(occ) if len(occ) else None
+        self.stream.call(_send_map, images, centres, float(grid.resolution_m))
 
     def log_plan(self, t_s: float, name: str, waypoints_xy: Sequence[Sequence[float]], result=None) -> None:
-        rr = self._rr
-        self._t(t_s)
         pts = np.asarray(waypoints_xy, dtype=float).reshape(-1, 2)
-        color = {"plan/global": [40, 120, 255], "plan/detour": [255, 140, 0], "plan/active": [0, 200, 120]}.get(name, [200, 200, 200])
-        self.rec.log(name, rr.LineStrips2D([pts], colors=[color]))
+        curves = []     # (key, iterations, values): the IACO convergence curves
         if result is not None and getattr(result, "history", None):
-            # one column per curve (300 single-row logs took ~30 ms, while the sim waits)
             it = np.array([int(r.iteration) for r in result.history])
             for key, attr in (("best", "best_so_far"), ("iteration_best", "iteration_best"), ("mean", "iteration_mean")):
                 val = np.array([float(getattr(r, attr)) for r in result.history])
                 ok = np.isfinite(val)
                 if ok.any():
-                    self.rec.send_columns(f"{name}/convergence/{key}",
-                                          indexes=[rr.TimeColumn("iteration", sequence=it[ok]),
-                                                   rr.TimeColumn("vehicle_time", duration=np.full(int(ok.sum()), float(t_s)))],
-                                          columns=rr.Scalars.columns(scalars=val[ok]))
+                    curves.append((key, it[ok], val[ok]))
         pher = None if result is None else result.extras.get("pheromone") if result.extras else None
+        img = None
         if pher is not None:
             field = np.asarray(pher, dtype=float)
             if field.ndim == 3:
                 field = field.max(axis=2)
             span = float(field.max() - field.min()) or 1.0
             img = ((field - field.min()) / span * 255).astype(np.uint8)
-            self.rec.log(f"{name}/pheromone", rr.Image(img))
+        self.stream.call(_send_plan, float(t_s), name, pts, curves, img)
 
     def log_pose(self, t_s: float, x_m: float, y_m: float, yaw_rad: float) -> None:
         """Keep the pose at most every POSE_PERIOD_S of vehicle time (telemetry comes at up to
@@ -171,24 +142,12 @@ class RerunRecorder:
         if t_s - self._last_trail_s >= TRAIL_RELOG_S - 1e-6:
             self._last_trail_s = t_s
             self._flush_poses()
-            self._t(t_s)
-            self._log_trail()
-
-    def _log_trail(self) -> None:
-        self.rec.log("rover/trail", self._rr.LineStrips2D([np.asarray(self._trail)], colors=[POSE_COLOR]))
+            self.stream.call(_send_trail, float(t_s), np.asarray(self._trail))
 
     def _flush_poses(self) -> None:
-        if not self._poses:
-            return
-        rr = self._rr
-        rows = np.array(self._poses)
-        self._poses = []
-        times = [rr.TimeColumn("vehicle_time", duration=rows[:, 0])]
-        xy = rows[:, 1:3]
-        self.rec.send_columns("rover/pose", indexes=times, columns=rr.Points2D.columns(positions=xy))
-        heading = 0.5 * np.column_stack([np.cos(rows[:, 3]), np.sin(rows[:, 3])])
-        self.rec.send_columns("rover/heading", indexes=times,
-                              columns=rr.Arrows2D.columns(origins=xy, vectors=heading))
+        if self._poses:
+            self.stream.call(_send_poses, np.array(self._poses))
+            self._poses = []
 
     def log_setpoint(self, t_s: float, speed_m_s: float, yaw_rate_rad_s: float) -> None:
         """Every setpoint, sent to rerun in columns of SETPOINT_BATCH (one ``log`` per
@@ -198,15 +157,9 @@ class RerunRecorder:
             self._flush_setpoints()
 
     def _flush_setpoints(self) -> None:
-        if not self._setpoints:
-            return
-        rr = self._rr
-        t, speed, yaw_rate = (np.array(c) for c in zip(*self._setpoints))
-        self._setpoints = []
-        times = [rr.TimeColumn("vehicle_time", duration=t)]
-        self.rec.send_columns("rover/setpoint/speed_m_s", indexes=times, columns=rr.Scalars.columns(scalars=speed))
-        self.rec.send_columns("rover/setpoint/yaw_rate_rad_s", indexes=times,
-                              columns=rr.Scalars.columns(scalars=yaw_rate))
+        if self._setpoints:
+            self.stream.call(_send_setpoints, np.array(self._setpoints))
+            self._setpoints = []
 
     def log_scan(self, t_s: float, x_m: float, y_m: float, yaw_rad: float, angles_rad, ranges_m,
                  points_xy: np.ndarray, unexplained_xy: np.ndarray) -> None:
@@ -221,29 +174,18 @@ class RerunRecorder:
 
     def flush_due(self) -> None:
         """Send the held-back rows once SCAN_BATCH scans are waiting (the runtime calls this
-        after a pose's setpoint has gone out: a flush takes several ms)."""
+        after a pose's setpoint has gone out)."""
         if len(self._scans) >= SCAN_BATCH:
             self.flush()
 
     def _flush_scans(self) -> None:
-        if not self._scans:
-            return
-        rr = self._rr
-        t, seq, pose, angles, ranges, points, unexplained = zip(*self._scans)
-        self._scans = []
-        times = [rr.TimeColumn("vehicle_time", duration=np.array(t)), rr.TimeColumn("scan", sequence=np.array(seq))]
-        lengths = [len(a) for a in angles]
-        raw = [*rr.AnyValues.columns(pose_m_rad=np.array(pose).ravel()).partition([3] * len(pose)),
-               *rr.AnyValues.columns(angles_rad=np.concatenate(angles), ranges_m=np.concatenate(ranges)).partition(lengths)]
-        self.rec.send_columns("scan/raw", indexes=times, columns=raw)
-        for name, pts in (("scan/points", points), ("scan/unexplained", unexplained)):
-            cols = rr.Points2D.columns(positions=np.concatenate(pts)).partition([len(p) for p in pts])
-            self.rec.send_columns(name, indexes=times, columns=cols)
+        if self._scans:
+            self.stream.call(_send_scans, list(zip(*self._scans)))
+            self._scans = []
 
     def log_tracks(self, t_s: float, tracks: Sequence[Any], dropped: Sequence[tuple[int, str]] = ()) -> None:
         """Live tracks (label: id, speed, ``coasting`` when predicted unseen); a dropped
         track's entities are cleared and the drop and its reason go to ``tracks/log``."""
-        rr = self._rr
         for tr in tracks:
             state = " coasting" if getattr(tr, "coasting", False) else ""
             self._track_rows.setdefault(tr.id, []).append(
@@ -256,34 +198,111 @@ class RerunRecorder:
         for tid, why in dropped:
             self._flush_track(tid)      # its rows before its clear
             self._routes.pop(tid, None)
-            self._t(t_s)
-            self.rec.log(f"tracks/{tid}", rr.Clear(recursive=True))
-            self.rec.log("tracks/log", rr.TextLog(f"track {tid} dropped: {why}", level="INFO"))
+            self.stream.call(_send_drop, float(t_s), tid, why)
 
     def _flush_track(self, tid: int) -> None:
-        rr = self._rr
         rows = self._track_rows.pop(tid, None)
-        if rows:
-            t, x, y, radius, label = zip(*rows)
-            self.rec.send_columns(f"tracks/{tid}", indexes=[rr.TimeColumn("vehicle_time", duration=np.array(t))],
-                                  columns=rr.Points2D.columns(positions=np.column_stack([x, y]), radii=np.array(radius),
-                                                              labels=list(label), colors=[TRACK_COLOR] * len(t)))
         routes = self._route_rows.pop(tid, None)
-        if routes:
-            t, strips = zip(*routes)
-            self.rec.send_columns(f"tracks/{tid}/route", indexes=[rr.TimeColumn("vehicle_time", duration=np.array(t))],
-                                  columns=rr.LineStrips2D.columns(strips=[np.asarray(r) for r in strips],
-                                                                  colors=[TRACK_COLOR] * len(t)))
+        if rows or routes:
+            self.stream.call(_send_track, tid, rows, routes)
 
     def log_decision(self, t_s: float, record: dict, level: str = "INFO") -> None:
-        rr = self._rr
-        self._t(t_s)
         text = record.get("reason") or record.get("text") or ""
-        self.rec.log("decisions", rr.TextLog(f"{text} | {json.dumps(record, default=json_default)}", level=level))
         pts = record.get("intersection_points_xy")
-        if pts:
-            self.rec.log("executive/intersections", rr.Points2D(np.asarray(pts, dtype=float).reshape(-1, 2),
-                                                               radii=[0.3], colors=[[255, 200, 0]]))
+        self.stream.call(_send_decision, float(t_s), f"{text} | {json.dumps(record, default=json_default)}", level,
+                         np.asarray(pts, dtype=float).reshape(-1, 2) if pts else None)
+
+
+# What the writer process runs (RerunStream.call): fn(rr, rec, *args), in call order.
+def _at(rec, t_s: float):
+    """``rec`` with its time cursor at ``t_s`` s of vehicle time."""
+    rec.set_time("vehicle_time", duration=t_s)
+    return rec
+
+
+def _send_styles(rr, rec) -> None:
+    """The constant radii and colours of the batched entities, once, static."""
+    rec.log("rover/pose", rr.Points2D.from_fields(radii=[0.15], colors=[POSE_COLOR]), static=True)
+    rec.log("scan/points", rr.Points2D.from_fields(radii=[0.05], colors=[[180, 180, 180]]), static=True)
+    rec.log("scan/unexplained", rr.Points2D.from_fields(radii=[0.08], colors=[[255, 60, 60]]), static=True)
+
+
+def _send_map(rr, rec, images, centres, res: float) -> None:
+    for name, img in images:
+        rec.log(name, rr.Image(img), static=True)
+    if centres is not None:
+        rec.log("map/obstacles", rr.Boxes2D(centers=centres, half_sizes=[[res / 2, res / 2]] * len(centres),
+                                            colors=[[60, 60, 60]]), static=True)
+
+
+def _send_plan(rr, rec, t_s: float, name: str, pts, curves, img) -> None:
+    color = {"plan/global": [40, 120, 255], "plan/detour": [255, 140, 0], "plan/active": [0, 200, 120]}.get(name, [200, 200, 200])
+    _at(rec, t_s).log(name, rr.LineStrips2D([pts], colors=[color]))
+    for key, it, val in curves:   # one column per curve (300 single-row logs took ~30 ms)
+        rec.send_columns(f"{name}/convergence/{key}",
+                         indexes=[rr.TimeColumn("iteration", sequence=it),
+                                  rr.TimeColumn("vehicle_time", duration=np.full(len(it), t_s))],
+                         columns=rr.Scalars.columns(scalars=val))
+    if img is not None:
+        rec.log(f"{name}/pheromone", rr.Image(img))
+
+
+def _send_trail(rr, rec, t_s: float | None, trail) -> None:
+    """The whole trail so far, at ``t_s`` (None: at the time last set, as at close)."""
+    (rec if t_s is None else _at(rec, t_s)).log("rover/trail", rr.LineStrips2D([trail], colors=[POSE_COLOR]))
+
+
+def _send_poses(rr, rec, rows) -> None:
+    """``rows``: (n, 4) of t, x, y, yaw."""
+    times = [rr.TimeColumn("vehicle_time", duration=rows[:, 0])]
+    xy = rows[:, 1:3]
+    rec.send_columns("rover/pose", indexes=times, columns=rr.Points2D.columns(positions=xy))
+    heading = 0.5 * np.column_stack([np.cos(rows[:, 3]), np.sin(rows[:, 3])])
+    rec.send_columns("rover/heading", indexes=times, columns=rr.Arrows2D.columns(origins=xy, vectors=heading))
+
+
+def _send_setpoints(rr, rec, rows) -> None:
+    """``rows``: (n, 3) of t, speed, yaw rate."""
+    times = [rr.TimeColumn("vehicle_time", duration=rows[:, 0])]
+    rec.send_columns("rover/setpoint/speed_m_s", indexes=times, columns=rr.Scalars.columns(scalars=rows[:, 1]))
+    rec.send_columns("rover/setpoint/yaw_rate_rad_s", indexes=times, columns=rr.Scalars.columns(scalars=rows[:, 2]))
+
+
+def _send_scans(rr, rec, columns) -> None:
+    """``columns``: the held-back scans as (t, seq, pose, angles, ranges, points, unexplained) columns."""
+    t, seq, pose, angles, ranges, points, unexplained = columns
+    times = [rr.TimeColumn("vehicle_time", duration=np.array(t)), rr.TimeColumn("scan", sequence=np.array(seq))]
+    lengths = [len(a) for a in angles]
+    raw = [*rr.AnyValues.columns(pose_m_rad=np.array(pose).ravel()).partition([3] * len(pose)),
+           *rr.AnyValues.columns(angles_rad=np.concatenate(angles), ranges_m=np.concatenate(ranges)).partition(lengths)]
+    rec.send_columns("scan/raw", indexes=times, columns=raw)
+    for name, pts in (("scan/points", points), ("scan/unexplained", unexplained)):
+        cols = rr.Points2D.columns(positions=np.concatenate(pts)).partition([len(p) for p in pts])
+        rec.send_columns(name, indexes=times, columns=cols)
+
+
+def _send_track(rr, rec, tid: int, rows, routes) -> None:
+    if rows:
+        t, x, y, radius, label = zip(*rows)
+        rec.send_columns(f"tracks/{tid}", indexes=[rr.TimeColumn("vehicle_time", duration=np.array(t))],
+                         columns=rr.Points2D.columns(positions=np.column_stack([x, y]), radii=np.array(radius),
+                                                     labels=list(label), colors=[TRACK_COLOR] * len(t)))
+    if routes:
+        t, strips = zip(*routes)
+        rec.send_columns(f"tracks/{tid}/route", indexes=[rr.TimeColumn("vehicle_time", duration=np.array(t))],
+                         columns=rr.LineStrips2D.columns(strips=[np.asarray(r) for r in strips],
+                                                         colors=[TRACK_COLOR] * len(t)))
+
+
+def _send_drop(rr, rec, t_s: float, tid: int, why: str) -> None:
+    _at(rec, t_s).log(f"tracks/{tid}", rr.Clear(recursive=True))
+    rec.log("tracks/log", rr.TextLog(f"track {tid} dropped: {why}", level="INFO"))
+
+
+def _send_decision(rr, rec, t_s: float, entry: str, level: str, pts) -> None:
+    _at(rec, t_s).log("decisions", rr.TextLog(entry, level=level))
+    if pts is not None:
+        rec.log("executive/intersections", rr.Points2D(pts, radii=[0.3], colors=[[255, 200, 0]]))
 
 
 def json_default(o):

@@ -1,8 +1,8 @@
 """Rerun recording of the true world (``--rerun OUT.rrd``; never spawns a viewer).
 
-Imported only when ``--rerun`` is given (rerun-sdk 0.41).  Everything goes to a
-``RecordingStream`` saved to a file, on the ``sim_time`` timeline (a duration, seconds of
-the sim clock).  Entities (2-D, map frame, metres):
+Imported only when ``--rerun`` is given (rerun-sdk 0.41, which only the writer process
+imports: :mod:`iaco_onboard.rerun_writer`).  Everything goes to a ``RecordingStream``
+saved to a file, on the ``sim_time`` timeline (a duration, seconds of the sim clock).  Entities (2-D, map frame, metres):
 
 * ``world/map/obstacles``   Boxes2D of the merged static boxes (static)
 * ``world/map/goal``, ``world/map/start``  Points2D (static)
@@ -19,16 +19,18 @@ from __future__ import annotations
 import math
 
 import numpy as np
-import rerun as rr
 
 from firmware_iface.messages import CommandAck, ObstacleScan, StatusText
+from iaco_onboard.rerun_writer import RerunStream
 
 
 class Recorder:
+    """The sim's recording, written by a child process (:class:`RerunStream`): this process
+    keeps and batches the rows and never imports rerun."""
+
     def __init__(self, path: str, pose_rate_hz: float = 20.0, trail_period_s: float = 1.0):
         self.path = str(path)
-        self.rec = rr.RecordingStream("iaco_sim")
-        self.rec.save(self.path)
+        self.stream = RerunStream("iaco_sim", self.path)
         self.pose_period = 1.0 / pose_rate_hz
         self.trail_period = trail_period_s
         self._next_pose = 0.0
@@ -40,34 +42,16 @@ class Recorder:
         self._scans: list[tuple] = []       # (t, rover xy, hits (n, 2)) not yet sent
         self._rows: list[tuple] = []        # (t, rover xy, heading strip, obstacle xys) not yet sent
 
-    def _t(self, t_s: float) -> None:
-        self.rec.set_time("sim_time", duration=t_s)
-
     def log_world(self, sim) -> None:
         w = sim.world
-        rec = self.rec
-        rec.log("world/map/obstacles", rr.Boxes2D(centers=w.box_center, half_sizes=w.box_half,
-                                                  colors=[(90, 90, 90)]), static=True)
-        rec.log("world/map/goal", rr.Points2D([sim.scenario.goal_xy_m], radii=0.3, colors=[(0, 200, 0)],
-                                              labels=["goal"]), static=True)
-        rec.log("world/map/start", rr.Points2D([sim.scenario.start_xy_m], radii=0.2, colors=[(0, 120, 255)],
-                                               labels=["start"]), static=True)
-        for tr in sim.scenario.tracks:
-            rec.log(f"world/obstacles/{tr.spec.name}/route",
-                    rr.LineStrips2D([tr.route_xy_m], colors=[(255, 150, 0)]), static=True)
-        rec.log("world/rover", rr.Points2D.from_fields(radii=w.rover_radius_m, colors=[(30, 80, 230)]), static=True)
-        rec.log("world/rover/heading", rr.LineStrips2D.from_fields(colors=[(30, 80, 230)]), static=True)
-        rec.log("world/lidar/hits", rr.Points2D.from_fields(radii=0.05, colors=[(255, 200, 0)]), static=True)
-        rec.log("world/lidar/rays", rr.LineStrips2D.from_fields(colors=[(255, 230, 120)]), static=True)
-        for i, name in enumerate(w.obstacle_names):
-            rec.log(f"world/obstacles/{name}", rr.Points2D.from_fields(radii=float(w.obstacle_radius[i]),
-                                                                       colors=[(230, 40, 30)], labels=[name]), static=True)
+        self.stream.call(_send_world, w.box_center, w.box_half, w.rover_radius_m, sim.scenario.goal_xy_m,
+                         sim.scenario.start_xy_m, [(tr.spec.name, tr.route_xy_m) for tr in sim.scenario.tracks],
+                         [(name, float(w.obstacle_radius[i])) for i, name in enumerate(w.obstacle_names)])
         self.log_step(sim, [], [])
 
     def log_step(self, sim, contacts, outbox) -> None:
         t = sim.t_s
         st = sim.rover.state
-        rec = self.rec
         if t + 1e-9 >= self._next_pose:
             self._next_pose += self.pose_period
             self._trail.append((st.x_m, st.y_m))
@@ -83,28 +67,20 @@ class Recorder:
             self._log_scan(t, sim.last_scan, st)
         ep_count = len(sim.truth.collisions)
         if ep_count > self._ncontacts:
-            self._t(t)
             new = sim.truth.collisions[self._ncontacts:]
             self._ncontacts = ep_count
-            rec.log("world/contacts", rr.Points2D([e["position_xy_m"] for e in new], radii=0.15,
-                                                  colors=[(255, 0, 255)]))
-            for e in new:
-                rec.log("world/contacts/log", rr.TextLog(f"contact with {e['object']} at {e['position_xy_m']}",
-                                                         level=rr.TextLogLevel.ERROR))
+            self.stream.call(_send_contacts, t, [e["position_xy_m"] for e in new],
+                             [f"contact with {e['object']} at {e['position_xy_m']}" for e in new])
         nf = len(sim.vehicle.failsafe_events)
         if nf > self._nfailsafe:
             self._nfailsafe = nf
-            self._t(t)
-            rec.log("world/events", rr.TextLog("failsafe: setpoint timeout", level=rr.TextLogLevel.WARN))
+            self.stream.call(_send_event, t, "failsafe: setpoint timeout", "WARN")
         for m in outbox:
             if isinstance(m, StatusText):
-                self._t(t)
-                rec.log("world/events", rr.TextLog(f"vehicle: {m.text}", level=rr.TextLogLevel.INFO))
+                self.stream.call(_send_event, t, f"vehicle: {m.text}", "INFO")
             elif isinstance(m, CommandAck):
-                self._t(t)
-                rec.log("world/events", rr.TextLog(f"ack {m.kind.value}: {'accepted' if m.accepted else 'rejected'}"
-                                                   f"{' (' + m.reason + ')' if m.reason else ''}",
-                                                   level=rr.TextLogLevel.DEBUG))
+                self.stream.call(_send_event, t, f"ack {m.kind.value}: {'accepted' if m.accepted else 'rejected'}"
+                                 f"{' (' + m.reason + ')' if m.reason else ''}", "DEBUG")
 
     def _flush_rows(self, sim) -> None:
         """The rover, its heading and the obstacles at ``pose_rate_hz``, and the scans, sent
@@ -112,17 +88,9 @@ class Recorder:
         the sim's logging cost); their radii, colours and labels are static (see
         :meth:`log_world`)."""
         self._flush_scans()
-        if not self._rows:
-            return
-        t, rover, heading, obstacles = zip(*self._rows)
-        self._rows = []
-        times = [rr.TimeColumn("sim_time", duration=np.array(t))]
-        self.rec.send_columns("world/rover", indexes=times, columns=rr.Points2D.columns(positions=np.array(rover)))
-        self.rec.send_columns("world/rover/heading", indexes=times,
-                              columns=rr.LineStrips2D.columns(strips=np.array(heading)[:, None]))
-        for i, name in enumerate(sim.world.obstacle_names):
-            self.rec.send_columns(f"world/obstacles/{name}", indexes=times,
-                                  columns=rr.Points2D.columns(positions=np.array([o[i] for o in obstacles])))
+        if self._rows:
+            self.stream.call(_send_rows, list(sim.world.obstacle_names), list(zip(*self._rows)))
+            self._rows = []
 
     def _log_scan(self, t: float, scan: ObstacleScan, st) -> None:
         """Held back and sent in columns with the poses (one ``log`` pair per scan was the
@@ -134,27 +102,79 @@ class Recorder:
         self._scans.append((t, (st.x_m, st.y_m), pts))
 
     def _flush_scans(self) -> None:
-        if not self._scans:
-            return
-        t, origin, pts = zip(*self._scans)
-        self._scans = []
-        times = [rr.TimeColumn("sim_time", duration=np.array(t))]
-        lengths = [len(p) for p in pts]
-        hits = np.concatenate(pts).reshape(-1, 2)
-        self.rec.send_columns("world/lidar/hits", indexes=times,
-                              columns=rr.Points2D.columns(positions=hits).partition(lengths))
-        starts = np.repeat(np.asarray(origin, dtype=float).reshape(-1, 2), lengths, axis=0)
-        rays = np.stack([starts, hits], axis=1)                     # (n, 2, 2): one strip per ray
-        self.rec.send_columns("world/lidar/rays", indexes=times,
-                              columns=rr.LineStrips2D.columns(strips=list(rays)).partition(lengths))
+        if self._scans:
+            self.stream.call(_send_scans, list(zip(*self._scans)))
+            self._scans = []
 
     def _log_trail(self, t: float) -> None:
         if len(self._trail) >= 2:
-            self._t(t)
-            self.rec.log("world/rover/trail", rr.LineStrips2D([np.asarray(self._trail)], colors=[(30, 80, 230)]))
+            self.stream.call(_send_trail, t, np.asarray(self._trail))
 
     def close(self, sim) -> None:
         self._flush_rows(sim)
         self._log_trail(sim.t_s)
-        self.rec.flush()
-        self.rec.disconnect()
+        self.stream.close()
+
+
+# What the writer process runs (RerunStream.call): fn(rr, rec, *args), in call order.
+def _at(rec, t_s: float):
+    """``rec`` with its time cursor at ``t_s`` s of sim time."""
+    rec.set_time("sim_time", duration=t_s)
+    return rec
+
+
+def _send_world(rr, rec, box_center, box_half, rover_radius, goal, start, routes, obstacles) -> None:
+    rec.log("world/map/obstacles", rr.Boxes2D(centers=box_center, half_sizes=box_half, colors=[(90, 90, 90)]),
+            static=True)
+    rec.log("world/map/goal", rr.Points2D([goal], radii=0.3, colors=[(0, 200, 0)], labels=["goal"]), static=True)
+    rec.log("world/map/start", rr.Points2D([start], radii=0.2, colors=[(0, 120, 255)], labels=["start"]), static=True)
+    for name, route in routes:
+        rec.log(f"world/obstacles/{name}/route", rr.LineStrips2D([route], colors=[(255, 150, 0)]), static=True)
+    rec.log("world/rover", rr.Points2D.from_fields(radii=rover_radius, colors=[(30, 80, 230)]), static=True)
+    rec.log("world/rover/heading", rr.LineStrips2D.from_fields(colors=[(30, 80, 230)]), static=True)
+    rec.log("world/lidar/hits", rr.Points2D.from_fields(radii=0.05, colors=[(255, 200, 0)]), static=True)
+    rec.log("world/lidar/rays", rr.LineStrips2D.from_fields(colors=[(255, 230, 120)]), static=True)
+    for name, radius in obstacles:
+        rec.log(f"world/obstacles/{name}", rr.Points2D.from_fields(radii=radius, colors=[(230, 40, 30)], labels=[name]),
+                static=True)
+
+
+def _send_rows(rr, rec, names, columns) -> None:
+    """``columns``: the held-back (t, rover xy, heading strip, obstacle xys) rows as columns."""
+    t, rover, heading, obstacles = columns
+    times = [rr.TimeColumn("sim_time", duration=np.array(t))]
+    rec.send_columns("world/rover", indexes=times, columns=rr.Points2D.columns(positions=np.array(rover)))
+    rec.send_columns("world/rover/heading", indexes=times,
+                     columns=rr.LineStrips2D.columns(strips=np.array(heading)[:, None]))
+    for i, name in enumerate(names):
+        rec.send_columns(f"world/obstacles/{name}", indexes=times,
+                         columns=rr.Points2D.columns(positions=np.array([o[i] for o in obstacles])))
+
+
+def _send_scans(rr, rec, columns) -> None:
+    """``columns``: the held-back (t, rover xy, hits (n, 2)) scans as columns."""
+    t, origin, pts = columns
+    times = [rr.TimeColumn("sim_time", duration=np.array(t))]
+    lengths = [len(p) for p in pts]
+    hits = np.concatenate(pts).reshape(-1, 2)
+    rec.send_columns("world/lidar/hits", indexes=times, columns=rr.Points2D.columns(positions=hits).partition(lengths))
+    starts = np.repeat(np.asarray(origin, dtype=float).reshape(-1, 2), lengths, axis=0)
+    # (n, 2, 2): one strip per ray, given as one array (a list of arrays is converted ray by
+    # ray in Python: ~8 ms a flush, 0.3 s a run)
+    rays = np.stack([starts, hits], axis=1)
+    rec.send_columns("world/lidar/rays", indexes=times,
+                     columns=rr.LineStrips2D.columns(strips=rays).partition(lengths))
+
+
+def _send_trail(rr, rec, t_s: float, trail) -> None:
+    _at(rec, t_s).log("world/rover/trail", rr.LineStrips2D([trail], colors=[(30, 80, 230)]))
+
+
+def _send_contacts(rr, rec, t_s: float, points, texts) -> None:
+    _at(rec, t_s).log("world/contacts", rr.Points2D(points, radii=0.15, colors=[(255, 0, 255)]))
+    for text in texts:
+        rec.log("world/contacts/log", rr.TextLog(text, level="ERROR"))
+
+
+def _send_event(rr, rec, t_s: float, text: str, level: str) -> None:
+    _at(rec, t_s).log("world/events", rr.TextLog(text, level=level))
