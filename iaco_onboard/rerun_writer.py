@@ -116,9 +116,12 @@ def main(argv: list[str] | None = None) -> int:
             break
         fn(rr, rec, *args)
     rec.flush()
-    rec.disconnect()
+    rec.disconnect()    # the file is complete and closed here
     return 0
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    code = main()
+    # skip the interpreter's teardown with rerun loaded (0.1-0.15 s, while the parent waits)
+    sys.stderr.flush()
+    os._exit(code)
