@@ -67,8 +67,9 @@ class NullRecorder:
 
 class RerunRecorder:
     """Writes one ``.rrd`` (and optionally streams to a viewer at ``url``) through a child
-    process (:class:`~iaco_onboard.rerun_writer.RerunStream`): this process keeps the rows,
-    batches them and hands each batch over; it never imports rerun."""
+    process (:class:`~iaco_onboard.rerun_writer.RerunStream`; ``stream`` replaces it, as
+    tests do): this process keeps the rows, batches them and hands each batch over; it
+    never imports rerun."""
 
     enabled = True
 

@@ -1,7 +1,7 @@
 """``iaco-hil``: the main job — sim and planner as two OS processes over a real link.
 
 Starts ``iaco-onboard`` (the companion, listening) and ``iaco-sim`` (the vehicle) on
-loopback at once (each spends about a second importing and setting up; the sim, started
+loopback at once (each spends ~0.4 s importing and setting up; the sim, started
 with ``--go-on-stdin``, sends nothing until the planner has logged that its link is open),
 waits for the planner to finish, stops the sim (SIGTERM, so it still writes its
 report), and prints a short summary from the sim's ground-truth report and the planner's
@@ -125,8 +125,9 @@ def run_hil(scenario: Path, link: str = "udp", out_dir: Path | None = None, spee
         s_cmd += sim_args or []
         planner = subprocess.Popen(p_cmd, stdout=open(run.planner_log, "w"), stderr=subprocess.STDOUT, env=penv)
         procs.append(planner)
-        # both start at once (each spends ~1 s importing and setting up, on its own core);
-        # the sim sends nothing until the planner's link is open
+        # both start at once (each spends ~0.4 s importing and setting up, on its own core;
+        # rerun is imported by their writer processes); the sim sends nothing until the
+        # planner's link is open
         sim = subprocess.Popen(s_cmd + ["--go-on-stdin"], stdin=subprocess.PIPE, stdout=open(run.sim_log, "w"),
                                stderr=subprocess.STDOUT, env=penv)
         procs.append(sim)
