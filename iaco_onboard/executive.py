@@ -1095,6 +1095,12 @@ class Decision:
         }
 
 
+def eq5_wait_s(rover_diameter_m: float, v_r: float, do_m: float, obstacle_speed_m_s: float) -> float:
+    """Eq 5: the rover waits ``T_RW = max(Dr / V_R, Do / V_DO)`` s (a standing obstacle:
+    Dr / V_R)."""
+    return max(rover_diameter_m / v_r, do_m / obstacle_speed_m_s if obstacle_speed_m_s > 0 else 0.0)
+
+
 def _worst_hypothesis(decisions: Sequence[Decision]) -> Decision:
     """One track's decision over its motion hypotheses: the most restrictive, and among
     equals the one predicting it closest (a CONTINUE that foresees a conflict over one
@@ -1244,13 +1250,12 @@ class CollisionExecutive:
             if best.action is Action.STOP and best.test == "clearance":
                 tr = next((t for t in confirmed if t.id == best.track_id), None)
                 closing = tr is not None and (rover[0] - tr.x_m) * tr.vx_m_s + (rover[1] - tr.y_m) * tr.vy_m_s > 0
-                going_on = (joint is not None and joint.l_rc_m == 0.0 and joint.action is Action.CONTINUE
-                            and tr is not None and tr.id in {h.track_id for h in self._hazards(confirmed, rover)})
                 if closing and retreat is not None:
                     # it is closing in on a rover standing in a band: back out instead of stopping
                     best = replace(retreat, reason=f"{best.reason.split(':')[0]} and closing in: "
                                    + retreat.reason.split(": ", 1)[-1])
-                elif closing and going_on:
+                elif (closing and joint is not None and joint.l_rc_m == 0.0 and joint.action is Action.CONTINUE
+                      and tr.id in {h.track_id for h in self._hazards(confirmed, rover)}):
                     # ...or drive on when the joint test (this track among its hazards) says that
                     # beats standing: a stop in the band lets it run into the rover (seed 1029)
                     best = replace(joint, reason=f"{best.reason.split(':')[0]} and closing in: "
@@ -1289,7 +1294,7 @@ class CollisionExecutive:
                 continue
             do = max(float(t.diameter_m), p.min_obstacle_diameter_m)
             clr = 0.5 * (p.rover_diameter_m + do)
-            t_rw = max(p.rover_diameter_m / p.rover_speed_m_s, do / m.speed_m_s if m.speed_m_s > 0 else 0.0)
+            t_rw = eq5_wait_s(p.rover_diameter_m, p.rover_speed_m_s, do, m.speed_m_s)
             out.append(Hazard(t.id, m, clr, clr + p.wait_margin_m, t_rw))
             speed = float(t.speed_m_s)
             if (p.joint_arbiter and rover is not None and m.kind == "reciprocating" and p.arbiter_straight_s > 0
@@ -1559,9 +1564,9 @@ class CollisionExecutive:
                 hit, test = True, "window"
         band = clr + p.wait_margin_m
         s_in, s_out = band_interval(poly, motion.a, motion.b, band, l_rc)
-        drives = (self._drive(poly, v_r, v_r), self._drive(poly, 0.0, v_r))   # on at V_R, or from standstill
-        pass_hit = p.window_test and any(passage_min_distance(poly, motion, s_in, s_out, dr, p.sim_step_s)
-                                         <= clr + p.passage_margin_m for dr in drives)
+        pass_hit = p.window_test and any(passage_min_distance(poly, motion, s_in, s_out, self._drive(poly, v0, v_r),
+                                                              p.sim_step_s) <= clr + p.passage_margin_m
+                                         for v0 in (v_r, 0.0))   # on at V_R, or from standstill
         inside = p.window_test and s_in <= 0.0
         if inside:
             # in the band a stop is the worst place to be: only the passage itself counts
@@ -1586,7 +1591,7 @@ class CollisionExecutive:
             return Decision(Action.CONTINUE, 2, f"side collision with track {track.id} predicted at {cname} in "
                             f"{t_rc:.1f} s ({test} test): continue, re-checked every scan "
                             f"({s_in:.2f} m to the {band:.2f} m band)", **common)
-        t_rw = max(p.rover_diameter_m / v_r, do / motion.speed_m_s if motion.speed_m_s > 0 else 0.0)  # Eq 5
+        t_rw = eq5_wait_s(p.rover_diameter_m, v_r, do, motion.speed_m_s)
         where = f"{s_in:.2f} m before the route's {band:.2f} m band" if s_in > 0 else "inside the route's band"
         return Decision(Action.WAIT, 2, f"side collision with track {track.id} at {cname} ({test} test, C_DOC "
                         f"{c_doc:.2f} m, clearance {clr:.2f} m): wait {t_rw:.1f} s at {at}, {where}",
@@ -1631,7 +1636,7 @@ class CollisionExecutive:
         s_meet = v_r * t_meet
         rel = float(np.dot(poly.tangent_at(s_meet)[0], motion.velocities(t_meet)[0]))
         common.update(t_rc_s=t_meet, c_doc_m=float(d[k]), l_doc_m=motion.speed_m_s * t_meet)
-        t_rw = max(p.rover_diameter_m / v_r, do / motion.speed_m_s if motion.speed_m_s > 0 else 0.0)
+        t_rw = eq5_wait_s(p.rover_diameter_m, v_r, do, motion.speed_m_s)
         if rel >= 0:  # beyond the paper: it moves our way ahead of us — follow by waiting
             learn = self._follow_unlearned(poly, track, motion, do, s1, clr, v_r, span, at, common)
             if learn is not None:
@@ -1679,7 +1684,7 @@ class CollisionExecutive:
         if not np.any(inside) or inside[0]:
             return None
         s_band = float(ss[int(np.argmax(inside))])
-        t_rw = max(p.rover_diameter_m / v_r, do / motion.speed_m_s)  # Eq 5
+        t_rw = eq5_wait_s(p.rover_diameter_m, v_r, do, motion.speed_m_s)
         d_act = p.stop_distance_m(v_r) + v_r * p.sim_step_s
         if s_band > d_act:
             return Decision(Action.CONTINUE, 3, f"track {track.id} ahead on {span} moving the same way, its route not "

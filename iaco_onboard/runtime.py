@@ -709,7 +709,7 @@ class Runtime:
         ids = ", ".join(str(t.id) for t in routed)
         stuck_s = self.t_s - since_s
         result, why = None, "the rover is off the planning grid"
-        for band in (blocked_band(True), blocked_band(False)):
+        for band in (blocked_band(wide) for wide in (True, False)):
             if band[goal]:
                 why = "the goal is on one"
                 continue
