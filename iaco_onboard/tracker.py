@@ -30,6 +30,17 @@ Pipeline per scan (:meth:`ObstacleTracker.update`):
    between the span's nearest edge and the centre bearing; the bearing (searched within
    the cluster's span, one sector either side) that best explains the reported ranges
    wins.  Without it a 5-degree sector scan quantises a 10 m bearing to ~0.9 m.
+   **Occlusion:** an end of a cluster is *cut* when the next beam that way is a static
+   return no more than ``occlusion_margin_m`` beyond it (nearer: a wall in front; about as
+   far: the body's own returns explained away as the wall it passes) and the map is free
+   behind that return at the cluster's range (a body could hide there).  With one end cut
+   the visible arc is a sliver that shrinks toward the wall as the obstacle drives behind it,
+   its centre standing still at the occlusion edge; the other end is the body's real edge,
+   so the centre is placed from it: ``asin(R / rc)`` round from the edge beam toward the cut
+   side, at ``rc`` = the edge return's range + R/2, with ``R`` = half of
+   ``max(D, occluded_diameter_m)``.  (Campaign seed 1109: the centre stood at the edge at
+   0.1 m/s, was "seen absent" and dropped, and the rover drove into the hidden route; on its
+   recorded scans the track now follows the obstacle out of sight within 0.3 m.)
 5. **Association.**  Tracks are predicted to the scan time (:meth:`_TrackState.predict`:
    along the learned route, folding at its ends, when there is one; else at constant
    velocity, stopped where the static map's free space along the motion ends); greedy
@@ -135,6 +146,9 @@ class TrackerParams:
     absent_view_m: float = 6.0          # beyond this range an empty beam is no evidence (keep below the lidar's range)
     unseen_turn_gap_s: float = 0.4      # a reversal next to a gap this long in the sightings was not seen: its
                                         # end is pushed on through free space like single_turn_end "map" (0: off)
+    occlusion_margin_m: float = 0.2     # a static return this much nearer on the next beam hides part of a cluster
+    occluded_diameter_m: float = 1.0    # ...whose centre is then placed from its visible edge at this diameter
+                                        # (at least); 0 turns the occlusion handling off
 
     def validate(self) -> None:
         require(self.static_tolerance_m >= 0, f"static_tolerance_m must be >= 0, got {self.static_tolerance_m}")
@@ -170,6 +184,9 @@ class TrackerParams:
         require(self.absent_margin_m >= 0, "absent_margin_m must be >= 0")
         require(self.absent_view_m > 0, "absent_view_m must be > 0")
         require(self.unseen_turn_gap_s >= 0, "unseen_turn_gap_s must be >= 0")
+        require(self.occlusion_margin_m >= 0, "occlusion_margin_m must be >= 0")
+        require(self.occluded_diameter_m == 0 or self.min_diameter_m <= self.occluded_diameter_m <= self.max_diameter_m,
+                "occluded_diameter_m must be 0 (off) or within [min_diameter_m, max_diameter_m]")
 
 
 @dataclass(frozen=True)
@@ -220,13 +237,19 @@ class Track:
 
 @dataclass(frozen=True)
 class Observation:
-    """One cluster turned into an obstacle estimate (map frame, m)."""
+    """One cluster turned into an obstacle estimate (map frame, m).
+
+    ``occluded``: how many of the cluster's two angular ends are cut off by a nearer static
+    return on the next beam with free map space behind it (part of the body may be hidden
+    there).  With one end cut the centre is placed from the other, visible edge (see
+    :meth:`ObstacleTracker._observations`); with both it is the visible arc's, as usual."""
 
     x_m: float
     y_m: float
     diameter_m: float
     n_points: int
     chord_m: float
+    occluded: int = 0
 
 
 @dataclass(frozen=True)
@@ -426,6 +449,8 @@ class ObstacleTracker:
         if n == 0:
             return []
         order = np.argsort(np.mod(world, 2 * math.pi), kind="stable")
+        pos = np.empty(n, dtype=np.int64)
+        pos[order] = np.arange(n)
 
         def near(i: int, j: int) -> bool:
             gap = p.cluster_gap_m + p.cluster_gap_beams * min(rng[i], rng[j]) * increment
@@ -469,10 +494,46 @@ class ObstacleTracker:
                 radii = self._radii if len(cl) >= 3 else np.array([0.5 * d])
                 bearing, radius = _fit_circle(wa, rng[cl], increment, r_near, radii, bearing)
                 d = 2.0 * radius
-            reach = r_near + 0.5 * d
+            cut_first, cut_last = (self._hidden_beyond(rover, cl[0], -1, pos, order, rng, world, static, increment),
+                                   self._hidden_beyond(rover, cl[-1], +1, pos, order, rng, world, static, increment))
+            if cut_first != cut_last:
+                # one end hidden behind a nearer wall: the visible arc shrinks toward the wall as the
+                # body moves behind it, so its centre lags (it stood still at the occlusion edge while
+                # the obstacle drove on out of sight: campaign seed 1109); the other end is the
+                # body's real edge, so place the centre from there
+                d = max(d, p.occluded_diameter_m)
+                edge_i = cl[-1] if cut_first else cl[0]
+                edge = world[edge_i]
+                toward_cut = -1.0 if cut_first else 1.0
+                # the edge sector's minimum lies between the tangent point (about the centre's
+                # range) and about a radius nearer, and the nearest point may be hidden: take
+                # the centre half a radius beyond the edge return
+                reach = float(rng[edge_i]) + 0.25 * d
+                bearing = float(edge + toward_cut * math.asin(min(1.0, 0.5 * d / reach)))
+            else:
+                reach = r_near + 0.5 * d
             out.append(Observation(float(rover[0] + reach * math.cos(bearing)),
-                                   float(rover[1] + reach * math.sin(bearing)), d, len(cl), chord))
+                                   float(rover[1] + reach * math.sin(bearing)), d, len(cl), chord,
+                                   int(cut_first) + int(cut_last)))
         return out
+
+    def _hidden_beyond(self, rover: np.ndarray, end: int, side: int, pos: np.ndarray, order: np.ndarray,
+                       rng: np.ndarray, world: np.ndarray, static: np.ndarray, increment: float) -> bool:
+        """Whether a cluster's end point ``end`` (index into the scan's points) is cut off on
+        ``side`` (-1: toward smaller angles, +1: larger): the next return that way is on the
+        adjacent beam, static, at least ``occlusion_margin_m`` nearer, and the map is free
+        behind it at the end's range (a body could be there, unseen)."""
+        p = self.params
+        if p.occluded_diameter_m <= 0 or increment <= 0 or len(order) < 2:
+            return False
+        nb = int(order[(int(pos[end]) + side) % len(order)])
+        if nb == end or not static[nb]:
+            return False
+        gap = abs((world[nb] - world[end] + math.pi) % (2 * math.pi) - math.pi)
+        if gap > 1.5 * increment or rng[nb] > rng[end] + p.occlusion_margin_m:
+            return False
+        behind = (float(rover[0] + rng[end] * math.cos(world[nb])), float(rover[1] + rng[end] * math.sin(world[nb])))
+        return self.grid.is_free(self.grid.xy_to_cell(*behind))
 
     # ----------------------------------------------------------- association
     def _absence(self, t: float, rover: np.ndarray, yaw: float, angles_rad, ranges_m) -> None:

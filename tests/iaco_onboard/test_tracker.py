@@ -379,3 +379,36 @@ def test_a_reversal_made_out_of_sight_is_not_taken_for_the_route_end():
     assert 9.3 <= lo_off <= 10.3 and seen_off is None       # the vanishing point taken for the end
     assert 7.0 <= lo_on <= 8.3 and abs(hi_on - 12.0) < 0.4   # pushed towards the real end (7)
     assert 9.3 <= min(p[0] for p in seen_on) <= 10.3         # ...and what was seen is kept
+
+
+def test_an_obstacle_driving_behind_a_wall_is_tracked_by_its_visible_edge():
+    """The obstacle drives left at 1 m/s along y = 14.5; a wall (row 7, x = 5..10, y = 12..13)
+    hides the left part of its way from the rover.  While it slides behind the wall the
+    visible arc shrinks toward the wall's edge, and its centre stood nearly still there (seed
+    1109: the track sat at the occlusion edge at 0.1 m/s, was then "seen absent" in plain
+    view and dropped while the obstacle drove on out of sight).  Placed from the visible edge,
+    the centre keeps up with the obstacle, and the hidden track coasts on at its speed.  With
+    ``occluded_diameter_m = 0`` (the old way) it lags, slows down and is dropped."""
+    g = walled_grid(blocks=[(7, c) for c in range(5, 10)])
+    rover = (11.5, 8.5, 1.57)
+    circles = lambda t: [(15.0 - t, 14.5, 0.45)]   # noqa: E731  behind the wall from x ~ 10.5 on
+
+    def follow(params):
+        tr = ObstacleTracker(g, params)
+        out = {}
+        for k in range(0, 91):
+            t = k * 0.1
+            a, r = raycast(g, rover, circles(t))
+            out[round(t, 1)] = tr.update(t, rover[0], rover[1], rover[2], a, r)
+        return out
+
+    new, old = follow(TrackerParams()), follow(TrackerParams(occluded_diameter_m=0.0))
+    for t in (5.1, 5.4, 5.7):               # partly hidden: centre 9.9, 9.6, 9.3
+        (trk,) = new[t]
+        assert trk.x_m == pytest.approx(15.0 - t, abs=0.3) and abs(trk.y_m - 14.5) < 0.35, (t, trk)
+    assert old[5.7][0].x_m - 9.3 > 0.4                   # the old centre stuck at the wall's edge
+    (late,) = new[8.0]                      # out of sight: coasting on at its speed, same id
+    assert late.coasting and late.id == new[5.1][0].id, late
+    assert late.x_m == pytest.approx(7.0, abs=1.0) and late.speed_m_s > 0.6, late
+    (late_old,) = old[8.0]
+    assert late_old.x_m - 7.0 > 1.5 and late_old.speed_m_s < 0.5, late_old
