@@ -26,6 +26,7 @@ Entity paths (documented in the README; scripts read decisions back from ``decis
 ``tracks/log``                  each dropped track and why (unseen too long, or seen absent)
 ``executive/intersections``     intersection points of the latest non-trivial decision
 ``decisions``                   every decision and event as a text log entry (JSON payload)
+``recording/dropped``           only if the writer fell behind and calls were dropped: how many (WARN, last entry)
 ==============================  ==========================================================
 
 Per-pose and per-scan rows (pose, heading, scans, tracks, setpoints) are held back and sent

@@ -13,32 +13,54 @@ thread, so a ``set_time`` holds for the calls after it).  The pipe is non-blocki
 the child has not read yet is kept in the parent, so a call never waits for the child
 (while it still imports rerun, say) and :meth:`RerunStream.close` sends the rest and waits
 until the file is complete.
+
+What is kept is bounded (``max_pending_bytes``, default :data:`MAX_PENDING_BYTES`): a child
+that cannot keep up (a busy machine, a long field run) would otherwise grow the planner's
+memory without end.  A call that would take the kept bytes past the cap is dropped whole
+(the newest call, never one already kept: so never one partly in the pipe, and the pipe
+stays a sequence of whole pickles), and counted (:attr:`RerunStream.dropped_calls`,
+:attr:`RerunStream.dropped_bytes`).  Dropping the newest is the simple choice: what was
+kept goes out in order and unchanged (the recorders' calls each set their own time), so
+the file is the run with gaps where the child was behind, and state that is re-logged (a
+trail) comes back at its next call; dropping the oldest instead would keep the latest
+state for a live viewer but needs the calls kept apart.  At close a dropped count is
+logged as a warning here and, as the recording's last entry, as a ``WARN`` TextLog on
+``recording/dropped`` (exempt from the cap), so that a replay shows that rows are missing.
 """
 
 from __future__ import annotations
 
 import fcntl
+import logging
 import os
 import pickle
 import signal
 import subprocess
 import sys
+from collections import Counter
 from pathlib import Path
 
 PIPE_SIZE = 1 << 20     # bytes: a second of logged rows fits (Linux's default pipe-max-size)
 WRITE_CHUNK = 1 << 16   # bytes per os.write of what is pending
 CLOSE_TIMEOUT_S = 60.0  # the child's time to write out what is left at close
 NICE = 10               # the child's niceness: the planner and the sim come first
+MAX_PENDING_BYTES = 64 << 20   # calls kept here for a child that is behind (a paper run logs ~20 kB/s)
+DROPPED_ENTITY = "recording/dropped"   # the TextLog at close that says how much was dropped
 WRITER = (sys.executable, "-m", "iaco_onboard.rerun_writer")
+
+log = logging.getLogger(__name__)
 
 
 class RerunStream:
     """A rerun ``RecordingStream`` (``app_id``) saved to ``path`` and/or streamed to ``url``,
     in a child process.  ``writer`` is the child's command (the default runs this module
-    with this interpreter; tests pass one that starts late)."""
+    with this interpreter; tests pass one that starts late).  At most ``max_pending_bytes``
+    of calls the child has not taken yet are kept here; a call that does not fit is dropped
+    (the newest: see the module's docstring) and counted in :attr:`dropped_calls` and
+    :attr:`dropped_bytes`."""
 
     def __init__(self, app_id: str, path: "str | Path | None", url: str | None = None,
-                 writer: "tuple[str, ...] | list[str]" = WRITER):
+                 writer: "tuple[str, ...] | list[str]" = WRITER, max_pending_bytes: int = MAX_PENDING_BYTES):
         if path is None and not url:
             raise ValueError("a rerun recording needs a path or a url")
         if path is not None:
@@ -54,17 +76,44 @@ class RerunStream:
             pass   # a smaller pipe only means more is kept here until the child reads it
         os.set_blocking(self._fd, False)
         self._pending = bytearray()
+        self._max_pending = int(max_pending_bytes)
+        self._dropped: Counter[str] = Counter()   # function name -> calls dropped
+        self._dropped_bytes = 0
+        self._target = " and ".join(str(x) for x in (path, url) if x)
 
     @property
     def pending_bytes(self) -> int:
         """Bytes of calls not yet taken by the child (kept here until it reads)."""
         return len(self._pending)
 
+    @property
+    def dropped_calls(self) -> int:
+        """Calls dropped because the child was too far behind (``max_pending_bytes``)."""
+        return sum(self._dropped.values())
+
+    @property
+    def dropped_bytes(self) -> int:
+        """Pickled bytes of the dropped calls."""
+        return self._dropped_bytes
+
     def call(self, fn, *args) -> None:
         """Have the child run ``fn(rr, rec, *args)``; ``fn`` must be a module-level function
-        and ``args`` picklable (and not changed afterwards: they are pickled now)."""
-        self._pending += pickle.dumps((fn, args), protocol=pickle.HIGHEST_PROTOCOL)
+        and ``args`` picklable (and not changed afterwards: they are pickled now).  Dropped
+        (and counted) if it would take what is kept for the child past the cap."""
+        data = pickle.dumps((fn, args), protocol=pickle.HIGHEST_PROTOCOL)
+        if len(self._pending) + len(data) > self._max_pending:
+            self._pump()            # the child may have read since the last call
+            if len(self._pending) + len(data) > self._max_pending:
+                self._dropped[getattr(fn, "__name__", repr(fn))] += 1
+                self._dropped_bytes += len(data)
+                return
+        self._pending += data
         self._pump()
+
+    def _dropped_text(self) -> str:
+        kinds = ", ".join(f"{name} {n}" for name, n in self._dropped.most_common())
+        return (f"{self.dropped_calls} logging calls ({self._dropped_bytes} bytes) dropped: the rerun writer "
+                f"fell behind, rows are missing from this recording ({kinds})")
 
     def _pump(self) -> None:
         while self._pending:
@@ -80,8 +129,14 @@ class RerunStream:
 
     def close(self) -> None:
         """Send what is pending, let the child flush and close the file, and wait for it
-        (raises if it failed: the recording would be incomplete)."""
+        (raises if it failed: the recording would be incomplete).  Calls dropped on the way
+        are reported: a warning logged here and a last ``WARN`` TextLog entry in the
+        recording (:data:`DROPPED_ENTITY`)."""
         os.set_blocking(self._fd, True)
+        if self._dropped:
+            text = self._dropped_text()
+            log.warning("%s: %s", self._target, text)
+            self._pending += pickle.dumps((_log_dropped, (text,)), protocol=pickle.HIGHEST_PROTOCOL)  # past the cap
         self._pump()
         try:
             self._proc.stdin.close()
@@ -94,6 +149,11 @@ class RerunStream:
             code = self._proc.wait()
         if code != 0:
             raise RuntimeError(f"rerun writer exited with {code}: the recording may be incomplete")
+
+
+def _log_dropped(rr, rec, text: str) -> None:
+    """The child's last entry when calls were dropped (at the time last set)."""
+    rec.log(DROPPED_ENTITY, rr.TextLog(text, level="WARN"))
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -12,6 +12,7 @@ saved to a file, on the ``sim_time`` timeline (a duration, seconds of the sim cl
 * ``world/lidar/hits``, ``world/lidar/rays``  Points2D / LineStrips2D per scan (sector minima)
 * ``world/contacts``        Points2D where a contact episode starts, plus a TextLog
 * ``world/events``          TextLog: failsafe, vehicle StatusText, command acks
+* ``recording/dropped``     TextLog (WARN), only if the writer fell behind: how many calls were dropped
 """
 
 from __future__ import annotations

@@ -1,10 +1,11 @@
 """The rerun writer process: the recording processes never import rerun, calls never wait
-for the writer (what it has not read is kept and sent at close), and a failed writer is
-reported at close."""
+for the writer (what it has not read is kept and sent at close, up to a cap: past it calls
+are dropped, counted and reported), and a failed writer is reported at close."""
 
 from __future__ import annotations
 
 import json
+import logging
 import subprocess
 import sys
 from pathlib import Path
@@ -16,9 +17,20 @@ pytest.importorskip("rerun")
 import numpy as np  # noqa: E402
 
 from iaco_onboard.rerun_log import RerunRecorder, read_decisions, read_rrd  # noqa: E402
-from iaco_onboard.rerun_writer import WRITER, RerunStream  # noqa: E402
+from iaco_onboard.rerun_writer import DROPPED_ENTITY, WRITER, RerunStream  # noqa: E402
 
 REPO = Path(__file__).resolve().parents[2]
+
+
+def _late_writer(gate: Path) -> list[str]:
+    """A writer that starts reading only once ``gate`` exists (as one still importing rerun;
+    it gives up waiting after 20 s: a blocking call fails, not hangs)."""
+    return [sys.executable, "-c",
+            "import os, runpy, time\n"
+            "t0 = time.monotonic()\n"
+            f"while not os.path.exists({str(gate)!r}) and time.monotonic() - t0 < 20:\n"
+            "    time.sleep(0.01)\n"
+            f"runpy.run_module({WRITER[-1]!r}, run_name='__main__')\n"]
 
 
 def _python(code: str) -> dict:
@@ -71,14 +83,8 @@ def test_calls_do_not_wait_for_a_writer_that_is_not_reading(tmp_path):
     rerun): more than the pipe holds is logged, every call returns, the rest is kept here;
     after close the .rrd has every row, in order."""
     gate = tmp_path / "gate"
-    late = [sys.executable, "-c",             # (it gives up waiting after 20 s: a blocking call fails, not hangs)
-            "import os, runpy, time\n"
-            "t0 = time.monotonic()\n"
-            f"while not os.path.exists({str(gate)!r}) and time.monotonic() - t0 < 20:\n"
-            "    time.sleep(0.01)\n"
-            f"runpy.run_module({WRITER[-1]!r}, run_name='__main__')\n"]
     rrd = tmp_path / "planner.rrd"
-    rec = RerunRecorder(rrd, stream=RerunStream("test", rrd, writer=late))
+    rec = RerunRecorder(rrd, stream=RerunStream("test", rrd, writer=_late_writer(gate)))
     n_scans, n_rays = 200, 1000             # ~3 MB of scans: more than the 1 MB pipe
     angles = np.linspace(-3.0, 3.0, n_rays)
     for k in range(n_scans):
@@ -91,6 +97,63 @@ def test_calls_do_not_wait_for_a_writer_that_is_not_reading(tmp_path):
     from iaco_onboard.replay import read_raw_scans
 
     assert [s.ranges_m[0] for s in read_raw_scans(rrd)] == [1.0 + k for k in range(n_scans)]
+
+
+PAD = "x" * 20_000      # a decision's payload: ~20 kB a call
+
+
+def _log_decisions_to_a_late_writer(tmp_path, n: int, **stream_args):
+    """``n`` numbered decisions (~20 kB each) logged while the writer is not reading; returns
+    the recorder (not closed), the gate that lets the writer start and the most bytes kept
+    here after any call (logical, and allocated by the buffer that holds them)."""
+    gate = tmp_path / "gate"
+    rrd = tmp_path / "planner.rrd"
+    rec = RerunRecorder(rrd, stream=RerunStream("test", rrd, writer=_late_writer(gate), **stream_args))
+    most = most_alloc = 0
+    for k in range(n):
+        rec.log_decision(0.1 * k, {"kind": "decision", "reason": "continue", "k": k, "pad": PAD})
+        most = max(most, rec.stream.pending_bytes)
+        most_alloc = max(most_alloc, sys.getsizeof(rec.stream._pending))
+    return rec, gate, most, most_alloc
+
+
+def test_a_writer_that_falls_behind_costs_at_most_the_cap_and_the_file_says_what_is_missing(tmp_path, caplog):
+    """~6 MB of calls while the writer does not read, a 256 kB cap: what is kept here stays
+    under the cap, the newest calls that do not fit are dropped whole and counted, and the
+    .rrd reads back with the kept rows in order and a WARN entry saying what was dropped."""
+    cap, n = 256 << 10, 300
+    rec, gate, most, most_alloc = _log_decisions_to_a_late_writer(tmp_path, n, max_pending_bytes=cap)
+    stream = rec.stream
+    assert 0 < most <= cap
+    assert most_alloc <= 2 * cap            # the buffer's allocation too (not just its length)
+    assert stream.dropped_calls > 0 and stream.dropped_bytes > stream.dropped_calls * len(PAD)
+    gate.touch()
+    with caplog.at_level(logging.WARNING, logger="iaco_onboard.rerun_writer"):
+        rec.close()
+    assert f"{stream.dropped_calls} logging calls ({stream.dropped_bytes} bytes) dropped" in caplog.text
+    rrd = tmp_path / "planner.rrd"
+    kept = [d["k"] for d in read_decisions(rrd)]
+    assert kept == sorted(set(kept)) and kept[0] == 0            # in order, none twice, a prefix first
+    assert len(kept) == n - stream.dropped_calls                 # every call not counted as dropped is there
+    assert all(d["pad"] == PAD for d in read_decisions(rrd))     # whole calls: none cut
+    warn = read_rrd(rrd)[f"/{DROPPED_ENTITY}"]
+    assert [r["TextLog:level"] for r in warn] == [["WARN"]]
+    [text] = warn[0]["TextLog:text"]
+    assert f"{stream.dropped_calls} logging calls ({stream.dropped_bytes} bytes) dropped" in text
+    assert "_send_decision" in text                              # which rows are missing
+
+
+def test_a_writer_that_catches_up_under_a_large_cap_loses_nothing(tmp_path, caplog):
+    n = 300
+    rec, gate, most, _ = _log_decisions_to_a_late_writer(tmp_path, n, max_pending_bytes=64 << 20)
+    assert most > 0 and rec.stream.dropped_calls == 0 and rec.stream.dropped_bytes == 0
+    gate.touch()
+    with caplog.at_level(logging.WARNING, logger="iaco_onboard.rerun_writer"):
+        rec.close()
+    assert "dropped" not in caplog.text
+    rrd = tmp_path / "planner.rrd"
+    assert [d["k"] for d in read_decisions(rrd)] == list(range(n))
+    assert f"/{DROPPED_ENTITY}" not in read_rrd(rrd)
 
 
 def test_a_writer_that_fails_is_reported_at_close(tmp_path):
