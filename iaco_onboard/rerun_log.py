@@ -14,8 +14,10 @@ Entity paths (documented in the README; scripts read decisions back from ``decis
 ``plan/detour``                 the latest local detour
 ``plan/convergence/{best,iteration_best,mean}``  IACO convergence curve on ``iteration``
 ``plan/pheromone``              the final pheromone field (max over directions) as an image
-``rover/pose``                  rover position at 10 Hz of vehicle time, ``rover/heading`` an arrow; ``rover/trail``
-                                the path driven so far (a point every 0.1 s, re-logged each second and at the end)
+``rover/pose``                  rover position at 10 Hz of vehicle time, ``rover/heading`` an arrow
+``rover/trail/<k>``             the path driven (a point every 0.1 s) in segments of a minute of vehicle time,
+                                k = 0, 1, ..., each from where the one before ended; the open one is re-logged
+                                each second and at the end, so at any time the segments show the whole trail
 ``rover/setpoint``              commanded speed (m/s) and yaw rate (rad/s) as scalars
 ``scan/points``                 scan returns in the map frame; ``scan/unexplained`` those not on the static map
 ``scan/raw``                    the scan as received (``ranges_m``, body ``angles_rad``) and the pose it was
@@ -50,7 +52,8 @@ import numpy as np
 from .rerun_writer import RerunStream
 
 POSE_PERIOD_S = 0.1    # rover/pose and rover/heading: 10 Hz of vehicle time is enough to replay
-TRAIL_RELOG_S = 1.0    # the whole trail is re-logged this often (its size grows with the run)
+TRAIL_RELOG_S = 1.0    # the trail's open segment is re-logged this often
+TRAIL_SEGMENT_S = 60.0  # vehicle time per trail segment (so a re-log is at most ~600 points, not the whole run)
 SETPOINT_BATCH = 50    # setpoints go to rerun in columns of this many (about 1 s at 50 Hz)
 SCAN_BATCH = 10        # scans (and the poses and tracks logged with them) per send_columns batch
 POSE_COLOR = [0, 160, 255]
@@ -77,7 +80,10 @@ class RerunRecorder:
     def __init__(self, path: "str | Path | None", url: str | None = None, app_id: str = "iaco-onboard",
                  stream: RerunStream | None = None):
         self.stream = stream or RerunStream(app_id, path, url)
-        self._trail: list[tuple[float, float]] = []
+        self._trail: list[tuple[float, float]] = []   # the open trail segment's points
+        self._trail_k = 0                               # its number: rover/trail/<k>
+        self._trail_start_s: float | None = None        # when it was opened
+        self._trail_unsent = False                      # it has points not logged yet
         self._setpoints: list[tuple[float, float, float]] = []
         self._routes: dict[int, tuple] = {}    # track id -> route last logged
         self._poses: list[tuple[float, float, float, float]] = []     # (t, x, y, yaw) not yet sent
@@ -100,8 +106,8 @@ class RerunRecorder:
 
     def close(self) -> None:
         self.flush()
-        if self._trail:
-            self.stream.call(_send_trail, None, np.asarray(self._trail))
+        if self._trail_unsent:
+            self.stream.call(_send_trail, None, self._trail_k, np.asarray(self._trail))
         self.stream.close()
 
     # ---------------------------------------------------------------- content
@@ -141,10 +147,18 @@ class RerunRecorder:
         self._last_pose_s = t_s
         self._poses.append((float(t_s), float(x_m), float(y_m), float(yaw_rad)))
         self._trail.append((x_m, y_m))
+        self._trail_unsent = True
+        if self._trail_start_s is None:
+            self._trail_start_s = t_s
         if t_s - self._last_trail_s >= TRAIL_RELOG_S - 1e-6:
             self._last_trail_s = t_s
             self._flush_poses()
-            self.stream.call(_send_trail, float(t_s), np.asarray(self._trail))
+            self.stream.call(_send_trail, float(t_s), self._trail_k, np.asarray(self._trail))
+            self._trail_unsent = False
+            if t_s - self._trail_start_s >= TRAIL_SEGMENT_S - 1e-6:   # the next segment starts where this ends
+                self._trail_k += 1
+                self._trail = self._trail[-1:]
+                self._trail_start_s = t_s
 
     def _flush_poses(self) -> None:
         if self._poses:
@@ -249,9 +263,9 @@ def _send_plan(rr, rec, t_s: float, name: str, pts, curves, img) -> None:
         rec.log(f"{name}/pheromone", rr.Image(img))
 
 
-def _send_trail(rr, rec, t_s: float | None, trail) -> None:
-    """The whole trail so far, at ``t_s`` (None: at the time last set, as at close)."""
-    (rec if t_s is None else _at(rec, t_s)).log("rover/trail", rr.LineStrips2D([trail], colors=[POSE_COLOR]))
+def _send_trail(rr, rec, t_s: float | None, k: int, trail) -> None:
+    """Trail segment ``k`` so far, at ``t_s`` (None: at the time last set, as at close)."""
+    (rec if t_s is None else _at(rec, t_s)).log(f"rover/trail/{k}", rr.LineStrips2D([trail], colors=[POSE_COLOR]))
 
 
 def _send_poses(rr, rec, rows) -> None:

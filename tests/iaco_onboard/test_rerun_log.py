@@ -10,6 +10,7 @@ from types import SimpleNamespace  # noqa: E402
 
 import numpy as np  # noqa: E402
 
+from iaco_onboard import rerun_log  # noqa: E402
 from iaco_onboard.rerun_log import SCAN_BATCH, RerunRecorder, read_decisions, read_rrd  # noqa: E402
 from iaco_onboard.replay import read_raw_scans  # noqa: E402
 
@@ -26,11 +27,53 @@ def test_poses_are_decimated_to_10_hz_and_the_trail_ends_complete(tmp_path):
     poses = [r for r in rows["/rover/pose"] if "vehicle_time" in r]     # not the static style row
     assert 50 <= len(poses) <= 52, len(poses)            # 10 Hz, not 50
     assert len(rows["/rover/setpoint/speed_m_s"]) == 251  # setpoints stay at full rate
-    trails = rows["/rover/trail"]
+    assert [p for p in rows if p.startswith("/rover/trail")] == ["/rover/trail/0"]   # 5 s: one segment
+    trails = rows["/rover/trail/0"]
     assert 5 <= len(trails) <= 8, len(trails)            # about once a second, plus the final one
     last = trails[-1]["LineStrips2D:strips"][0]
     assert len(last) == len(poses) and last[-1][0] == pytest.approx(250 * 0.004, abs=0.01)
     assert read_decisions(path) == [{"kind": "decision", "reason": "continue"}]
+
+
+def _trail_at(rows: dict, t_ns: int) -> list:
+    """The trail a replay shows at ``t_ns``: each segment's latest strip at or before it
+    (latest-at; a tie goes to the row logged last), joined where one ends and the next starts."""
+    segments = sorted((int(p.rsplit("/", 1)[1]), r) for p, r in rows.items() if p.startswith("/rover/trail/"))
+    out: list = []
+    for k, seg_rows in segments:
+        seen = [(r["vehicle_time"], i, r) for i, r in enumerate(seg_rows) if r["vehicle_time"] <= t_ns]
+        if seen:
+            strip = max(seen, key=lambda x: x[:2])[2]["LineStrips2D:strips"][0]
+            if out:
+                assert strip[0] == out[-1]           # it starts where the one before ended
+                strip = strip[1:]
+            out += strip
+    return out
+
+
+def test_the_trail_is_logged_in_segments_that_show_the_whole_trail_at_any_time(tmp_path, monkeypatch):
+    """A re-log sends the open segment only (at most a segment's points, not the whole run),
+    yet at every re-log time the segments logged so far are the whole trail up to then."""
+    monkeypatch.setattr(rerun_log, "TRAIL_SEGMENT_S", 2.0)
+    path = tmp_path / "planner.rrd"
+    rec = RerunRecorder(path)
+    for i in range(366):                       # 7.3 s of 50 Hz telemetry along a curve
+        rec.log_pose(i * 0.02, i * 0.004, (i * 0.004) ** 2, 0.0)
+    rec.log_decision(7.5, {"kind": "decision", "reason": "continue"})   # the time close's re-log lands at
+    rec.close()
+    rows = read_rrd(path)
+    poses = sorted((r["vehicle_time"], r["Points2D:positions"][0]) for r in rows["/rover/pose"] if "vehicle_time" in r)
+    assert len(poses) == 74
+    segments = [p for p in rows if p.startswith("/rover/trail/")]
+    assert sorted(segments) == [f"/rover/trail/{k}" for k in range(4)]   # 0-2, 2-4, 4-6, 6-7.3 s
+    strips = [r["LineStrips2D:strips"][0] for p in segments for r in rows[p]]
+    assert max(len(s) for s in strips) == 21       # a segment's 2 s of points (its first the joint)
+    times = sorted({r["vehicle_time"] for p in segments for r in rows[p]})
+    assert len(times) == 9                         # 0, 1, ..., 7 s and close's at 7.5 s
+    for t in times:
+        shown, driven = np.array(_trail_at(rows, t)), np.array([xy for tp, xy in poses if tp <= t])
+        assert shown.shape == driven.shape and np.allclose(shown, driven), t
+    assert np.allclose(_trail_at(rows, times[-1]), [xy for _, xy in poses])      # the whole run at the end
 
 
 def test_batched_scans_and_tracks_come_back_whole_and_in_order(tmp_path):
