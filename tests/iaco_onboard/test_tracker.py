@@ -412,3 +412,29 @@ def test_an_obstacle_driving_behind_a_wall_is_tracked_by_its_visible_edge():
     assert late.x_m == pytest.approx(7.0, abs=1.0) and late.speed_m_s > 0.6, late
     (late_old,) = old[8.0]
     assert late_old.x_m - 7.0 > 1.5 and late_old.speed_m_s < 0.5, late_old
+
+
+def test_only_a_nearer_wall_with_room_behind_it_cuts_a_cluster():
+    """The rover at (10.5, 5.5) looks north at a 0.9 m obstacle at (10.5, 9.5).  A wall behind
+    the obstacle (row 8, y = 11..12) cuts nothing: the body's edges are its own.  A block
+    front-left of it (x = 9..10, y = 8..9) is what the next beam to the left hits, nearer, with
+    free space behind it: the body may go on there unseen, so that side is cut and the centre
+    is placed from the right edge."""
+    def observe(blocks, centre=(10.5, 9.5)):
+        g = walled_grid(blocks=blocks)
+        tr = ObstacleTracker(g)
+        a, r = raycast(g, (10.5, 5.5, 1.57), [(centre[0], centre[1], 0.45)])
+        tr.update(0.0, 10.5, 5.5, 1.57, a, r)
+        return tr.last_observations
+
+    wall_behind = [(8, c) for c in range(5, 16)]
+    (o,) = observe(wall_behind)
+    assert o.occluded == 0 and o.x_m == pytest.approx(10.5, abs=0.15)
+    (o,) = observe([(11, 9)])                       # block at x 9..10, y 8..9: in front, room behind
+    assert o.occluded == 1, o
+    assert o.x_m == pytest.approx(10.5, abs=0.2) and o.y_m == pytest.approx(9.5, abs=0.35), o
+    off = ObstacleTracker(walled_grid(blocks=[(11, 9)]), TrackerParams(occluded_diameter_m=0.0))
+    a, r = raycast(off.grid, (10.5, 5.5, 1.57), [(10.5, 9.5, 0.45)])
+    off.update(0.0, 10.5, 5.5, 1.57, a, r)
+    (o_off,) = off.last_observations
+    assert o_off.occluded == 0 and o_off.x_m > o.x_m + 0.1       # the visible arc's centre: biased right
