@@ -38,7 +38,8 @@ Pipeline per scan (:meth:`ObstacleTracker.update`):
    its centre standing still at the occlusion edge; the other end is the body's real edge,
    so the centre is placed from it: ``asin(R / rc)`` round from the edge beam toward the cut
    side, at ``rc`` = the edge return's range + R/2, with ``R`` = half of
-   ``max(D, occluded_diameter_m)``.  (Campaign seed 1109: the centre stood at the edge at
+   ``max(D_chord, occluded_diameter_m)`` (the chord estimate: the circle fit of a partial arc
+   is no size estimate).  (Campaign seed 1109: the centre stood at the edge at
    0.1 m/s, was "seen absent" and dropped, and the rover drove into the hidden route; on its
    recorded scans the track now follows the obstacle out of sight within 0.3 m.)
 5. **Association.**  Tracks are predicted to the scan time (:meth:`_TrackState.predict`:
@@ -486,7 +487,7 @@ class ObstacleTracker:
             if chord > p.reject_chord_m:
                 continue
             r_near = float(np.min(rng[cl]))
-            d = min(max(chord + 0.5 * r_near * increment, p.min_diameter_m), p.max_diameter_m)
+            d = d_chord = min(max(chord + 0.5 * r_near * increment, p.min_diameter_m), p.max_diameter_m)
             wa = world[cl]
             bearing = math.atan2(float(np.mean(np.sin(wa))), float(np.mean(np.cos(wa))))
             if increment > 0 and len(cl) >= 2:
@@ -501,7 +502,9 @@ class ObstacleTracker:
                 # body moves behind it, so its centre lags (it stood still at the occlusion edge while
                 # the obstacle drove on out of sight: campaign seed 1109); the other end is the
                 # body's real edge, so place the centre from there
-                d = max(d, p.occluded_diameter_m)
+                # (the circle fit of a partial arc is no size estimate: it gave 2 m for a 0.83 m
+                # body, seed 1009, and a centre 0.5 m off; the visible chord is a lower bound)
+                d = max(d_chord, p.occluded_diameter_m)
                 edge_i = cl[-1] if cut_first else cl[0]
                 edge = world[edge_i]
                 toward_cut = -1.0 if cut_first else 1.0
