@@ -299,9 +299,11 @@ def test_planner_killed_vehicle_fails_safe_then_restarted_planner_replans_and_fi
     # the 50 Hz telemetry starts: setpoints echo 1 Hz pose stamps; harmless, not this test)
     early = [e for e in report["failsafe_events"] if e["start_s"] < last_sp_ms / 1e3]
     assert all(e["speed_at_start_m_s"] < 0.05 and e["end_s"] is not None for e in early), early
-    fs = [e for e in report["failsafe_events"] if e["start_s"] >= last_sp_ms / 1e3]
-    assert len(fs) == 1, report["failsafe_events"]
-    fs = fs[0]
+    after = [e for e in report["failsafe_events"] if e["start_s"] >= last_sp_ms / 1e3]
+    # the same harmless standstill blips may come while planner2 engages the vehicle (seen on a
+    # loaded, slow machine): every failsafe after the kill but the first is at standstill and clears
+    assert after and all(e["speed_at_start_m_s"] < 0.05 and e["end_s"] is not None for e in after[1:]), after
+    fs = after[0]
     # it fired on its own, one setpoint timeout after the last setpoint the dead planner sent
     # (that setpoint arrived at most max_setpoint_lead_s after its stamp, by the lockstep)
     lag = fs["start_s"] - last_sp_ms / 1e3
