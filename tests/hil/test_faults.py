@@ -340,6 +340,7 @@ def test_vehicle_silent_planner_holds_without_motion_and_resumes(procs):
         wait_for(lambda: any(s > 0.5 for *_, s in positions(to_planner)), 20.0, "the rover to move", planner, sim)
         sim.popen.send_signal(signal.SIGSTOP)
         t_stop = time.monotonic()
+        stop_vehicle_s = positions(to_planner)[-1][0]   # the vehicle's clock when it went silent
         time.sleep(VEHICLE_TIMEOUT_S + 0.7)  # past both the pose and the heartbeat timeouts
         t_cont = time.monotonic()
         sim.popen.send_signal(signal.SIGCONT)
@@ -357,7 +358,9 @@ def test_vehicle_silent_planner_holds_without_motion_and_resumes(procs):
     first_back = min(t for t, _ in to_planner.of("LOCAL_POSITION_NED", (1, 1)) if t > t_cont)
     assert_no_motion_between(to_sim, t_stop + POSE_TIMEOUT_S + 0.1, first_back, "waiting for the vehicle")
     # a hold is one episode: announcing it once per reason is enough
-    holds = [r for r in texts if r.startswith("holding:")]
+    # the holds of this silence (a startup "pose stale" hold, README known limits, is not one)
+    holds = [e["reason"] for e in events
+             if e.get("reason", "").startswith("holding:") and e.get("t_s", -1.0) >= stop_vehicle_s - 0.2]
     radio = [m.text for t, m in to_sim.of("STATUSTEXT", (1, 195)) if t_stop <= t <= t_cont and m.text.startswith("holding:")]
     assert len(holds) <= 2, f"{len(holds)} 'holding:' events for one silence: {holds[:4]}"
     assert len(radio) <= 2, f"{len(radio)} hold STATUSTEXTs sent for one silence"
@@ -375,7 +378,12 @@ def test_vehicle_restarted_planner_detects_it_replans_from_the_new_pose_and_fini
         sim1 = procs.sim(f"udpout:127.0.0.1:{relay.port}", tag="sim1")
         wait_for(engaged(planner), 30.0, "the vehicle to be engaged", planner, sim1)
         wait_for(lambda: any(s > 0.5 for *_, s in positions(to_planner)), 20.0, "the rover to move", planner, sim1)
-        time.sleep(0.3)
+        # well under way (a startup "pose stale" hold may stop it for seconds after its first move)
+        # and far enough into vehicle time that the new vehicle's clock goes back > 1 s
+        def under_way() -> bool:
+            p = positions(to_planner)
+            return bool(p) and p[-1][0] > 3.0 and math.dist(p[0][1:3], p[-1][1:3]) > 1.5
+        wait_for(under_way, 30.0, "1.5 m driven and 3 s of vehicle time", planner, sim1)
         terminate(sim1)
         t_dead = time.monotonic()
         time.sleep(1.0)
