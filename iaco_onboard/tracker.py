@@ -147,9 +147,10 @@ class TrackerParams:
     absent_view_m: float = 6.0          # beyond this range an empty beam is no evidence (keep below the lidar's range)
     unseen_turn_gap_s: float = 0.4      # a reversal next to a gap this long in the sightings was not seen: its
                                         # end is pushed on through free space like single_turn_end "map" (0: off)
-    occlusion_margin_m: float = 0.2     # a static return this much nearer on the next beam hides part of a cluster
-    occluded_diameter_m: float = 1.0    # ...whose centre is then placed from its visible edge at this diameter
-                                        # (at least); 0 turns the occlusion handling off
+    occlusion_margin_m: float = 0.2     # a static return on the next beam at most this far beyond a cluster's end
+                                        # (nearer, or about as far), with free map behind it, cuts that end off...
+    occluded_diameter_m: float = 1.0    # ...and a cluster cut on one end has its centre placed from its visible edge
+                                        # at this diameter (at least); 0 turns the occlusion handling off
 
     def validate(self) -> None:
         require(self.static_tolerance_m >= 0, f"static_tolerance_m must be >= 0, got {self.static_tolerance_m}")
@@ -240,10 +241,11 @@ class Track:
 class Observation:
     """One cluster turned into an obstacle estimate (map frame, m).
 
-    ``occluded``: how many of the cluster's two angular ends are cut off by a nearer static
-    return on the next beam with free map space behind it (part of the body may be hidden
-    there).  With one end cut the centre is placed from the other, visible edge (see
-    :meth:`ObstacleTracker._observations`); with both it is the visible arc's, as usual."""
+    ``occluded``: how many of the cluster's two angular ends are cut off by a static return
+    on the next beam, at most ``occlusion_margin_m`` beyond the end, with free map space
+    behind it (part of the body may be hidden there).  With one end cut the centre is placed
+    from the other, visible edge (see :meth:`ObstacleTracker._observations`); with both it is
+    the visible arc's, as usual."""
 
     x_m: float
     y_m: float
@@ -487,16 +489,16 @@ class ObstacleTracker:
             if chord > p.reject_chord_m:
                 continue
             r_near = float(np.min(rng[cl]))
-            d = d_chord = min(max(chord + 0.5 * r_near * increment, p.min_diameter_m), p.max_diameter_m)
+            d = min(max(chord + 0.5 * r_near * increment, p.min_diameter_m), p.max_diameter_m)
             wa = world[cl]
             bearing = math.atan2(float(np.mean(np.sin(wa))), float(np.mean(np.cos(wa))))
-            if increment > 0 and len(cl) >= 2:
+            cut_first, cut_last = (self._hidden_beyond(rover, cl[0], -1, pos, order, rng, world, static, increment),
+                                   self._hidden_beyond(rover, cl[-1], +1, pos, order, rng, world, static, increment))
+            if cut_first == cut_last and increment > 0 and len(cl) >= 2:
                 # the radius is only observable with 3+ sectors; with 2 keep the chord estimate
                 radii = self._radii if len(cl) >= 3 else np.array([0.5 * d])
                 bearing, radius = _fit_circle(wa, rng[cl], increment, r_near, radii, bearing)
                 d = 2.0 * radius
-            cut_first, cut_last = (self._hidden_beyond(rover, cl[0], -1, pos, order, rng, world, static, increment),
-                                   self._hidden_beyond(rover, cl[-1], +1, pos, order, rng, world, static, increment))
             if cut_first != cut_last:
                 # one end hidden behind a nearer wall: the visible arc shrinks toward the wall as the
                 # body moves behind it, so its centre lags (it stood still at the occlusion edge while
@@ -504,7 +506,7 @@ class ObstacleTracker:
                 # body's real edge, so place the centre from there
                 # (the circle fit of a partial arc is no size estimate: it gave 2 m for a 0.83 m
                 # body, seed 1009, and a centre 0.5 m off; the visible chord is a lower bound)
-                d = max(d_chord, p.occluded_diameter_m)
+                d = max(d, p.occluded_diameter_m)
                 edge_i = cl[-1] if cut_first else cl[0]
                 edge = world[edge_i]
                 toward_cut = -1.0 if cut_first else 1.0
@@ -524,8 +526,9 @@ class ObstacleTracker:
                        rng: np.ndarray, world: np.ndarray, static: np.ndarray, increment: float) -> bool:
         """Whether a cluster's end point ``end`` (index into the scan's points) is cut off on
         ``side`` (-1: toward smaller angles, +1: larger): the next return that way is on the
-        adjacent beam, static, at least ``occlusion_margin_m`` nearer, and the map is free
-        behind it at the end's range (a body could be there, unseen)."""
+        adjacent beam, static, at most ``occlusion_margin_m`` beyond the end (nearer: a wall in
+        front; about as far: the body's own returns taken for the wall it passes), and the map
+        is free behind it at the end's range (a body could be there, unseen)."""
         p = self.params
         if p.occluded_diameter_m <= 0 or increment <= 0 or len(order) < 2:
             return False
