@@ -34,19 +34,27 @@ log = logging.getLogger(__name__)
 #: RESTART_BEHIND_US behind the newest stamp seen, RESTART_CONFIRM of them in a row with
 #: increasing stamps, the first within RESTART_BOOT_WINDOW_US of boot or more than
 #: RESTART_MIN_JUMP_US behind (one datagram delayed on the way is not a restart; a sim running
-#: faster than real time makes 50 ms of delay seconds of vehicle time).  All us.
+#: faster than real time makes 50 ms of delay seconds of vehicle time).  After a silence (no
+#: message that is not behind for the link's peer timeout, wall time) a run of stamps behind
+#: by any amount confirms it: a vehicle that went quiet and comes back with its clock behind
+#: has rebooted, and its first stamps may be well past the boot window and close to the old
+#: clock (a slow boot; a sim paced faster than real time until the planner is back in
+#: lockstep with it).  All us.
 RESTART_BEHIND_US = 1_000_000
 RESTART_CONFIRM = 3
 RESTART_BOOT_WINDOW_US = 3_000_000
 RESTART_MIN_JUMP_US = 5_000_000
 
 
-def clock_went_back(behind_stamps_us: "list[int]", newest_us: int) -> bool:
-    """Whether a run of increasing stamps, each more than RESTART_BEHIND_US behind the
-    newest stamp ``newest_us``, confirms a vehicle restart (see RESTART_CONFIRM).  The caller
-    keeps the run: what breaks it differs between a link's message streams and poses."""
+def clock_went_back(behind_stamps_us: "list[int]", newest_us: int, after_silence: bool = False) -> bool:
+    """Whether a run of increasing stamps behind the newest stamp ``newest_us`` confirms a
+    vehicle restart (see RESTART_CONFIRM).  The caller keeps the run: what breaks it differs
+    between a link's message streams and poses, and so does what counts as behind (more than
+    RESTART_BEHIND_US; after a silence, anything).  ``after_silence``: nothing newer than the
+    run came for a peer timeout before it, so the boot-window / jump test is not needed."""
     return len(behind_stamps_us) >= RESTART_CONFIRM and (
-        behind_stamps_us[0] < RESTART_BOOT_WINDOW_US or newest_us - behind_stamps_us[0] > RESTART_MIN_JUMP_US)
+        after_silence or behind_stamps_us[0] < RESTART_BOOT_WINDOW_US
+        or newest_us - behind_stamps_us[0] > RESTART_MIN_JUMP_US)
 
 
 class Role(str, Enum):

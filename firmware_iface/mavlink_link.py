@@ -548,6 +548,7 @@ class MavlinkLink(Link):
         # shared protocol state (I/O thread + sender thread → _state_lock)
         self._state_lock = threading.RLock()
         self._vclock_us = 0                    # best known vehicle clock
+        self._vclock_wall = -math.inf          # monotonic s of the last stamped message not behind it
         self._behind_stamps: list[int] = []    # distinct stamps of a run of messages > 1 s behind it
         self._atts: collections.deque = collections.deque(maxlen=16)  # (stamp_us, yaw_ned, yawspeed_frd)
         self._last_pose: Pose | None = None
@@ -1105,23 +1106,28 @@ class MavlinkLink(Link):
     def _vehicle_time(self, time_boot_ms: int) -> int:
         """Track the vehicle clock and whether it went back (:func:`~.link.clock_went_back`).
         Any message not far behind breaks a run; messages of one instant (ATTITUDE and
-        LOCAL_POSITION_NED share ``time_boot_ms``) count once."""
+        LOCAL_POSITION_NED share ``time_boot_ms``) count once.  A run that comes after a
+        peer timeout with nothing newer is a restart wherever the new clock starts."""
         stamp = int(time_boot_ms) * 1000
+        now = time.monotonic()
         restarted = False
         with self._state_lock:
             run = self._behind_stamps
-            if stamp + RESTART_BEHIND_US < self._vclock_us:
+            silent = now - self._vclock_wall > self.peer_timeout_s
+            if stamp + RESTART_BEHIND_US < self._vclock_us or (silent and stamp < self._vclock_us):
                 if run and stamp < run[-1]:
                     run.clear()
                 if not run or stamp > run[-1]:
                     run.append(stamp)
-                if clock_went_back(run, self._vclock_us):
+                if clock_went_back(run, self._vclock_us, silent):
                     restarted = True
                     self._vclock_us = stamp
+                    self._vclock_wall = now
                     self._atts.clear()
                     run.clear()
             else:
                 run.clear()
+                self._vclock_wall = now
                 if stamp > self._vclock_us:
                     self._vclock_us = stamp
         if restarted and self._rate_wanted:

@@ -447,18 +447,25 @@ class Runtime:
             # Late, duplicated or reordered datagrams are dropped.  A restart is an unbroken
             # run of increasing poses far behind the newest one, with no newer pose in
             # between (firmware_iface.clock_went_back); one stray pose must not reset us.
-            if msg.stamp_us + RESTART_BEHIND_US >= self.pose.stamp_us:
+            # After a silence (no newer pose for pose_timeout_s) a run of poses behind by
+            # any amount is a restart: the new vehicle may be seconds into its life, its
+            # clock short of the old one by less than RESTART_BEHIND_US.
+            silent = now - self.last_pose_wall > self.cfg.link.pose_timeout_s
+            far_behind = msg.stamp_us + RESTART_BEHIND_US < self.pose.stamp_us
+            if far_behind or (silent and msg.stamp_us < self.pose.stamp_us):
+                run = self._behind_stamps
+                if run and msg.stamp_us <= run[-1]:
+                    run.clear()
+                run.append(msg.stamp_us)
+                restarted = clock_went_back(run, self.pose.stamp_us, after_silence=silent)
+            else:
+                restarted = False
+            if not restarted:
                 self.out_of_order_poses += 1
-                self._remember_late_pose(msg)
-                if self._pending_scans:
-                    self._project_pending_scans()
-                return
-            run = self._behind_stamps
-            if run and msg.stamp_us <= run[-1]:
-                run.clear()
-            run.append(msg.stamp_us)
-            if not clock_went_back(run, self.pose.stamp_us):
-                self.out_of_order_poses += 1
+                if not far_behind:
+                    self._remember_late_pose(msg)
+                    if self._pending_scans:
+                        self._project_pending_scans()
                 return
             run.clear()
             # the vehicle's clock went back: it restarted; what we tracked is void

@@ -11,9 +11,10 @@ Lockstep (for ``speed = inf`` and high factors): the planner echoes, in
 may lead the newest setpoint stamp by at most ``max_setpoint_lead_s``; beyond that the sim
 waits for the planner.  If no setpoint arrives for ``lockstep_grace_wall_s`` of *wall*
 time, sim time proceeds alone (so a dead planner still leads to the failsafe in sim time).
-Unstamped links (newest setpoint has ``stamp_us == 0``) and the time before the first
-setpoint arrives: no lockstep is possible, so the sim paces by wall time at
-``min(speed, UNSTAMPED_MAX_FACTOR)`` (10x).
+A setpoint stamped ahead of the sim clock is no echo (it answers a pose of a previous run
+of the sim) and does not count.  Unstamped links (newest setpoint has ``stamp_us == 0``)
+and the time before the first echo arrives: no lockstep is possible, so the sim paces by
+wall time at ``min(speed, UNSTAMPED_MAX_FACTOR)`` (10x).
 
 Per step: drain the link -> vehicle model -> rover kinematics -> obstacles -> contacts and
 ground truth -> telemetry (Pose + Velocity every step, the backend rate-limits them by
@@ -107,7 +108,10 @@ class Simulation:
 
     # ------------------------------------------------------------------ inputs
     def _handle(self, msg) -> None:
-        if isinstance(msg, VelocitySetpoint):
+        if isinstance(msg, VelocitySetpoint) and msg.stamp_us <= round(self.t_s * 1e6):
+            # only an echo of a stamp this vehicle sent paces it: a stamp ahead of its clock
+            # echoes a pose of an earlier life of the vehicle (the sim restarted under a
+            # running planner) and would let sim time race ahead unwatched
             before = self.newest_sp_stamp_us
             self.newest_sp_stamp_us = msg.stamp_us if self.newest_sp_stamp_us is None or msg.stamp_us == 0 \
                 else max(self.newest_sp_stamp_us, msg.stamp_us)

@@ -109,6 +109,29 @@ def test_setpoint_wire_format_and_rate_requests(companion_and_ardupilot):
     assert raw_recv(ap, "COMMAND_LONG", where=lambda m: m.command == 511) is not None
 
 
+def test_a_vehicle_heard_after_a_silence_with_its_clock_behind_has_restarted(companion_and_ardupilot):
+    """2 s behind and 4 s into its life (past the boot window, short of the jump): right after
+    the newest stamps that is late datagrams; after a peer timeout of silence, stamps behind
+    by any amount (here 0.4 s) are a restart (the telemetry rates are asked for again)."""
+    link, ap = companion_and_ardupilot
+    rover_heartbeat(ap)
+    assert recv_type(link, VehicleState)
+    for _ in range(4):
+        m = raw_recv(ap, "COMMAND_LONG", where=lambda m: m.command == 511)
+        assert m is not None
+        ap.mav.command_ack_send(511, 0, 0, 0, 1, 195)
+    for ms in range(5900, 6001, 20):
+        ap.mav.attitude_send(ms, 0, 0, 0, 0, 0, 0)
+    for ms in (4000, 4020, 4040):
+        ap.mav.attitude_send(ms, 0, 0, 0, 0, 0, 0)
+    assert raw_recv(ap, "COMMAND_LONG", timeout=0.3, where=lambda m: m.command == 511) is None
+    ap.mav.attitude_send(6020, 0, 0, 0, 0, 0, 0)          # the old clock again: the run is broken
+    time.sleep(0.8)                                       # > peer_timeout_s = 0.5
+    for ms in (5600, 5620, 5640):                         # 0.4 s behind: after a silence, enough
+        ap.mav.attitude_send(ms, 0, 0, 0, 0, 0, 0)
+    assert raw_recv(ap, "COMMAND_LONG", where=lambda m: m.command == 511) is not None
+
+
 def test_rate_requests_go_one_at_a_time_and_slow_streams_are_asked_again(companion_and_ardupilot):
     """A COMMAND_ACK names no stream, so one SET_MESSAGE_INTERVAL is outstanding at a time
     (an ack lost on a lossy link cannot be taken for another stream's); and a stream that

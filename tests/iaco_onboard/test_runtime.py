@@ -598,3 +598,33 @@ def test_queued_poses_are_recorded_but_only_the_newest_is_answered(tmp_path):
     finally:
         companion.close()
         vehicle.close()
+
+
+@pytest.mark.parametrize("new_clock_s", [4.0, 5.5])
+@pytest.mark.parametrize("silence_s", [0.02, 1.0])
+def test_a_vehicle_back_from_silence_with_its_clock_behind_has_restarted_wherever_its_clock_starts(
+        tmp_path, silence_s, new_clock_s):
+    """The old vehicle's clock stood at 6 s; the new one is first heard 4 or 5.5 s into its
+    life (past the 3 s boot window, and 2 or 0.5 s behind: less than the 5 s jump, or than
+    the 1 s of a far-behind pose).  Straight after the old poses that is a burst of late
+    datagrams, not a restart; after a silence longer than pose_timeout_s it is a restart (a
+    fast sim used to get that far before the planner saw it)."""
+    comp_url, veh_url = urls("can")
+    companion = open_link(comp_url, "companion")
+    vehicle = open_link(veh_url, "vehicle")
+    try:
+        rt = Runtime(companion, config(), grid(), (8.5, 6.5), events_path=tmp_path / "events.jsonl")
+        now = 100.0
+        for k in range(1, 301):                                  # the old vehicle, 0.02 .. 6.0 s
+            now += 0.02
+            rt._on_pose(Pose(20_000 * k, 1.5, 1.5, 0.0), now, control=False)
+        now += silence_s
+        first_us = round(new_clock_s * 1e6)
+        for k in range(3):                                       # the new one
+            rt._on_pose(Pose(first_us + 20_000 * k, 2.5, 1.5, 0.0), now + 0.02 * k, control=False)
+        restarted = any("vehicle clock went back" in r["reason"] for r in rt.events.records)
+        assert restarted == (silence_s > config().link.pose_timeout_s), [r["reason"] for r in rt.events.records]
+        assert rt.pose.stamp_us == (first_us + 40_000 if restarted else 6_000_000)
+    finally:
+        companion.close()
+        vehicle.close()

@@ -125,7 +125,7 @@ def test_failsafe_stop_and_resume_in_sim(tmp_path, driver_factory):
 
 
 def test_lockstep_guard(tmp_path, driver_factory):
-    path = write_scenario(tmp_path, open_map(20), "start_cell = 211\nstart_yaw_rad = 0.0\nlockstep_grace_wall_s = 0.2\n")
+    path = write_scenario(tmp_path, open_map(20), "start_cell = 211\nstart_yaw_rad = 0.0\nlockstep_grace_wall_s = 1.0\n")
     d = driver_factory(path)
     d.arm_guided()
     d.run(0.05, lambda t, p: (0.0, 0.0))
@@ -134,7 +134,15 @@ def test_lockstep_guard(tmp_path, driver_factory):
     d.run(0.2)                        # sim runs on, no new setpoints (their stamps fall behind)
     assert not d.sim.may_step()       # leads the newest setpoint stamp by > 0.1 s
     assert d.sim.lockstep_grace_runs == 0
-    time.sleep(0.25)
+    # a setpoint stamped ahead of the sim clock answers an earlier run of the sim: no echo
+    received = d.sim.vehicle.counters.setpoints_received
+    d.clink.send(VelocitySetpoint(round((d.sim.t_s + 5.0) * 1e6), 0.0, 0.0))
+    deadline = time.monotonic() + 0.5
+    while d.sim.vehicle.counters.setpoints_received == received and time.monotonic() < deadline:
+        d.sim.poll(0.01)
+    assert d.sim.vehicle.counters.setpoints_received == received + 1
+    assert not d.sim.may_step()
+    time.sleep(1.05)
     assert d.sim.may_step()           # planner silent for the grace time: proceed alone
     assert d.sim.lockstep_grace_runs == 1 and d.sim.report("test")["lockstep_grace_runs"] == 1
     # unstamped links pace at <= 10x
