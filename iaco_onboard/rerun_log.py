@@ -49,7 +49,7 @@ from typing import Any, Sequence
 
 import numpy as np
 
-from .rerun_writer import RerunStream
+from .rerun_writer import RerunStream, TrailSegments
 
 POSE_PERIOD_S = 0.1    # rover/pose and rover/heading: 10 Hz of vehicle time is enough to replay
 TRAIL_RELOG_S = 1.0    # the trail's open segment is re-logged this often
@@ -80,10 +80,7 @@ class RerunRecorder:
     def __init__(self, path: "str | Path | None", url: str | None = None, app_id: str = "iaco-onboard",
                  stream: RerunStream | None = None):
         self.stream = stream or RerunStream(app_id, path, url)
-        self._trail: list[tuple[float, float]] = []   # the open trail segment's points
-        self._trail_k = 0                               # its number: rover/trail/<k>
-        self._trail_start_s: float | None = None        # when it was opened
-        self._trail_unsent = False                      # it has points not logged yet
+        self._trail = TrailSegments(TRAIL_SEGMENT_S)    # rover/trail/<k>
         self._setpoints: list[tuple[float, float, float]] = []
         self._routes: dict[int, tuple] = {}    # track id -> route last logged
         self._poses: list[tuple[float, float, float, float]] = []     # (t, x, y, yaw) not yet sent
@@ -106,8 +103,9 @@ class RerunRecorder:
 
     def close(self) -> None:
         self.flush()
-        if self._trail_unsent:
-            self.stream.call(_send_trail, None, self._trail_k, np.asarray(self._trail))
+        seg = self._trail.take(math.inf)
+        if seg is not None:
+            self.stream.call(_send_trail, None, seg[0], np.asarray(seg[1]))
         self.stream.close()
 
     # ---------------------------------------------------------------- content
@@ -146,19 +144,13 @@ class RerunRecorder:
             return
         self._last_pose_s = t_s
         self._poses.append((float(t_s), float(x_m), float(y_m), float(yaw_rad)))
-        self._trail.append((x_m, y_m))
-        self._trail_unsent = True
-        if self._trail_start_s is None:
-            self._trail_start_s = t_s
+        self._trail.add(t_s, x_m, y_m)
         if t_s - self._last_trail_s >= TRAIL_RELOG_S - 1e-6:
             self._last_trail_s = t_s
             self._flush_poses()
-            self.stream.call(_send_trail, float(t_s), self._trail_k, np.asarray(self._trail))
-            self._trail_unsent = False
-            if t_s - self._trail_start_s >= TRAIL_SEGMENT_S - 1e-6:   # the next segment starts where this ends
-                self._trail_k += 1
-                self._trail = self._trail[-1:]
-                self._trail_start_s = t_s
+            seg = self._trail.take(t_s)
+            if seg is not None:
+                self.stream.call(_send_trail, float(t_s), seg[0], np.asarray(seg[1]))
 
     def _flush_poses(self) -> None:
         if self._poses:

@@ -51,6 +51,42 @@ WRITER = (sys.executable, "-m", "iaco_onboard.rerun_writer")
 log = logging.getLogger(__name__)
 
 
+class TrailSegments:
+    """A path driven, kept for logging as segments of ``segment_s`` of stream time: a replay
+    re-log sends only the open segment (at most a segment's points), not the whole run,
+    which grew a long run's recording (and the recorder's CPU) with the square of its
+    length.  A viewer shows every segment's latest strip, so the whole trail at any time;
+    each segment starts where the previous one ends.  Pure Python (no rerun)."""
+
+    def __init__(self, segment_s: float):
+        if not segment_s > 0:
+            raise ValueError(f"segment_s must be > 0, got {segment_s}")
+        self.segment_s = float(segment_s)
+        self.k = 0                                  # the open segment's number
+        self.points: list[tuple[float, float]] = []
+        self.start_s: float | None = None           # when the open segment was opened
+        self.unsent = False                         # it has points not taken yet
+
+    def add(self, t_s: float, x_m: float, y_m: float) -> None:
+        self.points.append((float(x_m), float(y_m)))
+        self.unsent = True
+        if self.start_s is None:
+            self.start_s = float(t_s)
+
+    def take(self, t_s: float) -> "tuple[int, list[tuple[float, float]]] | None":
+        """(segment number, its points) to log at ``t_s``, or None when nothing is new; a
+        segment that spans ``segment_s`` by then is closed and the next one opened."""
+        if not self.unsent:
+            return None
+        out = (self.k, list(self.points))
+        self.unsent = False
+        if self.start_s is not None and t_s - self.start_s >= self.segment_s - 1e-6:
+            self.k += 1
+            self.points = self.points[-1:]
+            self.start_s = float(t_s)
+        return out
+
+
 class RerunStream:
     """A rerun ``RecordingStream`` (``app_id``) saved to ``path`` and/or streamed to ``url``,
     in a child process.  ``writer`` is the child's command (the default runs this module

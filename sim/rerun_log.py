@@ -7,7 +7,8 @@ saved to a file, on the ``sim_time`` timeline (a duration, seconds of the sim cl
 * ``world/map/obstacles``   Boxes2D of the merged static boxes (static)
 * ``world/map/goal``, ``world/map/start``  Points2D (static)
 * ``world/rover``           Points2D with radius Dr/2, at ``pose_rate_hz`` (sent in columns once a second)
-* ``world/rover/trail``     LineStrips2D of the path so far (re-logged each second and at the end)
+* ``world/rover/trail/<k>`` LineStrips2D of the path driven, in segments of ``trail_segment_s``
+  of sim time (the open one re-logged each second and at the end; together the whole path)
 * ``world/obstacles/NAME``  Points2D with radius Do/2; ``world/obstacles/NAME/route`` static
 * ``world/lidar/hits``, ``world/lidar/rays``  Points2D / LineStrips2D per scan (sector minima)
 * ``world/contacts``        Points2D where a contact episode starts, plus a TextLog
@@ -22,21 +23,22 @@ import math
 import numpy as np
 
 from firmware_iface.messages import CommandAck, ObstacleScan, StatusText
-from iaco_onboard.rerun_writer import RerunStream
+from iaco_onboard.rerun_writer import RerunStream, TrailSegments
 
 
 class Recorder:
     """The sim's recording, written by a child process (:class:`RerunStream`): this process
     keeps and batches the rows and never imports rerun."""
 
-    def __init__(self, path: str, pose_rate_hz: float = 20.0, trail_period_s: float = 1.0):
+    def __init__(self, path: str, pose_rate_hz: float = 20.0, trail_period_s: float = 1.0,
+                 trail_segment_s: float = 60.0):
         self.path = str(path)
         self.stream = RerunStream("iaco_sim", self.path)
         self.pose_period = 1.0 / pose_rate_hz
         self.trail_period = trail_period_s
         self._next_pose = 0.0
         self._next_trail = 0.0
-        self._trail: list[tuple[float, float]] = []
+        self._trail = TrailSegments(trail_segment_s)
         self._ncontacts = 0
         self._nfailsafe = 0
         self._last_scan = None
@@ -55,7 +57,7 @@ class Recorder:
         st = sim.rover.state
         if t + 1e-9 >= self._next_pose:
             self._next_pose += self.pose_period
-            self._trail.append((st.x_m, st.y_m))
+            self._trail.add(t, st.x_m, st.y_m)
             h = (st.x_m + 0.6 * math.cos(st.yaw_rad), st.y_m + 0.6 * math.sin(st.yaw_rad))
             self._rows.append((t, (st.x_m, st.y_m), ((st.x_m, st.y_m), h),
                                [tuple(sim.world.obstacle_xy[i]) for i in range(len(sim.world.obstacle_names))]))
@@ -108,8 +110,9 @@ class Recorder:
             self._scans = []
 
     def _log_trail(self, t: float) -> None:
-        if len(self._trail) >= 2:
-            self.stream.call(_send_trail, t, np.asarray(self._trail))
+        seg = self._trail.take(t)
+        if seg is not None and len(seg[1]) >= 2:
+            self.stream.call(_send_trail, t, seg[0], np.asarray(seg[1]))
 
     def close(self, sim) -> None:
         self._flush_rows(sim)
@@ -167,8 +170,8 @@ def _send_scans(rr, rec, columns) -> None:
                      columns=rr.LineStrips2D.columns(strips=rays).partition(lengths))
 
 
-def _send_trail(rr, rec, t_s: float, trail) -> None:
-    _at(rec, t_s).log("world/rover/trail", rr.LineStrips2D([trail], colors=[(30, 80, 230)]))
+def _send_trail(rr, rec, t_s: float, k: int, trail) -> None:
+    _at(rec, t_s).log(f"world/rover/trail/{k}", rr.LineStrips2D([trail], colors=[(30, 80, 230)]))
 
 
 def _send_contacts(rr, rec, t_s: float, points, texts) -> None:

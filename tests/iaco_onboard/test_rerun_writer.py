@@ -70,11 +70,12 @@ def test_the_sim_recorder_does_not_import_rerun(tmp_path):
         "from sim.rerun_log import Recorder\n"
         f"rec = Recorder({str(rrd)!r})\n"
         "rec._log_trail(0.5)\n"
-        "rec._trail = [(0.0, 0.0), (1.0, 2.0)]\n"
+        "rec._trail.add(0.6, 0.0, 0.0)\n"
+        "rec._trail.add(0.7, 1.0, 2.0)\n"
         "rec.close(SimpleNamespace(t_s=1.0))\n"
         "print(json.dumps('rerun' in sys.modules))\n")
     assert out is False
-    trail = read_rrd(rrd)["/world/rover/trail"]
+    trail = read_rrd(rrd)["/world/rover/trail/0"]
     assert trail[-1]["LineStrips2D:strips"][0] == [[0.0, 0.0], [1.0, 2.0]]
 
 

@@ -214,14 +214,14 @@ def test_rerun_recording_reads_back(tmp_path, driver_factory, monkeypatch):
     from sim.rerun_log import Recorder
     import rerun.chunk as rrc
     rrd = tmp_path / "sim.rrd"
-    d = driver_factory(SCENARIOS / "paper_frontal.toml", recorder=Recorder(str(rrd)))
+    d = driver_factory(SCENARIOS / "paper_frontal.toml", recorder=Recorder(str(rrd), trail_segment_s=5.0))
     d.arm_guided()
     d.run(14.0, go_to(d.sim.scenario.goal_xy_m))   # long enough to hit DO_S2
     d.sim.close()
     assert rrd.stat().st_size > 1000
     chunks = rrc.RrdReader(str(rrd)).stream().to_chunks()
     paths = {c.entity_path for c in chunks}
-    for p in ("/world/map/obstacles", "/world/rover", "/world/rover/trail", "/world/obstacles/DO_S2",
+    for p in ("/world/map/obstacles", "/world/rover", "/world/rover/trail/0", "/world/obstacles/DO_S2",
               "/world/lidar/hits", "/world/contacts", "/world/events"):
         assert p in paths, (p, sorted(paths))
     assert any("sim_time" in c.timeline_names for c in chunks)
@@ -230,3 +230,16 @@ def test_rerun_recording_reads_back(tmp_path, driver_factory, monkeypatch):
     rover = [r for r in rows["/world/rover"] if r.get("Points2D:positions")]
     assert 14 * 20 - 5 <= len(rover) <= 14 * 20 + 5, len(rover)      # pose_rate_hz, all of it sent
     assert any(r.get("Points2D:radii") for r in rows["/world/rover"])  # the static radius Dr/2
+    # the trail in 5 s segments: each re-log sends one segment, and their latest strips,
+    # joined end to start, are the whole path (the rover's positions at pose_rate_hz)
+    segs = sorted((int(p.rsplit("/", 1)[1]), r) for p, r in rows.items() if p.startswith("/world/rover/trail/"))
+    assert [k for k, _ in segs] == [0, 1, 2]
+    whole: list = []
+    for k, seg_rows in segs:
+        assert all(len(r["LineStrips2D:strips"][0]) <= 5 * 20 + 2 for r in seg_rows)
+        strip = seg_rows[-1]["LineStrips2D:strips"][0]
+        if whole:
+            assert strip[0] == whole[-1]
+            strip = strip[1:]
+        whole += strip
+    assert np.allclose(whole, [r["Points2D:positions"][0] for r in rover], atol=1e-5)
