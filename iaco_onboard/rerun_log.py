@@ -64,6 +64,7 @@ class NullRecorder:
     """The recorder used when no ``--rerun`` is given: does nothing, costs nothing."""
 
     enabled = False
+    dropped_calls = 0
 
     def __getattr__(self, name: str):
         return lambda *a, **k: None
@@ -92,6 +93,11 @@ class RerunRecorder:
         self._last_pose_s = -math.inf
         self._last_trail_s = -math.inf
         self.path = path
+
+    @property
+    def dropped_calls(self) -> int:
+        """Logging calls dropped so far because the writer fell behind (rows missing from the file)."""
+        return self.stream.dropped_calls
 
     def flush(self) -> None:
         """Send every held-back row now (close does this; so does a track's clear)."""

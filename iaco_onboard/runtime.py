@@ -400,7 +400,7 @@ class Runtime:
         self.events.emit("summary", self.t_s, outcome.summary, send_text=True, text=outcome.summary,
                          exit_code=int(outcome.code), scans_used=self.used_scans,
                          scans_dropped=self.dropped_scans, poses_out_of_order=self.out_of_order_poses,
-                         cpu_s=round(time.process_time(), 3))
+                         recording_dropped_calls=self.recorder.dropped_calls, cpu_s=round(time.process_time(), 3))
         self.events.close()
         return outcome
 

@@ -254,6 +254,11 @@ def summarize(run: HilRun) -> str:
             lines.append(f"link: {summary[-1].get('scans_used', 0)} scans used, {summary[-1]['scans_dropped']} dropped "
                          f"(no pose at their stamp, late or duplicated), "
                          f"{summary[-1].get('poses_out_of_order', 0)} poses late or duplicated")
+    dropped = [(name, n) for name, n in (("planner.rrd", summary[-1].get("recording_dropped_calls", 0) if summary else 0),
+                                         ("sim.rrd", rep.get("recording_dropped_calls", 0))) if n]
+    if dropped:
+        lines.append("recording: the rerun writer fell behind, rows are missing: "
+                     + ", ".join(f"{n} logging calls dropped from {name}" for name, n in dropped))
     lines.append(f"planner exit {run.planner_rc}, sim exit {run.sim_rc}, wall time {run.wall_s:.1f} s")
     lines.append(f"logs: {run.out_dir}")
     if run.planner_rrd.exists() or run.sim_rrd.exists():

@@ -283,6 +283,7 @@ class Simulation:
             goal_xy_m=list(self.scenario.goal_xy_m), start_xy_m=list(self.scenario.start_xy_m),
             steps=self.steps, physics_dt_s=self.dt, send_errors=self.send_errors,
             lockstep_wait_wall_s=round(self.lockstep_wait_wall_s, 3), lockstep_grace_runs=self.lockstep_grace_runs,
+            recording_dropped_calls=self.recorder.dropped_calls if self.recorder is not None else 0,
         )
 
     def close(self) -> None:

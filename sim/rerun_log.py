@@ -45,6 +45,11 @@ class Recorder:
         self._scans: list[tuple] = []       # (t, rover xy, hits (n, 2)) not yet sent
         self._rows: list[tuple] = []        # (t, rover xy, heading strip, obstacle xys) not yet sent
 
+    @property
+    def dropped_calls(self) -> int:
+        """Logging calls dropped so far because the writer fell behind (rows missing from the file)."""
+        return self.stream.dropped_calls
+
     def log_world(self, sim) -> None:
         w = sim.world
         self.stream.call(_send_world, w.box_center, w.box_half, w.rover_radius_m, sim.scenario.goal_xy_m,

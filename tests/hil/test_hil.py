@@ -166,13 +166,15 @@ def test_the_summary_names_the_outcome_the_decisions_and_the_replans(tmp_path):
     run = HilRun(tmp_path, tmp_path / "report.json", tmp_path / "events.jsonl", tmp_path / "planner.rrd",
                  tmp_path / "sim.rrd", planner_rc=0, sim_rc=0, wall_s=4.2)
     run.report_path.write_text(json.dumps({"reached_goal": True, "collisions": [{"object": "DO_1"}],
-                                           "time_to_goal_s": 61.5, "distance_m": 38.2}))
+                                           "time_to_goal_s": 61.5, "distance_m": 38.2,
+                                           "recording_dropped_calls": 0}))
     events = [
         {"kind": "plan", "t_s": 0.1, "reason": "global plan ok"},
         {"kind": "decision", "t_s": 5.8, "case": 2, "action": "wait", "reason": "side collision with track 1: wait 1.0 s"},
         {"kind": "decision", "t_s": 7.0, "case": 1, "action": "continue", "reason": "no intersection: continue"},
         {"kind": "plan", "t_s": 44.6, "stuck_s": 30.0, "reason": "no progress for 30 s: replanned round the routes of tracks 1, 3"},
-        {"kind": "summary", "t_s": 62.0, "text": "reached goal", "scans_used": 600, "scans_dropped": 3},
+        {"kind": "summary", "t_s": 62.0, "text": "reached goal", "scans_used": 600, "scans_dropped": 3,
+         "recording_dropped_calls": 12},
     ]
     run.events_path.write_text("\n".join(json.dumps(e) for e in events) + "\n")
     text = summarize(run)
@@ -181,3 +183,4 @@ def test_the_summary_names_the_outcome_the_decisions_and_the_replans(tmp_path):
     assert "replans when stuck (1):" in text and "replanned round the routes of tracks 1, 3" in text
     assert "global plan ok" not in text
     assert "link: 600 scans used, 3 dropped" in text and "wall time 4.2 s" in text
+    assert "rows are missing: 12 logging calls dropped from planner.rrd\n" in text   # not sim.rrd: none

@@ -128,6 +128,7 @@ def test_a_writer_that_falls_behind_costs_at_most_the_cap_and_the_file_says_what
     assert 0 < most <= cap
     assert most_alloc <= 2 * cap            # the buffer's allocation too (not just its length)
     assert stream.dropped_calls > 0 and stream.dropped_bytes > stream.dropped_calls * len(PAD)
+    assert rec.dropped_calls == stream.dropped_calls          # what the planner's summary event reports
     gate.touch()
     with caplog.at_level(logging.WARNING, logger="iaco_onboard.rerun_writer"):
         rec.close()
