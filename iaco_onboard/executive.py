@@ -19,8 +19,9 @@ Definitions (what the paper leaves to the reader)
   out of sight), while the track is coasting unseen (``early_turn_hypothesis``), also as
   turning at the farthest centres actually seen; a route-less track that slowed to a stop
   after cruising, within ``turnaround_s``, as setting off again either way at its cruise
-  speed (a reversal, not a parked obstacle); optionally (``reverse_hypothesis_m``) a
-  route-less track near the rover as turning back now.
+  speed (a reversal, not a parked obstacle); optionally (``hidden_turn_hypothesis``) a
+  route-less track coasting unseen as having turned back at any moment since it was last
+  seen, and (``reverse_hypothesis_m``) a route-less track near the rover as turning back now.
 * **Intersection points** — the shared cells ``R_s ∩ DO_s`` sorted by ``s`` and split into
   maximal runs wherever consecutive shared cells are more than ``group_gap_m`` apart along
   the path.  A run is a **stretch** (the route runs along the path: the paper's C1..C2)
@@ -177,6 +178,9 @@ class ExecutiveParams:
     early_turn_hypothesis: str = "coasting"  # also predict turns at the farthest centres seen (Track.route_seen):
                                            # "off" | "coasting" (while the track is unseen) | "always"
     reverse_hypothesis_m: float = 0.0      # a track on no learned route this close to the rover may also turn back now
+    hidden_turn_hypothesis: bool = False   # a coasting track on no learned route may have turned back since last seen
+    hidden_turn_spacing_m: float = 0.5     # ...at positions this far apart along its line (at most 13 of them)
+    hidden_turn_seen_within_m: float = 1.5  # ...but not this close to the rover: the lidar would see it there
     turnaround_s: float = 3.0              # a route-less track that slowed to a stop after cruising is turning, not
                                            # stationary, for this long (0: off)
     sim_step_s: float = 0.05               # sampling of the window / frontal tests
@@ -250,6 +254,8 @@ class ExecutiveParams:
         require(self.route_stale_m > 0, "route_stale_m must be > 0")
         require(self.unseen_end_extend_m >= 0, "unseen_end_extend_m must be >= 0")
         require(self.reverse_hypothesis_m >= 0, "reverse_hypothesis_m must be >= 0")
+        require(self.hidden_turn_spacing_m > 0, "hidden_turn_spacing_m must be > 0")
+        require(self.hidden_turn_seen_within_m >= 0, "hidden_turn_seen_within_m must be >= 0")
         require(self.turnaround_s >= 0, "turnaround_s must be >= 0")
         require(self.least_bad_move_penalty_m >= 0, "least_bad_move_penalty_m must be >= 0")
         require(self.early_turn_hypothesis in ("off", "coasting", "always"),
@@ -432,13 +438,24 @@ def motion_from_track(track: Track, params: ExecutiveParams) -> ObstacleMotion:
     return ObstacleMotion("stationary", pos, pos, 0.0, True, 0.0)
 
 
-def track_hypotheses(track: Track, params: ExecutiveParams, rover: XY | None = None) -> list[Track]:
+def track_hypotheses(track: Track, params: ExecutiveParams, rover: XY | None = None,
+                     now_s: float | None = None) -> list[Track]:
     """The motion hypotheses of one track (module docstring, "Motion hypotheses"): the
     executive evaluates each and keeps the most restrictive decision.
 
     * A route-less track that slowed below ``min_obstacle_speed_m_s`` after cruising, within
       ``turnaround_s`` of last moving: it is reversing (Hypothesis 4), so two tracks setting
       off at its cruise speed one way and the other — not a stationary obstacle (seed 1042).
+    * A route-less moving track coasting unseen at ``now_s`` (``hidden_turn_hypothesis``):
+      itself, and turned back at any moment since it was last seen — now (at its predicted
+      position) or as early as its last sighting (as far back from there as it has
+      coasted), at positions ``hidden_turn_spacing_m`` apart, all moving the other way at
+      its speed; none within ``hidden_turn_seen_within_m`` of ``rover`` (the lidar sees that
+      close, and a body seen there is a track of its own).  A body that turns behind a wall
+      does not run on straight (seed 1065).  Off by default: in the 200-run campaign it had
+      contacts in 3 runs (1042, 1065, 1120; the code before it: 1, 2 and 2), and rerunning seed 1065
+      twice each way it had a contact in both runs with it and in neither without — more
+      waiting put the rover in another obstacle's band.
     * A route-less moving track within ``reverse_hypothesis_m`` of ``rover`` (off by
       default): itself, and turned back now.
     * A track whose route has a guessed end (``Track.route_seen``; while coasting, or always,
@@ -454,6 +471,17 @@ def track_hypotheses(track: Track, params: ExecutiveParams, rover: XY | None = N
         # new static obstacle — it sets off again at its cruise speed, one way or the other
         ux, uy = track.vx_m_s / speed, track.vy_m_s / speed
         return [replace(track, vx_m_s=k * cruise * ux, vy_m_s=k * cruise * uy, speed_m_s=cruise) for k in (1.0, -1.0)]
+    if (track.route is None and params.hidden_turn_hypothesis and track.coasting and now_s is not None
+            and speed >= params.min_obstacle_speed_m_s and now_s > track.last_seen_s):
+        # unseen, it may have turned anywhere from its last sighting to its predicted position
+        # (Hypothesis 4: it reciprocates); now it is somewhere on that line coming back
+        back_m = 2.0 * speed * (now_s - track.last_seen_s)
+        n = min(12, int(math.ceil(back_m / params.hidden_turn_spacing_m)))
+        ux, uy = track.vx_m_s / speed, track.vy_m_s / speed
+        turned = [replace(track, x_m=track.x_m - ux * d, y_m=track.y_m - uy * d,
+                          vx_m_s=-track.vx_m_s, vy_m_s=-track.vy_m_s) for d in np.linspace(0.0, back_m, n + 1)]
+        return [track] + [h for h in turned if rover is None
+                          or math.dist(rover, (h.x_m, h.y_m)) >= params.hidden_turn_seen_within_m]
     if (track.route is None and params.reverse_hypothesis_m > 0 and rover is not None
             and math.dist(rover, (track.x_m, track.y_m)) <= params.reverse_hypothesis_m
             and track.speed_m_s >= params.min_obstacle_speed_m_s):
@@ -1192,7 +1220,7 @@ class CollisionExecutive:
         rs = self._path_cells.cells(grid, poly)
         evals = []
         for t in confirmed:
-            hyps = track_hypotheses(t, p, rover)
+            hyps = track_hypotheses(t, p, rover, now_s)
             # a detour planned for one hypothesis keeps off the routes of the others too (a
             # route seen short, while the track coasts, put a sub-goal 0.35 m from the real end)
             self._sibling_routes = [motion_from_track(h, p).swept_segment() for h in hyps
@@ -1255,7 +1283,7 @@ class CollisionExecutive:
                     best = replace(retreat, reason=f"{best.reason.split(':')[0]} and closing in: "
                                    + retreat.reason.split(": ", 1)[-1])
                 elif (closing and joint is not None and joint.l_rc_m == 0.0 and joint.action is Action.CONTINUE
-                      and tr.id in {h.track_id for h in self._hazards(confirmed, rover)}):
+                      and tr.id in {h.track_id for h in self._hazards(confirmed, rover, now_s)}):
                     # ...or drive on when the joint test (this track among its hazards) says that
                     # beats standing: a stop in the band lets it run into the rover (seed 1029)
                     best = replace(joint, reason=f"{best.reason.split(':')[0]} and closing in: "
@@ -1278,7 +1306,7 @@ class CollisionExecutive:
         return best
 
     # ------------------------------------------------------------ joint tests
-    def _hazards(self, tracks: Sequence[Track], rover: XY | None = None) -> list[Hazard]:
+    def _hazards(self, tracks: Sequence[Track], rover: XY | None = None, now_s: float | None = None) -> list[Hazard]:
         """The confirmed moving tracks old enough to predict.  With the arbiter and a
         ``rover`` position, a track within ``arbiter_near_m`` that is predicted on a learned
         route also counts as a second hazard going straight on at its measured velocity for
@@ -1286,7 +1314,7 @@ class CollisionExecutive:
         on no learned route as sweeping its line both ways (it may turn back at any moment)."""
         p = self.params
         out = []
-        for t in (h for tr in tracks for h in track_hypotheses(tr, p, rover)):
+        for t in (h for tr in tracks for h in track_hypotheses(tr, p, rover, now_s)):
             if t.last_seen_s - t.first_seen_s < p.min_track_age_s:
                 continue
             m = motion_from_track(t, p)
@@ -1319,7 +1347,7 @@ class CollisionExecutive:
         (the joint decision or None when no band lies ahead, a RETREAT that is clear or
         at least better than standing, or None)."""
         p = self.params
-        hazards = self._hazards(tracks, rover)
+        hazards = self._hazards(tracks, rover, now)
         stretch = joint_stretch(poly, hazards) if hazards else None
         if stretch is None:
             return None, None
@@ -1447,7 +1475,7 @@ class CollisionExecutive:
         :mod:`iaco_onboard.arbiter`).  Returns (its decision and its choice, both None when
         no band lies ahead; the ids of the tracks it rolled out)."""
         p = self.params
-        hazards = self._hazards(tracks, rover)
+        hazards = self._hazards(tracks, rover, now)
         hazard_ids = frozenset(h.track_id for h in hazards)
         stretch = joint_stretch(poly, hazards) if hazards else None
         if stretch is None:

@@ -594,6 +594,40 @@ def test_a_near_track_on_no_learned_route_may_turn_back_now_with_reverse_hypothe
     assert on.track_id == 1 and on.case == 2 and on.c_doc_m < 0.9     # back at 233 with the rover
 
 
+def test_a_coasting_track_on_no_learned_route_may_have_turned_back_since_it_was_last_seen():
+    """Last seen at 234 (x = 13.5) heading +x at 1 m/s, unseen for 6 s since: predicted
+    at x = 19.5, moving away from 233, where the rover (at 212) crosses row 11 in 1.4 s.
+    Straight on, or turned back now (at 19.5), it misses the rover; turned back soon after
+    it was last seen (behind a wall, say) it is at 233 with the rover.
+    ``hidden_turn_hypothesis`` (opt-in) samples the turns from its predicted position back
+    to 7.5 (last seen at 13.5, 6 s of coasting back), in at most 12 steps; a track in view,
+    or the option off, keeps the single prediction; none closer than 1.5 m to the rover."""
+    from iaco_onboard.executive import track_hypotheses
+    base = track(1, (19.5, c(234)[1]), (1.0, 0.0))
+    coasting = Track(**{**base.__dict__, "coasting": True})
+    p = ExecutiveParams(hidden_turn_hypothesis=True)
+    hyps = track_hypotheses(coasting, p, c(212), now_s=6.0)
+    assert hyps[0] == coasting           # 10.5..12.5 are within 1.5 m of the rover at 212: it would see them
+    assert [h.x_m for h in hyps[1:]] == pytest.approx([19.5 - k for k in range(13) if k not in (7, 8, 9)])
+    assert len(track_hypotheses(coasting, p, None, now_s=6.0)) == 1 + 13
+    assert all((h.vx_m_s, h.vy_m_s, h.y_m) == (-1.0, 0.0, coasting.y_m) for h in hyps[1:])
+    assert track_hypotheses(base, p, c(212), now_s=6.0) == [base]                   # in view
+    off = ExecutiveParams()                                                           # the default
+    assert track_hypotheses(coasting, off, c(212), now_s=6.0) == [coasting]
+
+    def decide(params):
+        return CollisionExecutive(params, planner).step(6.0, *c(212), path_from(212), G, [coasting])
+
+    assert decide(off).action is Action.CONTINUE and decide(off).case == 1
+    now_only = ExecutiveParams(reverse_hypothesis_m=10.0)
+    assert decide(now_only).action is Action.CONTINUE        # turned back now: clear of 233
+    on = decide(p)
+    assert on.track_id == 1 and on.case == 2 and on.action is Action.WAIT
+    assert "side collision with track 1 at cell 233" in on.reason
+    with pytest.raises(ValueError, match="hidden_turn_spacing_m"):
+        ExecutiveParams(hidden_turn_spacing_m=0.0).validate()
+
+
 def test_with_sidestep_a_rover_with_no_way_on_or_back_steps_out_of_the_band():
     """The head-on case above with no trail: going on meets the track, backing out is not
     possible, standing is hit.  With ``sidestep`` the rover drives to a free cell out of the
