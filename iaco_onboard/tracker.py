@@ -108,6 +108,10 @@ from .grid import OccupancyGrid
 
 XY = tuple[float, float]
 
+#: A free-space ray (:meth:`ObstacleTracker._ray_free`) may clip an occupied cell this deep
+#: (fraction of a cell) and go on: the corner where two blocks meet on a diagonal.
+RAY_CLIP_CELLS = 0.15
+
 
 @dataclass(frozen=True)
 class TrackerParams:
@@ -797,16 +801,33 @@ class ObstacleTracker:
     def _ray_free(self, start: np.ndarray, direction: np.ndarray, limit_m: float = 30.0) -> float:
         """Distance (m) a centre can move from ``start`` along ``direction`` while its cell
         stays free and on the map, less half a cell (it is a body, not a point); 0 when
-        the start itself is blocked."""
+        the start itself is blocked.  Clipping an occupied cell by at most
+        RAY_CLIP_CELLS of a cell (a corner, on a diagonal) does not stop it: a diagonal
+        route through the corner where two blocks meet stopped the ray at once (a false
+        route end, campaign seed 1009); what stops it is reported from where it entered."""
         g = self.grid
-        step = 0.1 * g.resolution_m
+        res = g.resolution_m
+        step = 0.1 * res
+        clip = RAY_CLIP_CELLS * res
         d = 0.0
+        entered = None           # where the ray entered the occupied cells it is clipping
         while d < limit_m:
-            cell = g.xy_to_cell(float(start[0] + direction[0] * (d + step)), float(start[1] + direction[1] * (d + step)))
-            if not g.in_bounds(cell) or g.occupied[cell]:
+            x, y = float(start[0] + direction[0] * (d + step)), float(start[1] + direction[1] * (d + step))
+            cell = g.xy_to_cell(x, y)
+            if not g.in_bounds(cell):
                 break
+            if g.occupied[cell]:
+                fx, fy = x / res - math.floor(x / res), y / res - math.floor(y / res)
+                entered = d if entered is None else entered
+                if min(fx, 1.0 - fx, fy, 1.0 - fy) * res > clip:
+                    d = entered
+                    break
+            else:
+                entered = None
             d += step
-        return max(0.0, d - 0.5 * g.resolution_m)
+        else:
+            d = entered if entered is not None else d
+        return max(0.0, d - 0.5 * res)
 
     def _free_travel(self, tr: _TrackState) -> float:
         """How far (m) the track's centre can go along its velocity before the static map

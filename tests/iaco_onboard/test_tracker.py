@@ -260,6 +260,23 @@ def test_single_reversal_map_end_is_capped_near_what_was_seen():
     assert tracks[0].route is not None and tracks[0].route_seen is None     # A is what was seen
 
 
+def test_the_free_space_ray_passes_the_corner_where_two_blocks_meet_but_not_a_wall():
+    """Blocks x 10..11, y 11..12 and x 11..12, y 10..11 meet at the corner (11, 11).  A
+    route on the diagonal through it, 5 cm off, clips a block's corner by a few cm: the
+    obstacle's centre passes there, and the single-turn end is pushed on to the map's
+    border (y = 19), not stopped at the corner (campaign seed 1009).  Head-on into a wall
+    it stops where it did: half a cell before the wall."""
+    g = walled_grid(blocks=((8, 10), (9, 11)))           # rows 8, 9 = y in [11, 12), [10, 11)
+    assert g.occupied[g.xy_to_cell(10.5, 11.5)] and g.occupied[g.xy_to_cell(11.5, 10.5)]
+    tr = ObstacleTracker(g)
+    diag = np.array([1.0, 1.0]) / math.sqrt(2.0)
+    to_border = (19.0 - 8.05) * math.sqrt(2.0)            # where y = 19 stops it
+    assert tr._ray_free(np.array([8.0, 8.05]), diag) == pytest.approx(to_border - 0.5, abs=0.15)
+    assert tr._ray_free(np.array([8.0, 8.05]), -diag) == pytest.approx((8.0 - 1.0) * math.sqrt(2.0) - 0.5, abs=0.15)
+    assert tr._ray_free(np.array([6.3, 11.5]), np.array([1.0, 0.0])) == pytest.approx(10.0 - 6.3 - 0.5, abs=0.11)
+    assert tr._ray_free(np.array([8.0, 8.35]), diag) < 4.0   # 35 cm off: into the block, stopped
+
+
 def test_two_obstacles_passing_each_other_keep_their_tracks():
     """Two obstacles crossing one spot at once merge into one cluster for a while: both
     tracks coast through it on their predictions, keep their ids, and no third track
