@@ -497,6 +497,34 @@ def track_hypotheses(track: Track, params: ExecutiveParams, rover: XY | None = N
     return [track, replace(track, route=(a, b))]
 
 
+def lost_route_tracks(lost_routes, params: ExecutiveParams, rover: XY | None, now_s: float,
+                      spacing_m: float = 1.0) -> list[Track]:
+    """Stand-ins for the obstacles of the tracker's lost routes (:class:`~.tracker.LostRoute`:
+    the route of a dropped track, its obstacle somewhere on it, phase unknown): on each
+    route, one every ``spacing_m`` from end to end, each heading either way at the route's
+    speed, both ends as turning points — none within ``hidden_turn_seen_within_m`` of
+    ``rover`` (the lidar sees that close: it would be a track).  The executive tests them
+    like tracks, so the rover keeps out of the route's band until the route is forgotten."""
+    out = []
+    for lr in lost_routes:
+        a, b = np.asarray(lr.a, dtype=float), np.asarray(lr.b, dtype=float)
+        length = float(np.hypot(*(b - a)))
+        if length < 1e-6 or lr.speed_m_s < params.min_obstacle_speed_m_s:
+            continue
+        u = (b - a) / length
+        n = max(1, int(math.ceil(length / spacing_m)))
+        for f in np.linspace(0.0, length, n + 1):
+            x, y = (float(v) for v in a + f * u)
+            if rover is not None and math.dist(rover, (x, y)) < params.hidden_turn_seen_within_m:
+                continue
+            for k in (1.0, -1.0):
+                out.append(Track(lr.id, x, y, k * lr.speed_m_s * float(u[0]), k * lr.speed_m_s * float(u[1]),
+                                 lr.diameter_m, lr.speed_m_s, now_s, 1000, (lr.a, lr.b), True,
+                                 first_seen_s=lr.lost_s - 60.0, cruise_speed_m_s=lr.speed_m_s,
+                                 turning_points=(lr.a, lr.b), coasting=True, last_moving_s=now_s))
+    return out
+
+
 # ------------------------------------------------------------------ geometry
 class Polyline:
     """A map-frame polyline with arc-length queries (m)."""

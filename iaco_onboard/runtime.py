@@ -34,7 +34,7 @@ import logging
 import math
 import threading
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Callable
 
@@ -45,7 +45,7 @@ from firmware_iface import (RESTART_BEHIND_US, CommandAck, CommandKind, Companio
                             VehicleCommand, VehicleMode, VehicleState, Velocity, VelocitySetpoint, clock_went_back)
 
 from .config import ConfigError, from_dict, read_toml, require
-from .executive import CollisionExecutive, Decision, ExecutiveParams, point_segment_distance
+from .executive import CollisionExecutive, Decision, ExecutiveParams, lost_route_tracks, point_segment_distance
 from .follower import FollowerCommand, FollowerParams, PathFollower
 from .grid import MoveRule, OccupancyGrid, inflate, pull_taut, segment_clearance_m, shorten_with_clearance
 from .planners import astar, iaco
@@ -170,7 +170,6 @@ class OnboardConfig:
 
     def with_rover(self, rover_diameter_m: float) -> "OnboardConfig":
         """Propagate Dr (e.g. from a scenario) and the vehicle limits into every layer."""
-        from dataclasses import replace
         v = replace(self.vehicle, rover_diameter_m=rover_diameter_m)
         return replace(
             self, vehicle=v,
@@ -604,8 +603,15 @@ class Runtime:
             ahead = remaining_path(self.active_path, self.progress_m)[1:]
             if len(ahead):
                 trail = self.trail[::-1] if self.trail else None
-                decision = self.executive.step(t_s, self.pose.x_m, self.pose.y_m, ahead, self.grid, tracks,
+                lost_routes = self.tracker.lost_routes
+                lost = lost_route_tracks(lost_routes, self.executive.params, (self.pose.x_m, self.pose.y_m), t_s)
+                decision = self.executive.step(t_s, self.pose.x_m, self.pose.y_m, ahead, self.grid, tracks + lost,
                                                trail_xy=trail, measured_speed_m_s=self.speed_m_s)
+                gone = {lr.id: lr for lr in lost_routes} if lost else {}
+                if decision.track_id in gone and all(t.id != decision.track_id for t in tracks):
+                    lr = gone[decision.track_id]
+                    decision = replace(decision, reason=f"{decision.reason} [track {lr.id} was dropped at "
+                                       f"t={lr.lost_s:.1f} s; its route is kept as a hazard]")
                 self._apply_decision(decision, ahead)
         if self.active_path is not None and self.state is not State.REACHED:
             self._check_stuck(tracks)
@@ -801,7 +807,6 @@ class Runtime:
         assert self.pose is not None
         p = self.cfg.planning
         goal_cell = self.grid.xy_to_cell(*goal)
-        from dataclasses import replace
         params = replace(p.iaco, smooth=False, time_budget_s=p.global_time_budget_s)
         t0 = time.perf_counter()
         here = self.grid.xy_to_cell(self.pose.x_m, self.pose.y_m)
@@ -908,7 +913,6 @@ class Runtime:
 
     def _detour_planner(self, grid: OccupancyGrid, start, goal) -> PlanResult:
         p = self.cfg.planning
-        from dataclasses import replace
         params = replace(p.iaco, ants=p.detour_ants, iterations=p.detour_iterations, smooth=False,
                          time_budget_s=p.detour_time_budget_s)
         # the exact planner first settles whether a detour exists (a few ms): IACO would spend

@@ -93,6 +93,11 @@ Pipeline per scan (:meth:`ObstacleTracker.update`):
    on such a route (or on a live track's two-turn route: within ``max_axis_scatter_m``
    (0.5 m at least) of the segment, up to 1 m past its ends, axis parallel within ~18°)
    takes that route (pushed out to cover its centres) and both its ends as turning points.
+   **Lost routes** (``lost_route_s`` > 0; off by default): the route of any confirmed track
+   that is dropped stays, as a :class:`LostRoute`, its guessed ends pushed on through free
+   space by ``lost_route_extend_m``, until a confirmed track is seen on it, all of it is seen
+   empty in one scan, or ``lost_route_s`` passes; the executive keeps the rover out of its
+   band (:func:`iaco_onboard.executive.lost_route_tracks`).
 """
 
 from __future__ import annotations
@@ -155,6 +160,9 @@ class TrackerParams:
                                         # (nearer, or about as far), with free map behind it, cuts that end off...
     occluded_diameter_m: float = 1.0    # ...and a cluster cut on one end has its centre placed from its visible edge
                                         # at this diameter (at least); 0 turns the occlusion handling off
+    lost_route_s: float = 0.0           # a dropped track's route stays a hazard (LostRoute) this long at most,
+                                        # until a track is seen on it or all of it is seen empty (0: off)
+    lost_route_extend_m: float = 2.0    # ...its guessed ends pushed on through free space this much further
 
     def validate(self) -> None:
         require(self.static_tolerance_m >= 0, f"static_tolerance_m must be >= 0, got {self.static_tolerance_m}")
@@ -191,6 +199,8 @@ class TrackerParams:
         require(self.absent_view_m > 0, "absent_view_m must be > 0")
         require(self.unseen_turn_gap_s >= 0, "unseen_turn_gap_s must be >= 0")
         require(self.occlusion_margin_m >= 0, "occlusion_margin_m must be >= 0")
+        require(self.lost_route_s >= 0, "lost_route_s must be >= 0")
+        require(self.lost_route_extend_m >= 0, "lost_route_extend_m must be >= 0")
         require(self.occluded_diameter_m == 0 or self.min_diameter_m <= self.occluded_diameter_m <= self.max_diameter_m,
                 "occluded_diameter_m must be 0 (off) or within [min_diameter_m, max_diameter_m]")
 
@@ -239,6 +249,25 @@ class Track:
                 "vy_m_s": r(self.vy_m_s), "diameter_m": r(self.diameter_m), "speed_m_s": r(self.speed_m_s),
                 "last_seen_s": r(self.last_seen_s), "hits": self.hits, "confirmed": self.confirmed,
                 "route": None if self.route is None else [[r(v) for v in p] for p in self.route]}
+
+
+@dataclass(frozen=True)
+class LostRoute:
+    """The route of a confirmed track that was dropped (seen absent, or coasted out): its
+    obstacle still runs on it somewhere, phase unknown.  Ends that were guesses are pushed
+    on through free space by ``lost_route_extend_m`` (a guessed end is as likely short as
+    long: seed 1065's was 1.4 m short, so its prediction ran ahead, was seen absent and the
+    track dropped while the obstacle came back late).  Kept until a confirmed track is seen
+    on it, every point of it is seen empty in one scan, or ``lost_route_s`` passes; the
+    executive treats it as an obstacle anywhere on it, either way
+    (:func:`iaco_onboard.executive.lost_route_tracks`).  Map frame (m), vehicle clock (s)."""
+
+    id: int
+    a: XY
+    b: XY
+    speed_m_s: float
+    diameter_m: float
+    lost_s: float
 
 
 @dataclass(frozen=True)
@@ -394,6 +423,7 @@ class ObstacleTracker:
                                          self.params.static_tolerance_per_m)
         self._tracks: list[_TrackState] = []
         self._memory: list[tuple[float, tuple[XY, XY]]] = []   # (forget at, route) of lost tracks
+        self._lost: list[LostRoute] = []                        # routes kept as hazards (lost_route_s)
         self._next_id = 1
         self._radii = np.linspace(0.5 * self.params.min_diameter_m, 0.5 * self.params.max_diameter_m, 10)
         self.last_scan: ScanPoints | None = None
@@ -405,6 +435,7 @@ class ObstacleTracker:
     def reset(self) -> None:
         self._tracks.clear()
         self._memory = []
+        self._lost = []
         self.last_scan = None
         self.last_observations = []
         self.last_dropped = []
@@ -413,6 +444,11 @@ class ObstacleTracker:
     @property
     def tracks(self) -> list[Track]:
         return [self._snapshot(t) for t in self._tracks]
+
+    @property
+    def lost_routes(self) -> list[LostRoute]:
+        """The routes of dropped tracks still kept as hazards (``lost_route_s``)."""
+        return list(self._lost)
 
     def update(self, stamp_s: float, rover_x_m: float, rover_y_m: float, rover_yaw_rad: float,
                angles_rad, ranges_m) -> list[Track]:
@@ -441,13 +477,57 @@ class ObstacleTracker:
                 keep.append(t)
                 continue
             unseen = stamp_s - t.last_seen_s
-            self.last_dropped.append((t.id, f"unseen {unseen:.1f} s ({kind} limit {limit:.1f} s)" if unseen > limit
-                                      else f"predicted disc in plain view and empty for {t.absent} scans"))
+            why = (f"unseen {unseen:.1f} s ({kind} limit {limit:.1f} s)" if unseen > limit
+                   else f"predicted disc in plain view and empty for {t.absent} scans")
             if t.hits >= p.confirm_hits and t.route is not None and len(t.turning) >= 2:
                 self._memory.append((stamp_s + p.route_memory_s, t.route))
+            if p.lost_route_s > 0 and t.hits >= p.confirm_hits and t.route is not None:
+                self._lost = [r for r in self._lost if r.id != t.id] + [self._lost_route(t, stamp_s)]
+                why += f"; its route stays a hazard for up to {p.lost_route_s:.0f} s"
+            self.last_dropped.append((t.id, why))
         self._tracks = keep
         self._memory = [m for m in self._memory if m[0] >= stamp_s][-8:]
+        if self._lost:
+            self._forget_lost_routes(stamp_s, np.array([rover_x_m, rover_y_m]), rover_yaw_rad, angles_rad, ranges_m)
         return self.tracks
+
+    def _lost_route(self, tr: "_TrackState", t: float) -> LostRoute:
+        """The dropped track's route, its guessed ends pushed on (see :class:`LostRoute`)."""
+        p = self.params
+        a, b = (np.asarray(e, dtype=float) for e in tr.route)
+        length = float(np.hypot(*(b - a)))
+        if length > 1e-6 and tr.route_seen is not None:
+            u = (b - a) / length
+            sa, sb = (np.asarray(e, dtype=float) for e in tr.route_seen)
+            if float(np.hypot(*(sa - a))) > 1e-6:      # A was a guess
+                a = a - u * min(self._ray_free(a, -u), p.lost_route_extend_m)
+            if float(np.hypot(*(sb - b))) > 1e-6:      # B was a guess
+                b = b + u * min(self._ray_free(b, u), p.lost_route_extend_m)
+        speed = max(tr.cruise, math.hypot(tr.vx, tr.vy))
+        return LostRoute(tr.id, (float(a[0]), float(a[1])), (float(b[0]), float(b[1])), float(speed),
+                         tr.diameter(p.min_diameter_m), float(t))
+
+    def _forget_lost_routes(self, t: float, rover: np.ndarray, yaw: float, angles_rad, ranges_m) -> None:
+        """Drop the lost routes that are too old, that a confirmed track is seen on again (it
+        learns the route afresh), or that lie in plain view and empty end to end."""
+        p = self.params
+        ang = np.asarray(angles_rad, dtype=float).reshape(-1)
+        rng = np.asarray(ranges_m, dtype=float).reshape(-1)
+        live = [(tr.x, tr.y) for tr in self._tracks if tr.hits >= p.confirm_hits and tr.last_seen_s >= t]
+        keep = []
+        for lr in self._lost:
+            if t - lr.lost_s > p.lost_route_s:
+                continue
+            a, b = np.asarray(lr.a), np.asarray(lr.b)
+            if live and float(np.min(_point_segment_dist(np.asarray(live), a, b))) <= max(p.max_axis_scatter_m, 0.5):
+                continue
+            n = max(2, int(math.ceil(float(np.hypot(*(b - a))) / 0.5)) + 1)
+            pts = a[None, :] + np.linspace(0.0, 1.0, n)[:, None] * (b - a)[None, :]
+            if ang.size and ang.size == rng.size and all(
+                    _disc_seen_empty(pt, 0.5 * lr.diameter_m, rover, yaw, ang, rng, p) for pt in pts):
+                continue
+            keep.append(lr)
+        self._lost = keep
 
     # ------------------------------------------------------------ clustering
     def _observations(self, rover: np.ndarray, pts, rng, world, static, increment: float) -> list[Observation]:
@@ -566,17 +646,9 @@ class ObstacleTracker:
             if tr.hits < p.confirm_hits:
                 continue
             px, py, _, _ = tr.predict(t)
-            d = math.hypot(px - rover[0], py - rover[1])
-            radius = 0.5 * tr.diameter(p.min_diameter_m)
-            if d <= radius or d + radius + p.absent_margin_m > p.absent_view_m:
+            clear = _disc_seen_empty(np.array([px, py]), 0.5 * tr.diameter(p.min_diameter_m), rover, yaw, ang, rng, p)
+            if clear is None:
                 continue   # on top of the rover, or too far to tell: no evidence either way
-            bearing = math.atan2(py - rover[1], px - rover[0]) - yaw
-            diff = np.abs((ang - bearing + math.pi) % (2 * math.pi) - math.pi)
-            half = math.asin(min(1.0, radius / d))
-            beams = diff <= half
-            beams[int(np.argmin(diff))] = True
-            r = rng[beams]
-            clear = bool(np.all(~np.isnan(r)) and np.all(r > d + radius + p.absent_margin_m))
             tr.absent = tr.absent + 1 if clear else 0
 
     def _associate(self, t: float, obs: list[Observation]) -> None:
@@ -857,6 +929,31 @@ class ObstacleTracker:
                      tr.route, tr.hits >= p.confirm_hits, tr.first_seen_s, tr.cruise,
                      tuple((float(a), float(b)) for a, b in tr.turning), coasting, tr.route_seen,
                      tr.last_moving_s)
+
+
+def _disc_seen_empty(centre: np.ndarray, radius: float, rover: np.ndarray, yaw: float, ang: np.ndarray,
+                     rng: np.ndarray, p: TrackerParams) -> "bool | None":
+    """Whether the disc lies in plain view and empty in this scan: every beam within its
+    angular half-width (at least the nearest beam) valid and reaching ``absent_margin_m``
+    past its far side.  None when it cannot tell: the disc holds the rover, or lies beyond
+    ``absent_view_m``."""
+    d = math.hypot(float(centre[0] - rover[0]), float(centre[1] - rover[1]))
+    if d <= radius or d + radius + p.absent_margin_m > p.absent_view_m:
+        return None
+    bearing = math.atan2(float(centre[1] - rover[1]), float(centre[0] - rover[0])) - yaw
+    diff = np.abs((ang - bearing + math.pi) % (2 * math.pi) - math.pi)
+    beams = diff <= math.asin(min(1.0, radius / d))
+    beams[int(np.argmin(diff))] = True
+    r = rng[beams]
+    return bool(np.all(~np.isnan(r)) and np.all(r > d + radius + p.absent_margin_m))
+
+
+def _point_segment_dist(pts: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Distance (m) of each point (n, 2) to the segment a-b."""
+    ab = b - a
+    den = float(ab @ ab)
+    f = np.clip(((pts - a) @ ab) / den, 0.0, 1.0) if den > 1e-12 else np.zeros(len(pts))
+    return np.hypot(*(pts - (a + f[:, None] * ab)).T)
 
 
 def _principal(rel: np.ndarray) -> np.ndarray:

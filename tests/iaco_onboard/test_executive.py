@@ -628,6 +628,29 @@ def test_a_coasting_track_on_no_learned_route_may_have_turned_back_since_it_was_
         ExecutiveParams(hidden_turn_spacing_m=0.0).validate()
 
 
+def test_a_lost_route_keeps_the_rover_out_of_its_band():
+    """A lost route on row 11 (cells 229..237, x 8.5..16.5; its track dropped, phase
+    unknown): stand-ins every metre along it, each heading either way, none within 1.5 m of
+    the rover.  The rover past 191, about to cross row 11 at 233, waits before the band; with
+    no lost route it drives on."""
+    from iaco_onboard.executive import lost_route_tracks
+    from iaco_onboard.tracker import LostRoute
+    lr = LostRoute(7, c(229), c(237), 1.0, 1.0, -3.0)
+    p = ExecutiveParams()
+    far = lost_route_tracks([lr], p, None, 0.0)
+    assert len(far) == 2 * 9 and {t.id for t in far} == {7}
+    assert sorted({t.x_m for t in far}) == pytest.approx([8.5 + k for k in range(9)])
+    assert all(t.route == (c(229), c(237)) and t.confirmed and t.coasting for t in far)
+    assert {(t.vx_m_s, t.vy_m_s) for t in far} == {(1.0, 0.0), (-1.0, 0.0)}
+    near = lost_route_tracks([lr], p, c(212), 0.0)
+    assert all(math.dist(c(212), (t.x_m, t.y_m)) >= 1.5 for t in near) and len(near) == 2 * 6
+    assert lost_route_tracks([replace(lr, speed_m_s=0.05)], p, None, 0.0) == []        # no motion to fear
+    at = (c(191)[0] + 0.35, c(191)[1] - 0.35)             # 0.5 m on from 191 towards 212
+    d = CollisionExecutive(p, planner).step(0.0, *at, path_from(191), G, lost_route_tracks([lr], p, at, 0.0))
+    assert d.action is Action.WAIT and d.track_id == 7 and "at cell 233" in d.reason and "before the route" in d.reason
+    assert CollisionExecutive(p, planner).step(0.0, *at, path_from(191), G, []).action is Action.CONTINUE
+
+
 def test_with_sidestep_a_rover_with_no_way_on_or_back_steps_out_of_the_band():
     """The head-on case above with no trail: going on meets the track, backing out is not
     possible, standing is hit.  With ``sidestep`` the rover drives to a free cell out of the

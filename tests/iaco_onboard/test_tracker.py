@@ -277,6 +277,63 @@ def test_the_free_space_ray_passes_the_corner_where_two_blocks_meet_but_not_a_wa
     assert tr._ray_free(np.array([8.0, 8.35]), diag) < 4.0   # 35 cm off: into the block, stopped
 
 
+def test_a_dropped_tracks_route_stays_a_hazard_until_it_is_seen_on_it_again():
+    """Route y = 12.5: seen from 13 (its turn) west to 3.4, where a wall block (y 10..11,
+    x 2..7) hides it from the rover at (9.5, 8.5); the obstacle runs on to x = 2 and back.
+    Its track turns at the last centre seen, comes back into view ahead of the obstacle, is
+    seen absent and dropped.  With ``lost_route_s`` its route stays (the guessed west end
+    pushed on to the wall) until a track is seen on it again; without, nothing stays."""
+    occ = np.zeros((20, 20), dtype=bool)
+    occ[0, :] = occ[-1, :] = occ[:, 0] = occ[:, -1] = True
+    occ[9, 2:7] = True
+    g = OccupancyGrid(occ)
+
+    def x_of(t):
+        return 10 + t if t < 3 else (13 - (t - 3) if t < 14 else 2 + (t - 14))
+
+    pose = (9.5, 8.5, 1.57)
+    for lost_s, expect in ((20.0, True), (0.0, False)):
+        tr = ObstacleTracker(g, TrackerParams(lost_route_s=lost_s))
+        dropped_at = forgotten_at = None
+        for k in range(1, 200):
+            t = k * 0.1
+            a, r = raycast(g, pose, [(x_of(t), 12.5, 0.5)])
+            tracks = tr.update(t, *pose, a, r)
+            if tr.last_dropped and dropped_at is None:
+                dropped_at, lost = t, tr.lost_routes
+            if dropped_at is not None and forgotten_at is None and not tr.lost_routes:
+                forgotten_at = t
+        assert dropped_at is not None and 14.0 < dropped_at < 17.0, dropped_at    # seen absent, obstacle hidden
+        assert bool(lost) == expect
+        if expect:
+            [lr] = lost
+            (ax, ay), (bx, by) = sorted([lr.a, lr.b])
+            assert 1.0 <= ax <= 2.0 and abs(bx - 13.0) < 0.3 and abs(ay - 12.5) < 0.4   # west end pushed to the wall
+            assert lr.speed_m_s == pytest.approx(1.0, abs=0.25) and lr.id == 1
+            assert forgotten_at is not None and forgotten_at <= 19.0                  # seen on it again (x ~ 5)
+            assert any(q.id == 2 and q.confirmed for q in tracks)
+
+
+def test_a_lost_route_seen_empty_end_to_end_is_forgotten():
+    """An obstacle reciprocating on 8..11 at y = 12.5 in plain view of the rover at (9.5, 9.5)
+    vanishes: its track is dropped "seen absent", and its lost route, in plain view and
+    empty end to end, is forgotten at once."""
+    g = walled_grid(blocks=())
+    tr = ObstacleTracker(g, TrackerParams(lost_route_s=20.0))
+    pose = (9.5, 9.5, 1.57)
+    dropped = []
+    for k in range(1, 120):
+        t = k * 0.1
+        circles = [(triangle(t, 8.0, 11.0, 1.0), 12.5, 0.5)] if t < 7.0 else []
+        a, r = raycast(g, pose, circles)
+        tr.update(t, *pose, a, r)
+        dropped += tr.last_dropped
+    assert [i for i, _ in dropped] == [1] and "route stays a hazard" in dropped[0][1]
+    assert tr.lost_routes == []
+    with pytest.raises(ConfigError, match="lost_route_s"):
+        from_dict(TrackerParams, {"lost_route_s": -1.0})
+
+
 def test_two_obstacles_passing_each_other_keep_their_tracks():
     """Two obstacles crossing one spot at once merge into one cluster for a while: both
     tracks coast through it on their predictions, keep their ids, and no third track
