@@ -93,7 +93,7 @@ Pipeline per scan (:meth:`ObstacleTracker.update`):
    on such a route (or on a live track's two-turn route: within ``max_axis_scatter_m``
    (0.5 m at least) of the segment, up to 1 m past its ends, axis parallel within ~18°)
    takes that route (pushed out to cover its centres) and both its ends as turning points.
-   **Lost routes** (``lost_route_s`` > 0; off by default): the route of any confirmed track
+   **Lost routes** (``lost_route_s``, 20 s; 0 turns them off): the route of any confirmed track
    that is dropped stays, as a :class:`LostRoute`, its guessed ends pushed on through free
    space by ``lost_route_extend_m``, until a confirmed track is seen on it, all of it is seen
    empty in one scan, or ``lost_route_s`` passes; the executive keeps the rover out of its
@@ -160,7 +160,7 @@ class TrackerParams:
                                         # (nearer, or about as far), with free map behind it, cuts that end off...
     occluded_diameter_m: float = 1.0    # ...and a cluster cut on one end has its centre placed from its visible edge
                                         # at this diameter (at least); 0 turns the occlusion handling off
-    lost_route_s: float = 0.0           # a dropped track's route stays a hazard (LostRoute) this long at most,
+    lost_route_s: float = 20.0          # a dropped track's route stays a hazard (LostRoute) this long at most,
                                         # until a track is seen on it or all of it is seen empty (0: off)
     lost_route_extend_m: float = 2.0    # ...its guessed ends pushed on through free space this much further
 
