@@ -46,6 +46,13 @@ RESTART_BOOT_WINDOW_US = 3_000_000
 RESTART_MIN_JUMP_US = 5_000_000
 
 
+def behind_for_restart(stamp_us: int, newest_us: int, after_silence: bool) -> bool:
+    """Whether a message stamped ``stamp_us`` joins a run of stamps that may confirm a
+    restart (:func:`clock_went_back`): more than RESTART_BEHIND_US behind the newest stamp,
+    or, after a silence, behind it by any amount."""
+    return stamp_us + RESTART_BEHIND_US < newest_us or (after_silence and stamp_us < newest_us)
+
+
 def clock_went_back(behind_stamps_us: "list[int]", newest_us: int, after_silence: bool = False) -> bool:
     """Whether a run of increasing stamps behind the newest stamp ``newest_us`` confirms a
     vehicle restart (see RESTART_CONFIRM).  The caller keeps the run: what breaks it differs

@@ -52,7 +52,7 @@ from dataclasses import dataclass
 
 from pymavlink.dialects.v20 import ardupilotmega as mav2
 
-from .link import RESTART_BEHIND_US, Link, LinkError, Role, VehicleLimits, clock_went_back
+from .link import Link, LinkError, Role, VehicleLimits, behind_for_restart, clock_went_back
 from .messages import (CommandAck, CommandKind, CompanionHeartbeat, CompanionState, GoalRequest,
                        GoalResponse, GoalSource, Message, ObstacleScan, Pose, Severity, StatusText,
                        Velocity, VehicleCommand, VehicleMode, VehicleState, VelocitySetpoint,
@@ -1114,7 +1114,7 @@ class MavlinkLink(Link):
         with self._state_lock:
             run = self._behind_stamps
             silent = now - self._vclock_wall > self.peer_timeout_s
-            if stamp + RESTART_BEHIND_US < self._vclock_us or (silent and stamp < self._vclock_us):
+            if behind_for_restart(stamp, self._vclock_us, silent):
                 if run and stamp < run[-1]:
                     run.clear()
                 if not run or stamp > run[-1]:

@@ -145,8 +145,8 @@ import numpy as np
 from .arbiter import Lane, MotionChoice, follower_drive, stop_zone_hits
 from .arbiter import choose as choose_motion
 from .config import require
-from .grid import (Cell, OccupancyGrid, inflate, pull_taut, segment_clearance_m, shorten_with_clearance,
-                   supercover_cells)
+from .grid import (Cell, OccupancyGrid, inflate, point_segment_distance, pull_taut, segment_clearance_m,
+                   shorten_with_clearance, supercover_cells)
 from .planners.base import PlanResult
 from .planners.smoothing import shorten
 from .safety import Action
@@ -814,17 +814,6 @@ def _shorten_clear_of(xy: np.ndarray, static: OccupancyGrid, body_m: float, keep
 def _keepout_distance(pts: np.ndarray, keepout: Sequence[tuple[XY, XY]]) -> np.ndarray:
     """Distance (m) from each of the (n, 2) points to the nearest keep-out segment."""
     return np.min([point_segment_distance(pts, k0, k1) for k0, k1 in keepout], axis=0)
-
-
-def point_segment_distance(pts: np.ndarray, a: XY, b: XY) -> np.ndarray:
-    """Distance (m) from each of the (n, 2) points to the segment a-b (map frame, m)."""
-    A, B = np.asarray(a, dtype=float), np.asarray(b, dtype=float)
-    ab = B - A
-    ln2 = float(np.dot(ab, ab))
-    if ln2 <= 1e-18:
-        return np.hypot(*(pts - A[None, :]).T)
-    t = np.clip(((pts - A[None, :]) @ ab) / ln2, 0.0, 1.0)
-    return np.hypot(*(pts - (A[None, :] + t[:, None] * ab[None, :])).T)
 
 
 def band_interval(poly: "Polyline", a: XY, b: XY, band_m: float, s_c: float, step_m: float = 0.05) -> tuple[float, float]:

@@ -344,6 +344,17 @@ def cells_to_array(cells: Iterable[Cell]) -> np.ndarray:
 
 
 # ------------------------------------------------------------ body clearance
+def point_segment_distance(pts: np.ndarray, a: Sequence[float], b: Sequence[float]) -> np.ndarray:
+    """Distance (m) from each of the (n, 2) points to the segment a-b (map frame, m)."""
+    A, B = np.asarray(a, dtype=float), np.asarray(b, dtype=float)
+    ab = B - A
+    ln2 = float(np.dot(ab, ab))
+    if ln2 <= 1e-18:
+        return np.hypot(*(pts - A[None, :]).T)
+    t = np.clip(((pts - A[None, :]) @ ab) / ln2, 0.0, 1.0)
+    return np.hypot(*(pts - (A[None, :] + t[:, None] * ab[None, :])).T)
+
+
 def segment_clearance_m(grid: OccupancyGrid, a_xy: Sequence[float], b_xy: Sequence[float],
                         search_m: float = 2.0) -> float:
     """Smallest distance (m) from the segment a→b (map frame) to any occupied cell's square,

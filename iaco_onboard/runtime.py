@@ -40,9 +40,10 @@ from typing import Callable
 
 import numpy as np
 
-from firmware_iface import (RESTART_BEHIND_US, CommandAck, CommandKind, CompanionHeartbeat, CompanionState,
+from firmware_iface import (CommandAck, CommandKind, CompanionHeartbeat, CompanionState,
                             GoalRequest, GoalResponse, Link, ObstacleScan, Pose, Severity, StatusText,
-                            VehicleCommand, VehicleMode, VehicleState, Velocity, VelocitySetpoint, clock_went_back)
+                            VehicleCommand, VehicleMode, VehicleState, Velocity, VelocitySetpoint,
+                            behind_for_restart, clock_went_back)
 
 from .config import ConfigError, from_dict, read_toml, require
 from .executive import CollisionExecutive, Decision, ExecutiveParams, lost_route_tracks, point_segment_distance
@@ -450,8 +451,8 @@ class Runtime:
             # any amount is a restart: the new vehicle may be seconds into its life, its
             # clock short of the old one by less than RESTART_BEHIND_US.
             silent = now - self.last_pose_wall > self.cfg.link.pose_timeout_s
-            far_behind = msg.stamp_us + RESTART_BEHIND_US < self.pose.stamp_us
-            if far_behind or (silent and msg.stamp_us < self.pose.stamp_us):
+            far_behind = behind_for_restart(msg.stamp_us, self.pose.stamp_us, after_silence=False)
+            if behind_for_restart(msg.stamp_us, self.pose.stamp_us, silent):
                 run = self._behind_stamps
                 if run and msg.stamp_us <= run[-1]:
                     run.clear()

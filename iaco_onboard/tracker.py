@@ -109,7 +109,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .config import require
-from .grid import OccupancyGrid
+from .grid import OccupancyGrid, point_segment_distance
 
 XY = tuple[float, float]
 
@@ -519,7 +519,7 @@ class ObstacleTracker:
             if t - lr.lost_s > p.lost_route_s:
                 continue
             a, b = np.asarray(lr.a), np.asarray(lr.b)
-            if live and float(np.min(_point_segment_dist(np.asarray(live), a, b))) <= max(p.max_axis_scatter_m, 0.5):
+            if live and float(np.min(point_segment_distance(np.asarray(live), a, b))) <= max(p.max_axis_scatter_m, 0.5):
                 continue
             n = max(2, int(math.ceil(float(np.hypot(*(b - a))) / 0.5)) + 1)
             pts = a[None, :] + np.linspace(0.0, 1.0, n)[:, None] * (b - a)[None, :]
@@ -946,14 +946,6 @@ def _disc_seen_empty(centre: np.ndarray, radius: float, rover: np.ndarray, yaw: 
     beams[int(np.argmin(diff))] = True
     r = rng[beams]
     return bool(np.all(~np.isnan(r)) and np.all(r > d + radius + p.absent_margin_m))
-
-
-def _point_segment_dist(pts: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """Distance (m) of each point (n, 2) to the segment a-b."""
-    ab = b - a
-    den = float(ab @ ab)
-    f = np.clip(((pts - a) @ ab) / den, 0.0, 1.0) if den > 1e-12 else np.zeros(len(pts))
-    return np.hypot(*(pts - (a + f[:, None] * ab)).T)
 
 
 def _principal(rel: np.ndarray) -> np.ndarray:
