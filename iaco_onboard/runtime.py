@@ -8,8 +8,10 @@ event).
 
 Loop, per message:
 
-* ``Pose`` → follow the active path (pure pursuit) → safety layer → setpoint stamped with
-  the pose's vehicle time (the sim's lockstep guard keys on that echo).
+* ``Pose`` → follow the active path (pure pursuit) → safety layer → evasion layer (a
+  tracked obstacle about to run into the rover: the manoeuvre that keeps it clearest,
+  :mod:`iaco_onboard.evasion`; afterwards a checked way back onto the path) → setpoint
+  stamped with the pose's vehicle time (the sim's lockstep guard keys on that echo).
 * ``ObstacleScan`` → projected from the pose at its stamp (interpolated; it waits briefly
   for late poses, else is dropped: ``SCAN_POSE_*``) → tracker → collision executive (Cases
   1/2/3 and the joint passage test) → WAIT / DETOUR / RETREAT / STOP.  The runtime keeps the **trail**, the last
@@ -46,6 +48,7 @@ from firmware_iface import (CommandAck, CommandKind, CompanionHeartbeat, Compani
                             behind_for_restart, clock_went_back)
 
 from .config import ConfigError, from_dict, read_toml, require
+from .evasion import Evasion, EvasionParams
 from .executive import CollisionExecutive, Decision, ExecutiveParams, lost_route_tracks, point_segment_distance
 from .follower import FollowerCommand, FollowerParams, PathFollower
 from .grid import MoveRule, OccupancyGrid, inflate, pull_taut, segment_clearance_m, shorten_with_clearance
@@ -70,6 +73,9 @@ SCAN_POSE_WAIT_US = 100_000
 POSE_HISTORY = 256
 #: Scans waiting for their poses (more means the pose stream stopped): the oldest is dropped.
 SCAN_PENDING_MAX = 4
+#: After an evasion the rover rejoins its path through a checked junction when it is farther
+#: than this (m) from the point of the path it had reached.
+REJOIN_OFF_PATH_M = 0.2
 
 
 # ----------------------------------------------------------------------- config
@@ -164,6 +170,7 @@ class OnboardConfig:
     tracker: TrackerParams = field(default_factory=TrackerParams)
     executive: ExecutiveParams = field(default_factory=ExecutiveParams)
     safety: SafetyParams = field(default_factory=SafetyParams)
+    evasion: EvasionParams = field(default_factory=EvasionParams)
 
     @classmethod
     def load(cls, path: "str | Path") -> "OnboardConfig":
@@ -193,6 +200,9 @@ class OnboardConfig:
                               stop_zone_reaction_s=self.safety.reaction_time_s,
                               stop_zone_decel_m_s2=self.safety.decel_m_s2),
             safety=replace(self.safety, rover_diameter_m=rover_diameter_m, obstacle_diameter_m=v.obstacle_diameter_m),
+            evasion=replace(self.evasion, rover_diameter_m=rover_diameter_m, min_obstacle_diameter_m=v.obstacle_diameter_m,
+                            max_speed_m_s=v.max_speed_m_s, max_reverse_speed_m_s=v.max_reverse_speed_m_s,
+                            max_yaw_rate_rad_s=v.max_yaw_rate_rad_s),
         )
 
 
@@ -302,6 +312,8 @@ class Runtime:
         self.tracker = ObstacleTracker(static_grid, config.tracker)
         self.safety = SafetyMonitor(config.safety)
         self.executive = CollisionExecutive(config.executive, self._detour_planner)
+        self.evasion = Evasion(config.evasion, config.executive, self.safety)
+        self.evasions = 0                       # evasion manoeuvres started
         roomy_m = 0.5 * config.vehicle.rover_diameter_m + config.planning.detour_clearance_margin_m
         self.executive.detour_base_grid = inflate(static_grid, roomy_m)
         if config.planning.detour_subdivision > 1:
@@ -352,6 +364,9 @@ class Runtime:
         self._pose_history: collections.deque = collections.deque(maxlen=POSE_HISTORY)
         self._pending_scans: list[ObstacleScan] = []
         self._behind_stamps: list[int] = []     # a run of poses far behind the newest: a restart?
+        self._tracks: list = []                  # the tracker's latest tracks and their scan stamp (s)
+        self._tracks_stamp_s = -math.inf
+        self._last_cmd = (0.0, 0.0)              # the last setpoint sent (m/s, rad/s)
 
     # --------------------------------------------------------------- control
     def stop(self, reason: str = "interrupted") -> None:
@@ -400,7 +415,7 @@ class Runtime:
         self.events.emit("summary", self.t_s, outcome.summary, send_text=True, text=outcome.summary,
                          exit_code=int(outcome.code), scans_used=self.used_scans,
                          scans_dropped=self.dropped_scans, poses_out_of_order=self.out_of_order_poses,
-                         recording_dropped_calls=self.recorder.dropped_calls, cpu_s=round(time.process_time(), 3))
+                         recording_dropped_calls=self.recorder.dropped_calls, evasions=self.evasions, cpu_s=round(time.process_time(), 3))
         self.events.close()
         return outcome
 
@@ -594,6 +609,7 @@ class Runtime:
         angles = np.array(msg.sector_angles_rad())
         ranges = np.array(msg.ranges_m)
         tracks = self.tracker.update(t_s, x_m, y_m, yaw_rad, angles, ranges)
+        self._tracks, self._tracks_stamp_s = tracks, t_s
         scan = self.tracker.last_scan
         if self.recorder.enabled:
             self.recorder.log_scan(t_s, x_m, y_m, yaw_rad, angles, ranges, scan.points_xy,
@@ -997,6 +1013,7 @@ class Runtime:
 
     def _send_setpoint(self, now: float, speed: float, yaw_rate: float) -> None:
         self._last_sp_wall = now
+        self._last_cmd = (float(speed), float(yaw_rate))
         self.link.send(VelocitySetpoint(self._stamp_us(), float(speed), float(yaw_rate)))
         if self.recorder.enabled:
             self.recorder.log_setpoint(self.t_s, speed, yaw_rate)
@@ -1090,4 +1107,45 @@ class Runtime:
                 yaw_rate = yaw_rate if res.rule == "ahead" else 0.0  # turning in place is safe ahead
             else:
                 self.safety_stop_reason = ""
+            speed, yaw_rate = self._evade(pose, speed, yaw_rate, scan)
         self._send_setpoint(now, speed, yaw_rate)
+
+    def _rejoin(self, pose: Pose) -> None:
+        """After an evasion, a way from where the rover is back onto the path it was
+        following (the path's point it had got to), keeping the path's body clearance off
+        the static map (:meth:`_junction`): pure pursuit from off the path cuts straight
+        across to it, and in the campaign that grazed wall corners (seed 1190).  A back-out
+        under way is cancelled first."""
+        if self.retreat_path is not None:
+            # a back-out decided before the evasion rests on where the rover was then: the
+            # executive re-decides from here (campaign seed 1172 backed into the obstacle)
+            self.events.emit("event", self.t_s, "back-out cancelled by the evasion: re-deciding from here")
+            self._end_retreat(None)
+        if self.active_path is None:
+            return
+        here = remaining_path(self.active_path, self.progress_m)
+        at = np.array([pose.x_m, pose.y_m])
+        if float(np.hypot(*(here[0] - at))) < REJOIN_OFF_PATH_M:
+            return
+        new = np.vstack([at[None, :], self._junction(at, here[0]), here])
+        self.active_path, self.progress_m = new, 0.0
+        self._stuck_best = None
+        self.recorder.log_plan(self.t_s, "plan/active", new)
+
+    def _evade(self, pose: Pose, speed: float, yaw_rate: float, scan) -> tuple[float, float]:
+        """The evasion layer over the command about to be sent (:mod:`iaco_onboard.evasion`):
+        the command itself, or the manoeuvre that keeps the rover clear of a track about to
+        run into it.  Starting and ending an evasion are events."""
+        v_meas = self.speed_m_s if self.speed_m_s is not None and math.isfinite(self.speed_m_s) else self._last_cmd[0]
+        res = self.evasion.check((pose.x_m, pose.y_m, pose.yaw_rad), v_meas, self._last_cmd[1], speed, yaw_rate,
+                                 self.t_s, self._tracks, self._tracks_stamp_s, self.static_grid,
+                                 scan.points_xy, scan.static)
+        if res.started:
+            self.evasions += 1
+            self.events.emit("evasion", self.t_s, f"evasion: {res.reason}", Severity.WARNING, fields=res.as_dict())
+        elif res.ended:
+            self.events.emit("evasion", self.t_s, f"evasion ended: {res.reason}", fields=res.as_dict())
+            self._rejoin(pose)
+        if res.active:
+            return res.speed_m_s, res.yaw_rate_rad_s
+        return speed, yaw_rate

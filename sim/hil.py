@@ -247,6 +247,10 @@ def summarize(run: HilRun) -> str:
     if safety:
         lines.append(f"safety-layer stops: {len(safety)} (first at t={safety[0].get('t_s', 0):.2f} s: "
                      f"{safety[0].get('reason')})")
+    evasions = [e for e in events if e.get("kind") == "evasion" and e.get("active")]
+    if evasions:
+        lines.append(f"evasions: {len(evasions)} (first at t={evasions[0].get('t_s', 0):.2f} s: "
+                     f"{evasions[0].get('reason')})")
     summary = [e for e in events if e.get("kind") == "summary"]
     if summary:
         lines.append(f"planner: {summary[-1].get('text')}")

@@ -158,7 +158,7 @@ def test_the_sim_starts_once_the_planner_says_its_link_is_open(tmp_path):
 
 def test_the_summary_names_the_outcome_the_decisions_and_the_replans(tmp_path):
     """summarize() on a run's files (no processes): outcome and contacts from the sim's
-    report, decisions with their reasons, a stuck replan, the link line, the logs."""
+    report, decisions with their reasons, evasions, a stuck replan, the link line, the logs."""
     import json
 
     from sim.hil import HilRun, summarize
@@ -172,6 +172,8 @@ def test_the_summary_names_the_outcome_the_decisions_and_the_replans(tmp_path):
         {"kind": "plan", "t_s": 0.1, "reason": "global plan ok"},
         {"kind": "decision", "t_s": 5.8, "case": 2, "action": "wait", "reason": "side collision with track 1: wait 1.0 s"},
         {"kind": "decision", "t_s": 7.0, "case": 1, "action": "continue", "reason": "no intersection: continue"},
+        {"kind": "evasion", "t_s": 20.3, "active": True, "reason": "evasion: track 2 would come inside its clearance"},
+        {"kind": "evasion", "t_s": 20.9, "active": False, "reason": "evasion ended: current command clear"},
         {"kind": "plan", "t_s": 44.6, "stuck_s": 30.0, "reason": "no progress for 30 s: replanned round the routes of tracks 1, 3"},
         {"kind": "summary", "t_s": 62.0, "text": "reached goal", "scans_used": 600, "scans_dropped": 3,
          "recording_dropped_calls": 12},
@@ -182,5 +184,6 @@ def test_the_summary_names_the_outcome_the_decisions_and_the_replans(tmp_path):
     assert "decisions taken (1):" in text and "side collision with track 1: wait 1.0 s" in text
     assert "replans when stuck (1):" in text and "replanned round the routes of tracks 1, 3" in text
     assert "global plan ok" not in text
+    assert "evasions: 1 (first at t=20.30 s: evasion: track 2 would come inside its clearance)" in text
     assert "link: 600 scans used, 3 dropped" in text and "wall time 4.2 s" in text
     assert "rows are missing: 12 logging calls dropped from planner.rrd\n" in text   # not sim.rrd: none

@@ -628,3 +628,93 @@ def test_a_vehicle_back_from_silence_with_its_clock_behind_has_restarted_whereve
     finally:
         companion.close()
         vehicle.close()
+
+
+def test_a_track_about_to_run_into_the_standing_rover_is_evaded_and_the_events_say_so(tmp_path):
+    """The evasion layer sits between the safety layer and the link: the rover stands (a
+    zero command), an obstacle seen by real scans through the tracker comes straight at
+    it at 0.8 m/s; the setpoint that reaches the vehicle is the evasion's, an "evasion"
+    event names the track, and once the obstacle has turned away the zero command goes
+    through again with an "evasion ended" event."""
+    from firmware_iface import ObstacleScan
+    from iaco_onboard.runtime import State
+    from test_tracker import raycast
+    name = f"can:virtual:evade-{uuid.uuid4().hex[:8]}"
+    link, vehicle = open_link(name, "companion"), open_link(name, "vehicle")
+    try:
+        rt = Runtime(link, config(), grid(), None, events_path=tmp_path / "events.jsonl")
+        rover = (2.0, 1.5, 0.0)
+        n = 72
+
+        def obstacle_y(t):   # down at 0.8 m/s from y = 6.5, back up from t = 4.2 s
+            return 6.5 - 0.8 * min(t, 4.2) + 0.8 * max(0.0, t - 4.2)
+
+        def setpoint_sent():
+            got = None
+            while (m := vehicle.recv(0.05)) is not None:
+                if isinstance(m, VelocitySetpoint):
+                    got = m
+            return got
+
+        started = ended = None
+        for k in range(70):
+            t = 0.1 * k
+            stamp = int(1_000_000 + t * 1e6)
+            rt.handle(Pose(stamp, *rover))
+            a, r = raycast(grid(), rover, [(2.0, obstacle_y(t), 0.45)], n_sectors=n)
+            rt.handle(ObstacleScan(stamp, 0.0, 2 * math.pi / n, tuple(float(v) for v in r), 0.1, 10.0))
+            rt._send_safe(time.monotonic(), rt.pose, 0.0, 0.0, State.WAITING)
+            sp = setpoint_sent()
+            kinds = [e for e in rt.events.records if e["kind"] == "evasion"]
+            if started is None and kinds:
+                started = (t, kinds[0], sp)
+            if started is not None and any(e["reason"].startswith("evasion ended") for e in kinds):
+                ended = (t, sp)
+                break
+        assert started is not None, "no evasion"
+        t0, event, sp = started
+        gap = obstacle_y(t0) - rover[1]
+        assert 0.9 < gap < 0.9 + 0.8 * 2.0           # before contact, within the 2 s horizon
+        assert event["track_id"] is not None and f"track {event['track_id']}" in event["reason"]
+        assert sp is not None and (sp.speed_m_s, sp.yaw_rate_rad_s) == (event["speed_m_s"], event["yaw_rate_rad_s"])
+        assert (sp.speed_m_s, sp.yaw_rate_rad_s) != (0.0, 0.0)
+        assert ended is not None and ended[0] > 4.2, "the evasion never ended after the obstacle turned away"
+        assert ended[1] is not None and (ended[1].speed_m_s, ended[1].yaw_rate_rad_s) == (0.0, 0.0)
+        assert rt.evasions >= 1
+    finally:
+        vehicle.close()
+        link.close()
+
+
+def test_after_an_evasion_the_way_back_onto_the_path_keeps_off_the_walls(tmp_path):
+    """An evasion leaves the rover off its path; pure pursuit would cut straight back to it
+    (campaign seed 1190 grazed a wall corner so).  The rejoin goes from where the rover is
+    to the point of the path it had reached through a junction that keeps the path's body
+    clearance; within REJOIN_OFF_PATH_M of it the path is left alone.  A back-out under way
+    is cancelled (the executive re-decides from where the evasion left the rover)."""
+    from iaco_onboard.grid import segment_clearance_m
+    from iaco_onboard.runtime import REJOIN_OFF_PATH_M
+    link = open_link(f"can:virtual:rejoin-{uuid.uuid4().hex[:8]}", "companion")
+    try:
+        rt = Runtime(link, config(), grid(), None, events_path=tmp_path / "events.jsonl")
+        path = np.array([[1.5, 2.5], [8.5, 2.5]])
+        rt.active_path, rt.progress_m = path.copy(), 5.0          # reached (6.5, 2.5)
+        pose = Pose(1_000_000, 3.6, 5.4, 0.0)                     # up and left of the 2 x 2 block
+        assert segment_clearance_m(rt.static_grid, (3.6, 5.4), (6.5, 2.5)) == 0.0   # straight: through it
+        rt._rejoin(pose)
+        new = rt.active_path
+        assert tuple(new[0]) == (3.6, 5.4) and tuple(new[-1]) == (8.5, 2.5) and rt.progress_m == 0.0
+        assert len(new) > 3
+        for a, b in zip(new[:-1], new[1:]):
+            assert segment_clearance_m(rt.static_grid, a, b) >= rt._body_clearance_m - 1e-9, (a, b)
+        rt.active_path, rt.progress_m = path.copy(), 5.0
+        rt._rejoin(Pose(1_100_000, 6.5, 2.5 + 0.5 * REJOIN_OFF_PATH_M, 0.0))
+        assert np.array_equal(rt.active_path, path) and rt.progress_m == 5.0
+        # a back-out under way was decided from where the rover was before: cancelled
+        from iaco_onboard.runtime import State
+        rt.retreat_path, rt.resume_path, rt.state = np.array([[6.5, 2.5], [4.5, 2.5]]), path.copy(), State.RETREATING
+        rt._rejoin(Pose(1_200_000, 6.5, 2.5, 0.0))
+        assert rt.retreat_path is None and rt.state is State.DRIVING
+        assert rt.events.records[-1]["reason"].startswith("back-out cancelled by the evasion")
+    finally:
+        link.close()

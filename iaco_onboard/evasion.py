@@ -1,0 +1,391 @@
+"""Last-line evasion: when the command about to be sent would let a tracked obstacle run
+into the rover within a couple of seconds, send the short manoeuvre that keeps it clearest
+(pure core: numpy + stdlib).
+
+Why a layer of its own.  The collision executive (Sections 3–5 of the paper, and the joint
+tests on top) chooses among motions *along the path*: go on, wait, back out along the
+trail, detour.  Its choices rest on predicted routes, and the HIL campaign's remaining
+contacts were all the same picture: a prediction turned out wrong at short range (a route
+end guessed too far or too short, an obstacle turning back where no turn was seen) and the
+rover then stood — waiting, or held by the safety layer's stop zone — where the obstacle ran
+into it.  At that range the obstacle is in plain view and its velocity is measured, so a
+short, local, path-free search is both possible and trustworthy (in the spirit of the
+dynamic window approach, Fox, Burgard & Thrun 1997: rollouts of constant velocity commands
+within the vehicle's acceleration limits).
+
+The check, on every setpoint:
+
+* **Obstacles.**  Each confirmed track seen within ``max_track_age_s`` gives two predicted
+  motions: straight on at its measured velocity, and the executive's route model
+  (:func:`~iaco_onboard.executive.motion_from_track`, a reciprocating route folds at its
+  ends).  Both start at the track's scan stamp.  Its clearance is the paper's
+  ``(Dr + Do) / 2`` with ``Do`` at least the vehicle config's obstacle diameter.
+* **Rollouts.**  The rover is a unicycle: speed and yaw rate move toward the command at
+  ``accel_m_s2`` / ``yaw_accel_rad_s2``.  The *nominal* rollout holds the command about to
+  be sent; the *candidates* hold one of 5 × 5 (speed, yaw rate) pairs — full and half
+  reverse, stand, half and full speed; full and half yaw rate either way, straight — for
+  0.5 s, 1 s or ``horizon_s``, then brake; every rollout runs ``tail_s`` past the horizon
+  (a manoeuvre that only outruns an obstacle along its way for a while is not an escape).
+* **Score.**  For a rollout, ``min over t of (margin(t) + discount_m_s * t)`` plus half
+  its mean margin capped at 0.3 m, with ``margin(t)`` the smallest distance of the rover's
+  centre to a predicted obstacle centre minus that obstacle's clearance (negative: contact),
+  over ``horizon_s + tail_s``, against the likely predictions and each moving track
+  *sweeping* its line (anywhere within ``speed * t`` of where it is, either way: it may turn
+  back at any moment, so running along its line is no escape).  The discount makes an
+  imminent contact weigh more than a far one (a far prediction is less sure, and there is
+  time to re-decide); the mean separates manoeuvres whose worst moment is one none of them
+  can change.
+* **Feasible.**  A candidate must keep the body off the static map (its centre at least
+  ``Dr/2 + static_margin_m`` from every occupied cell, or no closer than it is now when it is
+  already nearer), off scan returns that no track explains (the same rule), inside the
+  map, and it must pass the safety layer (:class:`~iaco_onboard.safety.SafetyMonitor`)
+  checked against those unexplained returns (the tracks' own returns are the rollout's
+  business).
+* **Trigger and release.**  Evasion starts when the nominal rollout *and* braking now both
+  come inside a clearance within ``horizon_s`` (undiscounted margins below 0: while the rover
+  can still stop clear, stopping is the executive's call — its WAIT before a band) and the
+  best candidate's score beats the nominal's by ``improve_m``; it holds while both stay
+  below ``release_margin_m`` (hysteresis, so that the rover does not chatter).
+  While evading, the previous candidate keeps ``improve_m`` of preference.
+
+The result says what it did and why (track, predicted margin of going on with the nominal
+command, the chosen command and its margin) so that a replay shows it.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Sequence
+
+import numpy as np
+
+from .config import require
+from .executive import ExecutiveParams, motion_from_track
+from .grid import OccupancyGrid
+from .safety import Action, SafetyMonitor
+from .tracker import Track
+
+#: candidate speeds as fractions of (max reverse, 0, max forward) and yaw rates of the maximum
+SPEED_FRACTIONS = (-1.0, -0.5, 0.0, 0.5, 1.0)
+YAW_FRACTIONS = (-1.0, -0.5, 0.0, 0.5, 1.0)
+#: a scan return within this of a track's disc (m) is that track's own return
+TRACK_POINT_SLACK_M = 0.3
+#: a sweeping track is assumed at most this far (m) from where it is now, either way
+SWEEP_MAX_M = 3.0
+#: a rollout's score adds this times its mean margin, capped at MEAN_CAP_M (m), to its worst
+MEAN_WEIGHT = 0.5
+MEAN_CAP_M = 0.3
+
+
+@dataclass(frozen=True)
+class EvasionParams:
+    """The evasion layer's settings (``[evasion]``); the rover's limits come from
+    ``[vehicle]`` through ``OnboardConfig.with_rover``."""
+
+    enabled: bool = True
+    horizon_s: float = 2.0               # how long a candidate may hold its command
+    tail_s: float = 1.0                  # ... and how long after that it is rolled out (braking, standing)
+    step_s: float = 0.1                  # rollout time step
+    discount_m_s: float = 0.15           # a margin later by t counts this much per second more
+    improve_m: float = 0.05              # a candidate must beat the nominal (or the last choice) by this
+    release_margin_m: float = 0.1        # evasion ends once the nominal command scores this
+    hold_short_s: float = 0.5            # candidates hold their command this long, then brake ...
+    hold_long_s: float = 1.0             # ... or this long (and a third set: the whole horizon)
+    accel_m_s2: float = 1.5              # the rollouts' speed change rate (the sim's rover does 2)
+    yaw_accel_rad_s2: float = 4.0        # ... and yaw-rate change rate (the sim's rover does 6)
+    static_margin_m: float = 0.02        # centre kept Dr/2 + this off walls and unexplained returns
+    max_track_age_s: float = 0.5         # tracks unseen for longer are not evaded
+    # from [vehicle]: OnboardConfig.with_rover overwrites these
+    rover_diameter_m: float = 1.0
+    min_obstacle_diameter_m: float = 1.0
+    max_speed_m_s: float = 1.0
+    max_reverse_speed_m_s: float = 0.5
+    max_yaw_rate_rad_s: float = 1.5
+
+    def validate(self) -> None:
+        require(self.horizon_s > 0 and self.step_s > 0 and self.step_s <= self.horizon_s,
+                "evasion: horizon_s and step_s must be > 0, step_s <= horizon_s")
+        require(self.tail_s >= 0, f"evasion: tail_s must be >= 0, got {self.tail_s}")
+        require(self.discount_m_s >= 0, f"evasion: discount_m_s must be >= 0, got {self.discount_m_s}")
+        require(self.improve_m >= 0, f"evasion: improve_m must be >= 0, got {self.improve_m}")
+        require(self.release_margin_m >= 0, f"evasion: release_margin_m must be >= 0, got {self.release_margin_m}")
+        require(0 < self.hold_short_s <= self.hold_long_s <= self.horizon_s,
+                "evasion: need 0 < hold_short_s <= hold_long_s <= horizon_s")
+        require(self.accel_m_s2 > 0 and self.yaw_accel_rad_s2 > 0, "evasion: accelerations must be > 0")
+        require(self.static_margin_m >= 0, f"evasion: static_margin_m must be >= 0, got {self.static_margin_m}")
+        require(self.max_track_age_s > 0, f"evasion: max_track_age_s must be > 0, got {self.max_track_age_s}")
+        require(self.rover_diameter_m > 0 and self.min_obstacle_diameter_m > 0, "evasion: diameters must be > 0")
+        require(self.max_speed_m_s > 0 and self.max_reverse_speed_m_s >= 0 and self.max_yaw_rate_rad_s > 0,
+                "evasion: vehicle limits must be > 0 (reverse >= 0)")
+
+
+@dataclass(frozen=True)
+class EvasionResult:
+    """One check.  ``active``: send ``speed_m_s`` / ``yaw_rate_rad_s`` instead of the
+    nominal command.  ``nominal_score_m`` / ``score_m``: the discounted margins (m) of the
+    nominal command and of the chosen one; ``track_id`` the track that sets the nominal's
+    worst margin (None: no track near), ``contact_in_s`` when the nominal rollout first
+    comes inside a clearance (inf: not within the rollout).  ``started``: this check began
+    an evasion (``ended``: ended one)."""
+
+    active: bool
+    speed_m_s: float
+    yaw_rate_rad_s: float
+    nominal_score_m: float
+    score_m: float
+    track_id: int | None
+    contact_in_s: float
+    reason: str
+    started: bool = False
+    ended: bool = False
+
+    def as_dict(self) -> dict:
+        f = lambda v: round(float(v), 3) if math.isfinite(v) else None  # noqa: E731
+        return {"active": self.active, "speed_m_s": f(self.speed_m_s), "yaw_rate_rad_s": f(self.yaw_rate_rad_s),
+                "nominal_score_m": f(self.nominal_score_m), "score_m": f(self.score_m), "track_id": self.track_id,
+                "contact_in_s": f(self.contact_in_s)}
+
+
+def rollout(x_m: float, y_m: float, yaw_rad: float, speed_m_s: float, yaw_rate_rad_s: float,
+            cmd_speed: np.ndarray, cmd_yaw: np.ndarray, hold_s: np.ndarray, ts: np.ndarray,
+            accel_m_s2: float, yaw_accel_rad_s2: float) -> np.ndarray:
+    """Rover centre positions (n_cmd, n_t, 2) for commands held ``hold_s`` s then zeroed,
+    the speed and yaw rate slewing toward the command at the given rates (unicycle, Euler
+    steps of ``ts``'s spacing; ``ts[0]`` is now)."""
+    n = len(cmd_speed)
+    dt = float(ts[1] - ts[0]) if len(ts) > 1 else 0.0
+    out = np.empty((n, len(ts), 2))
+    x = np.full(n, float(x_m))
+    y = np.full(n, float(y_m))
+    th = np.full(n, float(yaw_rad))
+    v = np.full(n, float(speed_m_s))
+    w = np.full(n, float(yaw_rate_rad_s))
+    dv, dw = accel_m_s2 * dt, yaw_accel_rad_s2 * dt
+    for k, t in enumerate(ts):
+        out[:, k, 0], out[:, k, 1] = x, y
+        on = t < hold_s
+        v_t = np.where(on, cmd_speed, 0.0)
+        w_t = np.where(on, cmd_yaw, 0.0)
+        v_new = v + np.clip(v_t - v, -dv, dv)
+        w_new = w + np.clip(w_t - w, -dw, dw)
+        vm, wm = 0.5 * (v + v_new), 0.5 * (w + w_new)
+        th_mid = th + 0.5 * wm * dt
+        x = x + vm * np.cos(th_mid) * dt
+        y = y + vm * np.sin(th_mid) * dt
+        th = th + wm * dt
+        v, w = v_new, w_new
+    return out
+
+
+def static_clearance_m(grid: OccupancyGrid, pts: np.ndarray, search_m: float) -> np.ndarray:
+    """Distance (m) of each point (…, 2) to the nearest occupied cell's square within
+    ``search_m`` (``search_m`` when none that close; 0 outside the map)."""
+    flat = np.asarray(pts, dtype=float).reshape(-1, 2)
+    out = np.full(len(flat), float(search_m))
+    if len(flat) == 0:
+        return out.reshape(np.shape(pts)[:-1])
+    res = grid.resolution_m
+    ox, oy = grid.origin_xy_m
+    w, h = grid.size_m
+    inside = (flat[:, 0] >= ox) & (flat[:, 0] <= ox + w) & (flat[:, 1] >= oy) & (flat[:, 1] <= oy + h)
+    c0 = max(0, int(math.floor((flat[:, 0].min() - search_m - ox) / res)))
+    c1 = min(grid.cols - 1, int(math.floor((flat[:, 0].max() + search_m - ox) / res)))
+    r0 = max(0, grid.rows - 1 - int(math.floor((flat[:, 1].max() + search_m - oy) / res)))
+    r1 = min(grid.rows - 1, grid.rows - 1 - int(math.floor((flat[:, 1].min() - search_m - oy) / res)))
+    if c0 <= c1 and r0 <= r1:
+        rr, cc = np.nonzero(grid.occupied[r0:r1 + 1, c0:c1 + 1])
+        if len(rr):
+            x0 = ox + (cc + c0) * res
+            y0 = oy + (grid.rows - 1 - (rr + r0)) * res
+            ddx = np.maximum(np.maximum(x0[None, :] - flat[:, :1], 0.0), flat[:, :1] - (x0[None, :] + res))
+            ddy = np.maximum(np.maximum(y0[None, :] - flat[:, 1:], 0.0), flat[:, 1:] - (y0[None, :] + res))
+            out = np.minimum(out, np.hypot(ddx, ddy).min(axis=1))
+    out = np.where(inside, out, 0.0)
+    return out.reshape(np.shape(pts)[:-1])
+
+
+class Evasion:
+    """The evasion layer (module docstring); keeps whether it is evading between checks."""
+
+    def __init__(self, params: EvasionParams, executive_params: ExecutiveParams, safety: SafetyMonitor):
+        params.validate()
+        self.params = params
+        self.executive_params = executive_params
+        self.safety = safety
+        self.active = False
+        self._last_choice: tuple[float, float, float] | None = None
+        p = params
+        self.ts = np.arange(0.0, p.horizon_s + p.tail_s + 0.5 * p.step_s, p.step_s)
+        speeds = [f * (p.max_reverse_speed_m_s if f < 0 else p.max_speed_m_s) for f in SPEED_FRACTIONS]
+        combos = sorted({(s, f * p.max_yaw_rate_rad_s, hold) for s in speeds for f in YAW_FRACTIONS
+                         for hold in (p.hold_short_s, p.hold_long_s, p.horizon_s)
+                         if not (s == 0.0 and hold != p.horizon_s)})
+        self.candidates = np.array(combos, dtype=float)
+
+    def reset(self) -> None:
+        self.active = False
+        self._last_choice = None
+
+    def _obstacles(self, tracks: Sequence[Track], tracks_stamp_s: float, now_s: float):
+        """Predictions over ``self.ts`` from now: likely centres (n_hyp, n_t, 2) with their
+        clearances and track ids, and per moving track its sweep (position now, unit
+        heading, speed)."""
+        p = self.params
+        lag = max(0.0, now_s - tracks_stamp_s)
+        pos, clr, ids, sweeps = [], [], [], []
+        for tr in tracks:
+            if not tr.confirmed or now_s - tr.last_seen_s > p.max_track_age_s:
+                continue
+            c = 0.5 * (p.rover_diameter_m + max(float(tr.diameter_m), p.min_obstacle_diameter_m))
+            t = self.ts + lag
+            pos.append(np.column_stack([tr.x_m + tr.vx_m_s * t, tr.y_m + tr.vy_m_s * t]))
+            clr.append(c)
+            ids.append(tr.id)
+            m = motion_from_track(tr, self.executive_params)
+            if m.kind == "reciprocating":
+                pos.append(m.positions(t))
+                clr.append(c)
+                ids.append(tr.id)
+            speed = math.hypot(tr.vx_m_s, tr.vy_m_s)
+            if speed >= self.executive_params.min_obstacle_speed_m_s:
+                vdo = max(speed, float(tr.cruise_speed_m_s))
+                sweeps.append(((tr.x_m + tr.vx_m_s * lag, tr.y_m + tr.vy_m_s * lag),
+                               (tr.vx_m_s / speed, tr.vy_m_s / speed), vdo, c, tr.id))
+        obs = np.stack(pos) if pos else np.zeros((0, len(self.ts), 2))
+        return obs, np.asarray(clr, dtype=float), ids, sweeps
+
+    def _margins(self, paths: np.ndarray, obs: np.ndarray, clr: np.ndarray) -> np.ndarray:
+        """(n_paths, n_t) smallest centre distance minus clearance over the likely predictions."""
+        if len(clr) == 0:
+            return np.full(paths.shape[:2], math.inf)
+        rel = paths[:, None, :, :] - obs[None, :, :, :]
+        return (np.hypot(rel[..., 0], rel[..., 1]) - clr[None, :, None]).min(axis=1)
+
+    def _robust_margins(self, paths: np.ndarray, obs: np.ndarray, clr: np.ndarray, sweeps) -> np.ndarray:
+        """As :meth:`_margins`, and also against each moving track *sweeping* its line: at
+        time t anywhere within ``speed * t`` of where it is now, either way (it may turn
+        back at any moment; running along its line is no escape)."""
+        m = self._margins(paths, obs, clr)
+        ts = self.ts
+        for a, d, speed, c, _ in sweeps:
+            a, d = np.asarray(a, dtype=float), np.asarray(d, dtype=float)
+            reach = np.minimum(speed * ts, SWEEP_MAX_M)[None, :]
+            rel = paths - a[None, None, :]
+            u = np.clip(rel @ d, -reach, reach)
+            near = a[None, None, :] + u[..., None] * d[None, None, :]
+            m = np.minimum(m, np.hypot(*(paths - near).transpose(2, 0, 1)) - c)
+        return m
+
+    def _score(self, margins: np.ndarray) -> np.ndarray:
+        """Per rollout (rows of ``margins``, m): the worst discounted margin, plus
+        ``MEAN_WEIGHT`` times the mean margin capped at ``MEAN_CAP_M``.  The worst alone
+        ties every candidate whenever the closest moment is one no manoeuvre can change
+        (the next few tenths of a second); the mean then prefers the one that is out of
+        the way soonest (seed 1042: backing straight on along the obstacle's line against
+        backing off it)."""
+        worst = (margins + self.params.discount_m_s * self.ts[None, :]).min(axis=1)
+        return worst + MEAN_WEIGHT * np.minimum(margins, MEAN_CAP_M).mean(axis=1)
+
+    def check(self, pose_xy_yaw: tuple[float, float, float], speed_m_s: float, yaw_rate_rad_s: float,
+              cmd_speed_m_s: float, cmd_yaw_rate_rad_s: float, now_s: float,
+              tracks: Sequence[Track], tracks_stamp_s: float, grid: OccupancyGrid,
+              points_xy: np.ndarray | None = None, static_mask: np.ndarray | None = None) -> EvasionResult:
+        """Judge the command about to be sent (``cmd_*``) from the rover's pose and measured
+        motion at vehicle time ``now_s``; ``tracks`` as of ``tracks_stamp_s``; the scan's
+        map-frame returns and their static test for the unexplained-return rules."""
+        p = self.params
+        was = self.active
+
+        def passive(reason: str, nominal=math.inf, tid=None, contact=math.inf) -> EvasionResult:
+            self.active = False
+            self._last_choice = None
+            return EvasionResult(False, cmd_speed_m_s, cmd_yaw_rate_rad_s, nominal, nominal, tid, contact,
+                                 reason, ended=was)
+
+        if not p.enabled:
+            return passive("evasion off")
+        x, y, yaw = pose_xy_yaw
+        vals = (x, y, yaw, speed_m_s, yaw_rate_rad_s, cmd_speed_m_s, cmd_yaw_rate_rad_s)
+        if not all(math.isfinite(v) for v in vals):
+            return passive("non-finite pose or command")
+        obs, clr, ids, sweeps = self._obstacles(tracks, tracks_stamp_s, now_s)
+        if len(ids) == 0:
+            return passive("no track to evade")
+        ts = self.ts
+        # the command held, and braking now (what a WAIT or a STOP of the executive would do)
+        both = rollout(x, y, yaw, speed_m_s, yaw_rate_rad_s, np.array([cmd_speed_m_s, 0.0]),
+                       np.array([cmd_yaw_rate_rad_s, 0.0]), np.array([math.inf, math.inf]), ts,
+                       p.accel_m_s2, p.yaw_accel_rad_s2)
+        nominal_path = both[:1]
+        lm = self._margins(both, obs, clr)
+        nm = lm[0]
+        within = ts <= p.horizon_s + 1e-9
+        k_worst = int(np.argmin(np.where(within, nm, np.inf)))
+        nominal_worst = float(nm[k_worst])
+        brake_worst = float(np.min(lm[1][within]))
+        rel = nominal_path[0, k_worst] - obs[:, k_worst]
+        tid = ids[int(np.argmin(np.hypot(rel[:, 0], rel[:, 1]) - clr))]
+        inside = np.nonzero(nm < 0.0)[0]
+        contact_in = float(ts[inside[0]]) if len(inside) else math.inf
+        threshold = p.release_margin_m if was else 0.0
+        if nominal_worst >= threshold:
+            return passive(f"current command clear (margin {nominal_worst:.2f} m within {p.horizon_s:.1f} s)",
+                           math.inf, tid, contact_in)
+        if brake_worst >= threshold:
+            # the executive can still stop clear of it (and does, with a WAIT before the band)
+            return passive(f"braking now stays clear (margin {brake_worst:.2f} m within {p.horizon_s:.1f} s)",
+                           math.inf, tid, contact_in)
+        nominal_score = float(self._score(self._robust_margins(nominal_path, obs, clr, sweeps))[0])
+        cand = self.candidates
+        paths = rollout(x, y, yaw, speed_m_s, yaw_rate_rad_s, cand[:, 0], cand[:, 1], cand[:, 2], ts,
+                        p.accel_m_s2, p.yaw_accel_rad_s2)
+        score = self._score(self._robust_margins(paths, obs, clr, sweeps))
+        ok = self._feasible(paths, cand, x, y, yaw, obs, clr, grid, points_xy, static_mask)
+        if not ok.any():
+            return passive(f"no feasible evasion (current command: margin {nominal_worst:.2f} m)",
+                           nominal_score, tid, contact_in)
+        bonus = np.zeros(len(cand))
+        if self._last_choice is not None:
+            bonus[np.all(np.isclose(cand, np.array(self._last_choice)[None, :]), axis=1)] = 0.5 * p.improve_m
+        k = int(np.argmax(np.where(ok, score + bonus, -np.inf)))
+        if score[k] < nominal_score + (0.0 if was else p.improve_m):
+            return passive(f"no evasion beats the current command (score {nominal_score:.2f} m, "
+                           f"best {score[k]:.2f} m)", nominal_score, tid, contact_in)
+        self.active = True
+        s, w, hold = (float(v) for v in cand[k])
+        self._last_choice = (s, w, hold)
+        when = f"in {contact_in:.1f} s" if math.isfinite(contact_in) else "soon"
+        reason = (f"track {tid} would come inside its clearance {when} on the current command "
+                  f"(margin {nominal_worst:.2f} m, score {nominal_score:.2f} m): evade at {s:+.2f} m/s, "
+                  f"{w:+.2f} rad/s (score {score[k]:.2f} m)")
+        return EvasionResult(True, s, w, nominal_score, float(score[k]), tid, contact_in, reason, started=not was)
+
+    def _feasible(self, paths, cand, x, y, yaw, obs, clr, grid, points_xy, static_mask) -> np.ndarray:
+        p = self.params
+        need = 0.5 * p.rover_diameter_m + p.static_margin_m
+        search = need + 0.5
+        wall = static_clearance_m(grid, paths, search)            # (n, n_t)
+        wall_now = float(static_clearance_m(grid, np.array([[x, y]]), search)[0])
+        ok = np.all(wall >= min(need, wall_now) - 1e-6, axis=1)
+        unexplained = np.zeros((0, 2))
+        if points_xy is not None and len(points_xy):
+            pts = np.asarray(points_xy, dtype=float).reshape(-1, 2)
+            st = np.zeros(len(pts), bool) if static_mask is None else np.asarray(static_mask, bool).reshape(-1)
+            pts = pts[~st]
+            if len(pts) and len(clr):
+                d = np.hypot(*(pts[:, None, :] - obs[None, :, 0, :]).transpose(2, 0, 1))
+                near_track = (d <= (clr - 0.5 * p.rover_diameter_m)[None, :] + TRACK_POINT_SLACK_M).any(axis=1)
+                pts = pts[~near_track]
+            unexplained = pts
+        if len(unexplained):
+            rel = paths[:, :, None, :] - unexplained[None, None, :, :]
+            dist = np.hypot(rel[..., 0], rel[..., 1]).min(axis=2)
+            now_d = float(np.hypot(*(unexplained - np.array([x, y])).T).min())
+            ok &= np.all(dist >= min(need, now_d) - 1e-6, axis=1)
+        for i in np.nonzero(ok)[0]:
+            res = self.safety.check(x, y, yaw, float(cand[i, 0]), float(cand[i, 1]), unexplained,
+                                    np.zeros(len(unexplained), bool))
+            if res.action is Action.STOP:
+                ok[i] = False
+        return ok
