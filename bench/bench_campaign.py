@@ -146,6 +146,7 @@ def run_case(case: Case, out_dir: Path, repeat: int = 0, rerun: bool = False, co
             "optimum_s": case.optimum_m / V_R, "planner_rc": run.planner_rc, "wall_s": time.monotonic() - t0,
             "decisions": collections.Counter((d.get("case"), d.get("action")) for d in decisions),
             "stuck_replans": sum(1 for e in run.events() if e.get("kind") == "plan" and "stuck_s" in e),
+            "evasions": sum(1 for e in run.events() if e.get("kind") == "evasion" and e.get("active")),
             "out": str(run.out_dir)}
 
 
@@ -200,6 +201,9 @@ def main() -> int:
     stuck = [r for r in results if r.get("stuck_replans")]
     print(f"runs that replanned when stuck (no progress for stuck_replan_s): {len(stuck)}, "
           f"{sum(r['stuck_replans'] for r in stuck)} replans; with a contact: {len([r for r in stuck if r['contacts']])}")
+    evaded = [r for r in results if r.get("evasions")]
+    print(f"runs with an evasion (the last-line layer took over): {len(evaded)}, {sum(r['evasions'] for r in evaded)} "
+          f"evasions; with a contact: {len([r for r in evaded if r['contacts']])}")
     failed = [r for r in feas if not r["reached"] or r["contacts"]]
     for r in failed[:40]:
         print(f"  seed {r['seed']}{'' if not r['repeat'] else ' #' + str(r['repeat'])}: reached={r['reached']} contacts={r['contacts']} planner_rc={r['planner_rc']} {r['out']}")

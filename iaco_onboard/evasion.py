@@ -42,11 +42,12 @@ The check, on every setpoint:
   checked against those unexplained returns (the tracks' own returns are the rollout's
   business).
 * **Trigger and release.**  Evasion starts when the nominal rollout *and* braking now both
-  come inside a clearance within ``horizon_s`` (undiscounted margins below 0: while the rover
-  can still stop clear, stopping is the executive's call — its WAIT before a band) and the
-  best candidate's score beats the nominal's by ``improve_m``; it holds while both stay
-  below ``release_margin_m`` (hysteresis, so that the rover does not chatter).
-  While evading, the previous candidate keeps ``improve_m`` of preference.
+  come within ``trigger_margin_m`` of a clearance within ``horizon_s`` (undiscounted
+  margins; while the rover can still stop clear, stopping is the executive's call — its
+  WAIT before a band) and the best candidate's score beats the nominal's by ``improve_m``;
+  it holds while both stay below ``release_margin_m`` (hysteresis, so that the rover does
+  not chatter).  While evading, the previous candidate keeps half of ``improve_m`` of
+  preference.
 
 The result says what it did and why (track, predicted margin of going on with the nominal
 command, the chosen command and its margin) so that a replay shows it.
@@ -89,6 +90,7 @@ class EvasionParams:
     step_s: float = 0.1                  # rollout time step
     discount_m_s: float = 0.15           # a margin later by t counts this much per second more
     improve_m: float = 0.05              # a candidate must beat the nominal (or the last choice) by this
+    trigger_margin_m: float = 0.0        # evasion starts when both the command and braking come this close
     release_margin_m: float = 0.1        # evasion ends once the nominal command scores this
     hold_short_s: float = 0.5            # candidates hold their command this long, then brake ...
     hold_long_s: float = 1.0             # ... or this long (and a third set: the whole horizon)
@@ -109,7 +111,8 @@ class EvasionParams:
         require(self.tail_s >= 0, f"evasion: tail_s must be >= 0, got {self.tail_s}")
         require(self.discount_m_s >= 0, f"evasion: discount_m_s must be >= 0, got {self.discount_m_s}")
         require(self.improve_m >= 0, f"evasion: improve_m must be >= 0, got {self.improve_m}")
-        require(self.release_margin_m >= 0, f"evasion: release_margin_m must be >= 0, got {self.release_margin_m}")
+        require(self.release_margin_m >= self.trigger_margin_m >= 0,
+                "evasion: need release_margin_m >= trigger_margin_m >= 0")
         require(0 < self.hold_short_s <= self.hold_long_s <= self.horizon_s,
                 "evasion: need 0 < hold_short_s <= hold_long_s <= horizon_s")
         require(self.accel_m_s2 > 0 and self.yaw_accel_rad_s2 > 0, "evasion: accelerations must be > 0")
@@ -328,7 +331,7 @@ class Evasion:
         tid = ids[int(np.argmin(np.hypot(rel[:, 0], rel[:, 1]) - clr))]
         inside = np.nonzero(nm < 0.0)[0]
         contact_in = float(ts[inside[0]]) if len(inside) else math.inf
-        threshold = p.release_margin_m if was else 0.0
+        threshold = p.release_margin_m if was else p.trigger_margin_m
         if nominal_worst >= threshold:
             return passive(f"current command clear (margin {nominal_worst:.2f} m within {p.horizon_s:.1f} s)",
                            math.inf, tid, contact_in)

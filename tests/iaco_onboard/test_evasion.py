@@ -91,6 +91,16 @@ def test_unconfirmed_and_long_unseen_tracks_are_not_evaded():
     assert check(ev, [track(6.0, 8.0, 0.0, -0.8, seen_s=9.8)]).active
 
 
+def test_a_trigger_margin_starts_the_evasion_before_the_clearance_is_reached():
+    """Standing, an obstacle passing 0.95 m off (0.05 m outside the 0.9 m clearance): no
+    evasion by default; with trigger_margin_m = 0.1 (prediction errors of a few cm put the
+    real body inside) it steps away."""
+    tr = track(7.2, 6.95, -0.8, 0.0)
+    assert not check(evasion(), [tr]).active
+    res = check(evasion(trigger_margin_m=0.1, release_margin_m=0.2), [tr])
+    assert res.active and res.score_m > res.nominal_score_m
+
+
 def test_off_means_off():
     res = check(evasion(enabled=False), [track(6.0, 8.0, 0.0, -0.8)])
     assert not res.active and res.reason == "evasion off"
@@ -167,6 +177,8 @@ def test_params_are_validated_and_unknown_keys_rejected(tmp_path):
         EvasionParams(hold_short_s=3.0).validate()
     with pytest.raises(ValueError, match="discount_m_s"):
         EvasionParams(discount_m_s=-1.0).validate()
+    with pytest.raises(ValueError, match="trigger_margin_m"):
+        EvasionParams(trigger_margin_m=0.2, release_margin_m=0.1).validate()   # no hysteresis left
     bad = tmp_path / "onboard.toml"
     bad.write_text("[evasion]\nhorizon_seconds = 2.0\n")
     with pytest.raises(ConfigError, match="horizon_seconds"):
