@@ -1115,12 +1115,16 @@ class Runtime:
         following (the path's point it had got to), keeping the path's body clearance off
         the static map (:meth:`_junction`): pure pursuit from off the path cuts straight
         across to it, and in the campaign that grazed wall corners (seed 1190).  A back-out
-        under way is cancelled first."""
+        under way is cancelled first, and the trail (what a later back-out drives along)
+        starts again from here."""
         if self.retreat_path is not None:
             # a back-out decided before the evasion rests on where the rover was then: the
             # executive re-decides from here (campaign seed 1172 backed into the obstacle)
             self.events.emit("event", self.t_s, "back-out cancelled by the evasion: re-deciding from here")
             self._end_retreat(None)
+        # the trail starts again here: backing along an evasion's tight arcs, pure pursuit
+        # cuts inside them (seed 1190 backed into a wall corner 20 s after an evasion)
+        self.trail, self._trail_replay = [(pose.x_m, pose.y_m)], None
         if self.active_path is None:
             return
         here = remaining_path(self.active_path, self.progress_m)

@@ -691,7 +691,8 @@ def test_after_an_evasion_the_way_back_onto_the_path_keeps_off_the_walls(tmp_pat
     (campaign seed 1190 grazed a wall corner so).  The rejoin goes from where the rover is
     to the point of the path it had reached through a junction that keeps the path's body
     clearance; within REJOIN_OFF_PATH_M of it the path is left alone.  A back-out under way
-    is cancelled (the executive re-decides from where the evasion left the rover)."""
+    is cancelled (the executive re-decides from where the evasion left the rover), and the
+    trail starts again there (backing along an evasion's arc cut into a wall: seed 1190)."""
     from iaco_onboard.grid import segment_clearance_m
     from iaco_onboard.runtime import REJOIN_OFF_PATH_M
     link = open_link(f"can:virtual:rejoin-{uuid.uuid4().hex[:8]}", "companion")
@@ -699,11 +700,13 @@ def test_after_an_evasion_the_way_back_onto_the_path_keeps_off_the_walls(tmp_pat
         rt = Runtime(link, config(), grid(), None, events_path=tmp_path / "events.jsonl")
         path = np.array([[1.5, 2.5], [8.5, 2.5]])
         rt.active_path, rt.progress_m = path.copy(), 5.0          # reached (6.5, 2.5)
+        rt.trail = [(1.5, 2.5), (3.0, 4.0), (3.5, 5.0)]           # ... and an evasion's arc
         pose = Pose(1_000_000, 3.6, 5.4, 0.0)                     # up and left of the 2 x 2 block
         assert segment_clearance_m(rt.static_grid, (3.6, 5.4), (6.5, 2.5)) == 0.0   # straight: through it
         rt._rejoin(pose)
         new = rt.active_path
         assert tuple(new[0]) == (3.6, 5.4) and tuple(new[-1]) == (8.5, 2.5) and rt.progress_m == 0.0
+        assert rt.trail == [(3.6, 5.4)]                           # a back-out never drives the arc
         assert len(new) > 3
         for a, b in zip(new[:-1], new[1:]):
             assert segment_clearance_m(rt.static_grid, a, b) >= rt._body_clearance_m - 1e-9, (a, b)
