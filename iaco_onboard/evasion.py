@@ -316,6 +316,15 @@ class Evasion:
         if len(ids) == 0:
             return passive("no track to evade")
         ts = self.ts
+        within = ts <= p.horizon_s + 1e-9
+        if not was:
+            # the rollouts are the costly part (every setpoint): skip them when no predicted
+            # centre can come within the trigger margin even if the rover drove straight at it
+            # as fast as it can (its speed never exceeds the larger of now and the command)
+            reach = max(abs(speed_m_s), abs(cmd_speed_m_s)) * ts[within]
+            dist = np.hypot(obs[:, within, 0] - x, obs[:, within, 1] - y) - clr[:, None]
+            if float(np.min(dist - reach[None, :])) >= p.trigger_margin_m:
+                return passive("no track within reach", math.inf, None)
         # the command held, and braking now (what a WAIT or a STOP of the executive would do)
         both = rollout(x, y, yaw, speed_m_s, yaw_rate_rad_s, np.array([cmd_speed_m_s, 0.0]),
                        np.array([cmd_yaw_rate_rad_s, 0.0]), np.array([math.inf, math.inf]), ts,
@@ -323,7 +332,6 @@ class Evasion:
         nominal_path = both[:1]
         lm = self._margins(both, obs, clr)
         nm = lm[0]
-        within = ts <= p.horizon_s + 1e-9
         k_worst = int(np.argmin(np.where(within, nm, np.inf)))
         nominal_worst = float(nm[k_worst])
         brake_worst = float(np.min(lm[1][within]))
