@@ -364,8 +364,7 @@ class Runtime:
         self._pose_history: collections.deque = collections.deque(maxlen=POSE_HISTORY)
         self._pending_scans: list[ObstacleScan] = []
         self._behind_stamps: list[int] = []     # a run of poses far behind the newest: a restart?
-        self._tracks: list = []                  # the tracker's latest tracks and their scan stamp (s)
-        self._tracks_stamp_s = -math.inf
+        self._tracks: list = []                  # the tracker's tracks as of the last scan used
         self._last_cmd = (0.0, 0.0)              # the last setpoint sent (m/s, rad/s)
 
     # --------------------------------------------------------------- control
@@ -487,6 +486,8 @@ class Runtime:
             self.events.emit("event", msg.stamp_us / 1e6, "vehicle clock went back (vehicle restarted): "
                              "resetting tracks and replanning from the current pose", Severity.WARNING)
             self.tracker.reset()
+            self._tracks = []                   # stamped by the old clock: not evaded on the new one
+            self.evasion.reset()
             self._pose_history.clear()
             self._pending_scans.clear()
             self._last_scan_stamp_us = -1
@@ -609,7 +610,7 @@ class Runtime:
         angles = np.array(msg.sector_angles_rad())
         ranges = np.array(msg.ranges_m)
         tracks = self.tracker.update(t_s, x_m, y_m, yaw_rad, angles, ranges)
-        self._tracks, self._tracks_stamp_s = tracks, t_s
+        self._tracks = tracks
         scan = self.tracker.last_scan
         if self.recorder.enabled:
             self.recorder.log_scan(t_s, x_m, y_m, yaw_rad, angles, ranges, scan.points_xy,
@@ -1142,7 +1143,7 @@ class Runtime:
         run into it.  Starting and ending an evasion are events."""
         v_meas = self.speed_m_s if self.speed_m_s is not None and math.isfinite(self.speed_m_s) else self._last_cmd[0]
         res = self.evasion.check((pose.x_m, pose.y_m, pose.yaw_rad), v_meas, self._last_cmd[1], speed, yaw_rate,
-                                 self.t_s, self._tracks, self._tracks_stamp_s, self.static_grid,
+                                 self.t_s, self._tracks, self._last_scan_stamp_us / 1e6, self.static_grid,
                                  scan.points_xy, scan.static)
         if res.started:
             self.evasions += 1

@@ -608,7 +608,8 @@ def test_a_vehicle_back_from_silence_with_its_clock_behind_has_restarted_whereve
     life (past the 3 s boot window, and 2 or 0.5 s behind: less than the 5 s jump, or than
     the 1 s of a far-behind pose).  Straight after the old poses that is a burst of late
     datagrams, not a restart; after a silence longer than pose_timeout_s it is a restart (a
-    fast sim used to get that far before the planner saw it)."""
+    fast sim used to get that far before the planner saw it), and the tracks the evasion
+    layer judges by go with the old clock."""
     comp_url, veh_url = urls("can")
     companion = open_link(comp_url, "companion")
     vehicle = open_link(veh_url, "vehicle")
@@ -618,6 +619,9 @@ def test_a_vehicle_back_from_silence_with_its_clock_behind_has_restarted_whereve
         for k in range(1, 301):                                  # the old vehicle, 0.02 .. 6.0 s
             now += 0.02
             rt._on_pose(Pose(20_000 * k, 1.5, 1.5, 0.0), now, control=False)
+        from iaco_onboard.tracker import Track
+        old_track = Track(1, 3.0, 1.5, 0.0, 0.0, 0.9, 0.0, 5.9, 30, None, True)   # seen at 5.9 s, old clock
+        rt._tracks, rt.evasion.active = [old_track], True
         now += silence_s
         first_us = round(new_clock_s * 1e6)
         for k in range(3):                                       # the new one
@@ -625,6 +629,8 @@ def test_a_vehicle_back_from_silence_with_its_clock_behind_has_restarted_whereve
         restarted = any("vehicle clock went back" in r["reason"] for r in rt.events.records)
         assert restarted == (silence_s > config().link.pose_timeout_s), [r["reason"] for r in rt.events.records]
         assert rt.pose.stamp_us == (first_us + 40_000 if restarted else 6_000_000)
+        # the old clock's tracks would look seconds ahead of the new one: forgotten, not evaded
+        assert (rt._tracks, rt.evasion.active) == (([], False) if restarted else ([old_track], True))
     finally:
         companion.close()
         vehicle.close()
