@@ -63,7 +63,7 @@ import numpy as np
 
 from .config import require
 from .executive import ExecutiveParams, motion_from_track
-from .grid import OccupancyGrid
+from .grid import OccupancyGrid, points_clearance_m
 from .safety import Action, SafetyMonitor
 from .tracker import Track
 
@@ -179,33 +179,6 @@ def rollout(x_m: float, y_m: float, yaw_rad: float, speed_m_s: float, yaw_rate_r
         th = th + wm * dt
         v, w = v_new, w_new
     return out
-
-
-def static_clearance_m(grid: OccupancyGrid, pts: np.ndarray, search_m: float) -> np.ndarray:
-    """Distance (m) of each point (…, 2) to the nearest occupied cell's square within
-    ``search_m`` (``search_m`` when none that close; 0 outside the map)."""
-    flat = np.asarray(pts, dtype=float).reshape(-1, 2)
-    out = np.full(len(flat), float(search_m))
-    if len(flat) == 0:
-        return out.reshape(np.shape(pts)[:-1])
-    res = grid.resolution_m
-    ox, oy = grid.origin_xy_m
-    w, h = grid.size_m
-    inside = (flat[:, 0] >= ox) & (flat[:, 0] <= ox + w) & (flat[:, 1] >= oy) & (flat[:, 1] <= oy + h)
-    c0 = max(0, int(math.floor((flat[:, 0].min() - search_m - ox) / res)))
-    c1 = min(grid.cols - 1, int(math.floor((flat[:, 0].max() + search_m - ox) / res)))
-    r0 = max(0, grid.rows - 1 - int(math.floor((flat[:, 1].max() + search_m - oy) / res)))
-    r1 = min(grid.rows - 1, grid.rows - 1 - int(math.floor((flat[:, 1].min() - search_m - oy) / res)))
-    if c0 <= c1 and r0 <= r1:
-        rr, cc = np.nonzero(grid.occupied[r0:r1 + 1, c0:c1 + 1])
-        if len(rr):
-            x0 = ox + (cc + c0) * res
-            y0 = oy + (grid.rows - 1 - (rr + r0)) * res
-            ddx = np.maximum(np.maximum(x0[None, :] - flat[:, :1], 0.0), flat[:, :1] - (x0[None, :] + res))
-            ddy = np.maximum(np.maximum(y0[None, :] - flat[:, 1:], 0.0), flat[:, 1:] - (y0[None, :] + res))
-            out = np.minimum(out, np.hypot(ddx, ddy).min(axis=1))
-    out = np.where(inside, out, 0.0)
-    return out.reshape(np.shape(pts)[:-1])
 
 
 class Evasion:
@@ -376,8 +349,8 @@ class Evasion:
         p = self.params
         need = 0.5 * p.rover_diameter_m + p.static_margin_m
         search = need + 0.5
-        wall = static_clearance_m(grid, paths, search)            # (n, n_t)
-        wall_now = float(static_clearance_m(grid, np.array([[x, y]]), search)[0])
+        wall = points_clearance_m(grid, paths, search)            # (n, n_t)
+        wall_now = float(points_clearance_m(grid, np.array([[x, y]]), search)[0])
         ok = np.all(wall >= min(need, wall_now) - 1e-6, axis=1)
         unexplained = np.zeros((0, 2))
         if points_xy is not None and len(points_xy):

@@ -6,9 +6,9 @@ import numpy as np
 import pytest
 
 from iaco_onboard.config import ConfigError
-from iaco_onboard.evasion import Evasion, EvasionParams, rollout, static_clearance_m
+from iaco_onboard.evasion import Evasion, EvasionParams, rollout
 from iaco_onboard.executive import ExecutiveParams
-from iaco_onboard.grid import OccupancyGrid
+from iaco_onboard.grid import OccupancyGrid, points_clearance_m
 from iaco_onboard.runtime import OnboardConfig
 from iaco_onboard.safety import SafetyMonitor
 from iaco_onboard.tracker import Track
@@ -122,7 +122,7 @@ def test_in_a_corridor_the_way_out_keeps_off_the_walls():
     ts = ev.ts
     path = rollout(*pose, 0.0, 0.0, np.array([res.speed_m_s]), np.array([res.yaw_rate_rad_s]),
                    np.array([ev.params.horizon_s]), ts, ev.params.accel_m_s2, ev.params.yaw_accel_rad_s2)
-    assert static_clearance_m(g, path, 1.0).min() >= 0.5 * DR - 1e-6
+    assert points_clearance_m(g, path, 1.0).min() >= 0.5 * DR - 1e-6
     assert worst_margin(ev, res, tr, pose=pose, horizon_s=ev.params.horizon_s) > 0.0
 
 

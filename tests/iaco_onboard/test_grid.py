@@ -202,3 +202,17 @@ def test_pull_taut_keeps_ends_drops_duplicates_and_only_takes_clear_shortcuts():
     # shortcuts only along an axis: the corner at (2, 0) stays
     axis = pull_taut(xy, lambda a, b: a[0] == b[0] or a[1] == b[1])
     assert axis.tolist() == [[0, 0], [2, 0], [2, 2]]
+
+
+def test_points_clearance_agrees_with_the_segment_clearance_of_each_point():
+    """The vectorised point form (the evasion layer's rollouts) and the segment form (paths)
+    measure the same distance to the occupied squares; outside the map it is 0."""
+    from iaco_onboard.grid import points_clearance_m, segment_clearance_m
+    occ = np.zeros((6, 6), dtype=bool)
+    occ[2, 2] = occ[2, 3] = occ[4, 0] = True
+    g = OccupancyGrid(occ)
+    pts = np.random.default_rng(7).uniform(0.0, 6.0, (200, 2))
+    got = points_clearance_m(g, pts, 1.5)
+    want = [segment_clearance_m(g, q, q, search_m=1.5) for q in pts]
+    assert got == pytest.approx(want, abs=1e-9)
+    assert points_clearance_m(g, np.array([[-0.1, 3.0], [3.0, 6.2]]), 1.5).tolist() == [0.0, 0.0]
