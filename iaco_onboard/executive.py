@@ -21,7 +21,9 @@ Definitions (what the paper leaves to the reader)
   after cruising, within ``turnaround_s``, as setting off again either way at its cruise
   speed (a reversal, not a parked obstacle); optionally (``hidden_turn_hypothesis``) a
   route-less track coasting unseen as having turned back at any moment since it was last
-  seen, and (``reverse_hypothesis_m``) a route-less track near the rover as turning back now.
+  seen, and (``reverse_hypothesis_m``) a route-less track near the rover as turning back now;
+  by default (``wall_turn_hypothesis``) a route-less track heading into the static map as
+  also turning back where the map stops it.
 * **Intersection points** — the shared cells ``R_s ∩ DO_s`` sorted by ``s`` and split into
   maximal runs wherever consecutive shared cells are more than ``group_gap_m`` apart along
   the path.  A run is a **stretch** (the route runs along the path: the paper's C1..C2)
@@ -178,6 +180,7 @@ class ExecutiveParams:
     early_turn_hypothesis: str = "coasting"  # also predict turns at the farthest centres seen (Track.route_seen):
                                            # "off" | "coasting" (while the track is unseen) | "always"
     reverse_hypothesis_m: float = 0.0      # a track on no learned route this close to the rover may also turn back now
+    wall_turn_hypothesis: bool = True      # a route-less track heading into the static map also turns back there
     hidden_turn_hypothesis: bool = False   # a coasting track on no learned route may have turned back since last seen
     hidden_turn_spacing_m: float = 0.5     # ...at positions this far apart along its line (at most 13 of them)
     hidden_turn_seen_within_m: float = 1.5  # ...but not this close to the rover: the lidar would see it there
@@ -441,7 +444,42 @@ def motion_from_track(track: Track, params: ExecutiveParams) -> ObstacleMotion:
 def track_hypotheses(track: Track, params: ExecutiveParams, rover: XY | None = None,
                      now_s: float | None = None) -> list[Track]:
     """The motion hypotheses of one track (module docstring, "Motion hypotheses"): the
-    executive evaluates each and keeps the most restrictive decision.
+    executive evaluates each and keeps the most restrictive decision.  Those of
+    :func:`_guessed_motion_hypotheses`, and (``wall_turn_hypothesis``) a route-less moving
+    track whose line runs into the static map within its prediction horizon
+    (``Track.free_travel_m``) also as reciprocating (Hypothesis 4) with its turn there, at
+    the wall: it cannot run on through it.  Seed 1042 of the campaign: an obstacle that had
+    just crossed the path turned back at a route end 0.9 m on, never seen, against a wall
+    corner, and met the rover following behind it (6 runs in 6 without this)."""
+    hyps = _guessed_motion_hypotheses(track, params, rover, now_s)
+    if params.wall_turn_hypothesis and track.route is None:
+        turned = wall_turn_track(track, params)
+        if turned is not None:
+            hyps.append(turned)
+    return hyps
+
+
+def wall_turn_track(track: Track, params: ExecutiveParams) -> Track | None:
+    """``track`` on a reciprocating route that turns where the static map stops it
+    (``free_travel_m`` ahead) and runs back as far as its linear prediction would have run
+    on; None when it is not moving or the map lets it run on past the prediction horizon."""
+    speed = float(track.speed_m_s)
+    if speed < params.min_obstacle_speed_m_s or not math.isfinite(track.free_travel_m):
+        return None
+    reach_m = max(speed, float(track.cruise_speed_m_s)) * params.unknown_route_horizon_s
+    if track.free_travel_m >= reach_m:
+        return None
+    ux, uy = track.vx_m_s / speed, track.vy_m_s / speed
+    ahead, back = float(track.free_travel_m), max(reach_m - float(track.free_travel_m), 0.5)
+    wall = (track.x_m + ux * ahead, track.y_m + uy * ahead)
+    far = (track.x_m - ux * back, track.y_m - uy * back)
+    # B is the turn it is heading to (the tracker's convention: from B it runs to A)
+    return replace(track, route=(far, wall), route_seen=None)
+
+
+def _guessed_motion_hypotheses(track: Track, params: ExecutiveParams, rover: XY | None = None,
+                               now_s: float | None = None) -> list[Track]:
+    """The hypotheses for a prediction resting on a guess:
 
     * A route-less track that slowed below ``min_obstacle_speed_m_s`` after cruising, within
       ``turnaround_s`` of last moving: it is reversing (Hypothesis 4), so two tracks setting

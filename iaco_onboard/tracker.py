@@ -219,7 +219,10 @@ class Track:
     ``unseen_turn_gap_s`` in the sightings) — the route with such ends at the farthest centre
     actually seen: the obstacle may turn anywhere from there on.  None when both ends are
     reversals seen (or a remembered route).  ``last_moving_s``: the latest stamp at which it
-    was seen at ``min_speed_m_s`` or more (-inf: never)."""
+    was seen at ``min_speed_m_s`` or more (-inf: never).  ``free_travel_m``: how far (m) the
+    centre can still go along the velocity before the *static* map stops it (the un-inflated
+    grid, the body's leading point half a cell ahead; inf when not computed): a route-less
+    obstacle cannot run on past that, it turns or stops there."""
 
     id: int
     x_m: float
@@ -238,6 +241,7 @@ class Track:
     coasting: bool = False
     route_seen: tuple[XY, XY] | None = None
     last_moving_s: float = -math.inf
+    free_travel_m: float = math.inf
 
     def predicted_segment(self, horizon_s: float) -> tuple[XY, XY]:
         """Straight-line prediction: from now to ``horizon_s`` ahead at constant velocity."""
@@ -925,10 +929,12 @@ class ObstacleTracker:
         d = tr.diameter(p.min_diameter_m)
         coasting = self._now > tr.last_seen_s
         x, y, vx, vy = tr.predict(self._now) if coasting else (tr.x, tr.y, tr.vx, tr.vy)
+        # the free travel left from the (predicted) position; it was measured from the last sighting
+        free = max(0.0, tr.free_stop - math.hypot(x - tr.x, y - tr.y)) if tr.route is None else math.inf
         return Track(tr.id, x, y, vx, vy, d, math.hypot(vx, vy), tr.last_seen_s, tr.hits,
                      tr.route, tr.hits >= p.confirm_hits, tr.first_seen_s, tr.cruise,
                      tuple((float(a), float(b)) for a, b in tr.turning), coasting, tr.route_seen,
-                     tr.last_moving_s)
+                     tr.last_moving_s, free)
 
 
 def _disc_seen_empty(centre: np.ndarray, radius: float, rover: np.ndarray, yaw: float, ang: np.ndarray,

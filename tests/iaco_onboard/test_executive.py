@@ -594,6 +594,29 @@ def test_a_near_track_on_no_learned_route_may_turn_back_now_with_reverse_hypothe
     assert on.track_id == 1 and on.case == 2 and on.c_doc_m < 0.9     # back at 233 with the rover
 
 
+def test_a_route_less_track_heading_into_a_wall_also_turns_back_there():
+    """The track of the test above, 0.5 m short of a wall (``free_travel_m``, the tracker's):
+    it cannot run on, so it also reciprocates (Hypothesis 4) with its turn at the wall,
+    back at 233 as the rover crosses there.  Open space ahead (more than its 5 s
+    prediction), or ``wall_turn_hypothesis`` off, leaves the straight prediction alone."""
+    from iaco_onboard.executive import track_hypotheses
+    tr = replace(track(1, c(235), (1.0, 0.0)), free_travel_m=0.5)
+    (straight, turned) = track_hypotheses(tr, ExecutiveParams())
+    assert straight == tr and np.allclose(turned.route, ((14.5 - 4.5, 8.5), (15.0, 8.5)))   # 5 m of travel: 0.5 on, 4.5 back
+    assert track_hypotheses(replace(tr, free_travel_m=5.5), ExecutiveParams()) == [replace(tr, free_travel_m=5.5)]
+    off = ExecutiveParams(wall_turn_hypothesis=False)
+    assert track_hypotheses(tr, off) == [tr]
+    assert track_hypotheses(replace(tr, vx_m_s=0.0, speed_m_s=0.0, cruise_speed_m_s=0.0), ExecutiveParams())[1:] == []
+
+    def decide(params):
+        return CollisionExecutive(params, planner).step(0.0, *c(191), path_from(191), G, [tr])
+
+    assert decide(off).case == 1                                     # no intersection ahead of it
+    on = decide(ExecutiveParams())
+    assert on.track_id == 1 and on.case == 2 and on.c_doc_m < 0.9    # back at 233 with the rover
+    assert "233" in on.reason
+
+
 def test_a_coasting_track_on_no_learned_route_may_have_turned_back_since_it_was_last_seen():
     """Last seen at 234 (x = 13.5) heading +x at 1 m/s, unseen for 6 s since: predicted
     at x = 19.5, moving away from 233, where the rover (at 212) crosses row 11 in 1.4 s.

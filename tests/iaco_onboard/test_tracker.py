@@ -217,6 +217,26 @@ def test_linear_coasting_stops_at_walls():
     assert len(t1) == 1 and t1[0].x_m <= 19.0 + 1e-6
 
 
+def test_a_route_less_track_knows_how_far_the_static_map_lets_it_run_on():
+    """Heading +x at 1 m/s into the east wall (x >= 19): its centre can go on until its
+    leading point, half a cell ahead, meets the wall: 19 - 0.5 - x.  Coasting unseen, what
+    is left shrinks by what it has coasted; a track with a learned route has no such bound."""
+    occ = np.zeros((20, 20), dtype=bool)
+    occ[0, :] = occ[-1, :] = occ[:, 0] = occ[:, -1] = True
+    g = OccupancyGrid(occ)
+    tr = ObstacleTracker(g, TrackerParams(coast_s=5.0))
+    tracks = run(tr, g, lambda t: (9.5, 6.5, 0.0), lambda t: [(12.0 + t, 10.0, 0.5)], 1.5)
+    (t,) = tracks
+    assert t.route is None and t.free_travel_m == pytest.approx(18.5 - t.x_m, abs=0.3)
+    a0, r0 = raycast(g, (9.5, 6.5, 0.0), [])
+    (c,) = tr.update(3.5, 9.5, 6.5, 0.0, a0, r0)      # 2 s unseen: 2 m on
+    assert c.coasting and c.x_m == pytest.approx(t.x_m + 2.0, abs=0.3)
+    assert c.free_travel_m == pytest.approx(18.5 - c.x_m, abs=0.3)
+    shuttle = ObstacleTracker(g)
+    tracks = run(shuttle, g, lambda t: (9.5, 6.5, 0.0), lambda t: [(10.0 + 2.0 - abs(2.0 - (t % 4.0)), 10.0, 0.5)], 9.0)
+    assert [t.route is not None for t in tracks] == [True] and math.isinf(tracks[0].free_travel_m)
+
+
 def test_confirmation_needs_hits():
     g = walled_grid()
     tr = ObstacleTracker(g, TrackerParams(confirm_hits=3))
