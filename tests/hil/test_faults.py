@@ -283,6 +283,8 @@ def test_planner_killed_vehicle_fails_safe_then_restarted_planner_replans_and_fi
         p1.popen.kill()  # SIGKILL: no stop setpoint, nothing
         p1.popen.wait(timeout=5.0)
         last_sp_ms = max(m.time_boot_ms for t, m in setpoints(to_sim) if t <= t_kill)
+        # sim time at the kill: the newest pose the relay had passed on by then
+        sim_at_kill_ms = max(m.time_boot_ms for t, m in to_planner.of("LOCAL_POSITION_NED", (1, 1)) if t <= t_kill)
 
         # the vehicle is on its own: it must fail safe and stand still
         def stopped():
@@ -305,9 +307,11 @@ def test_planner_killed_vehicle_fails_safe_then_restarted_planner_replans_and_fi
     assert after and all(e["speed_at_start_m_s"] < 0.05 and e["end_s"] is not None for e in after[1:]), after
     fs = after[0]
     # it fired on its own, one setpoint timeout after the last setpoint the dead planner sent
-    # (that setpoint arrived at most max_setpoint_lead_s after its stamp, by the lockstep)
+    # arrived: at most max_setpoint_lead_s after its stamp by the lockstep, unless the planner
+    # had stalled past the lockstep grace (a loaded machine) and the sim had run on ahead of it
+    arrival_after_stamp_s = max(MAX_SETPOINT_LEAD_S, (sim_at_kill_ms - last_sp_ms) / 1e3)
     lag = fs["start_s"] - last_sp_ms / 1e3
-    assert SETPOINT_TIMEOUT_S - 0.02 <= lag <= SETPOINT_TIMEOUT_S + MAX_SETPOINT_LEAD_S + 0.05, (lag, fs)
+    assert SETPOINT_TIMEOUT_S - 0.02 <= lag <= SETPOINT_TIMEOUT_S + arrival_after_stamp_s + 0.05, (lag, fs)
     assert fs["speed_at_start_m_s"] > 0.3, f"the rover was not moving when the failsafe fired: {fs}"
     assert fs["end_s"] is not None and fs["end_s"] > fs["start_s"], f"failsafe never cleared by planner2: {fs}"
     # ... and the rover came to a stand within its braking time and stayed there until planner2

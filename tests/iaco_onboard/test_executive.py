@@ -594,6 +594,27 @@ def test_a_near_track_on_no_learned_route_may_turn_back_now_with_reverse_hypothe
     assert on.track_id == 1 and on.case == 2 and on.c_doc_m < 0.9     # back at 233 with the rover
 
 
+def test_the_shipped_config_does_not_follow_a_route_less_track_across_its_line():
+    """Campaign seed 1120, on the paper grid: the rover at 213 drives down column 12 and
+    crosses row 11 at 233 in 1 s; an obstacle on no learned route has just crossed there
+    and is 1 m past it, heading +x, 1.4 m from the rover.  Straight on it never comes back
+    and the library default goes; the shipped ``configs/onboard.toml`` also has it turn
+    back now (``reverse_hypothesis_m``), which brings it back to 233 with the rover."""
+    from pathlib import Path
+
+    from iaco_onboard.runtime import OnboardConfig
+    shipped = OnboardConfig.load(Path(__file__).parents[2] / "configs" / "onboard.toml").executive
+    column = [c(n) for n in (233, 253, 273, 293)]
+    tr = track(1, (c(233)[0] + 1.0, c(233)[1]), (1.0, 0.0))
+
+    def decide(params):
+        return CollisionExecutive(params, planner).step(0.0, *c(213), column, G, [tr])
+
+    assert decide(ExecutiveParams()).action is Action.CONTINUE
+    held = decide(shipped)
+    assert held.action is Action.WAIT and held.track_id == 1 and "233" in held.reason, held.reason
+
+
 def test_a_route_less_track_heading_into_a_wall_also_turns_back_there():
     """The track of the test above, 0.5 m short of a wall (``free_travel_m``, the tracker's):
     it cannot run on, so it also reciprocates (Hypothesis 4) with its turn at the wall,
