@@ -435,10 +435,16 @@ def motion_from_track(track: Track, params: ExecutiveParams) -> ObstacleMotion:
     if speed >= params.min_obstacle_speed_m_s:
         # its steady (cruise) speed, not the momentary fit, along the current heading
         vdo = max(speed, float(track.cruise_speed_m_s))
-        u = v / speed
-        end = (pos[0] + u[0] * vdo * params.unknown_route_horizon_s, pos[1] + u[1] * vdo * params.unknown_route_horizon_s)
+        u, reach = v / speed, linear_reach_m(track, params)
+        end = (pos[0] + u[0] * reach, pos[1] + u[1] * reach)
         return ObstacleMotion("linear", pos, end, 0.0, True, vdo)
     return ObstacleMotion("stationary", pos, pos, 0.0, True, 0.0)
+
+
+def linear_reach_m(track: Track, params: ExecutiveParams) -> float:
+    """How far (m) the straight-line prediction of a route-less track runs: its cruise
+    speed (not the momentary fit) for ``unknown_route_horizon_s``."""
+    return max(float(track.speed_m_s), float(track.cruise_speed_m_s)) * params.unknown_route_horizon_s
 
 
 def track_hypotheses(track: Track, params: ExecutiveParams, rover: XY | None = None,
@@ -452,7 +458,7 @@ def track_hypotheses(track: Track, params: ExecutiveParams, rover: XY | None = N
     just crossed the path turned back at a route end 0.9 m on, never seen, against a wall
     corner, and met the rover following behind it (6 runs in 6 without this)."""
     hyps = _guessed_motion_hypotheses(track, params, rover, now_s)
-    if params.wall_turn_hypothesis and track.route is None:
+    if params.wall_turn_hypothesis:
         turned = wall_turn_track(track, params)
         if turned is not None:
             hyps.append(turned)
@@ -462,11 +468,12 @@ def track_hypotheses(track: Track, params: ExecutiveParams, rover: XY | None = N
 def wall_turn_track(track: Track, params: ExecutiveParams) -> Track | None:
     """``track`` on a reciprocating route that turns where the static map stops it
     (``free_travel_m`` ahead) and runs back as far as its linear prediction would have run
-    on; None when it is not moving or the map lets it run on past the prediction horizon."""
+    on; None when it has a route, is not moving or the map lets it run on past the
+    prediction horizon."""
     speed = float(track.speed_m_s)
-    if speed < params.min_obstacle_speed_m_s or not math.isfinite(track.free_travel_m):
+    if track.route is not None or speed < params.min_obstacle_speed_m_s or not math.isfinite(track.free_travel_m):
         return None
-    reach_m = max(speed, float(track.cruise_speed_m_s)) * params.unknown_route_horizon_s
+    reach_m = linear_reach_m(track, params)
     if track.free_travel_m >= reach_m:
         return None
     ux, uy = track.vx_m_s / speed, track.vy_m_s / speed
