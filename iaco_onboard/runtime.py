@@ -288,6 +288,8 @@ class State(str, enum.Enum):
 TRAIL_M = 6.0          # the trail kept for retreats (m)
 TRAIL_STEP_M = 0.1
 RESUME_CONFIRM_S = 0.3  # a hold is reported over once the link has been healthy this long (wall s)
+RESTART_STREAM_SPAN_S = 0.03  # after a silence, a restart's behind poses must keep coming this long (wall s):
+                              # a link flushing its backlog delivers it at once; a vehicle at 50 Hz spans 0.04 s by its 3rd
 REACHED_HOLD_S = 3.0    # at the goal, zero is commanded this long (vehicle s) before the planner exits...
 REACHED_QUIET_S = 0.1   # ...or until no pose came for this long (wall s): the vehicle went away (a sim ended)
 
@@ -364,6 +366,7 @@ class Runtime:
         self._pose_history: collections.deque = collections.deque(maxlen=POSE_HISTORY)
         self._pending_scans: list[ObstacleScan] = []
         self._behind_stamps: list[int] = []     # a run of poses far behind the newest: a restart?
+        self._behind_since_wall = 0.0            # when the first pose of that run arrived (wall s)
         self._tracks: list = []                  # the tracker's tracks as of the last scan used
         self._last_cmd = (0.0, 0.0)              # the last setpoint sent (m/s, rad/s)
 
@@ -463,15 +466,20 @@ class Runtime:
             # between (firmware_iface.clock_went_back); one stray pose must not reset us.
             # After a silence (no newer pose for pose_timeout_s) a run of poses behind by
             # any amount is a restart: the new vehicle may be seconds into its life, its
-            # clock short of the old one by less than RESTART_BEHIND_US.
+            # clock short of the old one by less than RESTART_BEHIND_US — provided the run
+            # keeps coming for RESTART_STREAM_SPAN_S: a stalled link (or a stalled planner)
+            # hands over its backlog at once, reordered and duplicated datagrams included.
             silent = now - self.last_pose_wall > self.cfg.link.pose_timeout_s
             far_behind = behind_for_restart(msg.stamp_us, self.pose.stamp_us, after_silence=False)
             if behind_for_restart(msg.stamp_us, self.pose.stamp_us, silent):
                 run = self._behind_stamps
                 if run and msg.stamp_us <= run[-1]:
                     run.clear()
+                if not run:
+                    self._behind_since_wall = now
                 run.append(msg.stamp_us)
-                restarted = clock_went_back(run, self.pose.stamp_us, after_silence=silent)
+                restarted = (clock_went_back(run, self.pose.stamp_us, after_silence=silent)
+                             and (not silent or now - self._behind_since_wall >= RESTART_STREAM_SPAN_S))
             else:
                 restarted = False
             if not restarted:

@@ -636,6 +636,41 @@ def test_a_vehicle_back_from_silence_with_its_clock_behind_has_restarted_whereve
         vehicle.close()
 
 
+@pytest.mark.parametrize("kind", ["backlog", "restart"])
+def test_a_backlog_handed_over_at_once_after_a_silence_is_no_restart(tmp_path, kind):
+    """The old vehicle's clock stood at 6 s, then 1 s of silence (a stalled link or relay).
+    A backlog of three poses just behind it (5.90 .. 5.94 s: reordered or duplicated on the
+    way) arriving in one instant, then the newer 6.02 s, is the same vehicle: its tracks
+    stay and the pose is 6.02 s.  The same three poses 0.02 s apart (a vehicle streaming
+    at 50 Hz) are a restart."""
+    comp_url, veh_url = urls("can")
+    companion = open_link(comp_url, "companion")
+    vehicle = open_link(veh_url, "vehicle")
+    try:
+        rt = Runtime(companion, config(), grid(), (8.5, 6.5), events_path=tmp_path / "events.jsonl")
+        now = 100.0
+        for k in range(1, 301):                                  # 0.02 .. 6.0 s
+            now += 0.02
+            rt._on_pose(Pose(20_000 * k, 1.5, 1.5, 0.0), now, control=False)
+        from iaco_onboard.tracker import Track
+        track = Track(1, 3.0, 1.5, 0.0, 0.0, 0.9, 0.0, 5.9, 30, None, True)
+        rt._tracks = [track]
+        now += 1.0
+        spacing_s = 0.0 if kind == "backlog" else 0.02
+        for k, stamp_us in enumerate((5_900_000, 5_920_000, 5_940_000)):
+            rt._on_pose(Pose(stamp_us, 1.5, 1.5, 0.0), now + spacing_s * k, control=False)
+        restarted = any("vehicle clock went back" in r["reason"] for r in rt.events.records)
+        assert restarted == (kind == "restart"), [r["reason"] for r in rt.events.records]
+        if kind == "backlog":
+            rt._on_pose(Pose(6_020_000, 1.5, 1.5, 0.0), now + 0.001, control=False)
+            assert rt.pose.stamp_us == 6_020_000 and rt._tracks == [track]
+        else:
+            assert rt.pose.stamp_us == 5_940_000 and rt._tracks == []
+    finally:
+        companion.close()
+        vehicle.close()
+
+
 def test_a_track_about_to_run_into_the_standing_rover_is_evaded_and_the_events_say_so(tmp_path):
     """The evasion layer sits between the safety layer and the link: the rover stands (a
     zero command), an obstacle seen by real scans through the tracker comes straight at
