@@ -283,8 +283,6 @@ def test_planner_killed_vehicle_fails_safe_then_restarted_planner_replans_and_fi
         p1.popen.kill()  # SIGKILL: no stop setpoint, nothing
         p1.popen.wait(timeout=5.0)
         last_sp_ms = max(m.time_boot_ms for t, m in setpoints(to_sim) if t <= t_kill)
-        # sim time at the kill: the newest pose the relay had passed on by then
-        sim_at_kill_ms = max(m.time_boot_ms for t, m in to_planner.of("LOCAL_POSITION_NED", (1, 1)) if t <= t_kill)
 
         # the vehicle is on its own: it must fail safe and stand still
         def stopped():
@@ -292,6 +290,8 @@ def test_planner_killed_vehicle_fails_safe_then_restarted_planner_replans_and_fi
             pos = [p for p in positions(to_planner) if p[0] * 1e3 > last_sp_ms + 1500]
             return any(m.system_status == mav2.MAV_STATE_CRITICAL for m in hb) and len(pos) > 20
         wait_for(stopped, 20.0, "the vehicle's failsafe", sim)
+        # the dead planner's last setpoints may have reached the relay thread after the kill
+        last_sp_ms = max(m.time_boot_ms for t, m in setpoints(to_sim))
         p2 = procs.planner(f"udp:127.0.0.1:{planner_port}", tag="planner2")
         wait_exit(p2, 90.0, sim)
         terminate(sim)
@@ -307,11 +307,9 @@ def test_planner_killed_vehicle_fails_safe_then_restarted_planner_replans_and_fi
     assert after and all(e["speed_at_start_m_s"] < 0.05 and e["end_s"] is not None for e in after[1:]), after
     fs = after[0]
     # it fired on its own, one setpoint timeout after the last setpoint the dead planner sent
-    # arrived: at most max_setpoint_lead_s after its stamp by the lockstep, unless the planner
-    # had stalled past the lockstep grace (a loaded machine) and the sim had run on ahead of it
-    arrival_after_stamp_s = max(MAX_SETPOINT_LEAD_S, (sim_at_kill_ms - last_sp_ms) / 1e3)
+    # (that setpoint arrived at most max_setpoint_lead_s after its stamp, by the lockstep)
     lag = fs["start_s"] - last_sp_ms / 1e3
-    assert SETPOINT_TIMEOUT_S - 0.02 <= lag <= SETPOINT_TIMEOUT_S + arrival_after_stamp_s + 0.05, (lag, fs)
+    assert SETPOINT_TIMEOUT_S - 0.02 <= lag <= SETPOINT_TIMEOUT_S + MAX_SETPOINT_LEAD_S + 0.05, (lag, fs)
     assert fs["speed_at_start_m_s"] > 0.3, f"the rover was not moving when the failsafe fired: {fs}"
     assert fs["end_s"] is not None and fs["end_s"] > fs["start_s"], f"failsafe never cleared by planner2: {fs}"
     # ... and the rover came to a stand within its braking time and stayed there until planner2
@@ -702,7 +700,8 @@ def test_invalid_goal_from_the_ground_station_is_rejected_while_the_rover_keeps_
     port = free_port()
     planner = procs.planner(f"udp:127.0.0.1:{port}")
     time.sleep(0.2)
-    sim = procs.sim(f"udpout:127.0.0.1:{port}")
+    # 10x, not max: at max a fast moment finished the 34 s mission before the goals went out
+    sim = procs.sim(f"udpout:127.0.0.1:{port}", extra=["--speed", "10"])
     gcs = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     gcs.bind(("127.0.0.1", 0))
     gcs.settimeout(0.05)
