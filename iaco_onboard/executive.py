@@ -22,8 +22,8 @@ Definitions (what the paper leaves to the reader)
   speed (a reversal, not a parked obstacle); optionally (``hidden_turn_hypothesis``) a
   route-less track coasting unseen as having turned back at any moment since it was last
   seen, and (``reverse_hypothesis_m``) a route-less track near the rover as turning back now;
-  by default (``wall_turn_hypothesis``) a route-less track heading into the static map as
-  also turning back where the map stops it.
+  by default (``wall_turn_hypothesis``) a route-less track heading into the static map, once
+  followed for ``wall_turn_min_seen_s``, as also turning back where the map stops it.
 * **Intersection points** — the shared cells ``R_s ∩ DO_s`` sorted by ``s`` and split into
   maximal runs wherever consecutive shared cells are more than ``group_gap_m`` apart along
   the path.  A run is a **stretch** (the route runs along the path: the paper's C1..C2)
@@ -181,6 +181,7 @@ class ExecutiveParams:
                                            # "off" | "coasting" (while the track is unseen) | "always"
     reverse_hypothesis_m: float = 0.0      # a track on no learned route this close to the rover may also turn back now
     wall_turn_hypothesis: bool = True      # a route-less track heading into the static map also turns back there
+    wall_turn_min_seen_s: float = 1.0      # ...once followed this long (vehicle s): a fresh track's heading is a guess
     hidden_turn_hypothesis: bool = False   # a coasting track on no learned route may have turned back since last seen
     hidden_turn_spacing_m: float = 0.5     # ...at positions this far apart along its line (at most 13 of them)
     hidden_turn_seen_within_m: float = 1.5  # ...but not this close to the rover: the lidar would see it there
@@ -257,6 +258,7 @@ class ExecutiveParams:
         require(self.route_stale_m > 0, "route_stale_m must be > 0")
         require(self.unseen_end_extend_m >= 0, "unseen_end_extend_m must be >= 0")
         require(self.reverse_hypothesis_m >= 0, "reverse_hypothesis_m must be >= 0")
+        require(self.wall_turn_min_seen_s >= 0, "wall_turn_min_seen_s must be >= 0")
         require(self.hidden_turn_spacing_m > 0, "hidden_turn_spacing_m must be > 0")
         require(self.hidden_turn_seen_within_m >= 0, "hidden_turn_seen_within_m must be >= 0")
         require(self.turnaround_s >= 0, "turnaround_s must be >= 0")
@@ -468,10 +470,14 @@ def track_hypotheses(track: Track, params: ExecutiveParams, rover: XY | None = N
 def wall_turn_track(track: Track, params: ExecutiveParams) -> Track | None:
     """``track`` on a reciprocating route that turns where the static map stops it
     (``free_travel_m`` ahead) and runs back as far as its linear prediction would have run
-    on; None when it has a route, is not moving or the map lets it run on past the
-    prediction horizon."""
+    on; None when it has a route, is not moving, has been followed for less than
+    ``wall_turn_min_seen_s`` or the map lets it run on past the prediction horizon.  (A
+    track first seen a scan or two ago has a heading fitted to a few returns: paper_side's
+    obstacle, crossing the rover's diagonal, once got a wall turn along that diagonal, a
+    frontal conflict instead of the paper's Case 2 wait, in 3-4 of 20 CAN runs.)"""
     speed = float(track.speed_m_s)
-    if track.route is not None or speed < params.min_obstacle_speed_m_s or not math.isfinite(track.free_travel_m):
+    if (track.route is not None or speed < params.min_obstacle_speed_m_s or not math.isfinite(track.free_travel_m)
+            or track.last_seen_s - track.first_seen_s < params.wall_turn_min_seen_s):
         return None
     reach_m = linear_reach_m(track, params)
     if track.free_travel_m >= reach_m:

@@ -619,7 +619,8 @@ def test_a_route_less_track_heading_into_a_wall_also_turns_back_there():
     """The track of the test above, 0.5 m short of a wall (``free_travel_m``, the tracker's):
     it cannot run on, so it also reciprocates (Hypothesis 4) with its turn at the wall,
     back at 233 as the rover crosses there.  Open space ahead (more than its 5 s
-    prediction), or ``wall_turn_hypothesis`` off, leaves the straight prediction alone."""
+    prediction), a track followed for less than ``wall_turn_min_seen_s``, or
+    ``wall_turn_hypothesis`` off, leaves the straight prediction alone."""
     from iaco_onboard.executive import track_hypotheses
     tr = replace(track(1, c(235), (1.0, 0.0)), free_travel_m=0.5)
     (straight, turned) = track_hypotheses(tr, ExecutiveParams())
@@ -628,6 +629,9 @@ def test_a_route_less_track_heading_into_a_wall_also_turns_back_there():
     off = ExecutiveParams(wall_turn_hypothesis=False)
     assert track_hypotheses(tr, off) == [tr]
     assert track_hypotheses(replace(tr, vx_m_s=0.0, speed_m_s=0.0, cruise_speed_m_s=0.0), ExecutiveParams())[1:] == []
+    fresh = replace(tr, first_seen_s=-0.5)                  # followed 0.5 s: its heading is a guess
+    assert track_hypotheses(fresh, ExecutiveParams()) == [fresh]
+    assert len(track_hypotheses(fresh, ExecutiveParams(wall_turn_min_seen_s=0.5))) == 2
 
     def decide(params):
         return CollisionExecutive(params, planner).step(0.0, *c(191), path_from(191), G, [tr])
