@@ -51,6 +51,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .config import require
+from .vehicle import STEERING_MODELS
 
 
 @dataclass(frozen=True)
@@ -108,7 +109,6 @@ def stop_command(progress_m: float = 0.0, mode: str = "stop") -> FollowerCommand
     return FollowerCommand(0.0, 0.0, p, False, mode)
 
 
-STEERING_MODELS = ("skid", "ackermann")
 #: Ackermann: a manoeuvre backing towards the lookahead point ends once it is this close
 #: to dead ahead (rad); it starts when the point is behind (beyond pi / 2).
 BACK_UNTIL_RAD = math.pi / 3

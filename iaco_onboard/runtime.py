@@ -50,7 +50,7 @@ from firmware_iface import (CommandAck, CommandKind, CompanionHeartbeat, Compani
 from .config import ConfigError, from_dict, read_toml, require
 from .evasion import Evasion, EvasionParams
 from .executive import CollisionExecutive, Decision, ExecutiveParams, lost_route_tracks, point_segment_distance
-from .follower import STEERING_MODELS, FollowerCommand, FollowerParams, PathFollower
+from .follower import FollowerCommand, FollowerParams, PathFollower
 from .health import MotionHealth, PoseHealth, ScanHealth, scan_layout
 from .grid import (MoveRule, OccupancyGrid, fillet_corners, inflate, pull_taut, segment_clearance_m,
                    shorten_with_clearance)
@@ -59,6 +59,7 @@ from .planners.base import PlanResult, PlanStatus, Termination
 from .rerun_log import NullRecorder, json_default
 from .safety import Action, ActionRequest, SafetyMonitor, SafetyParams, SafetyResult, arbitrate
 from .tracker import ObstacleTracker, TrackerParams
+from .vehicle import VehicleParams
 
 log = logging.getLogger("iaco_onboard")
 
@@ -101,33 +102,6 @@ COARSE_FINE_DEG = 5.0
 
 
 # ----------------------------------------------------------------------- config
-@dataclass(frozen=True)
-class VehicleParams:
-    """The rover as the planner models it (Dr, limits)."""
-
-    rover_diameter_m: float = 1.0
-    max_speed_m_s: float = 1.0
-    max_yaw_rate_rad_s: float = 1.5
-    max_accel_m_s2: float = 0.5
-    obstacle_diameter_m: float = 1.0   # Do assumed when a track's estimate is smaller
-    max_reverse_speed_m_s: float = 0.5  # backing out of a band (RETREAT); 0 = never reverse
-    steering: str = "skid"               # "skid": turns in place; "ackermann": car-like, never turns in place
-    min_turn_radius_m: float = 0.5       # ackermann: the tightest turn of the rover's centre
-
-    def validate(self) -> None:
-        require(self.rover_diameter_m > 0, "rover_diameter_m must be > 0")
-        require(self.max_speed_m_s > 0, "max_speed_m_s must be > 0")
-        require(self.max_yaw_rate_rad_s > 0, "max_yaw_rate_rad_s must be > 0")
-        require(self.max_accel_m_s2 > 0, "max_accel_m_s2 must be > 0")
-        require(self.obstacle_diameter_m > 0, "obstacle_diameter_m must be > 0")
-        require(self.max_reverse_speed_m_s >= 0, "max_reverse_speed_m_s must be >= 0")
-        require(self.steering in STEERING_MODELS, f"steering must be one of {', '.join(STEERING_MODELS)}, "
-                f"got {self.steering!r}")
-        require(self.min_turn_radius_m > 0, "min_turn_radius_m must be > 0")
-        require(self.steering != "ackermann" or self.max_reverse_speed_m_s > 0,
-                "an ackermann rover needs max_reverse_speed_m_s > 0 (it backs round where a turn is too tight)")
-
-
 @dataclass(frozen=True)
 class LinkParams:
     """Link health rules (wall-clock seconds) and streaming rates."""
