@@ -433,6 +433,7 @@ class Runtime:
         self.retreat_progress_m = 0.0
         self.resume_path: np.ndarray | None = None      # what to follow once backed out
         self.safety_stop_reason = ""
+        self._zone_memo = None
         self.state = State.WAIT_VEHICLE
         self.hold_cause = ""                    # "link", "pose", "vehicle" or "scan" while a hold is on (_update_hold)
         self.hold_reason = ""
@@ -1453,7 +1454,12 @@ class Runtime:
         scan = self.tracker.last_scan
         if scan is None:
             return None
-        return self.safety.check(pose.x_m, pose.y_m, pose.yaw_rad, speed, yaw_rate, scan.points_xy, scan.static)
+        memo = self._zone_memo                     # _drive and _gate often ask the same question
+        if memo is not None and memo[0] is scan and memo[1] is pose and memo[2] == (speed, yaw_rate):
+            return memo[3]
+        zone = self.safety.check(pose.x_m, pose.y_m, pose.yaw_rad, speed, yaw_rate, scan.points_xy, scan.static)
+        self._zone_memo = (scan, pose, (speed, yaw_rate), zone)
+        return zone
 
     def _drive(self, now: float, pose: Pose, speed: float, yaw_rate: float, state: State, source: str) -> None:
         """A driving command (follower, wait, retreat): the stop zone's word on it, then the

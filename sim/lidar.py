@@ -28,13 +28,15 @@ import pybullet as p
 from firmware_iface.messages import ObstacleScan
 
 from .scenario import SECTORS, LidarSpec
+from .world import World
 
 
 class Lidar:
-    def __init__(self, spec: LidarSpec, cid: int, self_id: int, rng: np.random.Generator):
+    def __init__(self, spec: LidarSpec, world: "World", rng: np.random.Generator):
         self.spec = spec
-        self.cid = cid
-        self.self_id = self_id
+        self.world = world
+        self.cid = world.cid
+        self.self_id = world.rover_id
         self.rng = rng
         n = spec.rays
         self.angles = np.arange(n) * (2 * math.pi / n)
@@ -55,9 +57,10 @@ class Lidar:
         dx, dy = np.cos(a), np.sin(a)
         frm = np.column_stack([np.full_like(a, x_m), np.full_like(a, y_m), np.full_like(a, h)])
         to = np.column_stack([x_m + r * dx, y_m + r * dy, np.full_like(a, h)])
+        self.world.sync()                       # placements into pybullet before the rays
         res = p.rayTestBatch(frm.tolist(), to.tolist(), physicsClientId=self.cid)
-        ids = np.fromiter((q[0] for q in res), dtype=np.int64, count=len(res))
-        frac = np.fromiter((q[2] for q in res), dtype=float, count=len(res))
+        ids = np.array([q[0] for q in res], dtype=np.int64)
+        frac = np.array([q[2] for q in res], dtype=float)
         ranges = np.where((ids >= 0) & (ids != self.self_id), frac * r, np.inf)
         hit = np.isfinite(ranges)
         if spec.noise_std_m > 0 and hit.any():

@@ -100,7 +100,7 @@ class Simulation:
         self._pose_noise = (rs.pose_noise_std_m, rs.pose_noise_yaw_std_rad) \
             if (rs.pose_noise_std_m > 0 or rs.pose_noise_yaw_std_rad > 0) else None
         self._pose_rng = np.random.default_rng([self.seed, 1]) if self._pose_noise else None
-        self.lidar = Lidar(w.lidar, self.world.cid, self.world.rover_id, self.rng) if w.lidar.enabled else None
+        self.lidar = Lidar(w.lidar, self.world, self.rng) if w.lidar.enabled else None
         self.truth = GroundTruth([t.spec.name for t in scenario.tracks], [t.spec.diameter_m for t in scenario.tracks],
                                  scenario.rover_diameter_m, scenario.goal_xy_m, w.goal_tolerance_m)
         self.recorder = recorder

@@ -15,6 +15,7 @@ time, so the sim is deterministic and tests can check it by hand.
 
 from __future__ import annotations
 
+import bisect
 import math
 
 import numpy as np
@@ -38,13 +39,18 @@ def route_lengths(route_xy_m: np.ndarray) -> np.ndarray:
 
 def point_at_arc(route_xy_m: np.ndarray, cum_m: np.ndarray, s_m: float) -> tuple[float, float]:
     """Map-frame point (m) at arc length ``s_m`` along the polyline (clamped to its ends)."""
-    s = min(max(s_m, 0.0), float(cum_m[-1]))
-    i = int(np.searchsorted(cum_m, s, side="right") - 1)
-    i = min(max(i, 0), len(cum_m) - 2)
-    seg = cum_m[i + 1] - cum_m[i]
-    f = 0.0 if seg <= 0 else (s - cum_m[i]) / seg
-    a, b = route_xy_m[i], route_xy_m[i + 1]
-    return (float(a[0] + f * (b[0] - a[0])), float(a[1] + f * (b[1] - a[1])))
+    return _point_at_arc(np.asarray(route_xy_m, dtype=float).tolist(), np.asarray(cum_m, dtype=float).tolist(), s_m)
+
+
+def _point_at_arc(route: list, cum: list, s_m: float) -> tuple[float, float]:
+    """:func:`point_at_arc` on plain lists (the per-step path: no numpy scalars)."""
+    s = min(max(s_m, 0.0), cum[-1])
+    i = bisect.bisect_right(cum, s) - 1
+    i = min(max(i, 0), len(cum) - 2)
+    seg = cum[i + 1] - cum[i]
+    f = 0.0 if seg <= 0 else (s - cum[i]) / seg
+    (ax, ay), (bx, by) = route[i], route[i + 1]
+    return (ax + f * (bx - ax), ay + f * (by - ay))
 
 
 class Reciprocator:
@@ -56,13 +62,14 @@ class Reciprocator:
         self.length_m = float(self.cum[-1])
         self.speed_m_s = float(speed_m_s)
         self.start_offset_m = float(start_offset_m)
+        self._route_list, self._cum_list = self.route.tolist(), self.cum.tolist()
 
     def arc(self, t_s: float) -> float:
         """Arc length from the route start (m) at obstacle time ``t_s`` (Eqs 3-4)."""
         return eq4_arc_position(self.start_offset_m + self.speed_m_s * max(t_s, 0.0), self.length_m)
 
     def position(self, t_s: float) -> tuple[float, float]:
-        return point_at_arc(self.route, self.cum, self.arc(t_s))
+        return _point_at_arc(self._route_list, self._cum_list, self.arc(t_s))
 
     def direction(self, t_s: float) -> int:
         """+1 on the outbound leg (towards the last route point), -1 on the way back."""
@@ -111,6 +118,8 @@ class Timetable:
         self.cyclic = bool(cyclic) and self.period_s > 0
         self.phase_s = float(phase_s)
         self.delay_s = float(delay_s)
+        self._t0, self._t1 = self.t0.tolist(), self.t1.tolist()
+        self._a, self._b = self.a.tolist(), self.b.tolist()
 
     def _local(self, t_s: float) -> float | None:
         """Time into the legs, or None before the start (delay) / after the end (one-shot)."""
@@ -123,20 +132,21 @@ class Timetable:
         return tau if tau < self.period_s else math.inf
 
     def _leg(self, tau: float) -> int:
-        i = int(np.searchsorted(self.t0, tau, side="right") - 1)
-        return min(max(i, 0), len(self.t0) - 1)
+        i = bisect.bisect_right(self._t0, tau) - 1
+        return min(max(i, 0), len(self._t0) - 1)
 
     def position(self, t_s: float) -> tuple[float, float]:
         tau = self._local(t_s)
         if tau is None:
-            return (float(self.a[0, 0]), float(self.a[0, 1]))
+            return tuple(self._a[0])
         if tau == math.inf:
-            return (float(self.b[-1, 0]), float(self.b[-1, 1]))
+            return tuple(self._b[-1])
         i = self._leg(tau)
-        d = self.t1[i] - self.t0[i]
-        f = 0.0 if d <= 0 else min(max((tau - self.t0[i]) / d, 0.0), 1.0)
-        p = self.a[i] + f * (self.b[i] - self.a[i])
-        return (float(p[0]), float(p[1]))
+        t0 = self._t0[i]
+        d = self._t1[i] - t0
+        f = 0.0 if d <= 0 else min(max((tau - t0) / d, 0.0), 1.0)
+        (ax, ay), (bx, by) = self._a[i], self._b[i]
+        return (ax + f * (bx - ax), ay + f * (by - ay))
 
     def velocity(self, t_s: float) -> tuple[float, float]:
         tau = self._local(t_s)

@@ -72,6 +72,7 @@ class World:
 
     def __init__(self, scenario: Scenario, gui: bool = False):
         self.scenario = scenario
+        self.gui = gui
         self.cid = p.connect(p.GUI if gui else p.DIRECT)
         if self.cid < 0:
             raise RuntimeError("pybullet connect failed")
@@ -114,6 +115,10 @@ class World:
             self.obstacle_names.append(t.spec.name)
         self.obstacle_xy = np.zeros((len(self.obstacle_ids), 2))
         self.rover_xy = np.array(scenario.start_xy_m, dtype=float)
+        self._rover_pose: tuple[float, float, float] | None = None   # placed here, not yet in pybullet
+        self._obstacles_dirty = False
+        self._box_d: np.ndarray | None = None
+        self._centre_d: tuple | None = None
 
     def _cylinder(self, radius: float, height: float, rgba, gui: bool) -> int:
         shape = p.createCollisionShape(p.GEOM_CYLINDER, radius=radius, height=height, physicsClientId=self.cid)
@@ -124,23 +129,48 @@ class World:
         return p.createMultiBody(0, shape, vis, [0, 0, height / 2], physicsClientId=self.cid)
 
     # ------------------------------------------------------------------ placement
+    # Placements are kept here and pushed to pybullet only before a query that reads them
+    # (``sync``: the lidar's ray test, the contact test): most steps need neither.
     def place_rover(self, x_m: float, y_m: float, yaw_rad: float) -> None:
         self.rover_xy[:] = (x_m, y_m)
-        q = p.getQuaternionFromEuler([0, 0, yaw_rad])
-        p.resetBasePositionAndOrientation(self.rover_id, [x_m, y_m, self.rover_height_m / 2], q,
-                                          physicsClientId=self.cid)
+        self._rover_pose = (x_m, y_m, yaw_rad)
+        self._box_d = None
+        if self.gui:
+            self.sync()
 
     def place_obstacle(self, i: int, x_m: float, y_m: float) -> None:
         self.obstacle_xy[i] = (x_m, y_m)
-        p.resetBasePositionAndOrientation(self.obstacle_ids[i], [x_m, y_m, self.obstacle_height[i] / 2],
-                                          [0, 0, 0, 1], physicsClientId=self.cid)
+        self._obstacles_dirty = True
+        self._centre_d = None
+        if self.gui:
+            self.sync()
+
+    def sync(self) -> None:
+        """Push the placements made since the last sync to pybullet."""
+        if self._rover_pose is not None:
+            x_m, y_m, yaw_rad = self._rover_pose
+            q = p.getQuaternionFromEuler([0, 0, yaw_rad])
+            p.resetBasePositionAndOrientation(self.rover_id, [x_m, y_m, self.rover_height_m / 2], q,
+                                              physicsClientId=self.cid)
+            self._rover_pose = None
+        if self._obstacles_dirty:
+            for i, (x_m, y_m) in enumerate(self.obstacle_xy.tolist()):
+                p.resetBasePositionAndOrientation(self.obstacle_ids[i], [x_m, y_m, self.obstacle_height[i] / 2],
+                                                  [0, 0, 0, 1], physicsClientId=self.cid)
+            self._obstacles_dirty = False
 
     # ------------------------------------------------------------------ geometry
+    def _box_offsets(self) -> np.ndarray:
+        """Per static box: |rover centre - box centre| - half extents (m), per axis."""
+        if self._box_d is None:
+            self._box_d = np.abs(self.box_center - self.rover_xy) - self.box_half
+        return self._box_d
+
     def static_clearance_m(self) -> float:
         """Distance (m) from the rover's edge to the nearest static box (negative = overlap)."""
         if not len(self.box_center):
             return math.inf
-        d = np.abs(self.box_center - self.rover_xy) - self.box_half
+        d = self._box_offsets()
         out = np.hypot(*np.maximum(d, 0.0).T)
         inside = np.minimum(np.max(d, axis=1), 0.0)
         return float(np.min(out + inside)) - self.rover_radius_m
@@ -149,15 +179,16 @@ class World:
         """Centre distance (m) from the rover to each moving obstacle."""
         if not len(self.obstacle_xy):
             return np.zeros(0)
-        return np.hypot(*(self.obstacle_xy - self.rover_xy).T)
+        if self._centre_d is None or self._centre_d[0] != tuple(self.rover_xy):
+            self._centre_d = (tuple(self.rover_xy), np.hypot(*(self.obstacle_xy - self.rover_xy).T))
+        return self._centre_d[1]
 
     def contacts(self) -> list[Contact]:
         """Contacts of the rover with any obstacle at the current placement."""
         out: list[Contact] = []
         cands: list[tuple[int, str, str]] = []
         if len(self.box_center):
-            d = np.abs(self.box_center - self.rover_xy) - self.box_half
-            dist = np.hypot(*np.maximum(d, 0.0).T)
+            dist = np.hypot(*np.maximum(self._box_offsets(), 0.0).T)
             for k in np.nonzero(dist < self.rover_radius_m + CANDIDATE_MARGIN_M)[0]:
                 bid = int(self.box_ids[k])
                 cands.append((bid, self.box_names[bid], "static"))
@@ -165,6 +196,8 @@ class World:
             cd = self.obstacle_center_distances_m()
             for i in np.nonzero(cd < self.rover_radius_m + self.obstacle_radius + CANDIDATE_MARGIN_M)[0]:
                 cands.append((self.obstacle_ids[i], self.obstacle_names[i], "moving"))
+        if cands:
+            self.sync()
         for bid, name, kind in cands:
             pts = p.getClosestPoints(self.rover_id, bid, 0.0, physicsClientId=self.cid)
             if not pts:

@@ -44,7 +44,7 @@ from .memwire import wire_pair
 TELEMETRY_RATES_HZ = {"Pose": 50.0, "Velocity": 50.0}
 #: Report / event fields that hold wall-clock figures (or host paths): not part of the digest.
 WALL_FIELDS_REPORT = ("wall_time_s", "real_time_factor", "lockstep_wait_wall_s", "scenario_file", "link")
-WALL_FIELDS_EVENTS = ("time_s", "cpu_s")
+WALL_FIELDS_EVENTS = ("time_s", "cpu_s", "detour_time_s")
 #: A run stops after this much sim time whatever happens (s).
 MAX_SIM_S = 150.0
 #: Rover speed (m/s) above which a contact counts as one the rover drove into.

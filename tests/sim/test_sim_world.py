@@ -44,7 +44,7 @@ def test_lidar_ranges_by_hand(tmp_path):
     sc = make(tmp_path)
     w = World(sc)
     try:
-        lid = Lidar(sc.world.lidar, w.cid, w.rover_id, np.random.default_rng(0))
+        lid = Lidar(sc.world.lidar, w, np.random.default_rng(0))
         w.place_rover(2.5, 4.5, 0.0)
         r = lid.cast(2.5, 4.5, 0.0)
         assert r[0] == pytest.approx(5.5, abs=1e-4)                        # straight ahead to x = 8
@@ -73,7 +73,7 @@ def test_lidar_never_sees_itself(tmp_path):
     try:
         spec = sc.world.lidar.__class__(**{**sc.world.lidar.__dict__, "height_m": 0.1})
         for spec_ in (sc.world.lidar, spec):
-            lid = Lidar(spec_, w.cid, w.rover_id, np.random.default_rng(0))
+            lid = Lidar(spec_, w, np.random.default_rng(0))
             for x, y, yaw in ((2.5, 4.5, 0.0), (5.0, 7.0, 1.0), (1.0, 1.0, -2.0)):
                 w.place_rover(x, y, yaw)
                 r = lid.cast(x, y, yaw)
@@ -88,9 +88,9 @@ def test_lidar_noise_is_seeded(tmp_path):
     w = World(sc)
     try:
         spec = sc.world.lidar.__class__(**{**sc.world.lidar.__dict__, "noise_std_m": 0.05})
-        a = Lidar(spec, w.cid, w.rover_id, np.random.default_rng(7)).cast(2.5, 4.5, 0.0)
-        b = Lidar(spec, w.cid, w.rover_id, np.random.default_rng(7)).cast(2.5, 4.5, 0.0)
-        c = Lidar(spec, w.cid, w.rover_id, np.random.default_rng(8)).cast(2.5, 4.5, 0.0)
+        a = Lidar(spec, w, np.random.default_rng(7)).cast(2.5, 4.5, 0.0)
+        b = Lidar(spec, w, np.random.default_rng(7)).cast(2.5, 4.5, 0.0)
+        c = Lidar(spec, w, np.random.default_rng(8)).cast(2.5, 4.5, 0.0)
         assert np.array_equal(a, b) and not np.array_equal(a, c)
         assert abs(a[0] - 5.5) < 0.3
     finally:

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -36,6 +37,16 @@ def test_digest_sees_behaviour_not_wall_time(tmp_path):
     moved = dict(r.report, final_pose={**r.report["final_pose"], "x_m": r.report["final_pose"]["x_m"] + 1e-4})
     assert digest(moved, r.events) != r.digest
     assert "time_s" in WALL_FIELDS_EVENTS and "cpu_s" in WALL_FIELDS_EVENTS
+
+
+def test_a_run_with_a_detour_has_one_digest():
+    """A Case 3 detour's planning time (wall clock) is in its event, not in the digest."""
+    scen = Path(__file__).resolve().parents[3] / "configs" / "scenarios" / "paper_frontal.toml"
+    a, b = run_sil(scen), run_sil(scen)
+    detours = [e for e in a.events if e.get("kind") == "decision" and e.get("action") == "detour"]
+    assert detours and all("detour_time_s" in e for e in detours)
+    assert a.digest == b.digest
+    assert "detour_time_s" in WALL_FIELDS_EVENTS
 
 
 def test_another_seed_another_digest(tmp_path):
