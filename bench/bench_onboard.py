@@ -23,7 +23,8 @@
 With ``--json`` the last line is one JSON object: ``cycle_p50_ms``, ``cycle_p99_ms``
 (scan used -> setpoint, no replanning), ``detour_p99_ms`` (Case 3 detour planning),
 ``startup_s``, ``startup_cold_s``, ``startup_numpy_s`` (the planner forced onto the numpy
-engine), ``rss_mb`` (peak), plus counts and the load average.
+engine), ``rss_mb`` (peak), ``cycle_stages`` (p50/p99 ms of each stage of the scan work:
+checks, tracker, logging, executive, stuck), plus counts and the load average.
 """
 
 from __future__ import annotations
@@ -115,7 +116,8 @@ def control_cycle(scenario_name: str, out_dir: Path) -> dict:
     rep = json.loads(report.read_text()) if report.exists() else {}
     return {"outcome": outcome.summary, "reached": rep.get("reached_goal"), "collisions": len(rep.get("collisions", [])),
             "cycle": cycles, "scan": list(rt.cycle_times_s), "scan_replan": replan_cycles,
-            "pose": times.get("Pose", []), "by_type": times}
+            "pose": times.get("Pose", []), "by_type": times,
+            "stages": {k: list(v) for k, v in rt.stage_times_s.items()}}
 
 
 def detour_times(seeds: int, out_dir: Path) -> tuple[list[float], int]:
@@ -246,6 +248,7 @@ def main() -> int:
     os.environ.setdefault("XDG_DATA_HOME", str(out / "xdg-data"))
     nan = float("nan")
     cycle, vals, peak, warm, cold, plain = [], [], nan, [nan], [nan], [nan]
+    stages: dict = {}
 
     if "cycle" in parts:
         r = control_cycle(args.scenario, out)
@@ -259,6 +262,10 @@ def main() -> int:
                          ("scan used with a detour planned -> setpoint", r["scan_replan"])):
             print(f"{label:48s} {len(v):6d} {pct(v, 50):10.3f} {pct(v, 99):8.3f} "
                   f"{(max(v) * 1e3 if v else nan):8.3f}")
+        print("  stages of the scan work (each scan):")
+        for k, v in r["stages"].items():
+            print(f"    {k:44s} {len(v):6d} {pct(v, 50):10.3f} {pct(v, 99):8.3f} {(max(v) * 1e3 if v else nan):8.3f}")
+        stages = {k: {"p50_ms": round(pct(v, 50), 3), "p99_ms": round(pct(v, 99), 3)} for k, v in r["stages"].items()}
         cycle = r["cycle"]
         p99 = pct(cycle, 99)
         print(f"target p99 cycle <= 5 ms without replanning: {'met' if p99 <= 5 else 'MISSED'} ({p99:.2f} ms)")
@@ -292,6 +299,7 @@ def main() -> int:
             return None if v is None or not math.isfinite(v) else round(float(v), nd)
         figures = {
             "cycle_p50_ms": rnd(pct(cycle, 50)), "cycle_p99_ms": rnd(pct(cycle, 99)), "cycles": len(cycle),
+            "cycle_stages": stages,
             "detour_p99_ms": rnd(pct(vals, 99)), "detour_max_ms": rnd(max(vals) * 1e3 if vals else nan),
             "detours": len(vals),
             "startup_s": rnd(statistics.median(warm)), "startup_cold_s": rnd(statistics.median(cold)),

@@ -165,13 +165,14 @@ def rollout(x_m: float, y_m: float, yaw_rad: float, speed_m_s: float, yaw_rate_r
     v = np.full(n, float(speed_m_s))
     w = np.full(n, float(yaw_rate_rad_s))
     dv, dw = accel_m_s2 * dt, yaw_accel_rad_s2 * dt
-    for k, t in enumerate(ts):
+    on = np.asarray(ts)[:, None] < np.asarray(hold_s)[None, :]          # (n_t, n): command still held
+    v_ts = np.where(on, np.asarray(cmd_speed)[None, :], 0.0)
+    w_ts = np.where(on, np.asarray(cmd_yaw)[None, :], 0.0)
+    for k in range(len(ts)):
         out[:, k, 0], out[:, k, 1] = x, y
-        on = t < hold_s
-        v_t = np.where(on, cmd_speed, 0.0)
-        w_t = np.where(on, cmd_yaw, 0.0)
-        v_new = v + np.clip(v_t - v, -dv, dv)
-        w_new = w + np.clip(w_t - w, -dw, dw)
+        # slew limits: min(max(.)) is np.clip without its per-call overhead
+        v_new = v + np.minimum(np.maximum(v_ts[k] - v, -dv), dv)
+        w_new = w + np.minimum(np.maximum(w_ts[k] - w, -dw), dw)
         vm, wm = 0.5 * (v + v_new), 0.5 * (w + w_new)
         th_mid = th + 0.5 * wm * dt
         x = x + vm * np.cos(th_mid) * dt

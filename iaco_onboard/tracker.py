@@ -381,10 +381,17 @@ class _TrackState:
     turning: list = field(default_factory=list)
     free_stop: float = math.inf                       # constant-velocity travel the map allows
     absent: int = 0                                   # scans running its prediction was in view and empty
+    _diameter_memo: tuple | None = None
 
     def diameter(self, default_m: float) -> float:
         """Median observed diameter (m), ``default_m`` before any observation."""
-        return float(np.median([h[3] for h in self.history])) if self.history else default_m
+        h = self.history
+        if not h:
+            return default_m
+        key = (len(h), h[0][0], h[-1][0])           # the window only grows at the end, shrinks at the start
+        if self._diameter_memo is None or self._diameter_memo[0] != key:
+            self._diameter_memo = (key, float(np.median([e[3] for e in h])))
+        return self._diameter_memo[1]
 
     def predict(self, t: float) -> tuple[float, float, float, float]:
         """(x, y, vx, vy) at ``t``: along the route (folded) when known, else at constant
@@ -765,15 +772,16 @@ class ObstacleTracker:
         off = (n - 1) // 2  # qs[i] is centred on q[i + off]
         turns: list[tuple[int, int]] = []      # (index in qs, +1 for a maximum / -1 for a minimum)
         sign, ext_i = 0, 0
-        for i in range(len(qs)):
-            v = qs[i]
+        qv, rev = qs.tolist(), p.reverse_min_m   # plain floats: the same values, no numpy scalars per step
+        q0 = qv[0] if qv else 0.0
+        for i, v in enumerate(qv):
             if sign == 0:
-                if abs(v - qs[0]) >= p.reverse_min_m:
-                    sign, ext_i = (1 if v > qs[0] else -1), i
+                if abs(v - q0) >= rev:
+                    sign, ext_i = (1 if v > q0 else -1), i
                 continue
-            if (v - qs[ext_i]) * sign > 0:
+            if (v - qv[ext_i]) * sign > 0:
                 ext_i = i
-            elif (qs[ext_i] - v) * sign >= p.reverse_min_m:
+            elif (qv[ext_i] - v) * sign >= rev:
                 turns.append((ext_i, sign))
                 sign, ext_i = -sign, i
         # a turning point is the raw extreme around the smoothed one
@@ -884,24 +892,35 @@ class ObstacleTracker:
         res = g.resolution_m
         step = 0.1 * res
         clip = RAY_CLIP_CELLS * res
-        d = 0.0
-        entered = None           # where the ray entered the occupied cells it is clipping
+        # the samples d = 0, step, 2 step, ... by repeated addition (as a walk would add them)
+        ds, d = [], 0.0
         while d < limit_m:
-            x, y = float(start[0] + direction[0] * (d + step)), float(start[1] + direction[1] * (d + step))
-            cell = g.xy_to_cell(x, y)
-            if not g.in_bounds(cell):
-                break
-            if g.occupied[cell]:
-                fx, fy = x / res - math.floor(x / res), y / res - math.floor(y / res)
-                entered = d if entered is None else entered
-                if min(fx, 1.0 - fx, fy, 1.0 - fy) * res > clip:
-                    d = entered
-                    break
-            else:
-                entered = None
+            ds.append(d)
             d += step
+        d_end = d
+        if not ds:
+            return max(0.0, d_end - 0.5 * res)
+        dd = np.asarray(ds) + step
+        xs, ys = start[0] + direction[0] * dd, start[1] + direction[1] * dd
+        ox, oy = g.origin_xy_m
+        cols = np.floor((xs - ox) / res).astype(np.int64)
+        rows = (g.rows - 1 - np.floor((ys - oy) / res)).astype(np.int64)
+        inb = (rows >= 0) & (rows < g.rows) & (cols >= 0) & (cols < g.cols)
+        n_in = len(ds) if bool(inb.all()) else int(np.argmin(inb))   # the first sample off the map ends the walk
+        occ = g.occupied[rows[:n_in], cols[:n_in]]
+        entered, prev = None, -2  # where the ray entered the occupied cells it is clipping
+        for k in np.flatnonzero(occ).tolist():
+            if k != prev + 1:
+                entered = ds[k]
+            prev = k
+            x, y = float(xs[k]), float(ys[k])
+            fx, fy = x / res - math.floor(x / res), y / res - math.floor(y / res)
+            if min(fx, 1.0 - fx, fy, 1.0 - fy) * res > clip:
+                return max(0.0, entered - 0.5 * res)
+        if n_in < len(ds):
+            d = ds[n_in]
         else:
-            d = entered if entered is not None else d
+            d = entered if (entered is not None and prev == len(ds) - 1) else d_end
         return max(0.0, d - 0.5 * res)
 
     def _free_travel(self, tr: _TrackState) -> float:
