@@ -99,6 +99,8 @@ ORIGIN_AGREE_M = 1.0
 #: increment (deg) whose bearings include every sector edge: a return anywhere in a sector
 #: is assumed at every bearing of it, its nearest edge included.
 COARSE_FINE_DEG = 5.0
+#: Stage timings kept per stage (about three hours of scans at 10 Hz).
+STAGE_SAMPLES = 100_000
 
 
 # ----------------------------------------------------------------------- config
@@ -459,6 +461,10 @@ class Runtime:
         self._last_decision_key: tuple | None = None
         self._started_wall = clock()
         self.cycle_times_s: list[float] = []
+        #: per used scan, wall-clock seconds of each stage (the newest STAGE_SAMPLES; figures
+        #: for benchmarks, never behaviour)
+        self.stage_times_s: dict[str, collections.deque] = collections.defaultdict(
+            lambda: collections.deque(maxlen=STAGE_SAMPLES))
         self.detour_times_s: list[float] = []
         self.summary_text = ""
         self.out_of_order_poses = 0
@@ -826,13 +832,16 @@ class Runtime:
         self._forward_scan(msg)
         angles = np.array(msg.sector_angles_rad())
         ranges = np.array(msg.ranges_m)
+        t1 = time.perf_counter()
         tracks = self.tracker.update(t_s, x_m, y_m, yaw_rad, angles, ranges)
+        t2 = time.perf_counter()
         self._tracks = tracks
         scan = self.tracker.last_scan
         if self.recorder.enabled:
             self.recorder.log_scan(t_s, x_m, y_m, yaw_rad, angles, ranges, scan.points_xy,
                                    scan.points_xy[~scan.static])
             self.recorder.log_tracks(t_s, tracks, self.tracker.last_dropped)
+        t3 = time.perf_counter()
         # also while the safety layer holds the rover: standing may be the danger (back out)
         if self.active_path is not None and self.state in (State.DRIVING, State.WAITING, State.HOLDING):
             ahead = remaining_path(self.active_path, self.progress_m)[1:]
@@ -848,9 +857,17 @@ class Runtime:
                     decision = replace(decision, reason=f"{decision.reason} [track {lr.id} was dropped at "
                                        f"t={lr.lost_s:.1f} s; its route is kept as a hazard]")
                 self._apply_decision(decision, ahead)
+        t4 = time.perf_counter()
         if self.active_path is not None and self.state is not State.REACHED:
             self._check_stuck(tracks)
-        self.cycle_times_s.append(time.perf_counter() - t0)
+        t5 = time.perf_counter()
+        self.cycle_times_s.append(t5 - t0)
+        stages = self.stage_times_s
+        stages["checks"].append(t1 - t0)
+        stages["tracker"].append(t2 - t1)
+        stages["logging"].append(t3 - t2)
+        stages["executive"].append(t4 - t3)
+        stages["stuck"].append(t5 - t4)
 
     def _apply_decision(self, d: Decision, ahead: np.ndarray) -> None:
         self.decision = d
