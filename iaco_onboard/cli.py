@@ -86,6 +86,12 @@ def main(argv: list[str] | None = None) -> int:
         from .supervisor import run_supervised
 
         return run_supervised(args, sys.argv[1:] if argv is None else list(argv))
+    _warm_planner()
+    if args.loop_fd is not None:
+        from .supervisor import wait_for_go
+
+        if not wait_for_go(args.loop_fd):       # the supervisor stopped before the start (it said why)
+            return int(ExitCode.ABORTED)
     try:
         runtime = _setup(args)
     except (ConfigError, MapFormatError, ValueError) as exc:
@@ -111,6 +117,26 @@ def main(argv: list[str] | None = None) -> int:
     if outcome.code is ExitCode.BAD_INPUT:
         print(f"iaco-onboard: {outcome.summary}", file=sys.stderr)
     return int(outcome.code)
+
+
+def _warm_planner() -> None:
+    """Load the compiled planner's kernels (numba, from its disk cache) in the background
+    while the loop sets up and waits for the vehicle, instead of inside the first plan
+    (the first plan then finds them ready, or finishes loading them itself)."""
+    import threading
+
+    from .planners import accel
+
+    def start(fn):
+        thread = threading.Thread(target=fn, name="planner-warm", daemon=True)
+        thread.start()
+
+        def wait() -> None:
+            if threading.current_thread() is not thread:
+                thread.join()
+        return wait
+
+    accel.load_in_background(start)
 
 
 def load_config(path: Path | None) -> OnboardConfig:

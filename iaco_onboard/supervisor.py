@@ -57,6 +57,10 @@ SELF_STALL_S = 0.1
 #: A rover slower than this (m/s) has stopped.
 STOPPED_M_S = 0.01
 MAX_PACKET = 1 << 20
+#: The supervisor's first word to its loop child: inputs checked, link open, start.
+GO = "go"
+#: The loop child gives up waiting for GO after this long (s): opening a link can take a while.
+GO_TIMEOUT_S = 120.0
 
 
 def _pack(*item) -> bytes:
@@ -423,6 +427,19 @@ def spawn_loop(argv: list[str]) -> tuple[subprocess.Popen, socket.socket]:
     return proc, parent
 
 
+def wait_for_go(fd: int, timeout_s: float = GO_TIMEOUT_S) -> bool:
+    """The loop child: block until the supervisor has checked the inputs and opened the
+    link (True), or is gone / silent for ``timeout_s`` (False)."""
+    ready, _, _ = select.select([fd], [], [], timeout_s)
+    if not ready:
+        return False
+    try:
+        data = os.read(fd, MAX_PACKET)
+    except OSError:
+        return False
+    return bool(data) and pickle.loads(data) == (GO,)
+
+
 def die_with_parent() -> None:
     """Linux: SIGTERM this process when its parent (the supervisor) dies."""
     try:
@@ -441,20 +458,39 @@ def run_supervised(args, argv: list[str]) -> int:
     from .cli import ConfigError, MapFormatError, _LinkFailure, _prepare, open_companion_link
     from .runtime import ExitCode
 
+    # the loop child starts first (its interpreter, imports and compiled planner load while
+    # this process checks the inputs); it waits for GO and is killed unheard on bad input
+    try:
+        proc, sock = spawn_loop(argv)
+    except OSError as exc:
+        print(f"iaco-onboard: cannot start the planner loop: {exc}", file=sys.stderr)
+        return int(ExitCode.ABORTED)
+
+    def kill_loop() -> None:
+        proc.kill()
+        proc.wait()
+        sock.close()
+
     try:
         prep = _prepare(args)
         link = open_companion_link(args, prep)
     except (ConfigError, MapFormatError, ValueError) as exc:
+        kill_loop()
         print(f"iaco-onboard: {exc}", file=sys.stderr)
         return int(ExitCode.BAD_INPUT)
     except _LinkFailure as exc:
+        kill_loop()
         print(f"iaco-onboard: {exc}", file=sys.stderr)
         return int(ExitCode.LINK)
+    except BaseException:
+        kill_loop()
+        raise
     try:
-        proc, sock = spawn_loop(argv)
-    except OSError as exc:
+        sock.send(_pack(GO))
+    except OSError as exc:      # the child died at start (its stderr says why)
+        kill_loop()
         link.close()
-        print(f"iaco-onboard: cannot start the planner loop: {exc}", file=sys.stderr)
+        print(f"iaco-onboard: the planner loop did not start: {exc}", file=sys.stderr)
         return int(ExitCode.ABORTED)
     sup = Supervisor(link, sock, proc, loop_timeout_s=prep["config"].link.loop_timeout_s,
                      events_path=args.events, hold_mode=hold_mode_for(args.link))

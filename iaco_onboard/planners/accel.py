@@ -14,12 +14,28 @@ ENGINES = ("auto", "compiled", "numpy")
 
 _kernels = None
 _import_error: str | None = None
+_wait_loading = None        # waits for a load started by load_in_background
+
+
+def load_in_background(start) -> None:
+    """Start loading the kernels concurrently: ``start(fn)`` runs ``fn`` (on a thread of the
+    process shell; the core starts none) and returns a callable that waits for it to finish
+    (and returns at once when called from that thread itself).  :func:`kernels` then waits
+    for that load instead of starting its own."""
+    global _wait_loading
+    _wait_loading = start(_load)
 
 
 def kernels():
     """The :mod:`.colony_jit` module with its kernels ready (loaded from numba's cache, or
     compiled, on the first call: a solve calls this before its time budget starts), or None
     when numba cannot be imported."""
+    if _wait_loading is not None:
+        _wait_loading()
+    return _load()
+
+
+def _load():
     global _kernels, _import_error
     if _kernels is None and _import_error is None:
         try:

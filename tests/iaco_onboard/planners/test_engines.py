@@ -258,3 +258,23 @@ def test_settings_run_on_both_engines(maps_dir, engine, change):
     base = iaco.plan(g, (0, 0), (19, 19), "cornercut", dataclasses.replace(QUICK, engine=engine), rng=2)
     assert r.history != base.history                      # the setting reaches the engine
     assert np.isfinite(r.extras["pheromone"]).all() and (r.extras["pheromone"] > 0).all()
+
+
+def test_a_background_load_is_waited_for_before_the_kernels_are_handed_out(monkeypatch):
+    """The process shell may start loading the kernels on a thread; kernels() waits for that
+    load (a solve's time budget must not pay for it) and does not start a second one."""
+    calls = []
+
+    def start(fn):
+        calls.append("started")
+        def wait():
+            calls.append("waited")
+            fn()
+        return wait
+
+    monkeypatch.setattr(accel, "_wait_loading", None)
+    accel.load_in_background(start)
+    assert calls == ["started"]
+    k = accel.kernels()
+    assert calls[:2] == ["started", "waited"]
+    assert (k is not None) == accel.available()
