@@ -191,11 +191,8 @@ class Simulation:
         self.world.place_rover(st.x_m, st.y_m, st.yaw_rad)
         self._place_obstacles()
         contacts = self.world.contacts()
-        n_episodes = len(self.truth.collisions)
         self.truth.update(self.t_s, (st.x_m, st.y_m), st.speed_m_s, contacts,
                           self.world.obstacle_center_distances_m(), self.world.static_clearance_m())
-        for ep in self.truth.collisions[n_episodes:]:
-            ep["rover_speed_m_s"] = round(float(st.speed_m_s), 4)
         stamp = self.stamp_us
         if self._pose_noise is None:
             self._send(Pose(stamp, st.x_m, st.y_m, st.yaw_rad))

@@ -55,7 +55,8 @@ class GroundTruth:
                 ep = {"object": c.body, "kind": c.kind, "t_start_s": t_s, "t_end_s": t_s,
                       "position_xy_m": [round(float(rover_xy[0]), 4), round(float(rover_xy[1]), 4)],
                       "contact_point_xy_m": [round(c.point_xy_m[0], 4), round(c.point_xy_m[1], 4)],
-                      "max_penetration_m": c.penetration_m, "steps": 0}
+                      "max_penetration_m": c.penetration_m, "steps": 0,
+                      "rover_speed_m_s": round(float(speed_m_s), 4)}   # as the contact began
                 self._open[c.body] = ep
                 self.collisions.append(ep)
             ep["t_end_s"] = t_s
