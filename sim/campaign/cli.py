@@ -4,12 +4,16 @@
                       [--backend local|ray] [--jobs 2] [--ray-address ADDR] [--config FILE] --out DIR
     iaco-campaign ab --config-a A.toml --config-b B.toml --family paper --n 2000 [--first-seed S] --out DIR
     iaco-campaign scenario --family F --seed S --out DIR      # write one scenario's TOML (to replay it)
+    iaco-campaign report DIR                                  # report.md again, e.g. of a campaign stopped half-way
 
 ``run`` writes ``DIR/results.jsonl`` (one JSON object per run), ``DIR/report.md`` and PNG
 plots; failing runs (feasible and not reached, or any contact) are run again with rerun
 recordings under ``DIR/failing/FAMILY_SEED/`` (planner.rrd, sim.rrd, and the scenario TOML
 to replay with ``iaco-hil --scenario``).  ``ab`` runs both planner configs on the same
-seeds and reports the paired difference with an exact McNemar test.
+seeds and reports the paired difference with an exact McNemar test.  ``report`` writes
+``DIR/report.md`` again from ``DIR/results.jsonl``, or from ``DIR/results.partial.jsonl``
+when the campaign was stopped before it ended (the rows it finished; SIL rows are
+deterministic, so a later campaign on the other seeds completes it).
 
 Exit codes: 0 done; 2 bad input (one line naming what and where).
 """
@@ -85,6 +89,8 @@ def build_parser() -> argparse.ArgumentParser:
     _common(ab)
     ab.add_argument("--config-a", type=Path, required=True)
     ab.add_argument("--config-b", type=Path, required=True)
+    rep = sub.add_parser("report", help="write report.md again from a campaign directory's rows")
+    rep.add_argument("dir", type=Path, help="a campaign's --out directory")
     sc = sub.add_parser("scenario", help="write the scenario TOML of one family and seed")
     sc.add_argument("--family", required=True, choices=FAMILIES)
     sc.add_argument("--seed", type=int, required=True)
@@ -181,7 +187,8 @@ def cmd_ab(args) -> int:
     ta, na = _config(args.config_a, "--config-a")
     tb, nb = _config(args.config_b, "--config-b")
     args.out.mkdir(parents=True, exist_ok=True)
-    tasks = _tasks(args, fams, ta, na, "A") + _tasks(args, fams, tb, nb, "B")
+    # interleaved seed by seed: an A/B stopped half-way still has both arms of the seeds it ran
+    tasks = [t for pair in zip(_tasks(args, fams, ta, na, "A"), _tasks(args, fams, tb, nb, "B")) for t in pair]
     rows, wall = _execute(args, tasks, "ab")
     _write_rows(args.out / "results.jsonl", rows)
     rows_a = [r for r in rows if r["arm"] == "A"]
@@ -205,13 +212,55 @@ def cmd_scenario(args) -> int:
     return 0
 
 
+def cmd_report(args) -> int:
+    d = args.dir
+    done, partial = d / "results.jsonl", d / "results.partial.jsonl"
+    src = done if done.exists() else partial
+    if not src.exists():
+        raise BadInput(f"{d}: no results.jsonl or results.partial.jsonl (not a campaign directory?)")
+    rows = []
+    for i, line in enumerate(src.read_text().splitlines(), 1):
+        if not line.strip():
+            continue
+        try:
+            rows.append(json.loads(line))
+        except json.JSONDecodeError:
+            if src is partial and i == len(src.read_text().splitlines()):
+                break                       # the line being written when the campaign stopped
+            raise BadInput(f"{src}:{i}: not a JSON row") from None
+    if not rows:
+        raise BadInput(f"{src}: no rows")
+    from .report import ab_report, run_report
+
+    fams = sorted({r["family"] for r in rows})
+    seeds = sorted({r["seed"] for r in rows})
+    wall = sum(r.get("wall_s", 0.0) for r in rows)
+    stopped = " (stopped before it ended: the rows it finished)" if src is partial else ""
+    if any(r.get("arm") for r in rows):
+        a = [r for r in rows if r.get("arm") == "A"]
+        b = [r for r in rows if r.get("arm") == "B"]
+        text = ab_report(a, b, f"iaco-campaign ab: {', '.join(fams)}{stopped}", a[0].get("config", "A") if a else "A",
+                         b[0].get("config", "B") if b else "B", wall, d)
+        print(text.split("## Arm A")[0].rstrip())
+    else:
+        note = (f"mode {rows[0].get('mode')}, wall = the sum of the runs' own wall times, seeds {seeds[0]}..{seeds[-1]} "
+                f"({len(seeds)} seeds), from {src.name}")
+        text = run_report(rows, f"iaco-campaign run: {', '.join(fams)}{stopped}", wall, note, [], d)
+        print(text.split("## Failing runs")[0].rstrip())
+    print(f"\nwrote {d / 'report.md'}")
+    return 0
+
+
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
-    os.environ.setdefault("XDG_CONFIG_HOME", str(Path(args.out).resolve() / ".xdg-config"))
-    os.environ.setdefault("XDG_DATA_HOME", str(Path(args.out).resolve() / ".xdg-data"))
+    out = args.dir if args.cmd == "report" else args.out
+    os.environ.setdefault("XDG_CONFIG_HOME", str(Path(out).resolve() / ".xdg-config"))
+    os.environ.setdefault("XDG_DATA_HOME", str(Path(out).resolve() / ".xdg-data"))
     try:
         if args.cmd == "scenario":
             return cmd_scenario(args)
+        if args.cmd == "report":
+            return cmd_report(args)
         _check(args)
         return cmd_run(args) if args.cmd == "run" else cmd_ab(args)
     except BadInput as exc:

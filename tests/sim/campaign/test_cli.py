@@ -91,3 +91,27 @@ def test_scenario_command_writes_a_replayable_file(tmp_path, capsys):
 
     sc = load_scenario(tmp_path / "walker" / "walker_5.toml")
     assert all(t.spec.motion == "walker" for t in sc.tracks)
+
+
+def test_report_of_a_campaign_stopped_half_way(tmp_path, capsys):
+    out = tmp_path / "s"
+    assert main(["run", "--family", "paper,walker", "--n", "1", "--first-seed", "1004", "--jobs", "1",
+                 "--max-sim-s", "2", "--record-failures", "0", "--out", str(out), "--no-progress"]) == 0
+    done = (out / "results.jsonl").read_text()
+    (out / "results.jsonl").unlink()
+    (out / "report.md").unlink()
+    # what a stopped campaign leaves: the rows it finished, the last one cut mid-write
+    (out / "results.partial.jsonl").write_text(done + '{"family": "paper", "se')
+    assert main(["report", str(out)]) == 0
+    text = (out / "report.md").read_text()
+    assert "stopped before it ended" in text and "| paper | 1 |" in text and "| walker | 1 |" in text
+    assert main(["report", str(tmp_path / "nothing")]) == 2
+    assert "no results.jsonl" in capsys.readouterr().err
+
+
+def test_ab_interleaves_the_arms_seed_by_seed(tmp_path):
+    cfg = REPO / "configs" / "onboard.toml"
+    out = tmp_path / "ab"
+    assert main(["ab", "--config-a", str(cfg), "--config-b", str(cfg), "--family", "paper", "--n", "2",
+                 "--jobs", "1", "--max-sim-s", "1", "--record-failures", "0", "--out", str(out), "--no-progress"]) == 0
+    assert [(r["seed"], r["arm"]) for r in _rows(out)] == [(1000, "A"), (1000, "B"), (1001, "A"), (1001, "B")]
