@@ -59,23 +59,11 @@ from .planners.base import PlanResult, PlanStatus, Termination
 from .rerun_log import NullRecorder, json_default
 from .safety import Action, ActionRequest, SafetyMonitor, SafetyParams, SafetyResult, arbitrate
 from .tracker import ObstacleTracker, TrackerParams
+from .sync import SCAN_POSE_MAX_GAP_US, PoseScanSync
 from .vehicle import VehicleParams
 
 log = logging.getLogger("iaco_onboard")
 
-#: A scan is projected from a pose stamped within SCAN_POSE_EXACT_US of it, else from the
-#: pose interpolated at its stamp between two poses at most SCAN_POSE_MAX_GAP_US apart; it
-#: waits for them (late poses included) until a pose SCAN_POSE_WAIT_US newer than it has
-#: arrived, and is dropped then: wall returns seen from a pose 100 ms off on a turning rover
-#: land in free space as phantom obstacles.  All in us of the vehicle clock.
-SCAN_POSE_EXACT_US = 2_000
-SCAN_POSE_MAX_GAP_US = 60_000
-SCAN_POSE_WAIT_US = 100_000
-#: Poses kept for projecting scans (at 50 Hz about 5 s: a sim running many times faster than
-#: real time turns a link's 50 ms of wall-clock delay into seconds of vehicle time).
-POSE_HISTORY = 256
-#: Scans waiting for their poses (more means the pose stream stopped): the oldest is dropped.
-SCAN_PENDING_MAX = 4
 #: After an evasion the rover rejoins its path through a checked junction when it is farther
 #: than this (m) from the point of the path it had reached.
 REJOIN_OFF_PATH_M = 0.2
@@ -450,7 +438,6 @@ class Runtime:
         self.evasions_overruled = 0             # evasion episodes the gate stopped
         self._overruling = False                # the gate is stopping an evasion now
         self._jump_poses = 0                    # consistent poses since the last jump
-        self._void_before_us = -1               # poses and scans stamped before this are void (a jump)
         self._healthy_since_t: float | None = None   # vehicle s since when nothing forbade motion
         self._last_sp_wall = -math.inf
         self._last_hb_wall = -math.inf
@@ -468,18 +455,15 @@ class Runtime:
         self.detour_times_s: list[float] = []
         self.summary_text = ""
         self.out_of_order_poses = 0
-        self.dropped_scans = 0
         self.used_scans = 0
         self._last_scan_stamp_us = -1
-        self._pose_history: collections.deque = collections.deque(maxlen=POSE_HISTORY)
-        self._pending_scans: list[ObstacleScan] = []
+        self.sync = PoseScanSync(SCAN_POSE_MAX_GAP_US)   # poses kept and scans waiting for them
         self._behind_stamps: list[int] = []     # a run of poses far behind the newest: a restart?
         self._behind_since_wall = 0.0            # when the first pose of that run arrived (wall s)
         self._tracks: list = []                  # the tracker's tracks as of the last scan used
         self._last_cmd = (0.0, 0.0)              # the last setpoint sent (m/s, rad/s)
         # link rates, geodetic origin, scan forwarding (see _on_rate, _on_geo, _forward_scan)
         self.pose_timeout_s = config.link.pose_timeout_s   # derived from the granted pose rate
-        self.scan_pose_max_gap_us = SCAN_POSE_MAX_GAP_US    # ... and the poses a scan is placed between
         self.reached_quiet_s = REACHED_QUIET_S              # ... and when a vehicle at the goal went quiet
         self.telemetry: dict[str, dict] = {}     # stream -> {"asked_hz", "granted_hz", "result"}
         self.map_origin = map_origin             # (lat, lon) of map (0, 0): the vehicle's must agree
@@ -657,8 +641,8 @@ class Runtime:
             if not restarted:
                 self.out_of_order_poses += 1
                 if not far_behind:
-                    self._remember_late_pose(msg)
-                    if self._pending_scans:
+                    self.sync.add_late_pose(msg)
+                    if self.sync.pending:
                         self._project_pending_scans()
                 return
             run.clear()
@@ -668,7 +652,7 @@ class Runtime:
             self._void_world()                  # stamped by the old clock: void on the new one
             self.pose_health.reset()
             self._last_scan_stamp_us = -1
-            self._void_before_us = -1
+            self.sync.void_before_us = -1
             if self.goal_xy is not None:
                 self.pending_goal = (self.goal_xy, None)
         self._behind_stamps.clear()
@@ -678,7 +662,7 @@ class Runtime:
         elif self._jump_wall is not None:
             self._jump_poses += 1
         self.pose = msg
-        self._pose_history.append(msg)
+        self.sync.add_pose(msg)
         if self.state is not State.RETREATING:
             self._extend_trail(msg.x_m, msg.y_m)
         stall = self.motion_health.update(msg.stamp_us / 1e6, *self._last_cmd, msg.x_m, msg.y_m, msg.yaw_rad)
@@ -686,7 +670,7 @@ class Runtime:
             self._stall = (stall, msg.stamp_us / 1e6)
         self.t_s = msg.stamp_us / 1e6
         self.last_pose_wall = now
-        if self._pending_scans:
+        if self.sync.pending:
             self._project_pending_scans()
         if control:
             self._control(now)
@@ -702,7 +686,7 @@ class Runtime:
         self.events.emit("event", msg.stamp_us / 1e6, f"{why}: holding, then replanning from the new pose",
                          Severity.WARNING)
         self._void_world()
-        self._void_before_us = msg.stamp_us     # late poses and scans from before the jump are void too
+        self.sync.void_before_us = msg.stamp_us  # late poses and scans from before the jump are void too
         self._last_scan_stamp_us = max(self._last_scan_stamp_us, msg.stamp_us - 1)
         self._jump_wall, self._jump_poses = now, 0
 
@@ -714,8 +698,7 @@ class Runtime:
         self.scan_health.reset()
         self._tracks = []
         self.evasion.reset()
-        self._pose_history.clear()
-        self._pending_scans.clear()
+        self.sync.clear()
         self.executive.reset()
         self.decision = None
         self.trail, self._trail_replay = [], None
@@ -745,75 +728,29 @@ class Runtime:
         if len(self.trail) > int(TRAIL_M / TRAIL_STEP_M) + 1:
             del self.trail[:len(self.trail) - int(TRAIL_M / TRAIL_STEP_M) - 1]
 
-    def _remember_late_pose(self, msg: Pose) -> None:
-        """A late pose is not where the rover is, but it is where it was: kept in stamp order
-        for projecting scans (with delays of tens of ms on a 50 Hz stream most poses of a
-        lossy link arrive out of order) — unless it is from before a pose jump."""
-        if msg.stamp_us < self._void_before_us:
-            return
-        hist = self._pose_history
-        i = len(hist)
-        while i > 0 and hist[i - 1].stamp_us > msg.stamp_us:
-            i -= 1
-        if i > 0 and hist[i - 1].stamp_us == msg.stamp_us or (i == 0 and len(hist) == hist.maxlen):
-            return                                  # a duplicate, or older than what we keep
-        if len(hist) == hist.maxlen:
-            hist.popleft()
-            i -= 1
-        hist.insert(i, msg)
+    @property
+    def dropped_scans(self) -> int:
+        return self.sync.dropped
 
-    def scan_pose(self, stamp_us: int) -> tuple[float, float, float] | None:
-        """Where the rover was at ``stamp_us`` (vehicle clock) by the poses received so far:
-        ``(x_m, y_m, yaw_rad)``, or None when the poses around that instant are missing (not
-        arrived yet, or lost) or too far apart to say."""
-        before = after = None
-        for p in reversed(self._pose_history):
-            if p.stamp_us >= stamp_us:
-                after = p
-            else:
-                before = p
-                break
-        near = min((p for p in (before, after) if p is not None),
-                   key=lambda p: abs(p.stamp_us - stamp_us), default=None)
-        if near is not None and abs(near.stamp_us - stamp_us) <= SCAN_POSE_EXACT_US:
-            return near.x_m, near.y_m, near.yaw_rad
-        if before is None or after is None or after.stamp_us - before.stamp_us > self.scan_pose_max_gap_us:
-            return None
-        f = (stamp_us - before.stamp_us) / (after.stamp_us - before.stamp_us)
-        dyaw = math.remainder(after.yaw_rad - before.yaw_rad, math.tau)
-        return (before.x_m + f * (after.x_m - before.x_m), before.y_m + f * (after.y_m - before.y_m),
-                math.remainder(before.yaw_rad + f * dyaw, math.tau))
+    @property
+    def scan_pose_max_gap_us(self) -> int:
+        """Scans are placed between poses at most this far apart (follows the granted pose rate)."""
+        return self.sync.max_gap_us
 
     def _on_scan(self, msg: ObstacleScan) -> None:
         if msg.coarse:
             msg = fine_from_coarse(msg)
-        pending = self._pending_scans
-        if self.pose is None or msg.stamp_us <= self._last_scan_stamp_us or \
-                any(p.stamp_us == msg.stamp_us for p in pending):
-            self.dropped_scans += 1
+        if self.pose is None:
+            self.sync.dropped += 1
             return
-        pending.append(msg)
-        pending.sort(key=lambda p: p.stamp_us)
-        if len(pending) > SCAN_PENDING_MAX:
-            del pending[0]
-            self.dropped_scans += 1
-        self._project_pending_scans()
+        if self.sync.add_scan(msg, self._last_scan_stamp_us):
+            self._project_pending_scans()
 
     def _project_pending_scans(self) -> None:
-        """Use the waiting scans, oldest first, each from where the rover was at its stamp
-        (vehicle clock), not from the latest pose: a late, early or reordered scan seen from
-        the wrong place makes phantom obstacles out of walls.  The oldest scan still waiting
-        for its poses holds back the newer ones (the tracker takes scans in time order)."""
-        pending = self._pending_scans
-        while pending:
-            at = self.scan_pose(pending[0].stamp_us)
-            if at is None:
-                if self.pose.stamp_us < pending[0].stamp_us + max(SCAN_POSE_WAIT_US, self.scan_pose_max_gap_us):
-                    return
-                del pending[0]
-                self.dropped_scans += 1
-                continue
-            self._use_scan(pending.pop(0), at)
+        """Use the waiting scans that can be placed now, oldest first, each from where the
+        rover was at its stamp (:class:`~iaco_onboard.sync.PoseScanSync`)."""
+        for scan, at in self.sync.ready(self.pose.stamp_us):
+            self._use_scan(scan, at)
 
     def _use_scan(self, msg: ObstacleScan, at: tuple[float, float, float]) -> None:
         t0 = time.perf_counter()
@@ -1060,11 +997,11 @@ class Runtime:
                           if n in ("LOCAL_POSITION_NED", "ATTITUDE") and t["result"] != "no answer")
             self.pose_timeout_s = max(self.cfg.link.pose_timeout_s, RATE_TIMEOUT_PERIODS / slowest)
             # one lost pose must not lose the scans placed by it: three periods apart, at most SCAN_POSE_MAX_INTERP_US
-            self.scan_pose_max_gap_us = int(min(SCAN_POSE_MAX_INTERP_US,
-                                                max(SCAN_POSE_MAX_GAP_US, RATE_TIMEOUT_PERIODS * 1e6 / slowest)))
+            self.sync.max_gap_us = int(min(SCAN_POSE_MAX_INTERP_US,
+                                           max(SCAN_POSE_MAX_GAP_US, RATE_TIMEOUT_PERIODS * 1e6 / slowest)))
             self.reached_quiet_s = max(REACHED_QUIET_S, REACHED_QUIET_PERIODS / slowest)
             what = f"; pose timeout {self.pose_timeout_s:.2f} s, scans placed between poses <= " \
-                   f"{self.scan_pose_max_gap_us / 1e3:.0f} ms apart"
+                   f"{self.sync.max_gap_us / 1e3:.0f} ms apart"
         elif msg.message == "DISTANCE_SENSOR" and self.cfg.link.scan_source == "distance-sensor":
             self.scan_health.timeout_s = max(self.cfg.safety.scan_timeout_s, derived)
             what = f"; scan timeout {self.scan_health.timeout_s:.2f} s"

@@ -269,7 +269,7 @@ def test_after_a_pose_jump_late_poses_and_scans_from_before_it_are_void(tmp_path
         late = Pose(before_us + 50_000, 1.6, 1.5, 0.0)    # stamped between the last good pose and the jump
         late_scan = ObstacleScan(before_us + 60_000, 0.0, 2 * math.pi / 72, (2.0,) * 72, 0.1, 8.0)
         b.step([math.inf] * 72, x_m=4.5, extra=[late, late_scan])
-        assert all(p.stamp_us >= b.rt._void_before_us for p in b.rt._pose_history)
+        assert all(p.stamp_us >= b.rt.sync.void_before_us for p in b.rt.sync.poses)
         assert b.rt.tracker.last_scan is None or b.rt._last_scan_stamp_us > late_scan.stamp_us
     finally:
         b.close()

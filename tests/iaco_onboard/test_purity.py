@@ -12,7 +12,7 @@ from pathlib import Path
 
 REPO = Path(__file__).resolve().parents[2]
 PKG = REPO / "iaco_onboard"
-CORE = ["grid.py", "vehicle.py", "tracker.py", "executive.py", "arbiter.py", "safety.py", "health.py", "follower.py", "evasion.py",
+CORE = ["grid.py", "vehicle.py", "sync.py", "tracker.py", "executive.py", "arbiter.py", "safety.py", "health.py", "follower.py", "evasion.py",
         *(f"planners/{p.name}" for p in sorted((PKG / "planners").glob("*.py")))]
 #: never imported by a core module (third-party: links, sim, logging/plotting, YAML).
 FORBIDDEN = ("pymavlink", "can", "cantools", "serial", "pybullet", "rerun", "matplotlib", "yaml")

@@ -364,7 +364,7 @@ def test_a_scan_is_projected_from_the_pose_at_its_stamp_or_not_at_all(tmp_path):
     has arrived; then it is dropped rather than projected from a pose 100 ms away (a turning
     rover's walls would become phantom obstacles)."""
     from firmware_iface import ObstacleScan
-    from iaco_onboard.runtime import SCAN_POSE_WAIT_US
+    from iaco_onboard.sync import SCAN_POSE_WAIT_US
     link = open_link(f"can:virtual:scanpose-{uuid.uuid4().hex[:8]}", "companion")
     try:
         rt = Runtime(link, config(), grid(), (8.5, 6.5), events_path=tmp_path / "events.jsonl")
@@ -377,11 +377,11 @@ def test_a_scan_is_projected_from_the_pose_at_its_stamp_or_not_at_all(tmp_path):
 
         for stamp, x, yaw in ((1_000_000, 1.0, 3.10), (1_020_000, 1.2, -3.10)):
             rt.handle(Pose(stamp, x, 1.5, yaw))
-        x, y, yaw = rt.scan_pose(1_015_000)
+        x, y, yaw = rt.sync.pose_at(1_015_000)
         assert x == pytest.approx(1.15) and y == pytest.approx(1.5)
         assert abs(yaw) > 3.1 and yaw == pytest.approx(math.remainder(3.10 + 0.75 * (2 * math.pi - 6.2), math.tau))
-        assert rt.scan_pose(1_020_500) == (1.2, 1.5, -3.10)       # within SCAN_POSE_EXACT_US
-        assert rt.scan_pose(1_030_000) is None                    # no pose that new yet
+        assert rt.sync.pose_at(1_020_500) == (1.2, 1.5, -3.10)       # within SCAN_POSE_EXACT_US
+        assert rt.sync.pose_at(1_030_000) is None                    # no pose that new yet
 
         rt.handle(scan(1_010_000))
         assert used() == (1_010_000, 0)
@@ -401,8 +401,8 @@ def test_a_scan_is_projected_from_the_pose_at_its_stamp_or_not_at_all(tmp_path):
         rt.handle(scan(1_100_000))
         assert used() == (1_100_000, 1)
         assert rt.tracker.last_scan is not None
-        assert rt.scan_pose(1_100_000)[0] == pytest.approx(1.5 + 0.1 * 40 / 60)
-        assert [p.stamp_us for p in rt._pose_history] == sorted(p.stamp_us for p in rt._pose_history)
+        assert rt.sync.pose_at(1_100_000)[0] == pytest.approx(1.5 + 0.1 * 40 / 60)
+        assert [p.stamp_us for p in rt.sync.poses] == sorted(p.stamp_us for p in rt.sync.poses)
 
         rt.handle(scan(1_130_000))
         rt.handle(Pose(1_130_000 + SCAN_POSE_WAIT_US - 10_000, 1.7, 1.5, 0.0))
@@ -601,7 +601,7 @@ def test_queued_poses_are_recorded_but_only_the_newest_is_answered(tmp_path):
                 answered.add(m.stamp_us)
         rt.stop("test over")
         th.join(timeout=5)
-        assert [p.stamp_us for p in rt._pose_history][-5:] == stamps     # every pose recorded
+        assert [p.stamp_us for p in rt.sync.poses][-5:] == stamps     # every pose recorded
         assert answered == {stamps[-1]}, sorted(answered)
     finally:
         companion.close()
