@@ -77,6 +77,7 @@ def row_from(task: Task, case, report: dict, events: list[dict], exit_code, wall
     moving = contacts_moving(report)
     ttg = report.get("time_to_goal_s")
     reached = bool(report.get("reached_goal"))
+    summary = next((e for e in reversed(events) if e.get("kind") == "summary"), {})
     return {
         "family": task.family, "seed": task.seed, "arm": task.arm, "mode": task.mode, "config": task.config_name,
         "feasible": case.feasible, "why": case.why, "n_obstacles": case.n_obstacles,
@@ -89,6 +90,8 @@ def row_from(task: Task, case, report: dict, events: list[dict], exit_code, wall
         "evasions": sum(1 for e in events if e.get("kind") == "evasion" and e.get("active")),
         "stuck_replans": sum(1 for e in events if e.get("kind") == "plan" and "stuck_s" in e),
         "safety_stops": sum(1 for e in events if e.get("kind") == "safety"),
+        "evasions_overruled": summary.get("evasions_overruled", 0),
+        "holds": summary.get("holds", {}),
         "wall_s": round(wall_s, 3), "digest": dig,
     }
 

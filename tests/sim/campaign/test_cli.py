@@ -10,7 +10,7 @@ import pytest
 from sim.campaign.cli import main
 
 REPO = Path(__file__).resolve().parents[3]
-FIELDS = ("family", "seed", "feasible", "reached", "contacts", "contacts_moving", "min_clearance_m",
+FIELDS = ("family", "seed", "feasible", "reached", "contacts", "contacts_moving", "min_clearance_m", "evasions_overruled",
           "time_to_goal_s", "optimum_s", "wall_s", "digest")
 
 
