@@ -3,6 +3,11 @@
 Unknown keys are an error naming the file and the dotted key; values are type-checked and
 range-checked by each dataclass's ``validate`` (when it has one).  Every unit lives in the
 field name (``speed_m_s``, ``timeout_s``), never in a comment.
+
+A key's one line of meaning lives with its field (:func:`knob`, dataclass field metadata);
+:func:`config_keys` lists a schema's accepted keys from there (``iaco-onboard
+--print-config``).  A nested table declared with :func:`table` may accept only some of its
+dataclass's fields (the rest stay at their defaults).
 """
 
 from __future__ import annotations
@@ -20,6 +25,71 @@ else:  # pragma: no cover
     import tomli as tomllib
 
 T = TypeVar("T")
+
+#: Key-name suffix -> unit, longest first (``max_speed_m_s`` -> m/s); no suffix: unitless.
+UNIT_SUFFIXES = (("_m_s2", "m/s^2"), ("_rad_s2", "rad/s^2"), ("_m_s", "m/s"), ("_rad_s", "rad/s"),
+                 ("_per_s", "1/s"), ("_per_m", "1/m"), ("_rad", "rad"), ("_deg", "deg"), ("_hz", "Hz"),
+                 ("_us", "us"), ("_s", "s"), ("_m", "m"))
+
+
+def knob(default: Any, meaning: str) -> Any:
+    """A config key's field: its default and one line of meaning (``--print-config``)."""
+    return dataclasses.field(default=default, metadata={"meaning": meaning})
+
+
+def table(cls: type, keys: "tuple[str, ...] | None" = None) -> Any:
+    """A nested table of dataclass ``cls``; ``keys``: the only fields a config may set
+    (None: all of them)."""
+    return dataclasses.field(default_factory=cls, metadata={} if keys is None else {"keys": tuple(keys)})
+
+
+def unit_of(name: str) -> str:
+    """The unit a key's name states by its suffix, or "-"."""
+    return next((unit for suffix, unit in UNIT_SUFFIXES if name.endswith(suffix)), "-")
+
+
+@dataclasses.dataclass(frozen=True)
+class ConfigKey:
+    """One accepted key: dotted name, value (the default, or a loaded config's), unit, meaning."""
+
+    name: str
+    value: Any
+    unit: str
+    meaning: str
+
+
+def config_keys(schema: Any, prefix: str = "", keys: "tuple[str, ...] | None" = None) -> list[ConfigKey]:
+    """Every key a config for ``schema`` (a dataclass type, or an instance for its values)
+    accepts, depth first in field order; ``meaning`` is "" where the field gives none."""
+    cls = schema if isinstance(schema, type) else type(schema)
+    hints = typing.get_type_hints(cls)
+    out: list[ConfigKey] = []
+    for f in dataclasses.fields(cls):
+        if not f.init or (keys is not None and f.name not in keys):
+            continue
+        if isinstance(schema, type):
+            value = f.default if f.default is not dataclasses.MISSING else (
+                f.default_factory() if f.default_factory is not dataclasses.MISSING else None)
+        else:
+            value = getattr(schema, f.name)
+        name = f"{prefix}{f.name}"
+        if dataclasses.is_dataclass(hints[f.name]):
+            out += config_keys(value if not isinstance(schema, type) else hints[f.name], name + ".",
+                               f.metadata.get("keys"))
+        else:
+            out.append(ConfigKey(name, value, unit_of(f.name), f.metadata.get("meaning", "")))
+    return out
+
+
+def toml_value(value: Any) -> str:
+    """``value`` as TOML writes it (true, 1.0, "strict")."""
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if isinstance(value, (str, Path)):
+        return '"' + str(value).replace("\\", "\\\\").replace('"', '\\"') + '"'
+    if value is None:
+        return "(none)"
+    return repr(value)
 
 
 class ConfigError(ValueError):
@@ -97,16 +167,17 @@ def _coerce(value: Any, hint: Any, where: str) -> Any:
     return value
 
 
-def from_dict(cls: type[T], data: dict, where: str = "") -> T:
+def from_dict(cls: type[T], data: dict, where: str = "", keys: "tuple[str, ...] | None" = None) -> T:
     """Build dataclass ``cls`` from a TOML table; unknown keys and bad types are errors.
 
-    ``where`` prefixes messages (e.g. ``configs/planner.toml: iaco``).  After building,
-    the instance's ``validate()`` runs when defined and its ValueError becomes ConfigError.
+    ``where`` prefixes messages (e.g. ``configs/planner.toml: iaco``); ``keys``: the only
+    fields the table may set (None: every field).  After building, the instance's
+    ``validate()`` runs when defined and its ValueError becomes ConfigError.
     """
     if not isinstance(data, dict):
         raise ConfigError(f"{where}: expected a table")
     hints = typing.get_type_hints(cls)
-    fields = {f.name: f for f in dataclasses.fields(cls) if f.init}
+    fields = {f.name: f for f in dataclasses.fields(cls) if f.init and (keys is None or f.name in keys)}
     unknown = sorted(set(data) - set(fields))
     if unknown:
         known = ", ".join(sorted(fields))
@@ -114,7 +185,11 @@ def from_dict(cls: type[T], data: dict, where: str = "") -> T:
     kwargs = {}
     for name, f in fields.items():
         key_where = f"{where}.{name}" if where else name
-        if name in data:
+        if name in data and "keys" in f.metadata:
+            if not isinstance(data[name], dict):
+                raise ConfigError(f"{key_where}: expected a table, got {type(data[name]).__name__}")
+            kwargs[name] = from_dict(hints[name], data[name], key_where, f.metadata["keys"])
+        elif name in data:
             kwargs[name] = _coerce(data[name], hints[name], key_where)
         elif f.default is dataclasses.MISSING and f.default_factory is dataclasses.MISSING:
             raise ConfigError(f"{key_where}: required key missing")

@@ -66,6 +66,7 @@ from .executive import ExecutiveParams, motion_from_track
 from .grid import OccupancyGrid, points_clearance_m
 from .safety import Action, SafetyMonitor
 from .tracker import Track
+from .vehicle import VehicleParams
 
 #: candidate speeds as fractions of (max reverse, 0, max forward) and yaw rates of the maximum
 SPEED_FRACTIONS = (-1.0, -0.5, 0.0, 0.5, 1.0)
@@ -81,8 +82,8 @@ MEAN_CAP_M = 0.3
 
 @dataclass(frozen=True)
 class EvasionParams:
-    """The evasion layer's settings (``[evasion]``); the rover's limits come from
-    ``[vehicle]`` through ``OnboardConfig.with_rover``."""
+    """The evasion layer's settings (``[evasion]``); the rover's size and limits are the
+    vehicle model's (:class:`~iaco_onboard.vehicle.VehicleParams`, given to :class:`Evasion`)."""
 
     enabled: bool = True
     horizon_s: float = 2.0               # how long a candidate may hold its command
@@ -98,12 +99,6 @@ class EvasionParams:
     yaw_accel_rad_s2: float = 4.0        # ... and yaw-rate change rate (the sim's rover does 6)
     static_margin_m: float = 0.02        # centre kept Dr/2 + this off walls and unexplained returns
     max_track_age_s: float = 0.5         # tracks unseen for longer are not evaded
-    # from [vehicle]: OnboardConfig.with_rover overwrites these
-    rover_diameter_m: float = 1.0
-    min_obstacle_diameter_m: float = 1.0
-    max_speed_m_s: float = 1.0
-    max_reverse_speed_m_s: float = 0.5
-    max_yaw_rate_rad_s: float = 1.5
 
     def validate(self) -> None:
         require(self.horizon_s > 0 and self.step_s > 0 and self.step_s <= self.horizon_s,
@@ -118,9 +113,6 @@ class EvasionParams:
         require(self.accel_m_s2 > 0 and self.yaw_accel_rad_s2 > 0, "evasion: accelerations must be > 0")
         require(self.static_margin_m >= 0, f"evasion: static_margin_m must be >= 0, got {self.static_margin_m}")
         require(self.max_track_age_s > 0, f"evasion: max_track_age_s must be > 0, got {self.max_track_age_s}")
-        require(self.rover_diameter_m > 0 and self.min_obstacle_diameter_m > 0, "evasion: diameters must be > 0")
-        require(self.max_speed_m_s > 0 and self.max_reverse_speed_m_s >= 0 and self.max_yaw_rate_rad_s > 0,
-                "evasion: vehicle limits must be > 0 (reverse >= 0)")
 
 
 @dataclass(frozen=True)
@@ -184,22 +176,25 @@ def rollout(x_m: float, y_m: float, yaw_rad: float, speed_m_s: float, yaw_rate_r
 class Evasion:
     """The evasion layer (module docstring); keeps whether it is evading between checks."""
 
-    def __init__(self, params: EvasionParams, executive_params: ExecutiveParams, safety: SafetyMonitor,
-                 max_curvature_per_m: float = math.inf):
-        """``max_curvature_per_m``: 1 / the minimum turn radius of a car-steered rover (inf for
-        a skid-steered one): its candidates never turn in place and never turn tighter."""
+    def __init__(self, params: EvasionParams, vehicle: VehicleParams, executive_params: ExecutiveParams,
+                 safety: SafetyMonitor):
+        """``vehicle``: the rover model (Dr, Do, limits), held by reference; a car-steered
+        rover's candidates never turn in place and never tighter than its minimum radius."""
         params.validate()
+        vehicle.validate()
         self.params = params
+        self.vehicle = vehicle
         self.executive_params = executive_params
         self.safety = safety
         self.active = False
         self._last_choice: tuple[float, float, float] | None = None
-        p = params
+        p, v = params, vehicle
         self.ts = np.arange(0.0, p.horizon_s + p.tail_s + 0.5 * p.step_s, p.step_s)
-        speeds = [f * (p.max_reverse_speed_m_s if f < 0 else p.max_speed_m_s) for f in SPEED_FRACTIONS]
-        combos = sorted({(s, f * p.max_yaw_rate_rad_s, hold) for s in speeds for f in YAW_FRACTIONS
+        speeds = [f * (v.max_reverse_speed_m_s if f < 0 else v.max_speed_m_s) for f in SPEED_FRACTIONS]
+        combos = sorted({(s, f * v.max_yaw_rate_rad_s, hold) for s in speeds for f in YAW_FRACTIONS
                          for hold in (p.hold_short_s, p.hold_long_s, p.horizon_s)
                          if not (s == 0.0 and hold != p.horizon_s)})
+        max_curvature_per_m = 1.0 / v.min_turn_radius_m if v.steering == "ackermann" else math.inf
         if math.isfinite(max_curvature_per_m):
             combos = sorted({(s, math.copysign(min(abs(w), abs(s) * max_curvature_per_m), w), hold)
                              for s, w, hold in combos if s != 0.0})
@@ -219,7 +214,7 @@ class Evasion:
         for tr in tracks:
             if not tr.confirmed or now_s - tr.last_seen_s > p.max_track_age_s:
                 continue
-            c = 0.5 * (p.rover_diameter_m + max(float(tr.diameter_m), p.min_obstacle_diameter_m))
+            c = 0.5 * (self.vehicle.rover_diameter_m + max(float(tr.diameter_m), self.vehicle.obstacle_diameter_m))
             t = self.ts + lag
             pos.append(np.column_stack([tr.x_m + tr.vx_m_s * t, tr.y_m + tr.vy_m_s * t]))
             clr.append(c)
@@ -353,7 +348,8 @@ class Evasion:
 
     def _feasible(self, paths, cand, x, y, yaw, obs, clr, grid, points_xy, static_mask) -> np.ndarray:
         p = self.params
-        need = 0.5 * p.rover_diameter_m + p.static_margin_m
+        radius = 0.5 * self.vehicle.rover_diameter_m
+        need = radius + p.static_margin_m
         search = need + 0.5
         wall = points_clearance_m(grid, paths, search)            # (n, n_t)
         wall_now = float(points_clearance_m(grid, np.array([[x, y]]), search)[0])
@@ -365,7 +361,7 @@ class Evasion:
             pts = pts[~st]
             if len(pts) and len(clr):
                 d = np.hypot(*(pts[:, None, :] - obs[None, :, 0, :]).transpose(2, 0, 1))
-                near_track = (d <= (clr - 0.5 * p.rover_diameter_m)[None, :] + TRACK_POINT_SLACK_M).any(axis=1)
+                near_track = (d <= (clr - radius)[None, :] + TRACK_POINT_SLACK_M).any(axis=1)
                 pts = pts[~near_track]
             unexplained = pts
         if len(unexplained):

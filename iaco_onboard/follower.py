@@ -51,39 +51,33 @@ from dataclasses import dataclass
 import numpy as np
 
 from .config import require
-from .vehicle import STEERING_MODELS
+from .vehicle import VehicleParams
 
 
 @dataclass(frozen=True)
 class FollowerParams:
-    """Follower tuning; defaults suit a 1 m rover at 1 m/s on 1 m grid paths, 10 Hz."""
+    """Follower tuning; defaults suit a 1 m rover at 1 m/s on 1 m grid paths, 10 Hz.  The
+    speed, yaw-rate and acceleration limits are the vehicle model's
+    (:class:`~iaco_onboard.vehicle.VehicleParams`, given to :class:`PathFollower`)."""
 
     lookahead_m: float = 0.4
-    max_speed_m_s: float = 1.0
     min_speed_m_s: float = 0.1
-    max_yaw_rate_rad_s: float = 1.5
-    max_accel_m_s2: float = 0.5
     turn_in_place_rad: float = 0.6
     yaw_gain_per_s: float = 2.5
     goal_tolerance_m: float = 0.15
     corner_angle_rad: float = 0.5          # raw-cell 45/90-degree steps are corners: driven to, not cut
     corner_tolerance_m: float = 0.05
     progress_window_m: float = 2.0
-    max_reverse_speed_m_s: float = 0.5     # backing out (retreat) speed limit
 
     def validate(self) -> None:
         require(self.lookahead_m > 0, f"lookahead_m must be > 0, got {self.lookahead_m}")
-        require(self.max_speed_m_s > 0, f"max_speed_m_s must be > 0, got {self.max_speed_m_s}")
-        require(0 <= self.min_speed_m_s <= self.max_speed_m_s, "need 0 <= min_speed_m_s <= max_speed_m_s")
-        require(self.max_yaw_rate_rad_s > 0, "max_yaw_rate_rad_s must be > 0")
-        require(self.max_accel_m_s2 > 0, "max_accel_m_s2 must be > 0")
+        require(self.min_speed_m_s >= 0, f"min_speed_m_s must be >= 0, got {self.min_speed_m_s}")
         require(0 < self.turn_in_place_rad <= math.pi, "turn_in_place_rad must be in (0, pi]")
         require(self.yaw_gain_per_s > 0, "yaw_gain_per_s must be > 0")
         require(self.goal_tolerance_m > 0, "goal_tolerance_m must be > 0")
         require(0 < self.corner_angle_rad <= math.pi, "corner_angle_rad must be in (0, pi]")
         require(self.corner_tolerance_m > 0, "corner_tolerance_m must be > 0")
         require(self.progress_window_m > 0, "progress_window_m must be > 0")
-        require(self.max_reverse_speed_m_s >= 0, "max_reverse_speed_m_s must be >= 0")
 
 
 @dataclass(frozen=True)
@@ -125,15 +119,16 @@ def _wrap(a: float) -> float:
 class PathFollower:
     """See the module docstring."""
 
-    def __init__(self, params: FollowerParams | None = None, steering: str = "skid", min_turn_radius_m: float = 0.0):
+    def __init__(self, params: FollowerParams | None = None, vehicle: VehicleParams | None = None):
+        """``vehicle``: the rover model (limits, steering), held by reference."""
         self.params = params or FollowerParams()
+        self.vehicle = vehicle or VehicleParams()
         self.params.validate()
-        if steering not in STEERING_MODELS:
-            raise ValueError(f"steering must be one of {', '.join(STEERING_MODELS)}, got {steering!r}")
-        if steering == "ackermann" and not min_turn_radius_m > 0:
-            raise ValueError(f"an Ackermann rover needs min_turn_radius_m > 0, got {min_turn_radius_m}")
-        self.ackermann = steering == "ackermann"
-        self.max_curvature_per_m = 1.0 / min_turn_radius_m if self.ackermann else math.inf
+        self.vehicle.validate()
+        require(self.params.min_speed_m_s <= self.vehicle.max_speed_m_s,
+                "follower: min_speed_m_s must be <= the vehicle's max_speed_m_s")
+        self.ackermann = self.vehicle.steering == "ackermann"
+        self.max_curvature_per_m = 1.0 / self.vehicle.min_turn_radius_m if self.ackermann else math.inf
         self.backing = False                 # Ackermann: a backing-up manoeuvre is under way
         self._geometry_cache: tuple | None = None
 
@@ -150,7 +145,7 @@ class PathFollower:
             if cmd.speed_m_s < 0:   # an Ackermann manoeuvre of the rover facing backwards: forward here
                 return FollowerCommand(-cmd.speed_m_s, cmd.yaw_rate_rad_s, cmd.progress_m, False,
                                        "manoeuvre-reverse", cmd.target_xy)
-            v = min(cmd.speed_m_s, self.params.max_reverse_speed_m_s)
+            v = min(cmd.speed_m_s, self.vehicle.max_reverse_speed_m_s)
             mode = cmd.mode if cmd.mode in ("reached", "invalid", "stop") else cmd.mode + "-reverse"
             w = cmd.yaw_rate_rad_s
             if self.ackermann:   # slower, on the same arc: the curvature stays within the radius
@@ -243,7 +238,7 @@ class PathFollower:
         return px[i] + f * sx[i], py[i] + f * sy[i]
 
     def _toward(self, rx, ry, yaw, tx, ty, d_stop, progress_out, single) -> FollowerCommand:
-        p = self.params
+        p, veh = self.params, self.vehicle
         dx, dy = tx - rx, ty - ry
         ld = math.hypot(dx, dy)
         tgt = (float(tx), float(ty))
@@ -252,7 +247,7 @@ class PathFollower:
         if ld < 1e-9:  # on the target point: nothing to steer at
             return FollowerCommand(0.0, 0.0, progress_out, False, "track", tgt)
         alpha = _wrap(math.atan2(dy, dx) - yaw)
-        wmax = p.max_yaw_rate_rad_s
+        wmax = veh.max_yaw_rate_rad_s
         if self.ackermann:
             return self._toward_ackermann(alpha, ld, ld if single else d_stop, progress_out, tgt)
         if abs(alpha) > p.turn_in_place_rad:
@@ -261,20 +256,20 @@ class PathFollower:
         kappa = 2.0 * math.sin(alpha) / ld
         if single:
             d_stop = ld
-        v = min(p.max_speed_m_s, math.sqrt(2.0 * p.max_accel_m_s2 * max(d_stop, 0.0)))
+        v = min(veh.max_speed_m_s, math.sqrt(2.0 * veh.max_accel_m_s2 * max(d_stop, 0.0)))
         if abs(kappa) > 1e-9:
             v = min(v, wmax / abs(kappa))
         v = max(v, p.min_speed_m_s)
-        v = min(v, p.max_speed_m_s)
+        v = min(v, veh.max_speed_m_s)
         w = max(-wmax, min(wmax, v * kappa))
         return FollowerCommand(float(v), float(w), progress_out, False, "track", tgt)
 
     def _toward_ackermann(self, alpha: float, ld: float, d_stop: float, progress_out: float,
                           tgt: tuple[float, float]) -> FollowerCommand:
         """Pure pursuit within the turning radius, or the backing-up manoeuvre (module docstring)."""
-        p = self.params
+        p, veh = self.params, self.vehicle
         kmax = self.max_curvature_per_m
-        back_speed = min(BACK_SPEED_M_S, p.max_reverse_speed_m_s)
+        back_speed = min(BACK_SPEED_M_S, veh.max_reverse_speed_m_s)
         reachable = 2.0 * abs(math.sin(alpha)) / ld <= kmax     # the forward arc within the radius gets there
         if self.backing and abs(alpha) <= BACK_UNTIL_RAD and (reachable or abs(alpha) <= BACK_DONE_RAD):
             self.backing = False
@@ -283,12 +278,12 @@ class PathFollower:
         if self.backing:
             v = -back_speed
             kappa = -math.copysign(kmax, alpha)          # opposite lock: the heading swings towards the point
-            w = max(-p.max_yaw_rate_rad_s, min(p.max_yaw_rate_rad_s, v * kappa))
+            w = max(-veh.max_yaw_rate_rad_s, min(veh.max_yaw_rate_rad_s, v * kappa))
             return FollowerCommand(float(v), float(w), progress_out, False, "manoeuvre", tgt)
         kappa = max(-kmax, min(kmax, 2.0 * math.sin(alpha) / ld))
-        v = min(p.max_speed_m_s, math.sqrt(2.0 * p.max_accel_m_s2 * max(d_stop, 0.0)))
+        v = min(veh.max_speed_m_s, math.sqrt(2.0 * veh.max_accel_m_s2 * max(d_stop, 0.0)))
         if abs(kappa) > 1e-9:
-            v = min(v, p.max_yaw_rate_rad_s / abs(kappa))
-        v = min(max(v, p.min_speed_m_s, 1e-3), p.max_speed_m_s)
-        w = max(-p.max_yaw_rate_rad_s, min(p.max_yaw_rate_rad_s, v * kappa))
+            v = min(v, veh.max_yaw_rate_rad_s / abs(kappa))
+        v = min(max(v, p.min_speed_m_s, 1e-3), veh.max_speed_m_s)
+        w = max(-veh.max_yaw_rate_rad_s, min(veh.max_yaw_rate_rad_s, v * kappa))
         return FollowerCommand(float(v), float(w), progress_out, False, "track", tgt)

@@ -226,32 +226,27 @@ class OnboardConfig:
         return from_dict(cls, read_toml(path), str(path))
 
     def with_rover(self, rover_diameter_m: float) -> "OnboardConfig":
-        """Propagate Dr (e.g. from a scenario) and the vehicle limits into every layer."""
+        """This config for a rover of diameter Dr (e.g. a scenario's).  The follower, safety
+        and evasion layers read the one vehicle model by reference; the executive still
+        takes copies."""
         v = replace(self.vehicle, rover_diameter_m=rover_diameter_m)
         return replace(
             self, vehicle=v,
-            follower=replace(self.follower, max_speed_m_s=min(self.follower.max_speed_m_s, v.max_speed_m_s),
-                             max_yaw_rate_rad_s=min(self.follower.max_yaw_rate_rad_s, v.max_yaw_rate_rad_s),
-                             max_reverse_speed_m_s=min(self.follower.max_reverse_speed_m_s, v.max_reverse_speed_m_s)),
             executive=replace(self.executive, rover_diameter_m=rover_diameter_m,
                               detour_body_clearance_m=0.5 * rover_diameter_m + self.planning.smoothing_margin_m,
                               rover_speed_m_s=min(self.executive.rover_speed_m_s, v.max_speed_m_s),
                               retreat_speed_m_s=min(self.executive.retreat_speed_m_s, v.max_reverse_speed_m_s),
                               min_obstacle_diameter_m=v.obstacle_diameter_m,
                               # the arbiter's rollouts drive like the follower and respect the safety layer
-                              follower_decel_m_s2=self.follower.max_accel_m_s2,
+                              follower_decel_m_s2=v.max_accel_m_s2,
                               min_speed_m_s=min(self.follower.min_speed_m_s,
                                                 min(self.executive.rover_speed_m_s, v.max_speed_m_s)),
                               turn_in_place_rad=self.follower.turn_in_place_rad,
                               corner_angle_rad=self.follower.corner_angle_rad,
-                              corner_yaw_rate_rad_s=min(self.follower.max_yaw_rate_rad_s, v.max_yaw_rate_rad_s),
+                              corner_yaw_rate_rad_s=v.max_yaw_rate_rad_s,
                               stop_zone_margin_m=self.safety.margin_m,
                               stop_zone_reaction_s=self.safety.reaction_time_s,
                               stop_zone_decel_m_s2=self.safety.decel_m_s2),
-            safety=replace(self.safety, rover_diameter_m=rover_diameter_m, obstacle_diameter_m=v.obstacle_diameter_m),
-            evasion=replace(self.evasion, rover_diameter_m=rover_diameter_m, min_obstacle_diameter_m=v.obstacle_diameter_m,
-                            max_speed_m_s=v.max_speed_m_s, max_reverse_speed_m_s=v.max_reverse_speed_m_s,
-                            max_yaw_rate_rad_s=v.max_yaw_rate_rad_s),
         )
 
 
@@ -398,11 +393,11 @@ class Runtime:
         self.exit_on_goal = exit_on_goal
         self.recorder = recorder or NullRecorder()
         self.events = EventSink(events_path, self.recorder, link)
-        self.follower = PathFollower(config.follower, config.vehicle.steering, config.vehicle.min_turn_radius_m)
+        self.follower = PathFollower(config.follower, config.vehicle)
         self.tracker = ObstacleTracker(static_grid, config.tracker)
-        self.safety = SafetyMonitor(config.safety)
+        self.safety = SafetyMonitor(config.safety, config.vehicle)
         self.executive = CollisionExecutive(config.executive, self._detour_planner)
-        self.evasion = Evasion(config.evasion, config.executive, self.safety, self.follower.max_curvature_per_m)
+        self.evasion = Evasion(config.evasion, config.vehicle, config.executive, self.safety)
         self.evasions = 0                       # evasion manoeuvres started
         roomy_m = 0.5 * config.vehicle.rover_diameter_m + config.planning.detour_clearance_margin_m
         self.executive.detour_base_grid = inflate(static_grid, roomy_m)

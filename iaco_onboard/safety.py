@@ -45,6 +45,7 @@ from typing import Iterable
 import numpy as np
 
 from .config import require
+from .vehicle import VehicleParams
 
 
 class Action(str, Enum):
@@ -103,10 +104,9 @@ SCAN_MODES = ("required", "none")
 
 @dataclass(frozen=True)
 class SafetyParams:
-    """Stop-zone geometry; defaults suit Dr = Do = 1 m, 1 m/s, 10 Hz scans."""
+    """Stop-zone geometry; defaults suit Dr = Do = 1 m, 1 m/s, 10 Hz scans.  The rover's
+    size (Dr) is the vehicle model's (:class:`~iaco_onboard.vehicle.VehicleParams`)."""
 
-    rover_diameter_m: float = 1.0        # Dr
-    obstacle_diameter_m: float = 1.0     # Do (the clearance is (Dr + Do) / 2)
     margin_m: float = 0.2                # added to the rover radius for the corridor ahead
     contact_margin_m: float = 0.05       # added to the rover radius for the contact rule
     static_contact_slack_m: float = 0.15  # mapped returns count as contact only this far inside the radius
@@ -120,12 +120,9 @@ class SafetyParams:
     pose_jump_margin_m: float = 0.3      # a pose further than max speed * dt + this from the last one: a jump
 
     def validate(self) -> None:
-        require(self.rover_diameter_m > 0, f"rover_diameter_m must be > 0, got {self.rover_diameter_m}")
-        require(self.obstacle_diameter_m > 0, f"obstacle_diameter_m must be > 0, got {self.obstacle_diameter_m}")
         require(self.margin_m >= 0, f"margin_m must be >= 0, got {self.margin_m}")
         require(self.contact_margin_m >= 0, f"contact_margin_m must be >= 0, got {self.contact_margin_m}")
-        require(0 <= self.static_contact_slack_m < 0.5 * self.rover_diameter_m,
-                "static_contact_slack_m must be in [0, rover radius)")
+        require(self.static_contact_slack_m >= 0, "static_contact_slack_m must be >= 0")
         require(self.reaction_time_s >= 0, f"reaction_time_s must be >= 0, got {self.reaction_time_s}")
         require(self.decel_m_s2 > 0, f"decel_m_s2 must be > 0, got {self.decel_m_s2}")
         require(self.moving_speed_m_s >= 0, f"moving_speed_m_s must be >= 0, got {self.moving_speed_m_s}")
@@ -138,10 +135,6 @@ class SafetyParams:
     @property
     def needs_scans(self) -> bool:
         return self.scans == "required"
-
-    @property
-    def clearance_m(self) -> float:
-        return 0.5 * (self.rover_diameter_m + self.obstacle_diameter_m)
 
 
 @dataclass(frozen=True)
@@ -169,14 +162,19 @@ class SafetyResult:
 class SafetyMonitor:
     """Stateless stop-zone check; see the module docstring for the two rules."""
 
-    def __init__(self, params: SafetyParams | None = None):
+    def __init__(self, params: SafetyParams | None = None, vehicle: VehicleParams | None = None):
+        """``vehicle``: the rover model (Dr), held by reference."""
         self.params = params or SafetyParams()
+        self.vehicle = vehicle or VehicleParams()
         self.params.validate()
+        self.vehicle.validate()
+        require(self.params.static_contact_slack_m < 0.5 * self.vehicle.rover_diameter_m,
+                "safety: static_contact_slack_m must be below the rover radius")
 
     @property
     def corridor_half_width_m(self) -> float:
         """Half-width (m) of the stop corridor ahead: the rover radius plus the margin."""
-        return 0.5 * self.params.rover_diameter_m + self.params.margin_m
+        return 0.5 * self.vehicle.rover_diameter_m + self.params.margin_m
 
     def stop_distance_m(self, speed_m_s: float) -> float:
         """Distance ahead (m, from the rover centre) inside which a moving return stops us."""
@@ -209,7 +207,7 @@ class SafetyMonitor:
         # contact rule: an unmapped return inside the body radius (+ margin); a mapped one
         # only when clearly inside it, because a Dr = 1 cell rover legitimately grazes walls
         # (its edge touches them in one-cell corridors) and range noise puts returns at r - noise
-        r_body = 0.5 * p.rover_diameter_m
+        r_body = 0.5 * self.vehicle.rover_diameter_m
         contact = np.where(static, dist <= r_body - p.static_contact_slack_m, dist <= r_body + p.contact_margin_m)
         c, s = math.cos(rover_yaw_rad), math.sin(rover_yaw_rad)
         if np.any(contact) and abs(speed_m_s) >= p.moving_speed_m_s:
@@ -221,7 +219,7 @@ class SafetyMonitor:
         if np.any(contact):
             i = int(np.argmin(np.where(contact, dist, np.inf)))
             return SafetyResult(Action.STOP, f"return {dist[i]:.2f} m from the rover centre, inside its "
-                                f"{0.5 * p.rover_diameter_m:.2f} m radius: stop", "contact",
+                                f"{r_body:.2f} m radius: stop", "contact",
                                 (float(pts[i, 0]), float(pts[i, 1])), float(dist[i]), stop_d)
         if abs(speed_m_s) < p.moving_speed_m_s:
             return SafetyResult(Action.CONTINUE, "not translating", stop_distance_m=stop_d)

@@ -12,9 +12,11 @@ import pytest
 from iaco_onboard.follower import FollowerParams, PathFollower
 from iaco_onboard.grid import OccupancyGrid, fillet_corners, segment_clearance_m
 from iaco_onboard.health import MotionHealth
+from iaco_onboard.vehicle import VehicleParams
 from sim.rover import RoverKinematics
 
 R_MIN = 0.8
+CAR = VehicleParams(steering="ackermann", min_turn_radius_m=R_MIN)
 
 
 def bicycle(x, y, yaw) -> RoverKinematics:
@@ -47,7 +49,7 @@ def assert_no_turn_in_place(cmds, kmax: float):
 
 
 def test_the_ackermann_follower_never_asks_for_a_turn_in_place():
-    f = PathFollower(FollowerParams(), "ackermann", R_MIN)
+    f = PathFollower(FollowerParams(), CAR)
     rng = np.random.default_rng(7)
     path = np.array([[0.0, 0.0], [3.0, 0.0], [3.0, 3.0], [0.0, 3.0]])
     cmds = [f.command(*rng.uniform(-1, 4, 2), rng.uniform(-math.pi, math.pi), path, rng.uniform(0, 5),
@@ -60,7 +62,7 @@ def test_the_ackermann_follower_never_asks_for_a_turn_in_place():
 
 
 def test_a_car_facing_away_from_its_path_backs_round_and_reaches_the_goal():
-    f = PathFollower(FollowerParams(), "ackermann", R_MIN)
+    f = PathFollower(FollowerParams(), CAR)
     rover = bicycle(0.0, 0.0, math.pi)                       # facing away from a path that goes east
     path = np.array([[0.0, 0.0], [6.0, 0.0]])
     reached, cmds, poses = drive(f, rover, path)
@@ -140,7 +142,7 @@ def test_fillets_bound_the_curvature_keep_the_clearance_and_leave_what_does_not_
 
 
 def test_a_filleted_right_angle_is_driven_without_a_reverse_leg_and_within_reach_of_the_path():
-    f = PathFollower(FollowerParams(), "ackermann", R_MIN)
+    f = PathFollower(FollowerParams(), CAR)
     path = fillet_corners(np.array([[0.0, 0.0], [5.0, 0.0], [5.0, 5.0]]), R_MIN, lambda a, b: True)
     reached, cmds, poses = drive(f, bicycle(0.0, 0.0, 0.0), path)
     assert reached
@@ -155,7 +157,6 @@ def test_a_filleted_right_angle_is_driven_without_a_reverse_leg_and_within_reach
 @pytest.mark.parametrize("steering", ["skid", "ackermann"])
 def test_the_follower_rejects_a_bad_steering_model(steering):
     with pytest.raises(ValueError):
-        PathFollower(FollowerParams(), steering + "x", 0.5)
-    if steering == "ackermann":
-        with pytest.raises(ValueError, match="min_turn_radius_m"):
-            PathFollower(FollowerParams(), steering, 0.0)
+        PathFollower(FollowerParams(), VehicleParams(steering=steering + "x", min_turn_radius_m=0.5))
+    with pytest.raises(ValueError, match="min_turn_radius_m"):
+        PathFollower(FollowerParams(), VehicleParams(steering=steering, min_turn_radius_m=0.0))

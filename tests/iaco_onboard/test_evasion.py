@@ -26,8 +26,8 @@ OPEN = grid_from("\n".join([" ".join(["."] * 12)] * 12))
 
 def evasion(**kw) -> Evasion:
     cfg = OnboardConfig().with_rover(DR)
-    return Evasion(cfg.evasion if not kw else EvasionParams(**(cfg.evasion.__dict__ | kw)), cfg.executive,
-                   SafetyMonitor(cfg.safety))
+    return Evasion(cfg.evasion if not kw else EvasionParams(**(cfg.evasion.__dict__ | kw)), cfg.vehicle,
+                   cfg.executive, SafetyMonitor(cfg.safety, cfg.vehicle))
 
 
 def track(x, y, vx, vy, tid=1, seen_s=10.0, confirmed=True, route=None) -> Track:
@@ -185,10 +185,10 @@ def test_params_are_validated_and_unknown_keys_rejected(tmp_path):
         OnboardConfig.load(bad)
 
 
-def test_the_vehicle_limits_reach_the_layer():
+def test_the_vehicle_model_reaches_the_layer_by_reference():
     cfg = OnboardConfig().with_rover(0.6)
-    assert cfg.evasion.rover_diameter_m == 0.6
-    assert cfg.evasion.max_reverse_speed_m_s == cfg.vehicle.max_reverse_speed_m_s
-    ev = Evasion(cfg.evasion, ExecutiveParams(), SafetyMonitor(cfg.safety))
+    ev = Evasion(cfg.evasion, cfg.vehicle, ExecutiveParams(), SafetyMonitor(cfg.safety, cfg.vehicle))
+    assert ev.vehicle is cfg.vehicle and ev.safety.vehicle is cfg.vehicle
     assert ev.candidates[:, 0].min() == pytest.approx(-cfg.vehicle.max_reverse_speed_m_s)
     assert ev.candidates[:, 0].max() == pytest.approx(cfg.vehicle.max_speed_m_s)
+    assert ev.candidates[:, 1].max() == pytest.approx(cfg.vehicle.max_yaw_rate_rad_s)

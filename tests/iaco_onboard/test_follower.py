@@ -8,8 +8,10 @@ import numpy as np
 import pytest
 
 from iaco_onboard.follower import FollowerParams, PathFollower, stop_command
+from iaco_onboard.vehicle import VehicleParams
 
 P = FollowerParams()
+V = VehicleParams()                     # the limits the follower keeps
 
 
 def drive(path, pose, params=P, dt=0.1, t_max=120.0):
@@ -37,8 +39,8 @@ def check_run(path, pose, waypoint_tol=0.12):
         assert np.min(np.hypot(*(traj - np.asarray(wp)).T)) <= waypoint_tol, f"missed waypoint {wp}"
     for cmd in cmds:
         assert math.isfinite(cmd.speed_m_s) and math.isfinite(cmd.yaw_rate_rad_s)
-        assert 0.0 <= cmd.speed_m_s <= P.max_speed_m_s + 1e-12
-        assert abs(cmd.yaw_rate_rad_s) <= P.max_yaw_rate_rad_s + 1e-12
+        assert 0.0 <= cmd.speed_m_s <= V.max_speed_m_s + 1e-12
+        assert abs(cmd.yaw_rate_rad_s) <= V.max_yaw_rate_rad_s + 1e-12
     # it stays stopped at the goal
     again = f.command(*end, path, progress)
     assert again.reached and again.speed_m_s == 0.0 and again.yaw_rate_rad_s == 0.0
@@ -48,7 +50,7 @@ def check_run(path, pose, waypoint_tol=0.12):
 def test_l_shaped_path():
     path = [(0.5, 0.5), (6.5, 0.5), (6.5, 5.5)]
     traj, cmds = check_run(path, (0.5, 0.5, 0.0))
-    assert max(c.speed_m_s for c in cmds) == pytest.approx(P.max_speed_m_s)  # it does cruise
+    assert max(c.speed_m_s for c in cmds) == pytest.approx(V.max_speed_m_s)  # it does cruise
     assert any(c.mode == "turn" for c in cmds)                                # turns in place at the corner
 
 
@@ -67,9 +69,9 @@ def test_gentle_bend_is_not_stopped_at():
 def test_slows_down_before_the_goal():
     traj, cmds, *_ = drive([(0.0, 0.0), (5.0, 0.0)], (0.0, 0.0, 0.0))
     speeds = [c.speed_m_s for c in cmds if not c.reached]
-    assert speeds[-1] < 0.5 * P.max_speed_m_s
+    assert speeds[-1] < 0.5 * V.max_speed_m_s
     # braking profile: v <= sqrt(2 a d) + min speed near the end
-    assert speeds[-1] <= math.sqrt(2 * P.max_accel_m_s2 * 0.3) + P.min_speed_m_s
+    assert speeds[-1] <= math.sqrt(2 * V.max_accel_m_s2 * 0.3) + P.min_speed_m_s
 
 
 def test_bad_input_gives_a_zero_command_never_nan():
@@ -85,12 +87,14 @@ def test_bad_input_gives_a_zero_command_never_nan():
 
 def test_params_validate():
     with pytest.raises(ValueError):
-        FollowerParams(min_speed_m_s=2.0).validate()
+        FollowerParams(min_speed_m_s=-0.1).validate()
+    with pytest.raises(ValueError, match="min_speed_m_s"):
+        PathFollower(FollowerParams(min_speed_m_s=2.0), VehicleParams(max_speed_m_s=1.0))
 
 
 def test_reverse_drives_the_trail_backwards_within_the_reverse_limit():
     from iaco_onboard.follower import FollowerParams, PathFollower
-    f = PathFollower(FollowerParams(max_reverse_speed_m_s=0.4))
+    f = PathFollower(FollowerParams(), VehicleParams(max_reverse_speed_m_s=0.4))
     # facing +x at (2, 0); the trail goes back to (0, 0): reverse, no turn
     x, y, yaw, prog = 2.0, 0.0, 0.0, 0.0
     path = [(2.0, 0.0), (0.0, 0.0)]
