@@ -15,28 +15,28 @@ within the vehicle's acceleration limits).
 
 The check, on every setpoint:
 
-* **Obstacles.**  Each confirmed track seen within ``max_track_age_s`` gives two predicted
+* **Obstacles.**  Each confirmed track seen within ``MAX_TRACK_AGE_S`` gives two predicted
   motions: straight on at its measured velocity, and the executive's route model
   (:func:`~iaco_onboard.executive.motion_from_track`, a reciprocating route folds at its
   ends).  Both start at the track's scan stamp.  Its clearance is the paper's
   ``(Dr + Do) / 2`` with ``Do`` at least the vehicle config's obstacle diameter.
 * **Rollouts.**  The rover is a unicycle: speed and yaw rate move toward the command at
-  ``accel_m_s2`` / ``yaw_accel_rad_s2``.  The *nominal* rollout holds the command about to
+  ``ACCEL_M_S2`` / ``YAW_ACCEL_RAD_S2``.  The *nominal* rollout holds the command about to
   be sent; the *candidates* hold one of 5 × 5 (speed, yaw rate) pairs — full and half
   reverse, stand, half and full speed; full and half yaw rate either way, straight — for
-  0.5 s, 1 s or ``horizon_s``, then brake; every rollout runs ``tail_s`` past the horizon
+  0.5 s, 1 s or ``horizon_s``, then brake; every rollout runs ``TAIL_S`` past the horizon
   (a manoeuvre that only outruns an obstacle along its way for a while is not an escape).
-* **Score.**  For a rollout, ``min over t of (margin(t) + discount_m_s * t)`` plus half
+* **Score.**  For a rollout, ``min over t of (margin(t) + DISCOUNT_M_S * t)`` plus half
   its mean margin capped at 0.3 m, with ``margin(t)`` the smallest distance of the rover's
   centre to a predicted obstacle centre minus that obstacle's clearance (negative: contact),
-  over ``horizon_s + tail_s``, against the likely predictions and each moving track
+  over ``horizon_s + TAIL_S``, against the likely predictions and each moving track
   *sweeping* its line (anywhere within ``speed * t`` of where it is, either way: it may turn
   back at any moment, so running along its line is no escape).  The discount makes an
   imminent contact weigh more than a far one (a far prediction is less sure, and there is
   time to re-decide); the mean separates manoeuvres whose worst moment is one none of them
   can change.
 * **Feasible.**  A candidate must keep the body off the static map (its centre at least
-  ``Dr/2 + static_margin_m`` from every occupied cell, or no closer than it is now when it is
+  ``Dr/2 + STATIC_MARGIN_M`` from every occupied cell, or no closer than it is now when it is
   already nearer), off scan returns that no track explains (the same rule), inside the
   map, and it must pass the safety layer (:class:`~iaco_onboard.safety.SafetyMonitor`)
   checked against those unexplained returns (the tracks' own returns are the rollout's
@@ -44,9 +44,9 @@ The check, on every setpoint:
 * **Trigger and release.**  Evasion starts when the nominal rollout *and* braking now both
   come within ``trigger_margin_m`` of a clearance within ``horizon_s`` (undiscounted
   margins; while the rover can still stop clear, stopping is the executive's call — its
-  WAIT before a band) and the best candidate's score beats the nominal's by ``improve_m``;
+  WAIT before a band) and the best candidate's score beats the nominal's by ``IMPROVE_M``;
   it holds while both stay below ``release_margin_m`` (hysteresis, so that the rover does
-  not chatter).  While evading, the previous candidate keeps half of ``improve_m`` of
+  not chatter).  While evading, the previous candidate keeps half of ``IMPROVE_M`` of
   preference.
 
 The result says what it did and why (track, predicted margin of going on with the nominal
@@ -61,7 +61,7 @@ from typing import Sequence
 
 import numpy as np
 
-from .config import require
+from .config import knob, require
 from .executive import ExecutiveParams, motion_from_track
 from .grid import OccupancyGrid, points_clearance_m
 from .safety import Action, SafetyMonitor
@@ -80,39 +80,39 @@ MEAN_WEIGHT = 0.5
 MEAN_CAP_M = 0.3
 
 
+#: Rollout time step (s), and how long past the horizon every rollout runs (braking, standing).
+STEP_S = 0.1
+TAIL_S = 1.0
+#: Candidates hold their command this long (s), then brake; a third set holds the whole horizon.
+HOLD_SHORT_S = 0.5
+HOLD_LONG_S = 1.0
+#: The rollouts' speed and yaw-rate change rates (the sim's rover does 2 m/s^2 and 6 rad/s^2).
+ACCEL_M_S2 = 1.5
+YAW_ACCEL_RAD_S2 = 4.0
+#: A margin later by t s counts this much (m/s) more: an imminent contact weighs more.
+DISCOUNT_M_S = 0.15
+#: A candidate must beat the nominal command (or the last choice) by this (m).
+IMPROVE_M = 0.05
+#: The rover's centre is kept Dr/2 + this (m) off walls and unexplained returns.
+STATIC_MARGIN_M = 0.02
+#: Tracks unseen for longer than this (s) are not evaded.
+MAX_TRACK_AGE_S = 0.5
+
+
 @dataclass(frozen=True)
 class EvasionParams:
     """The evasion layer's settings (``[evasion]``); the rover's size and limits are the
     vehicle model's (:class:`~iaco_onboard.vehicle.VehicleParams`, given to :class:`Evasion`)."""
 
-    enabled: bool = True
-    horizon_s: float = 2.0               # how long a candidate may hold its command
-    tail_s: float = 1.0                  # ... and how long after that it is rolled out (braking, standing)
-    step_s: float = 0.1                  # rollout time step
-    discount_m_s: float = 0.15           # a margin later by t counts this much per second more
-    improve_m: float = 0.05              # a candidate must beat the nominal (or the last choice) by this
-    trigger_margin_m: float = 0.0        # evasion starts when both the command and braking come this close
-    release_margin_m: float = 0.1        # evasion ends once the nominal command scores this
-    hold_short_s: float = 0.5            # candidates hold their command this long, then brake ...
-    hold_long_s: float = 1.0             # ... or this long (and a third set: the whole horizon)
-    accel_m_s2: float = 1.5              # the rollouts' speed change rate (the sim's rover does 2)
-    yaw_accel_rad_s2: float = 4.0        # ... and yaw-rate change rate (the sim's rover does 6)
-    static_margin_m: float = 0.02        # centre kept Dr/2 + this off walls and unexplained returns
-    max_track_age_s: float = 0.5         # tracks unseen for longer are not evaded
+    enabled: bool = knob(True, "last-line evasion of a tracked obstacle about to run into the rover")
+    horizon_s: float = knob(2.0, "how far ahead a contact triggers evasion, and how long a manoeuvre may hold")
+    trigger_margin_m: float = knob(0.0, "evasion starts when the command and braking both come this close to a clearance")
+    release_margin_m: float = knob(0.1, "... and ends once the command keeps this margin")
 
     def validate(self) -> None:
-        require(self.horizon_s > 0 and self.step_s > 0 and self.step_s <= self.horizon_s,
-                "evasion: horizon_s and step_s must be > 0, step_s <= horizon_s")
-        require(self.tail_s >= 0, f"evasion: tail_s must be >= 0, got {self.tail_s}")
-        require(self.discount_m_s >= 0, f"evasion: discount_m_s must be >= 0, got {self.discount_m_s}")
-        require(self.improve_m >= 0, f"evasion: improve_m must be >= 0, got {self.improve_m}")
+        require(self.horizon_s >= HOLD_LONG_S, f"evasion: horizon_s must be >= {HOLD_LONG_S}, got {self.horizon_s}")
         require(self.release_margin_m >= self.trigger_margin_m >= 0,
                 "evasion: need release_margin_m >= trigger_margin_m >= 0")
-        require(0 < self.hold_short_s <= self.hold_long_s <= self.horizon_s,
-                "evasion: need 0 < hold_short_s <= hold_long_s <= horizon_s")
-        require(self.accel_m_s2 > 0 and self.yaw_accel_rad_s2 > 0, "evasion: accelerations must be > 0")
-        require(self.static_margin_m >= 0, f"evasion: static_margin_m must be >= 0, got {self.static_margin_m}")
-        require(self.max_track_age_s > 0, f"evasion: max_track_age_s must be > 0, got {self.max_track_age_s}")
 
 
 @dataclass(frozen=True)
@@ -189,10 +189,10 @@ class Evasion:
         self.active = False
         self._last_choice: tuple[float, float, float] | None = None
         p, v = params, vehicle
-        self.ts = np.arange(0.0, p.horizon_s + p.tail_s + 0.5 * p.step_s, p.step_s)
+        self.ts = np.arange(0.0, p.horizon_s + TAIL_S + 0.5 * STEP_S, STEP_S)
         speeds = [f * (v.max_reverse_speed_m_s if f < 0 else v.max_speed_m_s) for f in SPEED_FRACTIONS]
         combos = sorted({(s, f * v.max_yaw_rate_rad_s, hold) for s in speeds for f in YAW_FRACTIONS
-                         for hold in (p.hold_short_s, p.hold_long_s, p.horizon_s)
+                         for hold in (HOLD_SHORT_S, HOLD_LONG_S, p.horizon_s)
                          if not (s == 0.0 and hold != p.horizon_s)})
         max_curvature_per_m = 1.0 / v.min_turn_radius_m if v.steering == "ackermann" else math.inf
         if math.isfinite(max_curvature_per_m):
@@ -212,7 +212,7 @@ class Evasion:
         lag = max(0.0, now_s - tracks_stamp_s)
         pos, clr, ids, sweeps = [], [], [], []
         for tr in tracks:
-            if not tr.confirmed or now_s - tr.last_seen_s > p.max_track_age_s:
+            if not tr.confirmed or now_s - tr.last_seen_s > MAX_TRACK_AGE_S:
                 continue
             c = 0.5 * (self.vehicle.rover_diameter_m + max(float(tr.diameter_m), self.vehicle.obstacle_diameter_m))
             t = self.ts + lag
@@ -261,7 +261,7 @@ class Evasion:
         (the next few tenths of a second); the mean then prefers the one that is out of
         the way soonest (e.g. backing off the obstacle's line rather than straight on
         along it)."""
-        worst = (margins + self.params.discount_m_s * self.ts[None, :]).min(axis=1)
+        worst = (margins + DISCOUNT_M_S * self.ts[None, :]).min(axis=1)
         return worst + MEAN_WEIGHT * np.minimum(margins, MEAN_CAP_M).mean(axis=1)
 
     def check(self, pose_xy_yaw: tuple[float, float, float], speed_m_s: float, yaw_rate_rad_s: float,
@@ -302,7 +302,7 @@ class Evasion:
         # the command held, and braking now (what a WAIT or a STOP of the executive would do)
         both = rollout(x, y, yaw, speed_m_s, yaw_rate_rad_s, np.array([cmd_speed_m_s, 0.0]),
                        np.array([cmd_yaw_rate_rad_s, 0.0]), np.array([math.inf, math.inf]), ts,
-                       p.accel_m_s2, p.yaw_accel_rad_s2)
+                       ACCEL_M_S2, YAW_ACCEL_RAD_S2)
         nominal_path = both[:1]
         lm = self._margins(both, obs, clr)
         nm = lm[0]
@@ -324,7 +324,7 @@ class Evasion:
         nominal_score = float(self._score(self._robust_margins(nominal_path, obs, clr, sweeps))[0])
         cand = self.candidates
         paths = rollout(x, y, yaw, speed_m_s, yaw_rate_rad_s, cand[:, 0], cand[:, 1], cand[:, 2], ts,
-                        p.accel_m_s2, p.yaw_accel_rad_s2)
+                        ACCEL_M_S2, YAW_ACCEL_RAD_S2)
         score = self._score(self._robust_margins(paths, obs, clr, sweeps))
         ok = self._feasible(paths, cand, x, y, yaw, obs, clr, grid, points_xy, static_mask)
         if not ok.any():
@@ -332,9 +332,9 @@ class Evasion:
                            nominal_score, tid, contact_in)
         bonus = np.zeros(len(cand))
         if self._last_choice is not None:
-            bonus[np.all(np.isclose(cand, np.array(self._last_choice)[None, :]), axis=1)] = 0.5 * p.improve_m
+            bonus[np.all(np.isclose(cand, np.array(self._last_choice)[None, :]), axis=1)] = 0.5 * IMPROVE_M
         k = int(np.argmax(np.where(ok, score + bonus, -np.inf)))
-        if score[k] < nominal_score + (0.0 if was else p.improve_m):
+        if score[k] < nominal_score + (0.0 if was else IMPROVE_M):
             return passive(f"no evasion beats the current command (score {nominal_score:.2f} m, "
                            f"best {score[k]:.2f} m)", nominal_score, tid, contact_in)
         self.active = True
@@ -349,7 +349,7 @@ class Evasion:
     def _feasible(self, paths, cand, x, y, yaw, obs, clr, grid, points_xy, static_mask) -> np.ndarray:
         p = self.params
         radius = 0.5 * self.vehicle.rover_diameter_m
-        need = radius + p.static_margin_m
+        need = radius + STATIC_MARGIN_M
         search = need + 0.5
         wall = points_clearance_m(grid, paths, search)            # (n, n_t)
         wall_now = float(points_clearance_m(grid, np.array([[x, y]]), search)[0])

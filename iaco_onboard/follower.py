@@ -6,11 +6,11 @@ arc length (m) along the path already covered, which the caller passes back each
 (start at 0; restart at 0 when the path changes).
 
 * **Progress** is the projection of the rover on the path, searched in
-  ``[progress - 0.5, progress + progress_window_m]`` and never decreasing, so a zig-zag
+  ``[progress - 0.5, progress + PROGRESS_WINDOW_M]`` and never decreasing, so a zig-zag
   path whose legs pass close to each other is not short-cut.
 * **Corners.**  Vertices turning by more than ``corner_angle_rad`` are driven *to*: the
   lookahead point is not allowed past them and the speed ramps down for them as for the
-  goal; once within ``corner_tolerance_m`` the corner is released (progress jumps to it).
+  goal; once within ``CORNER_TOLERANCE_M`` the corner is released (progress jumps to it).
   Gentler vertices are cut smoothly by pure pursuit.  The defaults make every raw-cell
   step (45 or 90 degrees) a corner with a 5 cm release and turn in place beyond 0.6 rad:
   a Dr = 1 m rover in 1 m cells has no margin along walls, and cutting a 45-degree
@@ -19,7 +19,7 @@ arc length (m) along the path already covered, which the caller passes back each
 * **Pure pursuit.**  Lookahead point at ``progress + lookahead_m`` (clamped as above);
   heading error ``alpha`` to it; curvature ``2 sin(alpha) / L_d``; yaw rate ``v * kappa``.
   When ``|alpha| > turn_in_place_rad`` the rover turns in place (speed 0, yaw rate
-  ``yaw_gain_per_s * alpha``).
+  ``YAW_GAIN_PER_S * alpha``).
 * **Speed.**  ``min(max_speed, sqrt(2 max_accel d_stop), max_yaw_rate / |kappa|)``, at
   least ``min_speed_m_s`` while moving, with ``d_stop`` the path distance to the next
   corner or the goal; always within ``[0, max_speed]`` and ``|yaw rate| <= max_yaw_rate``.
@@ -50,34 +50,36 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .config import require
+from .config import knob, require
 from .vehicle import VehicleParams
+
+
+#: A turn in place commands this yaw rate per radian of heading error (1/s), within the limit.
+YAW_GAIN_PER_S = 2.5
+#: A corner is released (progress jumps to it) once the rover is this close to it (m).
+CORNER_TOLERANCE_M = 0.05
+#: Progress is searched this far (m) beyond the last progress along the path.
+PROGRESS_WINDOW_M = 2.0
 
 
 @dataclass(frozen=True)
 class FollowerParams:
-    """Follower tuning; defaults suit a 1 m rover at 1 m/s on 1 m grid paths, 10 Hz.  The
-    speed, yaw-rate and acceleration limits are the vehicle model's
+    """Follower tuning (``[follower]``); defaults suit a 1 m rover at 1 m/s on 1 m grid paths,
+    10 Hz.  The speed, yaw-rate and acceleration limits are the vehicle model's
     (:class:`~iaco_onboard.vehicle.VehicleParams`, given to :class:`PathFollower`)."""
 
-    lookahead_m: float = 0.4
-    min_speed_m_s: float = 0.1
-    turn_in_place_rad: float = 0.6
-    yaw_gain_per_s: float = 2.5
-    goal_tolerance_m: float = 0.15
-    corner_angle_rad: float = 0.5          # raw-cell 45/90-degree steps are corners: driven to, not cut
-    corner_tolerance_m: float = 0.05
-    progress_window_m: float = 2.0
+    lookahead_m: float = knob(0.4, "pure-pursuit lookahead along the path")
+    min_speed_m_s: float = knob(0.1, "the slowest forward speed while driving (corners, goal)")
+    turn_in_place_rad: float = knob(0.6, "a heading error beyond this turns a skid-steered rover in place")
+    corner_angle_rad: float = knob(0.5, "path vertices turning more than this are driven to, not cut")
+    goal_tolerance_m: float = knob(0.15, "the follower stops within this of the path's end")
 
     def validate(self) -> None:
         require(self.lookahead_m > 0, f"lookahead_m must be > 0, got {self.lookahead_m}")
         require(self.min_speed_m_s >= 0, f"min_speed_m_s must be >= 0, got {self.min_speed_m_s}")
         require(0 < self.turn_in_place_rad <= math.pi, "turn_in_place_rad must be in (0, pi]")
-        require(self.yaw_gain_per_s > 0, "yaw_gain_per_s must be > 0")
         require(self.goal_tolerance_m > 0, "goal_tolerance_m must be > 0")
         require(0 < self.corner_angle_rad <= math.pi, "corner_angle_rad must be in (0, pi]")
-        require(self.corner_tolerance_m > 0, "corner_tolerance_m must be > 0")
-        require(self.progress_window_m > 0, "progress_window_m must be > 0")
 
 
 @dataclass(frozen=True)
@@ -166,7 +168,7 @@ class PathFollower:
         total = cum[-1]
         progress = min(max(progress_m, 0.0), total)
         # progress: projection in a window, monotone
-        lo, hi = progress - 0.5, progress + p.progress_window_m
+        lo, hi = progress - 0.5, progress + PROGRESS_WINDOW_M
         nxt = next((c for c in corners if c > progress + 1e-9), None)
         if nxt is not None:
             hi = min(hi, nxt)  # never project past an unreleased corner
@@ -184,7 +186,7 @@ class PathFollower:
         # release the next corner once close to it
         while nxt is not None:
             cx, cy = point(geometry, nxt)
-            if math.hypot(rx - cx, ry - cy) <= p.corner_tolerance_m:
+            if math.hypot(rx - cx, ry - cy) <= CORNER_TOLERANCE_M:
                 progress = max(progress, nxt)
                 nxt = next((c for c in corners if c > progress + 1e-9), None)
             else:
@@ -251,7 +253,7 @@ class PathFollower:
         if self.ackermann:
             return self._toward_ackermann(alpha, ld, ld if single else d_stop, progress_out, tgt)
         if abs(alpha) > p.turn_in_place_rad:
-            w = max(-wmax, min(wmax, p.yaw_gain_per_s * alpha))
+            w = max(-wmax, min(wmax, YAW_GAIN_PER_S * alpha))
             return FollowerCommand(0.0, w, progress_out, False, "turn", tgt)
         kappa = 2.0 * math.sin(alpha) / ld
         if single:

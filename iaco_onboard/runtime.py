@@ -47,7 +47,7 @@ from firmware_iface import (CommandAck, CommandKind, CompanionHeartbeat, Compani
                             TelemetryRate, VehicleCommand, VehicleMode, VehicleState, Velocity, VelocitySetpoint,
                             behind_for_restart, clock_went_back)
 
-from .config import ConfigError, from_dict, read_toml, require
+from .config import ConfigError, from_dict, knob, read_toml, require, table
 from .evasion import Evasion, EvasionParams
 from .executive import CollisionExecutive, Decision, ExecutiveParams, lost_route_tracks, point_segment_distance
 from .follower import FollowerCommand, FollowerParams, PathFollower
@@ -58,7 +58,7 @@ from .planners import astar, iaco
 from .planners.base import PlanResult, PlanStatus, Termination
 from .rerun_log import NullRecorder, json_default
 from .safety import Action, ActionRequest, SafetyMonitor, SafetyParams, SafetyResult, arbitrate
-from .tracker import ObstacleTracker, TrackerParams
+from .tracker import TRACKER_KEYS, ObstacleTracker, TrackerParams
 from .vehicle import VehicleParams
 
 log = logging.getLogger("iaco_onboard")
@@ -99,6 +99,10 @@ ORIGIN_AGREE_M = 1.0
 #: increment (deg) whose bearings include every sector edge: a return anywhere in a sector
 #: is assumed at every bearing of it, its nearest edge included.
 COARSE_FINE_DEG = 5.0
+#: The companion's heartbeat rate (Hz; MAVLink's convention), and how often (wall s) the
+#: GUIDED / arm commands of ``engage`` are retried.
+HEARTBEAT_RATE_HZ = 1.0
+ENGAGE_RETRY_S = 1.0
 
 
 # ----------------------------------------------------------------------- config
@@ -106,24 +110,20 @@ COARSE_FINE_DEG = 5.0
 class LinkParams:
     """Link health rules (wall-clock seconds) and streaming rates."""
 
-    pose_timeout_s: float = 0.5          # no pose for this long → hold
-    vehicle_timeout_s: float = 3.0       # no vehicle heartbeat for this long → hold
-    setpoint_rate_hz: float = 20.0       # minimum setpoint stream rate (zeros when idle)
-    heartbeat_rate_hz: float = 1.0
-    engage_retry_s: float = 1.0
-    wait_vehicle_s: float = 30.0         # give up (exit) when no vehicle appears in this time
-    abort_after_lost_s: float = 0.0      # exit after the vehicle has been silent this long (0 = never)
-    pose_rate_hz: float = 50.0           # asked of the vehicle (LOCAL_POSITION_NED + ATTITUDE); it may grant less
-    distance_sensor_rate_hz: float = 10.0  # asked when scan_source = "distance-sensor"
-    scan_source: str = "link"            # "link" (OBSTACLE_DISTANCE) | "distance-sensor" (the autopilot's sectors)
-    loop_timeout_s: float = 0.3          # the supervisor stops the rover when the loop is silent this long
+    pose_timeout_s: float = knob(0.5, "wall clock: hold when no pose came for this long (longer at a low granted rate)")
+    vehicle_timeout_s: float = knob(3.0, "wall clock: hold when no vehicle heartbeat came for this long")
+    setpoint_rate_hz: float = knob(20.0, "setpoints stream at least this often (zeros when not driving; >= 10)")
+    wait_vehicle_s: float = knob(30.0, "exit when no vehicle appears within this")
+    abort_after_lost_s: float = knob(0.0, "exit when the vehicle has been silent this long (0 = never)")
+    pose_rate_hz: float = knob(50.0, "pose rate asked of the vehicle (LOCAL_POSITION_NED + ATTITUDE)")
+    distance_sensor_rate_hz: float = knob(10.0, 'DISTANCE_SENSOR rate asked with scan_source = "distance-sensor"')
+    scan_source: str = knob("link", '"link" (OBSTACLE_DISTANCE) | "distance-sensor" | a serial lidar (ld06:/dev/ttyUSB0)')
+    loop_timeout_s: float = knob(0.3, "wall clock: the supervisor stops the rover when the loop is silent this long")
 
     def validate(self) -> None:
         require(self.pose_timeout_s > 0, "pose_timeout_s must be > 0")
         require(self.vehicle_timeout_s > 0, "vehicle_timeout_s must be > 0")
         require(self.setpoint_rate_hz >= 10, "setpoint_rate_hz must be >= 10 (vehicles fail safe below that)")
-        require(self.heartbeat_rate_hz > 0, "heartbeat_rate_hz must be > 0")
-        require(self.engage_retry_s > 0, "engage_retry_s must be > 0")
         require(self.wait_vehicle_s > 0, "wait_vehicle_s must be > 0")
         require(self.abort_after_lost_s >= 0, "abort_after_lost_s must be >= 0")
         require(self.pose_rate_hz > 0, "pose_rate_hz must be > 0")
@@ -157,11 +157,11 @@ class LidarParams:
     sits on the body (x forward, y left, m; its zero direction CCW from forward, rad) and the
     ranges it is trusted in (m)."""
 
-    mount_x_m: float = 0.0
-    mount_y_m: float = 0.0
-    mount_yaw_rad: float = 0.0
-    min_range_m: float = 0.15
-    max_range_m: float = 12.0
+    mount_x_m: float = knob(0.0, "the lidar's position forward of the rover centre")
+    mount_y_m: float = knob(0.0, "the lidar's position left of the rover centre")
+    mount_yaw_rad: float = knob(0.0, "the lidar's zero direction, CCW from the rover's forward")
+    min_range_m: float = knob(0.15, "returns nearer than this are not trusted")
+    max_range_m: float = knob(12.0, "returns farther than this are not trusted")
 
     def validate(self) -> None:
         require(0 <= self.min_range_m < self.max_range_m, "need 0 <= min_range_m < max_range_m")
@@ -169,28 +169,36 @@ class LidarParams:
                 "the lidar's mount must be finite")
 
 
+#: Detours (and the global plan) first try the map inflated by Dr/2 + this (m): the roomy map.
+DETOUR_CLEARANCE_MARGIN_M = 0.1
+#: ...the global plan keeps the roomy map's path only when it is at most this much (fraction) longer.
+ROOMY_MAX_EXTRA = 0.03
+#: Progress for the stuck replan: the path left to drive got this much (m) shorter.
+STUCK_PROGRESS_M = 0.5
+#: A stuck replan keeps the centre the executive's band + this (m) off each known route (or,
+#: when that finds no way, (Dr + Do)/2 + this).
+STUCK_ROUTE_MARGIN_M = 0.2
+#: The ``[planning.iaco]`` keys: the paper's Step 1 parameters and the engine; the rest of
+#: :class:`~iaco_onboard.planners.iaco.IacoParams` stays at its defaults onboard.
+ONBOARD_IACO_KEYS = ("ants", "iterations", "alpha", "beta", "q", "c", "rho_min", "engine")
+
+
 @dataclass(frozen=True)
 class PlanningParams:
-    """Global and detour planning."""
+    """Global and detour planning (``[planning]``, ``[planning.iaco]``)."""
 
-    rule: str = "strict"
-    smooth: bool = True
-    seed: int = 1
-    global_time_budget_s: float = 2.0
-    detour_time_budget_s: float = 0.05
-    detour_ants: int = 20
-    detour_iterations: int = 30
-    goal_tolerance_m: float = 0.3
-    smoothing_margin_m: float = 0.1      # shortened segments keep Dr/2 + this off obstacles
-    detour_clearance_margin_m: float = 0.1  # detours (and the global plan) first try a map inflated by Dr/2 + this
-    detour_subdivision: int = 2          # detours plan on that map in cells this many times smaller (1 = map cells)
-    roomy_max_extra: float = 0.03        # ...the global plan only when that costs at most this much length
-    stuck_replan_s: float = 30.0         # no progress along the path this long (vehicle s): replan around
-                                         # the known routes of the tracks (0 = never)
-    stuck_progress_m: float = 0.5        # ...progress meaning: the path left to drive got this much shorter
-    stuck_route_margin_m: float = 0.2    # a replan keeps the centre the executive's band + this off each route
-                                         # (or, when that finds no way, (Dr + Do)/2 + this)
-    iaco: iaco.IacoParams = field(default_factory=iaco.IacoParams)
+    rule: str = knob("strict", "move rule on the inflated map: cornercut | nosqueeze | strict | 4conn")
+    smooth: bool = knob(True, "line-of-sight shortening of the IACO path")
+    seed: int = knob(1, "seed of the planner's random generator (runs repeat exactly)")
+    global_time_budget_s: float = knob(2.0, "wall-time budget of a global plan")
+    detour_time_budget_s: float = knob(0.05, "wall-time budget of a detour plan")
+    detour_ants: int = knob(20, "ants of a detour plan")
+    detour_iterations: int = knob(30, "iterations of a detour plan")
+    goal_tolerance_m: float = knob(0.3, "the goal is reached within this")
+    smoothing_margin_m: float = knob(0.1, "shortened segments keep Dr/2 + this off obstacles")
+    detour_subdivision: int = knob(2, "detours plan in cells this many times smaller than the map's (1..4)")
+    stuck_replan_s: float = knob(30.0, "no progress this long (vehicle s): replan round the tracks' routes (0 = never)")
+    iaco: iaco.IacoParams = table(iaco.IacoParams, ONBOARD_IACO_KEYS)
 
     def validate(self) -> None:
         MoveRule.parse(self.rule)
@@ -199,12 +207,8 @@ class PlanningParams:
         require(self.detour_ants >= 1 and self.detour_iterations >= 1, "detour_ants and detour_iterations must be >= 1")
         require(self.goal_tolerance_m > 0, "goal_tolerance_m must be > 0")
         require(self.smoothing_margin_m >= 0, "smoothing_margin_m must be >= 0")
-        require(self.detour_clearance_margin_m >= 0, "detour_clearance_margin_m must be >= 0")
         require(self.detour_subdivision in (1, 2, 3, 4), "detour_subdivision must be 1, 2, 3 or 4")
-        require(self.roomy_max_extra >= 0, "roomy_max_extra must be >= 0")
         require(self.stuck_replan_s >= 0, "stuck_replan_s must be >= 0")
-        require(self.stuck_progress_m > 0, "stuck_progress_m must be > 0")
-        require(self.stuck_route_margin_m >= 0, "stuck_route_margin_m must be >= 0")
 
 
 @dataclass(frozen=True)
@@ -215,7 +219,7 @@ class OnboardConfig:
     link: LinkParams = field(default_factory=LinkParams)
     planning: PlanningParams = field(default_factory=PlanningParams)
     follower: FollowerParams = field(default_factory=FollowerParams)
-    tracker: TrackerParams = field(default_factory=TrackerParams)
+    tracker: TrackerParams = table(TrackerParams, TRACKER_KEYS)
     executive: ExecutiveParams = field(default_factory=ExecutiveParams)
     safety: SafetyParams = field(default_factory=SafetyParams)
     evasion: EvasionParams = field(default_factory=EvasionParams)
@@ -399,7 +403,7 @@ class Runtime:
         self.executive = CollisionExecutive(config.executive, self._detour_planner)
         self.evasion = Evasion(config.evasion, config.vehicle, config.executive, self.safety)
         self.evasions = 0                       # evasion manoeuvres started
-        roomy_m = 0.5 * config.vehicle.rover_diameter_m + config.planning.detour_clearance_margin_m
+        roomy_m = 0.5 * config.vehicle.rover_diameter_m + DETOUR_CLEARANCE_MARGIN_M
         self.executive.detour_base_grid = inflate(static_grid, roomy_m)
         if config.planning.detour_subdivision > 1:
             self.executive.detour_fine_grid = inflate(static_grid.subdivided(config.planning.detour_subdivision), roomy_m)
@@ -908,18 +912,18 @@ class Runtime:
     def _check_stuck(self, tracks) -> None:
         """Livelock breaker.  Waits and back-outs leave the path left to drive as long as it
         was (a retreat's resume path is the trail back plus the path from where it began), so
-        when it has not got ``stuck_progress_m`` shorter for ``stuck_replan_s`` of vehicle time,
+        when it has not got ``STUCK_PROGRESS_M`` shorter for ``stuck_replan_s`` of vehicle time,
         the rover is replanned (A*) from where it stands on the planning grid with the band of
         every confirmed track's known route blocked: centre within the executive's band
-        (clearance with its Do floor, plus ``wait_margin_m``) + ``stuck_route_margin_m`` of the
-        route, or, when that leaves no way, within (Dr + Do)/2 + ``stuck_route_margin_m``.  Seen on paper_combined: waiting at a gap
+        (clearance with its Do floor, plus ``wait_margin_m``) + ``STUCK_ROUTE_MARGIN_M`` of the
+        route, or, when that leaves no way, within (Dr + Do)/2 + ``STUCK_ROUTE_MARGIN_M``.  Seen on paper_combined: waiting at a gap
         between two reciprocating obstacles whose joint passage never opened, for minutes,
         while a way round both routes was free.  No such path: the timer restarts."""
         p = self.cfg.planning
         if not p.stuck_replan_s:
             return
         left = self._path_left_m()
-        if self._stuck_best is None or left < self._stuck_best[0] - p.stuck_progress_m:
+        if self._stuck_best is None or left < self._stuck_best[0] - STUCK_PROGRESS_M:
             self._stuck_best = (left, self.t_s)
             return
         since_s = self._stuck_best[1]
@@ -943,7 +947,7 @@ class Runtime:
                     reach = 0.5 * (dr + max(t.diameter_m, ex.min_obstacle_diameter_m)) + ex.wait_margin_m
                 else:
                     reach = 0.5 * (dr + t.diameter_m)
-                band |= (point_segment_distance(centres, a, b) < reach + p.stuck_route_margin_m).reshape(self.grid.shape)
+                band |= (point_segment_distance(centres, a, b) < reach + STUCK_ROUTE_MARGIN_M).reshape(self.grid.shape)
             return band
 
         here = self.grid.xy_to_cell(self.pose.x_m, self.pose.y_m)
@@ -1097,7 +1101,7 @@ class Runtime:
     # ------------------------------------------------------------------ plan
     def _plan_global(self, goal: tuple[float, float]) -> PlanResult:
         """IACO on the static map inflated by Dr/2 (Section 6, Step 2).  A roomier map
-        (Dr/2 + ``detour_clearance_margin_m``) is tried first, so the rover keeps off walls
+        (Dr/2 + ``DETOUR_CLEARANCE_MARGIN_M``) is tried first, so the rover keeps off walls
         where the map allows; the exact planner settles reachability, and when IACO's ants
         find nothing within the budget on a reachable map, the A* path is used (and said)."""
         assert self.pose is not None
@@ -1113,7 +1117,7 @@ class Runtime:
                 exact = astar.plan(g, start, goal_cell, self.rule)
                 if exact.ok:
                     options.append((label, g, start, exact))
-        if len(options) == 2 and options[0][3].length > (1 + p.roomy_max_extra) * options[1][3].length:
+        if len(options) == 2 and options[0][3].length > (1 + ROOMY_MAX_EXTRA) * options[1][3].length:
             options = options[1:]  # keeping off walls would cost too much length: take the tight map
         for label, g, start, exact in options[:1]:
             result = iaco.plan(g, start, goal_cell, self.rule, params, rng=self.rng,
@@ -1262,7 +1266,7 @@ class Runtime:
     # ----------------------------------------------------------------- timers
     def tick(self, now: float) -> Outcome | None:
         lk = self.cfg.link
-        if now - self._last_hb_wall >= 1.0 / lk.heartbeat_rate_hz:
+        if now - self._last_hb_wall >= 1.0 / HEARTBEAT_RATE_HZ:
             self._last_hb_wall = now
             self.link.send(CompanionHeartbeat(self._stamp_us(), self._companion_state()))
         if self.vehicle is None:
@@ -1300,7 +1304,7 @@ class Runtime:
         if self.goal_xy is None:
             self.state = State.WAIT_GOAL
         if self.engage and self.goal_xy is not None and not self.vehicle.accepts_setpoints \
-                and now - self._last_engage_wall >= lk.engage_retry_s:
+                and now - self._last_engage_wall >= ENGAGE_RETRY_S:
             self._last_engage_wall = now
             if self.vehicle.mode is not VehicleMode.GUIDED:
                 self.link.send(VehicleCommand(CommandKind.SET_MODE, mode=VehicleMode.GUIDED))

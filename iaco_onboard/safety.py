@@ -17,17 +17,17 @@ zone").  Two rules, both on map-frame scan points:
   legitimately runs within a clearance of walls.
 * **Contact rule.**  An unmapped return (any direction) inside the rover's own radius plus
   ``contact_margin_m`` → STOP: something is touching the body.  A *mapped* return counts
-  only when it is ``static_contact_slack_m`` inside the radius: a Dr = 1 cell rover's edge
+  only when it is ``STATIC_CONTACT_SLACK_M`` inside the radius: a Dr = 1 cell rover's edge
   legitimately touches the walls of a one-cell corridor, and range noise puts those
   returns just under the radius; deeper than the slack means the map or the pose is
   wrong.  (This can hold the rover until an operator intervenes; that is intended.)
   Beyond Nav2: a commanded translation that moves the body *away* from every unmapped
-  contact return (each at least ``away_cos`` behind the direction of travel, e.g. backing
+  contact return (each at least ``AWAY_COS`` behind the direction of travel, e.g. backing
   out of a route while an obstacle closes in from the front) is allowed, so a rover that
   is being run into can still retreat; the moving-obstacle rule still guards the way it
   goes (ahead, or behind when reversing).
 
-A turn in place (|speed| below ``moving_speed_m_s``) moves no point of a round rover
+A turn in place (|speed| below ``MOVING_SPEED_M_S``) moves no point of a round rover
 forward, so only the contact rule applies then.
 
 :func:`arbitrate` picks among :class:`ActionRequest` values: most restrictive wins
@@ -44,7 +44,7 @@ from typing import Iterable
 
 import numpy as np
 
-from .config import require
+from .config import knob, require
 from .vehicle import VehicleParams
 
 
@@ -100,33 +100,35 @@ def arbitrate(requests: Iterable[ActionRequest]) -> ActionRequest:
 
 
 SCAN_MODES = ("required", "none")
+#: A *mapped* return counts as contact only this far (m) inside the rover's radius (range noise
+#: on the walls of a one-cell corridor puts returns just under it).
+STATIC_CONTACT_SLACK_M = 0.15
+#: |speed| (m/s) below this counts as not translating (a turn in place): the contact rule only.
+MOVING_SPEED_M_S = 0.02
+#: A contact return at least this far behind the motion (cosine of the angle) is moved away from.
+AWAY_COS = 0.3
 
 
 @dataclass(frozen=True)
 class SafetyParams:
-    """Stop-zone geometry; defaults suit Dr = Do = 1 m, 1 m/s, 10 Hz scans.  The rover's
-    size (Dr) is the vehicle model's (:class:`~iaco_onboard.vehicle.VehicleParams`)."""
+    """Stop-zone geometry and sensor rules (``[safety]``); defaults suit Dr = Do = 1 m, 1 m/s,
+    10 Hz scans.  The rover's size (Dr) is the vehicle model's
+    (:class:`~iaco_onboard.vehicle.VehicleParams`)."""
 
-    margin_m: float = 0.2                # added to the rover radius for the corridor ahead
-    contact_margin_m: float = 0.05       # added to the rover radius for the contact rule
-    static_contact_slack_m: float = 0.15  # mapped returns count as contact only this far inside the radius
-    reaction_time_s: float = 0.15        # scan-to-setpoint latency budget
-    decel_m_s2: float = 1.0              # braking the vehicle can do
-    moving_speed_m_s: float = 0.02       # |speed| below this counts as not translating
-    away_cos: float = 0.3                # a contact return this far behind the motion (cosine) is moved away from
-    scans: str = "required"              # "required": no fresh plausible scan, no motion; "none": no lidar at all
-    scan_timeout_s: float = 0.5          # the newest used scan older than this (about 5 scan periods): hold
-    blind_max_speed_m_s: float = 0.3     # with scans = "none": the speed cap (static map only)
-    pose_jump_margin_m: float = 0.3      # a pose further than max speed * dt + this from the last one: a jump
+    margin_m: float = knob(0.2, "stop corridor half-width beyond the rover radius")
+    contact_margin_m: float = knob(0.05, "an unmapped return this far outside the rover radius is a contact")
+    reaction_time_s: float = knob(0.15, "scan-to-setpoint latency the stop distance allows for")
+    decel_m_s2: float = knob(1.0, "braking the stop distance assumes")
+    scans: str = knob("required", '"required": no fresh plausible scan, no motion; "none": no lidar at all')
+    scan_timeout_s: float = knob(0.5, "hold when the newest used scan is older than this (vehicle clock)")
+    blind_max_speed_m_s: float = knob(0.3, 'speed cap with scans = "none" (static map only)')
+    pose_jump_margin_m: float = knob(0.3, "a pose further than max_speed_m_s * dt + this from the last is a jump: hold")
 
     def validate(self) -> None:
         require(self.margin_m >= 0, f"margin_m must be >= 0, got {self.margin_m}")
         require(self.contact_margin_m >= 0, f"contact_margin_m must be >= 0, got {self.contact_margin_m}")
-        require(self.static_contact_slack_m >= 0, "static_contact_slack_m must be >= 0")
         require(self.reaction_time_s >= 0, f"reaction_time_s must be >= 0, got {self.reaction_time_s}")
         require(self.decel_m_s2 > 0, f"decel_m_s2 must be > 0, got {self.decel_m_s2}")
-        require(self.moving_speed_m_s >= 0, f"moving_speed_m_s must be >= 0, got {self.moving_speed_m_s}")
-        require(0.0 <= self.away_cos <= 1.0, f"away_cos must be in [0, 1], got {self.away_cos}")
         require(self.scans in SCAN_MODES, f"scans must be one of {', '.join(SCAN_MODES)}, got {self.scans!r}")
         require(self.scan_timeout_s > 0, f"scan_timeout_s must be > 0, got {self.scan_timeout_s}")
         require(self.blind_max_speed_m_s > 0, f"blind_max_speed_m_s must be > 0, got {self.blind_max_speed_m_s}")
@@ -168,8 +170,8 @@ class SafetyMonitor:
         self.vehicle = vehicle or VehicleParams()
         self.params.validate()
         self.vehicle.validate()
-        require(self.params.static_contact_slack_m < 0.5 * self.vehicle.rover_diameter_m,
-                "safety: static_contact_slack_m must be below the rover radius")
+        require(STATIC_CONTACT_SLACK_M < 0.5 * self.vehicle.rover_diameter_m,
+                f"safety: the rover radius must exceed STATIC_CONTACT_SLACK_M ({STATIC_CONTACT_SLACK_M} m)")
 
     @property
     def corridor_half_width_m(self) -> float:
@@ -208,20 +210,20 @@ class SafetyMonitor:
         # only when clearly inside it, because a Dr = 1 cell rover legitimately grazes walls
         # (its edge touches them in one-cell corridors) and range noise puts returns at r - noise
         r_body = 0.5 * self.vehicle.rover_diameter_m
-        contact = np.where(static, dist <= r_body - p.static_contact_slack_m, dist <= r_body + p.contact_margin_m)
+        contact = np.where(static, dist <= r_body - STATIC_CONTACT_SLACK_M, dist <= r_body + p.contact_margin_m)
         c, s = math.cos(rover_yaw_rad), math.sin(rover_yaw_rad)
-        if np.any(contact) and abs(speed_m_s) >= p.moving_speed_m_s:
+        if np.any(contact) and abs(speed_m_s) >= MOVING_SPEED_M_S:
             # moving away from every unmapped contact (e.g. backing out): allowed
             sign = 1.0 if speed_m_s > 0 else -1.0
             along_dir = sign * (c * d[:, 0] + s * d[:, 1]) / np.maximum(dist, 1e-9)
-            away = (~static) & (along_dir <= -p.away_cos)
+            away = (~static) & (along_dir <= -AWAY_COS)
             contact = contact & ~away
         if np.any(contact):
             i = int(np.argmin(np.where(contact, dist, np.inf)))
             return SafetyResult(Action.STOP, f"return {dist[i]:.2f} m from the rover centre, inside its "
                                 f"{r_body:.2f} m radius: stop", "contact",
                                 (float(pts[i, 0]), float(pts[i, 1])), float(dist[i]), stop_d)
-        if abs(speed_m_s) < p.moving_speed_m_s:
+        if abs(speed_m_s) < MOVING_SPEED_M_S:
             return SafetyResult(Action.CONTINUE, "not translating", stop_distance_m=stop_d)
         # body frame: along = forward component in the direction of travel, lat = sideways
         sign = 1.0 if speed_m_s > 0 else -1.0

@@ -107,7 +107,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .config import require
+from .config import knob, require
 from .grid import OccupancyGrid, point_segment_distance
 
 XY = tuple[float, float]
@@ -117,27 +117,32 @@ XY = tuple[float, float]
 RAY_CLIP_CELLS = 0.15
 
 
+#: The ``[tracker]`` keys a config may set; the other fields of :class:`TrackerParams` are the
+#: tracker's internal tuning (tests and ``iaco-replay --set`` vary them), not config keys.
+TRACKER_KEYS = ("static_tolerance_m", "min_diameter_m", "max_diameter_m", "max_speed_m_s", "confirm_hits", "coast_s")
+
+
 @dataclass(frozen=True)
 class TrackerParams:
     """Tracker tuning; defaults suit Do = 1 m obstacles at <= 2 m/s, 1 m cells, 10 Hz scans."""
 
-    static_tolerance_m: float = 0.15
+    static_tolerance_m: float = knob(0.15, "a return this close to a mapped cell (plus a share of its range) is the map's")
     static_tolerance_per_m: float = 0.05
     min_range_m: float = 0.05
     cluster_gap_m: float = 0.4
     cluster_gap_beams: float = 1.5
     min_cluster_points: int = 1
-    min_diameter_m: float = 0.2
-    max_diameter_m: float = 2.0
+    min_diameter_m: float = knob(0.2, "the smallest obstacle diameter a cluster is fitted with")
+    max_diameter_m: float = knob(2.0, "the largest obstacle diameter a cluster is fitted with")
     reject_chord_m: float = 3.0
     gate_m: float = 1.0
-    max_speed_m_s: float = 2.0
+    max_speed_m_s: float = knob(2.0, "the fastest obstacle the association follows")
     velocity_window_s: float = 1.0
     min_speed_m_s: float = 0.15
     reverse_min_m: float = 0.3
-    confirm_hits: int = 3
+    confirm_hits: int = knob(3, "sightings before a track is confirmed (acted on)")
     expiry_s: float = 1.0               # a tentative track unseen this long is dropped
-    coast_s: float = 5.0                # a confirmed track is predicted (coasting) this long unseen
+    coast_s: float = knob(5.0, "a confirmed track without a route is predicted this long unseen")
     gate_max_m: float = 4.0             # the association gate never grows beyond this
     cruise_speed_quantile: float = 0.75  # the route speed: this quantile of full-window speed fits
     route_history_s: float = 60.0       # centres kept for the axis and turning points

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from .config import require
+from .config import knob, require
 
 #: How the rover steers: "skid" turns in place, "ackermann" is car-like.
 STEERING_MODELS = ("skid", "ackermann")
@@ -19,14 +19,14 @@ STEERING_MODELS = ("skid", "ackermann")
 class VehicleParams:
     """The rover as the planner models it (Dr, limits)."""
 
-    rover_diameter_m: float = 1.0
-    max_speed_m_s: float = 1.0
-    max_yaw_rate_rad_s: float = 1.5
-    max_accel_m_s2: float = 0.5
-    obstacle_diameter_m: float = 1.0   # Do assumed when a track's estimate is smaller
-    max_reverse_speed_m_s: float = 0.5  # backing out of a band (RETREAT); 0 = never reverse
-    steering: str = "skid"               # "skid": turns in place; "ackermann": car-like, never turns in place
-    min_turn_radius_m: float = 0.5       # ackermann: the tightest turn of the rover's centre
+    rover_diameter_m: float = knob(1.0, "Dr; a scenario's [mission] rover_diameter_m overrides it")
+    max_speed_m_s: float = knob(1.0, "V_R: top forward speed")
+    max_yaw_rate_rad_s: float = knob(1.5, "top yaw rate")
+    max_accel_m_s2: float = knob(0.5, "the follower's acceleration and braking towards corners and the goal")
+    obstacle_diameter_m: float = knob(1.0, "Do assumed for a track whose estimate is smaller")
+    max_reverse_speed_m_s: float = knob(0.5, "top reverse speed (backing out of a route's band); 0 = never reverse")
+    steering: str = knob("skid", '"skid": turns in place; "ackermann": car-like, never turns in place')
+    min_turn_radius_m: float = knob(0.5, "ackermann: the tightest turn of the rover's centre")
 
     def validate(self) -> None:
         require(self.rover_diameter_m > 0, "rover_diameter_m must be > 0")

@@ -87,7 +87,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..config import require
+from ..config import knob, require
 from ..grid import Cell, MoveRule, OccupancyGrid
 from . import accel, colony
 from .base import PlanResult, StopCondition
@@ -97,15 +97,15 @@ from .base import PlanResult, StopCondition
 class IacoParams:
     """IACO parameters; the defaults are the paper's Step 1 (M, alpha, beta, Q, N_max, c)."""
 
-    ants: int = 50
-    iterations: int = 100
-    alpha: float = 1.0
-    beta: float = 5.0
-    q: float = 1.0
+    ants: int = knob(50, "M: ants per iteration")
+    iterations: int = knob(100, "N_max: iterations at most")
+    alpha: float = knob(1.0, "pheromone exponent (Eq 7)")
+    beta: float = knob(5.0, "heuristic exponent (Eq 7)")
+    q: float = knob(1.0, "Q: pheromone deposit constant (Eq 9)")
     tau0: float = 10000.0
-    c: float = 0.9
+    c: float = knob(0.9, "volatility decay factor (Eq 6)")
     rho_max: float = 0.9
-    rho_min: float = 0.1
+    rho_min: float = knob(0.1, "volatility floor (Eq 6)")
     rho_fixed: float = 0.5          # used only when adaptive_rho is off
     elite_weight: float = 0.25
     rank_bonus: bool = True
@@ -124,7 +124,7 @@ class IacoParams:
     time_budget_s: float = 0.0      # 0 = no budget
     stop_after_stagnant: int = 0    # 0 = off
     heuristic: str = "euclidean"    # "geodesic": exact distance-to-goal eta (beyond the paper)
-    engine: str = "auto"            # "auto" (compiled when numba is installed) | "compiled" | "numpy"
+    engine: str = knob("auto", '"auto" (compiled when numba is installed) | "compiled" | "numpy"')
     seed: int | None = None
 
     def validate(self) -> None:

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from iaco_onboard.config import ConfigError
-from iaco_onboard.evasion import Evasion, EvasionParams, rollout
+from iaco_onboard.evasion import ACCEL_M_S2, YAW_ACCEL_RAD_S2, Evasion, EvasionParams, rollout
 from iaco_onboard.executive import ExecutiveParams
 from iaco_onboard.grid import OccupancyGrid, points_clearance_m
 from iaco_onboard.runtime import OnboardConfig
@@ -46,7 +46,7 @@ def worst_margin(ev, res, tr, pose=(6.0, 6.0, 0.0), speed=0.0, horizon_s=None):
     ``res``'s command (what the layer would send) over the rollout."""
     ts = ev.ts if horizon_s is None else ev.ts[ev.ts <= horizon_s + 1e-9]
     path = rollout(*pose, speed, 0.0, np.array([res.speed_m_s]), np.array([res.yaw_rate_rad_s]),
-                   np.array([ev.params.horizon_s]), ts, ev.params.accel_m_s2, ev.params.yaw_accel_rad_s2)[0]
+                   np.array([ev.params.horizon_s]), ts, ACCEL_M_S2, YAW_ACCEL_RAD_S2)[0]
     obs = np.column_stack([tr.x_m + tr.vx_m_s * ts, tr.y_m + tr.vy_m_s * ts])
     return float(np.min(np.hypot(*(path - obs).T)) - 0.9)
 
@@ -121,7 +121,7 @@ def test_in_a_corridor_the_way_out_keeps_off_the_walls():
     assert res.active and res.speed_m_s < 0
     ts = ev.ts
     path = rollout(*pose, 0.0, 0.0, np.array([res.speed_m_s]), np.array([res.yaw_rate_rad_s]),
-                   np.array([ev.params.horizon_s]), ts, ev.params.accel_m_s2, ev.params.yaw_accel_rad_s2)
+                   np.array([ev.params.horizon_s]), ts, ACCEL_M_S2, YAW_ACCEL_RAD_S2)
     assert points_clearance_m(g, path, 1.0).min() >= 0.5 * DR - 1e-6
     assert worst_margin(ev, res, tr, pose=pose, horizon_s=ev.params.horizon_s) > 0.0
 
@@ -137,7 +137,7 @@ def test_an_unexplained_return_behind_blocks_backing_into_it():
     assert blocked.active and (blocked.speed_m_s, blocked.yaw_rate_rad_s) != (free.speed_m_s, free.yaw_rate_rad_s)
     ts = ev.ts
     path = rollout(6.0, 6.0, 0.0, 0.0, 0.0, np.array([blocked.speed_m_s]), np.array([blocked.yaw_rate_rad_s]),
-                   np.array([ev.params.horizon_s]), ts, ev.params.accel_m_s2, ev.params.yaw_accel_rad_s2)[0]
+                   np.array([ev.params.horizon_s]), ts, ACCEL_M_S2, YAW_ACCEL_RAD_S2)[0]
     assert np.min(np.hypot(*(path - np.array([5.3, 6.0])).T)) >= 0.5 * DR
 
 
@@ -173,10 +173,8 @@ def test_an_evasion_holds_until_the_command_keeps_the_release_margin():
 
 
 def test_params_are_validated_and_unknown_keys_rejected(tmp_path):
-    with pytest.raises(ValueError, match="hold_short_s"):
-        EvasionParams(hold_short_s=3.0).validate()
-    with pytest.raises(ValueError, match="discount_m_s"):
-        EvasionParams(discount_m_s=-1.0).validate()
+    with pytest.raises(ValueError, match="horizon_s"):
+        EvasionParams(horizon_s=0.5).validate()            # shorter than the long hold
     with pytest.raises(ValueError, match="trigger_margin_m"):
         EvasionParams(trigger_margin_m=0.2, release_margin_m=0.1).validate()   # no hysteresis left
     bad = tmp_path / "onboard.toml"

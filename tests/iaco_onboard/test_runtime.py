@@ -19,7 +19,7 @@ import pytest
 from firmware_iface import (CommandAck, CommandKind, GoalRequest, GoalResponse, GoalSource, ObstacleScan, Pose, StatusText,
                             VehicleCommand, VehicleMode, VehicleState, VelocitySetpoint, open_link)
 from iaco_onboard.grid import OccupancyGrid
-from iaco_onboard.runtime import REACHED_HOLD_S, ExitCode, LinkParams, OnboardConfig, Runtime
+from iaco_onboard.runtime import REACHED_HOLD_S, STUCK_ROUTE_MARGIN_M, ExitCode, LinkParams, OnboardConfig, Runtime
 
 MAP = """
 ..........
@@ -499,7 +499,7 @@ def test_no_progress_for_stuck_replan_s_replans_round_the_tracks_routes(tmp_path
         assert tuple(new[0]) == (3.5, 6.5) and tuple(new[-1]) == (3.5, 1.5)
         from iaco_onboard.executive import point_segment_distance
         ex = rt.executive.params
-        margin = rt.cfg.planning.stuck_route_margin_m
+        margin = STUCK_ROUTE_MARGIN_M
         # off the executive's band (Do floored at min_obstacle_diameter_m, + wait_margin_m): a
         # path inside it would meet the same wait again
         wide = 0.5 * (0.8 + max(0.6, ex.min_obstacle_diameter_m)) + ex.wait_margin_m + margin
