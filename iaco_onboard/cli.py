@@ -26,7 +26,7 @@ import sys
 import time
 from pathlib import Path
 
-from .config import ConfigError
+from .config import ConfigError, config_keys, toml_value
 from .maps import MapFormatError, load_map
 from .runtime import SCAN_SOURCES, ExitCode, OnboardConfig, Runtime
 
@@ -75,10 +75,37 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--no-supervisor", action="store_true", help="run the loop in this process (no watchdog)")
     ap.add_argument("--loop-fd", type=int, default=None, help=argparse.SUPPRESS)   # the supervisor's child
     ap.add_argument("--log-level", default="INFO", choices=("DEBUG", "INFO", "WARNING", "ERROR"))
+    ap.add_argument("--print-config", action="store_true",
+                    help="print every config key (table.key), its value (the default, or --config's), unit and "
+                         "meaning, and exit")
     return ap
 
 
+def print_config(path: Path | None, out=None) -> int:
+    """``--print-config``: one line per accepted key, ``table.key = value  [unit]  meaning``,
+    the values those of ``path`` when given (else the defaults)."""
+    out = out or sys.stdout
+    try:
+        keys = config_keys(OnboardConfig.load(path) if path is not None else OnboardConfig)
+    except ConfigError as exc:
+        print(f"iaco-onboard: {exc}", file=sys.stderr)
+        return int(ExitCode.BAD_INPUT)
+    width = max(len(f"{k.name} = {toml_value(k.value)}") for k in keys)
+    unit_w = max(len(k.unit) for k in keys) + 2
+    print(f"# {'key = ' + ('value' if path else 'default'):<{width - 2}}  {'[unit]':<{unit_w}}  meaning", file=out)
+    for k in keys:
+        print(f"{k.name + ' = ' + toml_value(k.value):<{width}}  {'[' + k.unit + ']':<{unit_w}}  "
+              f"{k.meaning or '(no meaning given)'}", file=out)
+    return 0
+
+
 def main(argv: list[str] | None = None) -> int:
+    pre = argparse.ArgumentParser(add_help=False)
+    pre.add_argument("--print-config", action="store_true")
+    pre.add_argument("--config", type=Path, default=None)
+    early, _ = pre.parse_known_args(argv)
+    if early.print_config:       # needs no link, map or scenario
+        return print_config(early.config)
     args = build_parser().parse_args(argv)
     logging.basicConfig(level=getattr(logging, args.log_level), format="%(asctime)s %(levelname)s %(name)s: %(message)s",
                         stream=sys.stderr)
