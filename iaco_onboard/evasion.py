@@ -208,7 +208,6 @@ class Evasion:
         """Predictions over ``self.ts`` from now: likely centres (n_hyp, n_t, 2) with their
         clearances and track ids, and per moving track its sweep (position now, unit
         heading, speed)."""
-        p = self.params
         lag = max(0.0, now_s - tracks_stamp_s)
         pos, clr, ids, sweeps = [], [], [], []
         for tr in tracks:
@@ -347,7 +346,6 @@ class Evasion:
         return EvasionResult(True, s, w, nominal_score, float(score[k]), tid, contact_in, reason, started=not was)
 
     def _feasible(self, paths, cand, x, y, yaw, obs, clr, grid, points_xy, static_mask) -> np.ndarray:
-        p = self.params
         radius = 0.5 * self.vehicle.rover_diameter_m
         need = radius + STATIC_MARGIN_M
         search = need + 0.5

@@ -77,8 +77,8 @@ one Dijkstra from E under the move rule gives the exact path distance d(.) and
 barely separates neighbours ((d / (d + 1))**beta ~ 1 at d ~ 100), the ants random-walk into
 their own tabu list and are discarded as deadlocked; the geodesic eta keeps them on course.
 It makes the colony lean on an exact distance field (it costs one Dijkstra per solve and
-makes IACO much closer to an exact planner), so ``iaco-plan`` keeps the paper's Euclidean eta
-and the onboard runtime may switch it on.
+makes IACO much closer to an exact planner), so ``iaco-plan`` and the onboard planner keep the
+paper's Euclidean eta by default (only ``iaco-plan``'s ``[iaco]`` table can switch it).
 """
 
 from __future__ import annotations

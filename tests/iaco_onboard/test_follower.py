@@ -108,3 +108,12 @@ def test_reverse_drives_the_trail_backwards_within_the_reverse_limit():
         y += cmd.speed_m_s * math.sin(yaw) * 0.1
         yaw += cmd.yaw_rate_rad_s * 0.1
     assert cmd.reached and math.hypot(x, y) <= 0.2 and abs(yaw) < 0.05
+
+
+def test_the_follower_keeps_the_vehicle_model_by_reference_and_its_limits():
+    slow = VehicleParams(max_speed_m_s=0.5, max_yaw_rate_rad_s=0.8)
+    f = PathFollower(P, slow)
+    assert f.vehicle is slow
+    cmds = [f.command(0.0, 0.0, 0.0, [(0.0, 0.0), (10.0, 0.0)], 0.0), f.command(0.0, 0.0, 3.0, [(0.0, 0.0), (10.0, 0.0)])]
+    assert cmds[0].speed_m_s == pytest.approx(0.5)
+    assert abs(cmds[1].yaw_rate_rad_s) == pytest.approx(0.8)
