@@ -6,11 +6,11 @@ arc length (m) along the path already covered, which the caller passes back each
 (start at 0; restart at 0 when the path changes).
 
 * **Progress** is the projection of the rover on the path, searched in
-  ``[progress - 0.5, progress + progress_window_m]`` and never decreasing, so a zig-zag
+  ``[progress - 0.5, progress + PROGRESS_WINDOW_M]`` and never decreasing, so a zig-zag
   path whose legs pass close to each other is not short-cut.
 * **Corners.**  Vertices turning by more than ``corner_angle_rad`` are driven *to*: the
   lookahead point is not allowed past them and the speed ramps down for them as for the
-  goal; once within ``corner_tolerance_m`` the corner is released (progress jumps to it).
+  goal; once within ``CORNER_TOLERANCE_M`` the corner is released (progress jumps to it).
   Gentler vertices are cut smoothly by pure pursuit.  The defaults make every raw-cell
   step (45 or 90 degrees) a corner with a 5 cm release and turn in place beyond 0.6 rad:
   a Dr = 1 m rover in 1 m cells has no margin along walls, and cutting a 45-degree
@@ -19,7 +19,7 @@ arc length (m) along the path already covered, which the caller passes back each
 * **Pure pursuit.**  Lookahead point at ``progress + lookahead_m`` (clamped as above);
   heading error ``alpha`` to it; curvature ``2 sin(alpha) / L_d``; yaw rate ``v * kappa``.
   When ``|alpha| > turn_in_place_rad`` the rover turns in place (speed 0, yaw rate
-  ``yaw_gain_per_s * alpha``).
+  ``YAW_GAIN_PER_S * alpha``).
 * **Speed.**  ``min(max_speed, sqrt(2 max_accel d_stop), max_yaw_rate / |kappa|)``, at
   least ``min_speed_m_s`` while moving, with ``d_stop`` the path distance to the next
   corner or the goal; always within ``[0, max_speed]`` and ``|yaw rate| <= max_yaw_rate``.
@@ -50,40 +50,36 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .config import require
-from .vehicle import STEERING_MODELS
+from .config import knob, require
+from .vehicle import VehicleParams
+
+
+#: A turn in place commands this yaw rate per radian of heading error (1/s), within the limit.
+YAW_GAIN_PER_S = 2.5
+#: A corner is released (progress jumps to it) once the rover is this close to it (m).
+CORNER_TOLERANCE_M = 0.05
+#: Progress is searched this far (m) beyond the last progress along the path.
+PROGRESS_WINDOW_M = 2.0
 
 
 @dataclass(frozen=True)
 class FollowerParams:
-    """Follower tuning; defaults suit a 1 m rover at 1 m/s on 1 m grid paths, 10 Hz."""
+    """Follower tuning (``[follower]``); defaults suit a 1 m rover at 1 m/s on 1 m grid paths,
+    10 Hz.  The speed, yaw-rate and acceleration limits are the vehicle model's
+    (:class:`~iaco_onboard.vehicle.VehicleParams`, given to :class:`PathFollower`)."""
 
-    lookahead_m: float = 0.4
-    max_speed_m_s: float = 1.0
-    min_speed_m_s: float = 0.1
-    max_yaw_rate_rad_s: float = 1.5
-    max_accel_m_s2: float = 0.5
-    turn_in_place_rad: float = 0.6
-    yaw_gain_per_s: float = 2.5
-    goal_tolerance_m: float = 0.15
-    corner_angle_rad: float = 0.5          # raw-cell 45/90-degree steps are corners: driven to, not cut
-    corner_tolerance_m: float = 0.05
-    progress_window_m: float = 2.0
-    max_reverse_speed_m_s: float = 0.5     # backing out (retreat) speed limit
+    lookahead_m: float = knob(0.4, "pure-pursuit lookahead along the path")
+    min_speed_m_s: float = knob(0.1, "the slowest forward speed while driving (corners, goal)")
+    turn_in_place_rad: float = knob(0.6, "a heading error beyond this turns a skid-steered rover in place")
+    corner_angle_rad: float = knob(0.5, "path vertices turning more than this are driven to, not cut")
+    goal_tolerance_m: float = knob(0.15, "the follower stops within this of the path's end")
 
     def validate(self) -> None:
         require(self.lookahead_m > 0, f"lookahead_m must be > 0, got {self.lookahead_m}")
-        require(self.max_speed_m_s > 0, f"max_speed_m_s must be > 0, got {self.max_speed_m_s}")
-        require(0 <= self.min_speed_m_s <= self.max_speed_m_s, "need 0 <= min_speed_m_s <= max_speed_m_s")
-        require(self.max_yaw_rate_rad_s > 0, "max_yaw_rate_rad_s must be > 0")
-        require(self.max_accel_m_s2 > 0, "max_accel_m_s2 must be > 0")
+        require(self.min_speed_m_s >= 0, f"min_speed_m_s must be >= 0, got {self.min_speed_m_s}")
         require(0 < self.turn_in_place_rad <= math.pi, "turn_in_place_rad must be in (0, pi]")
-        require(self.yaw_gain_per_s > 0, "yaw_gain_per_s must be > 0")
         require(self.goal_tolerance_m > 0, "goal_tolerance_m must be > 0")
         require(0 < self.corner_angle_rad <= math.pi, "corner_angle_rad must be in (0, pi]")
-        require(self.corner_tolerance_m > 0, "corner_tolerance_m must be > 0")
-        require(self.progress_window_m > 0, "progress_window_m must be > 0")
-        require(self.max_reverse_speed_m_s >= 0, "max_reverse_speed_m_s must be >= 0")
 
 
 @dataclass(frozen=True)
@@ -125,15 +121,16 @@ def _wrap(a: float) -> float:
 class PathFollower:
     """See the module docstring."""
 
-    def __init__(self, params: FollowerParams | None = None, steering: str = "skid", min_turn_radius_m: float = 0.0):
+    def __init__(self, params: FollowerParams | None = None, vehicle: VehicleParams | None = None):
+        """``vehicle``: the rover model (limits, steering), held by reference."""
         self.params = params or FollowerParams()
+        self.vehicle = vehicle or VehicleParams()
         self.params.validate()
-        if steering not in STEERING_MODELS:
-            raise ValueError(f"steering must be one of {', '.join(STEERING_MODELS)}, got {steering!r}")
-        if steering == "ackermann" and not min_turn_radius_m > 0:
-            raise ValueError(f"an Ackermann rover needs min_turn_radius_m > 0, got {min_turn_radius_m}")
-        self.ackermann = steering == "ackermann"
-        self.max_curvature_per_m = 1.0 / min_turn_radius_m if self.ackermann else math.inf
+        self.vehicle.validate()
+        require(self.params.min_speed_m_s <= self.vehicle.max_speed_m_s,
+                "follower: min_speed_m_s must be <= the vehicle's max_speed_m_s")
+        self.ackermann = self.vehicle.steering == "ackermann"
+        self.max_curvature_per_m = 1.0 / self.vehicle.min_turn_radius_m if self.ackermann else math.inf
         self.backing = False                 # Ackermann: a backing-up manoeuvre is under way
         self._geometry_cache: tuple | None = None
 
@@ -150,7 +147,7 @@ class PathFollower:
             if cmd.speed_m_s < 0:   # an Ackermann manoeuvre of the rover facing backwards: forward here
                 return FollowerCommand(-cmd.speed_m_s, cmd.yaw_rate_rad_s, cmd.progress_m, False,
                                        "manoeuvre-reverse", cmd.target_xy)
-            v = min(cmd.speed_m_s, self.params.max_reverse_speed_m_s)
+            v = min(cmd.speed_m_s, self.vehicle.max_reverse_speed_m_s)
             mode = cmd.mode if cmd.mode in ("reached", "invalid", "stop") else cmd.mode + "-reverse"
             w = cmd.yaw_rate_rad_s
             if self.ackermann:   # slower, on the same arc: the curvature stays within the radius
@@ -171,7 +168,7 @@ class PathFollower:
         total = cum[-1]
         progress = min(max(progress_m, 0.0), total)
         # progress: projection in a window, monotone
-        lo, hi = progress - 0.5, progress + p.progress_window_m
+        lo, hi = progress - 0.5, progress + PROGRESS_WINDOW_M
         nxt = next((c for c in corners if c > progress + 1e-9), None)
         if nxt is not None:
             hi = min(hi, nxt)  # never project past an unreleased corner
@@ -189,7 +186,7 @@ class PathFollower:
         # release the next corner once close to it
         while nxt is not None:
             cx, cy = point(geometry, nxt)
-            if math.hypot(rx - cx, ry - cy) <= p.corner_tolerance_m:
+            if math.hypot(rx - cx, ry - cy) <= CORNER_TOLERANCE_M:
                 progress = max(progress, nxt)
                 nxt = next((c for c in corners if c > progress + 1e-9), None)
             else:
@@ -243,7 +240,7 @@ class PathFollower:
         return px[i] + f * sx[i], py[i] + f * sy[i]
 
     def _toward(self, rx, ry, yaw, tx, ty, d_stop, progress_out, single) -> FollowerCommand:
-        p = self.params
+        p, veh = self.params, self.vehicle
         dx, dy = tx - rx, ty - ry
         ld = math.hypot(dx, dy)
         tgt = (float(tx), float(ty))
@@ -252,29 +249,29 @@ class PathFollower:
         if ld < 1e-9:  # on the target point: nothing to steer at
             return FollowerCommand(0.0, 0.0, progress_out, False, "track", tgt)
         alpha = _wrap(math.atan2(dy, dx) - yaw)
-        wmax = p.max_yaw_rate_rad_s
+        wmax = veh.max_yaw_rate_rad_s
         if self.ackermann:
             return self._toward_ackermann(alpha, ld, ld if single else d_stop, progress_out, tgt)
         if abs(alpha) > p.turn_in_place_rad:
-            w = max(-wmax, min(wmax, p.yaw_gain_per_s * alpha))
+            w = max(-wmax, min(wmax, YAW_GAIN_PER_S * alpha))
             return FollowerCommand(0.0, w, progress_out, False, "turn", tgt)
         kappa = 2.0 * math.sin(alpha) / ld
         if single:
             d_stop = ld
-        v = min(p.max_speed_m_s, math.sqrt(2.0 * p.max_accel_m_s2 * max(d_stop, 0.0)))
+        v = min(veh.max_speed_m_s, math.sqrt(2.0 * veh.max_accel_m_s2 * max(d_stop, 0.0)))
         if abs(kappa) > 1e-9:
             v = min(v, wmax / abs(kappa))
         v = max(v, p.min_speed_m_s)
-        v = min(v, p.max_speed_m_s)
+        v = min(v, veh.max_speed_m_s)
         w = max(-wmax, min(wmax, v * kappa))
         return FollowerCommand(float(v), float(w), progress_out, False, "track", tgt)
 
     def _toward_ackermann(self, alpha: float, ld: float, d_stop: float, progress_out: float,
                           tgt: tuple[float, float]) -> FollowerCommand:
         """Pure pursuit within the turning radius, or the backing-up manoeuvre (module docstring)."""
-        p = self.params
+        p, veh = self.params, self.vehicle
         kmax = self.max_curvature_per_m
-        back_speed = min(BACK_SPEED_M_S, p.max_reverse_speed_m_s)
+        back_speed = min(BACK_SPEED_M_S, veh.max_reverse_speed_m_s)
         reachable = 2.0 * abs(math.sin(alpha)) / ld <= kmax     # the forward arc within the radius gets there
         if self.backing and abs(alpha) <= BACK_UNTIL_RAD and (reachable or abs(alpha) <= BACK_DONE_RAD):
             self.backing = False
@@ -283,12 +280,12 @@ class PathFollower:
         if self.backing:
             v = -back_speed
             kappa = -math.copysign(kmax, alpha)          # opposite lock: the heading swings towards the point
-            w = max(-p.max_yaw_rate_rad_s, min(p.max_yaw_rate_rad_s, v * kappa))
+            w = max(-veh.max_yaw_rate_rad_s, min(veh.max_yaw_rate_rad_s, v * kappa))
             return FollowerCommand(float(v), float(w), progress_out, False, "manoeuvre", tgt)
         kappa = max(-kmax, min(kmax, 2.0 * math.sin(alpha) / ld))
-        v = min(p.max_speed_m_s, math.sqrt(2.0 * p.max_accel_m_s2 * max(d_stop, 0.0)))
+        v = min(veh.max_speed_m_s, math.sqrt(2.0 * veh.max_accel_m_s2 * max(d_stop, 0.0)))
         if abs(kappa) > 1e-9:
-            v = min(v, p.max_yaw_rate_rad_s / abs(kappa))
-        v = min(max(v, p.min_speed_m_s, 1e-3), p.max_speed_m_s)
-        w = max(-p.max_yaw_rate_rad_s, min(p.max_yaw_rate_rad_s, v * kappa))
+            v = min(v, veh.max_yaw_rate_rad_s / abs(kappa))
+        v = min(max(v, p.min_speed_m_s, 1e-3), veh.max_speed_m_s)
+        w = max(-veh.max_yaw_rate_rad_s, min(veh.max_yaw_rate_rad_s, v * kappa))
         return FollowerCommand(float(v), float(w), progress_out, False, "track", tgt)
