@@ -181,7 +181,8 @@ def startup_s(scenario_name: str, out_dir: Path, cache_dir: Path | None, timeout
     import tomllib
 
     from firmware_iface import (CommandAck, ObstacleScan, Pose, Velocity, VehicleCommand, VehicleMode,
-                                VehicleState, VelocitySetpoint, open_link)
+                                VehicleState, VelocitySetpoint)
+    from sim.autopilot import open_vehicle_link
 
     scen = SCEN / f"{scenario_name}.toml"
     mission = load_mission(scen)
@@ -189,7 +190,7 @@ def startup_s(scenario_name: str, out_dir: Path, cache_dir: Path | None, timeout
     x, y = mission.grid.number_center_xy(int(world["start_cell"]))
     yaw = float(world.get("start_yaw_rad", 0.0))
     port = free_port()
-    link = open_link(f"udpout:127.0.0.1:{port}", "vehicle")
+    link = open_vehicle_link(f"udpout:127.0.0.1:{port}")
     env = dict(os.environ)
     if cache_dir is not None:
         env["NUMBA_CACHE_DIR"] = str(cache_dir)

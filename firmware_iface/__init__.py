@@ -2,8 +2,8 @@
 
 Both processes import this package and nothing else of each other: typed messages
 (:mod:`.messages`), the link contract and backend table (:mod:`.link`), and the backends
-(:mod:`.mavlink_link`, :mod:`.can_link`), which are imported only when a link string asks
-for them.
+(:mod:`.mavlink`, the companion's end; :mod:`.can_link`, both ends), which are imported only
+when a link string asks for them.
 """
 
 from .link import (BACKENDS, RESTART_BEHIND_US, Link, LinkError, LinkHealth, Role, VehicleLimits, backend_for,

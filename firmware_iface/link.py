@@ -269,9 +269,11 @@ class Link(ABC):
                 self._dropped += n
 
 
-#: Backend name → (module, class), imported on first use.
+#: Backend name → (module, class), imported on first use.  The MAVLink backend is the
+#: companion's end only: the vehicle end of MAVLink is an autopilot (the sim emulates ArduPilot
+#: in sim.autopilot); the CAN backend has both ends.
 BACKENDS: dict[str, tuple[str, str]] = {
-    "mavlink": ("firmware_iface.mavlink_link", "MavlinkLink"),
+    "mavlink": ("firmware_iface.mavlink.companion", "MavlinkCompanion"),
     "can": ("firmware_iface.can_link", "CanLink"),
 }
 

@@ -84,7 +84,9 @@ def main(argv: list[str] | None = None) -> int:
         w = scenario.world
         scenario = replace(scenario, world=replace(w, rover=replace(w.rover, steering=args.steering)))
 
-    from firmware_iface.link import LinkError, open_link
+    from firmware_iface.link import LinkError
+
+    from .autopilot import open_vehicle_link
     options = {}
     if args.signing_key is not None:
         from pathlib import Path
@@ -96,7 +98,7 @@ def main(argv: list[str] | None = None) -> int:
             return 2
         options["signing_key"] = args.signing_key
     try:
-        link = open_link(args.link, role="vehicle", **options)
+        link = open_vehicle_link(args.link, **options)
     except (LinkError, OSError, ValueError) as exc:
         print(f"iaco-sim: cannot open link {args.link!r}: {exc}", file=sys.stderr)
         return 3

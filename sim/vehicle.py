@@ -23,8 +23,8 @@ ArduPilot Rover as it is (each behaviour from its source):
   counted in :attr:`VehicleCounters.obstacle_distance_received`, not acted on (the sim's
   rover has no avoidance of its own).
 * Telemetry rates, missions (global frames only), GPS global origin / home and the
-  DISTANCE_SENSOR proximity sectors are the MAVLink backend's vehicle role
-  (:mod:`firmware_iface.mavlink_link`).
+  DISTANCE_SENSOR proximity sectors are the wire-side ArduPilot emulator's
+  (:mod:`sim.autopilot.ardupilot`).
 
 Valid setpoint: vehicle active (armed + GUIDED), values finite, and its ``stamp_us``
 either 0 (an unstamped link) or within [now - setpoint_timeout_s (the scenario's), now + 1 s] of the

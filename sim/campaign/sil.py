@@ -40,7 +40,7 @@ from ..loop import Simulation
 from ..scenario import Scenario, load_scenario
 from .memwire import wire_pair
 
-#: Telemetry rates the MAVLink companion asks the vehicle for (firmware_iface.mavlink_link).
+#: Telemetry rates the MAVLink companion asks the vehicle for (firmware_iface.mavlink.companion).
 TELEMETRY_RATES_HZ = {"Pose": 50.0, "Velocity": 50.0}
 #: Report / event fields that hold wall-clock figures (or host paths): not part of the digest.
 WALL_FIELDS_REPORT = ("wall_time_s", "real_time_factor", "lockstep_wait_wall_s", "scenario_file", "link")

@@ -28,6 +28,7 @@ if str(REPO) not in sys.path:
 
 from firmware_iface import (CommandKind, Link, VehicleCommand, VehicleMode, VehicleState,  # noqa: E402
                             open_link)
+from sim.autopilot import open_vehicle_link  # noqa: E402
 
 PEER = Path(__file__).resolve().with_name("peer.py")
 LOOPBACK = "127.0.0.1"
@@ -81,7 +82,7 @@ def link_pair(companion_url: str, vehicle_url: str, **options):
     options.setdefault("peer_timeout_s", TEST_PEER_TIMEOUT_S)
     companion = open_link(companion_url, "companion", **options)
     try:
-        vehicle = open_link(vehicle_url, "vehicle", **options)
+        vehicle = open_vehicle_link(vehicle_url, **options)
         try:
             handshake(companion, vehicle)
             yield companion, vehicle

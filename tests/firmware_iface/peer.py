@@ -2,7 +2,7 @@
 
     peer.py VEHICLE_URL [--mode echo|stream] [--timeout S] [--pose-hz HZ] [--scan-hz HZ]
 
-Opens ``open_link(VEHICLE_URL, 'vehicle')`` and prints ``READY``.
+Opens ``sim.autopilot.open_vehicle_link(VEHICLE_URL)`` and prints ``READY``.
 
 * echo (default): each VelocitySetpoint is answered with a Pose whose ``stamp_us`` echoes
   the setpoint's (x_m = speed, y_m = yaw rate), VehicleState at 5 Hz, scans at --scan-hz.
@@ -27,7 +27,8 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).resolve().parents[2]))
 
 from firmware_iface import (CommandAck, CommandKind, ObstacleScan, Pose, StatusText, Velocity,  # noqa: E402
-                            VehicleCommand, VehicleMode, VehicleState, VelocitySetpoint, open_link)
+                            VehicleCommand, VehicleMode, VehicleState, VelocitySetpoint)
+from sim.autopilot import open_vehicle_link  # noqa: E402
 
 EXIT_SENTINEL = "__peer_exit__"
 
@@ -49,7 +50,7 @@ def main(argv=None) -> int:
 
     # a 400 Hz scheduler loop grants the 50 Hz this echo runs at (Rover's 50 Hz grants 25)
     opts = {} if a.url.startswith("can:") else {"sched_loop_rate_hz": 400}
-    link = open_link(a.url, "vehicle", peer_timeout_s=a.peer_timeout, **opts)
+    link = open_vehicle_link(a.url, peer_timeout_s=a.peer_timeout, **opts)
     print("READY", flush=True)
     t0 = time.monotonic()
     cpu0 = time.process_time()

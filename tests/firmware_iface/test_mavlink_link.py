@@ -17,8 +17,10 @@ from pymavlink.dialects.v20 import ardupilotmega as mav2
 from firmware_iface import (CommandKind, CompanionHeartbeat, CompanionState, GoalRequest, GoalResponse,
                             GoalSource, ObstacleScan, Pose, StatusText, VehicleCommand, VehicleMode,
                             VehicleState, Velocity, VelocitySetpoint, open_link)
-from firmware_iface.mavlink_link import TYPE_MASK_VEL_YAW_RATE, _SafeMAVLink
+from firmware_iface.mavlink.mapping import TYPE_MASK_VEL_YAW_RATE
+from firmware_iface.mavlink.signing import SafeMAVLink
 from pairs import drain, free_port, recv_type
+from sim.autopilot import open_vehicle_link
 
 POS_ONLY_MASK = 0x0DF8  # x, y, z used; velocities, accelerations, yaw, yaw rate ignored
 
@@ -70,7 +72,7 @@ def companion_and_ardupilot():
 @pytest.fixture
 def vehicle_and_peer():
     port = free_port()
-    link = open_link(f"udpin:127.0.0.1:{port}", "vehicle", peer_timeout_s=0.5)
+    link = open_vehicle_link(f"udpin:127.0.0.1:{port}", peer_timeout_s=0.5)
     peer = raw(f"udpout:127.0.0.1:{port}", 1, 195)
     yield link, peer
     link.close()
@@ -137,7 +139,8 @@ def test_rate_requests_go_one_at_a_time_and_slow_streams_are_asked_again(compani
     (an ack lost on a lossy link cannot be taken for another stream's); and a stream that
     arrives at less than half the asked rate (its request or ack lost, the vehicle restarted
     unnoticed) is asked for again after RATE_CHECK_S — only that one."""
-    from firmware_iface.mavlink_link import RATE_CHECK_S, STREAM_IDS
+    from firmware_iface.mavlink.companion import RATE_CHECK_S
+    from firmware_iface.mavlink.mapping import STREAM_IDS
     link, ap = companion_and_ardupilot
     rover_heartbeat(ap)
     assert recv_type(link, VehicleState)
@@ -179,7 +182,7 @@ def test_rate_requests_go_one_at_a_time_and_slow_streams_are_asked_again(compani
 def test_a_stream_the_vehicle_lacks_is_asked_for_again_only_a_few_times(companion_and_ardupilot):
     """A vehicle without, say, a proximity sensor never sends OBSTACLE_DISTANCE: the rate
     watchdog asks RATE_REASKS times in a row, then leaves it (and the log) alone."""
-    from firmware_iface.mavlink_link import RATE_CHECK_S, RATE_REASKS
+    from firmware_iface.mavlink.companion import RATE_CHECK_S, RATE_REASKS
     link, _ = companion_and_ardupilot
     with link._state_lock:
         link._rate_wanted["OBSTACLE_DISTANCE"] = 10.0   # asked for explicitly (not by default)
@@ -231,7 +234,7 @@ def test_pose_heading_is_the_attitude_of_its_instant(companion_and_ardupilot):
     reordered.  A position takes the heading of the ATTITUDE nearest in time_boot_ms, advanced
     by its yaw rate over the difference — not simply the latest one to arrive — and no pose is
     made when no ATTITUDE is within ATTITUDE_MAX_SKEW_US of it."""
-    from firmware_iface.mavlink_link import ATTITUDE_MAX_SKEW_US
+    from firmware_iface.mavlink.companion import ATTITUDE_MAX_SKEW_US
     link, ap = companion_and_ardupilot
     rover_heartbeat(ap)
     assert recv_type(link, VehicleState)
@@ -274,7 +277,7 @@ def test_a_pose_goes_out_in_one_datagram_with_the_attitude_of_its_instant():
     with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as sock:
         sock.bind(("127.0.0.1", 0))
         sock.settimeout(2.0)
-        link = open_link(f"udpout:127.0.0.1:{sock.getsockname()[1]}", "vehicle")
+        link = open_vehicle_link(f"udpout:127.0.0.1:{sock.getsockname()[1]}")
         try:
             link.send(Velocity(3_000_000, 0.0, 0.0, 0.0))
             link.send(Pose(3_000_000, 1.0, 2.0, 0.5))
@@ -358,7 +361,7 @@ def test_ardupilot_refuses_local_mission_items_and_keeps_the_old_mission():
     """AP_Mission stores locations in global frames only: a LOCAL_NED waypoint fails the
     upload with MAV_MISSION_UNSUPPORTED_FRAME and the stored mission stays as it was."""
     port = free_port()
-    vehicle = open_link(f"udpin:127.0.0.1:{port}", "vehicle", peer_timeout_s=0.5)
+    vehicle = open_vehicle_link(f"udpin:127.0.0.1:{port}", peer_timeout_s=0.5)
     gcs = raw(f"udpout:127.0.0.1:{port}", 255, 190)
     try:
         gcs.mav.heartbeat_send(mav2.MAV_TYPE_GCS, mav2.MAV_AUTOPILOT_INVALID, 0, 0, 0)
@@ -375,7 +378,7 @@ def test_ardupilot_refuses_local_mission_items_and_keeps_the_old_mission():
 def test_mission_upload_read_back_as_goal():
     from iaco_onboard.geo import LocalTangentPlane
     port = free_port()
-    vehicle = open_link(f"udpin:127.0.0.1:{port}", "vehicle", peer_timeout_s=0.5)
+    vehicle = open_vehicle_link(f"udpin:127.0.0.1:{port}", peer_timeout_s=0.5)
     companion = open_link(f"udpout:127.0.0.1:{port}", "companion", peer_timeout_s=0.5, origin_lat_lon_deg=ORIGIN)
     plane = LocalTangentPlane(*ORIGIN)
     gcs = raw(f"udpout:127.0.0.1:{port}", 255, 190)
@@ -457,7 +460,7 @@ def test_signing_rejects_unsigned_and_survives_forged_future_timestamp(tmp_path)
     keyfile = tmp_path / "mav.key"
     keyfile.write_text(KEY.hex())
     port = free_port()
-    vehicle = open_link(f"udpin:127.0.0.1:{port}", "vehicle", signing_key=str(keyfile))
+    vehicle = open_vehicle_link(f"udpin:127.0.0.1:{port}", signing_key=str(keyfile))
     genuine = raw(f"udpout:127.0.0.1:{port}", 1, 195, key=KEY)
     spoof = raw(f"udpout:127.0.0.1:{port}", 1, 195)
     forger = raw(f"udpout:127.0.0.1:{port}", 1, 195, key=b"\x13" * 32, timestamp=2 ** 47)
@@ -483,7 +486,7 @@ def test_signing_rejects_unsigned_and_survives_forged_future_timestamp(tmp_path)
 def test_signed_pair_round_trip():
     port = free_port()
     with open_link(f"udp:127.0.0.1:{port}", "companion", signing_key=KEY) as c, \
-            open_link(f"udpout:127.0.0.1:{port}", "vehicle", signing_key=KEY) as v:
+            open_vehicle_link(f"udpout:127.0.0.1:{port}", signing_key=KEY) as v:
         v.send(VehicleState(VehicleMode.GUIDED, True, 1))
         assert recv_type(c, VehicleState)
         c.send(VelocitySetpoint(1_000_000, 0.4, 0.1))
@@ -492,7 +495,7 @@ def test_signed_pair_round_trip():
 
 
 def test_stock_pymavlink_lockout_is_guarded():
-    """Documents why _SafeMAVLink exists: stock 2.4.50 is locked out, ours is not."""
+    """Documents why SafeMAVLink exists: stock 2.4.50 is locked out, ours is not."""
     def frames(key, ts):
         m = mav2.MAVLink(None, 1, 195)
         m.signing.secret_key, m.signing.sign_outgoing, m.signing.timestamp = key, True, ts
@@ -505,7 +508,7 @@ def test_stock_pymavlink_lockout_is_guarded():
         rx.robust_parsing = True
         rx.signing.secret_key, rx.signing.timestamp = KEY, now
         return [rx.parse_char(f).get_type() for f in (good1, forged, good2)]
-    assert run(_SafeMAVLink) == ["HEARTBEAT", "BAD_DATA", "HEARTBEAT"]
+    assert run(SafeMAVLink) == ["HEARTBEAT", "BAD_DATA", "HEARTBEAT"]
     stock = run(mav2.MAVLink)
     if stock[2] == "HEARTBEAT":
         pytest.skip("this pymavlink no longer has the lock-out bug")
@@ -515,7 +518,7 @@ def test_stock_pymavlink_lockout_is_guarded():
 # ----------------------------------------------------------------------------- fuzz
 @pytest.fixture(scope="module")
 def fuzz_vehicle():
-    link = open_link(f"udpin:127.0.0.1:{free_port()}", "vehicle")
+    link = open_vehicle_link(f"udpin:127.0.0.1:{free_port()}")
     link.send(Pose(1, 0.0, 0.0, 0.0))  # so LOCAL_NED setpoints can be decoded too
     yield link
     link.close()
@@ -627,8 +630,8 @@ def test_autopilot_proximity_out_as_eight_distance_sensors_and_a_coarse_scan_in(
     lidar component; the companion's forwarded OBSTACLE_DISTANCE reaches the vehicle model."""
     import math as _m
     port = free_port()
-    vehicle = open_link(f"udpin:127.0.0.1:{port}", "vehicle", peer_timeout_s=0.5,
-                        telemetry_rates_hz={"DISTANCE_SENSOR": 10.0})
+    vehicle = open_vehicle_link(f"udpin:127.0.0.1:{port}", peer_timeout_s=0.5,
+                                telemetry_rates_hz={"DISTANCE_SENSOR": 10.0})
     companion = open_link(f"udpout:127.0.0.1:{port}", "companion", peer_timeout_s=0.5, scan_source="distance-sensor",
                           telemetry_rates_hz={})
     try:

@@ -38,7 +38,7 @@ from test_faults import (ENV, STATIC_G1, Procs, Tap, _why, assert_reached, engag
 
 pytestmark = [pytest.mark.hil, pytest.mark.needs_shared_maps]
 
-#: ArduPilot SITL's default location, the origin the sim's autopilot reports (firmware_iface.mavlink_link).
+#: ArduPilot SITL's default location, the origin the sim's autopilot reports (sim.autopilot.ardupilot).
 SITL_ORIGIN = (-35.363261, 149.165230)
 GCS = (255, 190)
 

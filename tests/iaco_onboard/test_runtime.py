@@ -20,6 +20,7 @@ from firmware_iface import (CommandAck, CommandKind, GoalRequest, GoalResponse, 
                             VehicleCommand, VehicleMode, VehicleState, VelocitySetpoint, open_link)
 from iaco_onboard.grid import OccupancyGrid
 from iaco_onboard.runtime import REACHED_HOLD_S, ExitCode, LinkParams, OnboardConfig, Runtime
+from sim.autopilot import open_vehicle_link
 
 MAP = """
 ..........
@@ -59,7 +60,7 @@ class ScriptedVehicle(threading.Thread):
 
     def __init__(self, url: str, start=(1.5, 1.5, 0.0), mode=VehicleMode.GUIDED, armed=True):
         super().__init__(daemon=True)
-        self.link = open_link(url, "vehicle")
+        self.link = open_vehicle_link(url)
         self.x, self.y, self.yaw = start
         self.mode, self.armed = mode, armed
         self.heartbeat_on = True

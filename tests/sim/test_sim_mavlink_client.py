@@ -17,7 +17,7 @@ import pytest
 from simhelpers import REPO, SCENARIOS
 
 mavutil = pytest.importorskip("pymavlink.mavutil")
-pytest.importorskip("firmware_iface.mavlink_link")
+pytest.importorskip("sim.autopilot.ardupilot")
 
 
 def free_udp_port() -> int:
