@@ -6,7 +6,7 @@ Frames (fixed once for the project; see README "Frames"):
   yaw counter-clockwise from +x, in radians, wrapped to (-pi, pi].  Metric map coordinates
   are those of :class:`iaco_onboard.grid.OccupancyGrid` (origin at the map's lower-left).
 * **Body frame**: x forward, y left, yaw rate positive counter-clockwise (seen from above).
-* MAVLink uses NED / FRD; the MAVLink backend converts, nowhere else:
+* MAVLink uses NED / FRD; :mod:`firmware_iface.mavlink.mapping` converts, nowhere else:
   ``x_map = y_ned (east)``, ``y_map = x_ned (north)``, ``yaw_map = pi/2 - yaw_ned``,
   ``yaw_rate_body_flu = -yaw_rate_frd``, scan angle CCW = -(angle CW from forward).
 

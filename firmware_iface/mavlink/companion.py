@@ -135,7 +135,7 @@ class MavlinkCompanion(MavlinkLink):
 
     # ------------------------------------------------------------------ public extras
     def granted_rates_hz(self) -> dict:
-        """Companion: stream -> Hz the vehicle granted (0 = refused), as negotiated so far."""
+        """Stream -> Hz the vehicle granted (0 = refused), as negotiated so far."""
         with self._state_lock:
             return dict(self._rate_granted)
 

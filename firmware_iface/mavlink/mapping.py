@@ -3,9 +3,10 @@
 The frame transform is defined once in :mod:`firmware_iface.messages` (map x east, y north,
 yaw counter-clockwise from east) and applied only here, against MAVLink's NED / FRD:
 
-* VelocitySetpoint → SET_POSITION_TARGET_LOCAL_NED, MAV_FRAME_BODY_NED, type_mask 0x05E7
-  (vx/vy + yaw rate; position, vz, accelerations and yaw ignored).  Yaw rate on the wire is
-  NED/FRD (clockwise positive): ``yaw_rate_wire = -yaw_rate_rad_s``.
+* VelocitySetpoint ↔ SET_POSITION_TARGET_LOCAL_NED, MAV_FRAME_BODY_NED, type_mask 0x05E7
+  (vx/vy + yaw rate; position, vz, accelerations and yaw ignored; read back also in
+  BODY_OFFSET_NED and LOCAL_NED).  Yaw rate on the wire is NED/FRD (clockwise positive):
+  ``yaw_rate_wire = -yaw_rate_rad_s``.
 * Pose + Velocity ↔ LOCAL_POSITION_NED (position, NED velocity: ``x_m = y_ned``,
   ``y_m = x_ned``) + ATTITUDE (``yaw_ned = pi/2 - yaw_rad``, yaw rate negated).
   ``stamp_us = time_boot_ms * 1000`` (1 ms resolution).
@@ -112,6 +113,26 @@ def setpoint_message(sp: VelocitySetpoint, target_sysid: int, target_compid: int
         time_boot_ms(sp.stamp_us), target_sysid, target_compid, mav2.MAV_FRAME_BODY_NED,
         TYPE_MASK_VEL_YAW_RATE, 0.0, 0.0, 0.0, float(sp.speed_m_s), 0.0, 0.0,
         0.0, 0.0, 0.0, 0.0, -float(sp.yaw_rate_rad_s))
+
+
+def speed_and_yaw_rate_of(m, last_pose: "Pose | None") -> tuple[float, float]:
+    """A velocity SET_POSITION_TARGET_LOCAL_NED → (speed along the heading m/s, yaw rate CCW
+    rad/s); fields its type_mask ignores count 0.  BODY_NED / BODY_OFFSET_NED: vx is the
+    speed; LOCAL_NED: (vx, vy) north/east projected on the heading of ``last_pose``.
+    BadFrame for another frame, or LOCAL_NED without a pose.  Values are not range-checked."""
+    mask = m.type_mask
+    vx, vy = float(m.vx), (0.0 if mask & TM_VY else float(m.vy))
+    rate = 0.0 if mask & TM_YAW_RATE else -float(m.yaw_rate)
+    if m.coordinate_frame in (mav2.MAV_FRAME_BODY_NED, mav2.MAV_FRAME_BODY_OFFSET_NED):
+        speed = vx
+    elif m.coordinate_frame == mav2.MAV_FRAME_LOCAL_NED:
+        if last_pose is None:
+            raise BadFrame("LOCAL_NED velocity setpoint before any pose was sent")
+        yaw_ned = math.pi / 2 - last_pose.yaw_rad
+        speed = vx * math.cos(yaw_ned) + vy * math.sin(yaw_ned)  # along the heading
+    else:
+        raise BadFrame(f"setpoint frame {m.coordinate_frame} unsupported")
+    return speed, rate
 
 
 # ----------------------------------------------------------------------------- heartbeats

@@ -46,8 +46,8 @@ from firmware_iface.messages import (CommandAck, CommandKind, CompanionHeartbeat
 from firmware_iface.mavlink import mapping
 from firmware_iface.mavlink.link import PROTOCOL_RETRY_S, PROTOCOL_TRIES, MavlinkLink
 from firmware_iface.mavlink.mapping import (PROXIMITY_SECTORS, PROXIMITY_SENSOR_ID_START, ROVER_MODE_NAMES,
-                                            STREAM_IDS, STREAM_NAMES, TM_ACCEL, TM_VX, TM_VY, TM_X, TM_Y,
-                                            TM_YAW_RATE, UINT16_MAX, BadFrame, MissionItem)
+                                            STREAM_IDS, STREAM_NAMES, TM_ACCEL, TM_VX, TM_X, TM_Y, UINT16_MAX,
+                                            BadFrame, MissionItem)
 from firmware_iface.mavlink.signing import SafeMAVLink
 
 #: SCHED_LOOP_RATE default of Rover (Hz).  GCS_Common.cpp set_ap_message_interval() denies
@@ -132,12 +132,12 @@ class ArduPilotLink(MavlinkLink):
 
     # ------------------------------------------------------------------ public extras
     def mission(self) -> tuple[MissionItem, ...]:
-        """Vehicle role: the stored mission (what a GCS uploaded), item 0 = home."""
+        """The stored mission (what a GCS uploaded), item 0 = home."""
         with self._state_lock:
             return tuple(self._mission)
 
     def stream_rates_hz(self) -> dict:
-        """Vehicle role: current stream rates (Hz, 0 = off), as SET_MESSAGE_INTERVAL left them."""
+        """Current stream rates (Hz, 0 = off), as SET_MESSAGE_INTERVAL left them."""
         with self._state_lock:
             return {STREAM_NAMES[m]: (0.0 if iv is None else 1e6 / iv) for m, (iv, _) in self._streams.items()}
 
@@ -299,20 +299,12 @@ class ArduPilotLink(MavlinkLink):
             self._count_bad(f"SET_POSITION_TARGET_LOCAL_NED type_mask 0x{mask:04X}: only velocity control supported")
             self._text(Severity.WARNING, f"setpoint dropped: type_mask 0x{mask:04X} unsupported")
             return
-        vx, vy = float(m.vx), (0.0 if mask & TM_VY else float(m.vy))
-        rate = 0.0 if mask & TM_YAW_RATE else -float(m.yaw_rate)
-        if m.coordinate_frame in (mav2.MAV_FRAME_BODY_NED, mav2.MAV_FRAME_BODY_OFFSET_NED):
-            speed = vx
-        elif m.coordinate_frame == mav2.MAV_FRAME_LOCAL_NED:
-            with self._state_lock:
-                p = self._last_pose
-            if p is None:
-                self._count_bad("LOCAL_NED velocity setpoint before any pose was sent")
-                return
-            yaw_ned = math.pi / 2 - p.yaw_rad
-            speed = vx * math.cos(yaw_ned) + vy * math.sin(yaw_ned)  # along the heading
-        else:
-            self._count_bad(f"setpoint frame {m.coordinate_frame} unsupported")
+        with self._state_lock:
+            p = self._last_pose
+        try:
+            speed, rate = mapping.speed_and_yaw_rate_of(m, p)
+        except BadFrame as exc:
+            self._count_bad(str(exc))
             return
         if not (math.isfinite(speed) and math.isfinite(rate)) or abs(speed) > MAX_ABS_SPEED_M_S \
                 or abs(rate) > MAX_ABS_YAW_RATE_RAD_S:

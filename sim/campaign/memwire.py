@@ -3,7 +3,7 @@
 Like :mod:`sim.memlink` but on ``collections.deque`` (one thread drives both ends, so no
 locking queue is needed) and with the companion's :class:`VehicleLimits` clamp, as
 ``iaco-onboard`` opens its link.  The vehicle end rate-limits telemetry by the vehicle
-clock (the ``stamp_us`` inside the messages) the way the MAVLink backend's stream rates
+clock (the ``stamp_us`` inside the messages) the way the ArduPilot emulator's stream rates
 do: ``telemetry_rate_hz`` maps a message class name to the highest rate that gets through.
 """
 
