@@ -19,9 +19,8 @@ Definitions (what the paper leaves to the reader)
   out of sight), while the track is coasting unseen (``early_turn_hypothesis``), also as
   turning at the farthest centres actually seen; a route-less track that slowed to a stop
   after cruising, within ``turnaround_s``, as setting off again either way at its cruise
-  speed (a reversal, not a parked obstacle); optionally (``hidden_turn_hypothesis``) a
-  route-less track coasting unseen as having turned back at any moment since it was last
-  seen, and (``reverse_hypothesis_m``) a route-less track near the rover as turning back now;
+  speed (a reversal, not a parked obstacle); optionally (``reverse_hypothesis_m``) a
+  route-less track near the rover as turning back now;
   by default (``wall_turn_hypothesis``) a route-less track heading into the static map, once
   followed for ``wall_turn_min_seen_s``, as also turning back where the map stops it.
 * **Intersection points** — the shared cells ``R_s ∩ DO_s`` sorted by ``s`` and split into
@@ -54,14 +53,7 @@ driving on clears it, CONTINUE — stopping there is the worst option.  Entering
 prediction that shifts by a few cm once inside does not become a back-out; a rover that
 is (nearly, <= 0.3 V_R) standing inside a band where standing stays clear of every track
 for ``stand_horizon_s`` WAITs there (test ``"stand"``) instead of backing out; a RETREAT
-ends ``retreat_margin_m`` (0.5 m) outside every band.  With ``sidestep`` (off by default) a
-rover in a band that can neither go on nor back out clear drives forward, turning first,
-to a free cell centre within ``sidestep_max_m`` that lies that margin outside every band
-(:func:`plan_sidestep`; a DETOUR with test ``"sidestep"``, rejoining the path ahead).  With ``passage_stop_zone`` (off by
-default) a passage during which a track would stand in the safety layer's stop zone (the
-safety layer would stop the rover half-way, inside the band) is not clear either: the
-200-run campaign with it on had 10 runs with contacts and 97.0% of goals (14 and 99.0%
-before it and the retreat fix), and paper_frontal then sometimes waits past the HIL timeout.  On a collision the
+ends ``retreat_margin_m`` outside every band.  On a collision the
 rover WAITs ``T_RW = max(Dr / V_R, Do / V_DO)`` (Eq 5, V_DO the track's cruise speed); the
 wait is a state held until ``until_s`` and re-checked when it ends (possibly another wait).
 The WAIT is decided when the rover can still stop outside the band: when
@@ -85,9 +77,8 @@ free path cell past C2 (or 2 / 4 m further on) that lies off the whole route's b
 when only the obstacle's stretch is blocked (a sub-goal at the route's end cell left the
 rover waiting in that end's band on paper_frontal); it returns the detour waypoints and the
 index of the remaining path where it rejoins.  The roomy ``detour_base_grid`` (static map
-inflated by Dr/2 + a margin) is the base; the tight planning grid only with
-``detour_tight_fallback`` (a detour along a zero-margin corridor grazed walls in the
-HIL runs).  When the runtime also gives ``detour_fine_grid`` (that roomy map on half cells,
+inflated by Dr/2 + a margin) is the base, never the tight planning grid when it is
+given (a detour along a zero-margin corridor grazes walls).  When the runtime also gives ``detour_fine_grid`` (that roomy map on half cells,
 ``[planning] detour_subdivision``) detours are planned on it instead: a corridor narrower
 than a map cell between a wall and the route's band is open there (paper_frontal's detour
 went 25 m round a wall block on map cells, 14.5 m on half cells); its path is shortened
@@ -121,17 +112,6 @@ a DETOUR when the meeting time is ``<= detour_act_within_s``; farther conflicts 
 CONTINUE with the prediction in the reason (re-checked on every scan).
 With several tracks the most restrictive decision wins (STOP > DETOUR > WAIT > CONTINUE),
 ties to the earliest predicted conflict.
-
-Experimental (``joint_arbiter = true``, off by default): the joint passage / stand /
-retreat tests above are replaced by :mod:`iaco_onboard.arbiter`, which rolls out go,
-wait-τ and retreat-then-wait behaviours against every track (a near track also as going
-straight on, or, on no learned route, as possibly turning back at any moment) and the
-safety layer's stop zone; a frontal (Case 3) conflict keeps the paper's answer unless
-standing is hit within ``arbiter_frontal_defer_s``.  In the 200-run campaign it had
-contacts in 12 runs (the default: 10) and reached 98.5% of goals (the default: 97.0%), and
-it is too cautious for the paper map: paper_frontal timed out in 2 of 3 runs and
-paper_combined in 3 of 3 (it backs out and waits for a crossing window it never accepts),
-so it is not the default.
 """
 
 from __future__ import annotations
@@ -144,8 +124,6 @@ from typing import Callable, Sequence
 
 import numpy as np
 
-from .arbiter import Lane, MotionChoice, follower_drive, stop_zone_hits
-from .arbiter import choose as choose_motion
 from .config import require
 from .grid import (Cell, OccupancyGrid, inflate, point_segment_distance, pull_taut, segment_clearance_m,
                    shorten_with_clearance, supercover_cells)
@@ -176,15 +154,12 @@ class ExecutiveParams:
     min_obstacle_speed_m_s: float = 0.15   # slower tracks are stationary
     unknown_route_horizon_s: float = 5.0   # straight-line prediction length before a route is learned
     route_stale_m: float = 1.0             # track farther than this from its route: route ignored
-    unseen_end_extend_m: float = 0.0       # a route end the track never turned at is pushed out this far
     early_turn_hypothesis: str = "coasting"  # also predict turns at the farthest centres seen (Track.route_seen):
                                            # "off" | "coasting" (while the track is unseen) | "always"
     reverse_hypothesis_m: float = 0.0      # a track on no learned route this close to the rover may also turn back now
     wall_turn_hypothesis: bool = True      # a route-less track heading into the static map also turns back there
     wall_turn_min_seen_s: float = 1.0      # ...once followed this long (vehicle s): a fresh track's heading is a guess
-    hidden_turn_hypothesis: bool = False   # a coasting track on no learned route may have turned back since last seen
-    hidden_turn_spacing_m: float = 0.5     # ...at positions this far apart along its line (at most 13 of them)
-    hidden_turn_seen_within_m: float = 1.5  # ...but not this close to the rover: the lidar would see it there
+    hidden_turn_seen_within_m: float = 1.5  # lost-route stand-ins not this close to the rover: the lidar would see it there
     turnaround_s: float = 3.0              # a route-less track that slowed to a stop after cruising is turning, not
                                            # stationary, for this long (0: off)
     sim_step_s: float = 0.05               # sampling of the window / frontal tests
@@ -212,35 +187,12 @@ class ExecutiveParams:
     unlearned_route_behind_m: float = 10.0  # ...its route is taken to reach this far behind it
     detour_geometric: bool = True          # detours keep cell centres a clearance off the route (else: inflated cells)
     detour_far_end_extend_m: float = 1.5   # ...and off the route's far end extended by this much
-    detour_tight_fallback: bool = False    # with a roomy detour base: never detour on the tight grid
     retreat_hold_s: float = 1.0            # the retreat's end must stay clear this long after it
-    sidestep: bool = False                 # inside a band with no clear way on or back: drive sideways out of it
-    sidestep_max_m: float = 3.0            # ...to a free cell centre at most this far
     least_bad_move_penalty_m: float = 0.2  # no clear way out: going on / backing out must beat standing by this
-    # the joint motion arbiter (iaco_onboard/arbiter.py; experimental, off by default)
-    joint_arbiter: bool = False            # rollouts of go / wait / retreat instead of the joint passage test
-    arbiter_frontal_defer_s: float = 1.5   # a frontal (Case 3) conflict keeps the paper's answer unless standing is hit sooner
-    arbiter_near_m: float = 4.0            # a track this close also counts as going straight on...
-    arbiter_straight_s: float = 3.0        # ...for this long
-    arbiter_horizon_s: float = 24.0        # rollouts this long (vehicle clock)...
-    arbiter_step_s: float = 0.1            # ...sampled this often
-    arbiter_wait_step_s: float = 0.5       # wait durations tried
-    arbiter_exit_margin_m: float = 0.3     # a rollout counts until the rover is this far past the band stretch
-    arbiter_retreat_step_m: float = 1.0    # retreat distances tried, up to arbiter_retreat_max_m
-    arbiter_retreat_max_m: float = 6.0
-    arbiter_retreat_wait_step_s: float = 2.0
-    retreat_urgent_s: float = 3.0          # outside the bands, back out only when standing is hit this soon
-    late_time_factor: float = 1.2          # the late rollout of every drive: this much slower...
-    late_lag_s: float = 0.3                # ...and starting this much later
     follower_decel_m_s2: float = 0.5       # the follower's ramp into sharp vertices and the goal
     min_speed_m_s: float = 0.1             # the follower's least speed while moving
     turn_in_place_rad: float = 0.6         # the follower turns in place beyond this heading error
     corner_pause_s: float = 0.2            # extra time at each sharp vertex
-    stop_zone: bool = True                 # the arbiter's rollouts keep tracks out of the safety layer's stop zone
-    passage_stop_zone: bool = False        # ...and so does the joint passage test (fewer contacts, longer waits)
-    stop_zone_margin_m: float = 0.2        # SafetyParams.margin_m
-    stop_zone_reaction_s: float = 0.15     # SafetyParams.reaction_time_s
-    stop_zone_decel_m_s2: float = 1.0      # SafetyParams.decel_m_s2
 
     def validate(self) -> None:
         require(self.rover_diameter_m > 0, f"rover_diameter_m must be > 0, got {self.rover_diameter_m}")
@@ -256,10 +208,8 @@ class ExecutiveParams:
         require(self.min_obstacle_speed_m_s >= 0, "min_obstacle_speed_m_s must be >= 0")
         require(self.unknown_route_horizon_s > 0, "unknown_route_horizon_s must be > 0")
         require(self.route_stale_m > 0, "route_stale_m must be > 0")
-        require(self.unseen_end_extend_m >= 0, "unseen_end_extend_m must be >= 0")
         require(self.reverse_hypothesis_m >= 0, "reverse_hypothesis_m must be >= 0")
         require(self.wall_turn_min_seen_s >= 0, "wall_turn_min_seen_s must be >= 0")
-        require(self.hidden_turn_spacing_m > 0, "hidden_turn_spacing_m must be > 0")
         require(self.hidden_turn_seen_within_m >= 0, "hidden_turn_seen_within_m must be >= 0")
         require(self.turnaround_s >= 0, "turnaround_s must be >= 0")
         require(self.least_bad_move_penalty_m >= 0, "least_bad_move_penalty_m must be >= 0")
@@ -282,26 +232,10 @@ class ExecutiveParams:
         require(self.retreat_speed_m_s >= 0, "retreat_speed_m_s must be >= 0")
         require(self.retreat_margin_m >= 0, "retreat_margin_m must be >= 0")
         require(self.retreat_hold_s >= 0, "retreat_hold_s must be >= 0")
-        require(self.sidestep_max_m > 0, "sidestep_max_m must be > 0")
-        require(self.arbiter_horizon_s >= 1.0, "arbiter_horizon_s must be >= 1")
-        require(self.arbiter_frontal_defer_s >= 0, "arbiter_frontal_defer_s must be >= 0")
-        require(self.arbiter_near_m >= 0 and self.arbiter_straight_s >= 0, "arbiter_near_m / arbiter_straight_s must be >= 0")
-        require(0 < self.arbiter_wait_step_s <= self.arbiter_horizon_s, "arbiter_wait_step_s must be in (0, horizon]")
-        require(0 < self.arbiter_step_s <= 0.25, "arbiter_step_s must be in (0, 0.25]")
-        require(self.arbiter_exit_margin_m >= 0, "arbiter_exit_margin_m must be >= 0")
-        require(self.arbiter_retreat_step_m > 0, "arbiter_retreat_step_m must be > 0")
-        require(self.arbiter_retreat_max_m >= 0, "arbiter_retreat_max_m must be >= 0")
-        require(self.arbiter_retreat_wait_step_s > 0, "arbiter_retreat_wait_step_s must be > 0")
-        require(self.retreat_urgent_s >= 0, "retreat_urgent_s must be >= 0")
-        require(self.late_time_factor >= 1.0, "late_time_factor must be >= 1")
-        require(self.late_lag_s >= 0, "late_lag_s must be >= 0")
         require(self.follower_decel_m_s2 > 0, "follower_decel_m_s2 must be > 0")
         require(0 < self.min_speed_m_s <= self.rover_speed_m_s, "min_speed_m_s must be in (0, rover_speed_m_s]")
         require(self.turn_in_place_rad >= 0, "turn_in_place_rad must be >= 0")
         require(self.corner_pause_s >= 0, "corner_pause_s must be >= 0")
-        require(self.stop_zone_margin_m >= 0, "stop_zone_margin_m must be >= 0")
-        require(self.stop_zone_reaction_s >= 0, "stop_zone_reaction_s must be >= 0")
-        require(self.stop_zone_decel_m_s2 > 0, "stop_zone_decel_m_s2 must be > 0")
         require(self.stand_horizon_s >= 0, "stand_horizon_s must be >= 0")
         require(self.entry_hysteresis_m >= 0, "entry_hysteresis_m must be >= 0")
         require(self.detour_learn_s >= 0, "detour_learn_s must be >= 0")
@@ -330,11 +264,7 @@ def fold_route_position(l_doc_m: float, l_do_m: float) -> tuple[float, bool]:
 class ObstacleMotion:
     """Predicted obstacle motion, map frame.  ``kind``: ``"reciprocating"`` on segment
     a→b (position ``u0_m`` from a, heading to b when ``forward``), ``"linear"`` from a
-    along a→b at ``speed_m_s`` (not folded), ``"ray"`` from a to b at ``speed_m_s``, then
-    standing at b (the arbiter's "it goes straight on" hypothesis), ``"sweep"``: anywhere on
-    the line through a along a→b within ``speed_m_s * t`` of a (at most |ab|) — a
-    reciprocating obstacle whose route ends are unknown, which may turn at any moment
-    (:meth:`positions` gives a; the arbiter measures to the segment) — or ``"stationary"`` at a."""
+    along a→b at ``speed_m_s`` (not folded), or ``"stationary"`` at a."""
 
     kind: str
     a: XY
@@ -364,10 +294,8 @@ class ObstacleMotion:
         """(n, 2) positions at times ``t`` (s from now)."""
         t = np.atleast_1d(np.asarray(t, dtype=float))
         a, d = np.asarray(self.a, dtype=float), self._dir()
-        if self.kind in ("stationary", "sweep") or self.speed_m_s <= 0:
+        if self.kind == "stationary" or self.speed_m_s <= 0:
             return np.repeat(a[None, :], len(t), axis=0)
-        if self.kind == "ray":
-            return a[None, :] + np.minimum(self.speed_m_s * t, self.length_m)[:, None] * d[None, :]
         if self.kind == "linear" or self.length_m <= 0:
             return a[None, :] + (self.speed_m_s * t)[:, None] * d[None, :]
         u, _ = self._fold(t)
@@ -376,11 +304,8 @@ class ObstacleMotion:
     def velocities(self, t) -> np.ndarray:
         t = np.atleast_1d(np.asarray(t, dtype=float))
         d = self._dir()
-        if self.kind in ("stationary", "sweep") or self.speed_m_s <= 0:
+        if self.kind == "stationary" or self.speed_m_s <= 0:
             return np.zeros((len(t), 2))
-        if self.kind == "ray":
-            moving = (self.speed_m_s * t < self.length_m).astype(float)
-            return (moving * self.speed_m_s)[:, None] * d[None, :]
         if self.kind == "linear" or self.length_m <= 0:
             return np.repeat((self.speed_m_s * d)[None, :], len(t), axis=0)
         _, sign = self._fold(t)
@@ -397,8 +322,6 @@ class ObstacleMotion:
         return min(((target - w0) % (2 * length)) / self.speed_m_s for target in (u_m, 2 * length - u_m))
 
     def swept_segment(self) -> tuple[XY, XY]:
-        if self.kind == "sweep":
-            return ((2 * self.a[0] - self.b[0], 2 * self.a[1] - self.b[1]), self.b)
         return (self.a, self.b)
 
 
@@ -411,20 +334,6 @@ def motion_from_track(track: Track, params: ExecutiveParams) -> ObstacleMotion:
         a, b = (tuple(map(float, track.route[0])), tuple(map(float, track.route[1])))
         ab = np.subtract(b, a)
         length = float(np.hypot(*ab))
-        if params.unseen_end_extend_m > 0 and length > 1e-6:
-            # an end the track was never seen to turn at is a guess (the farthest centre seen,
-            # or the free space ahead): the obstacle may run on past it
-            u = ab / length
-            turns = np.asarray(track.turning_points, dtype=float).reshape(-1, 2)
-            def seen(end) -> bool:
-                return bool(len(turns)) and float(np.min(np.hypot(*(turns - np.asarray(end)).T))) <= 0.4
-            ext = params.unseen_end_extend_m
-            if not seen(a):
-                a = (a[0] - u[0] * ext, a[1] - u[1] * ext)
-            if not seen(b):
-                b = (b[0] + u[0] * ext, b[1] + u[1] * ext)
-            ab = np.subtract(b, a)
-            length = float(np.hypot(*ab))
         if length > 1e-6:
             rel = np.subtract(pos, a)
             u0 = float(np.dot(rel, ab) / length)
@@ -449,8 +358,7 @@ def linear_reach_m(track: Track, params: ExecutiveParams) -> float:
     return max(float(track.speed_m_s), float(track.cruise_speed_m_s)) * params.unknown_route_horizon_s
 
 
-def track_hypotheses(track: Track, params: ExecutiveParams, rover: XY | None = None,
-                     now_s: float | None = None) -> list[Track]:
+def track_hypotheses(track: Track, params: ExecutiveParams, rover: XY | None = None) -> list[Track]:
     """The motion hypotheses of one track (module docstring, "Motion hypotheses"): the
     executive evaluates each and keeps the most restrictive decision.  Those of
     :func:`_guessed_motion_hypotheses`, and (``wall_turn_hypothesis``) a route-less moving
@@ -458,7 +366,7 @@ def track_hypotheses(track: Track, params: ExecutiveParams, rover: XY | None = N
     (``Track.free_travel_m``) also as reciprocating (Hypothesis 4) with its turn there, at
     the wall: it cannot run on through it (an obstacle that just crossed the path and
     turns back, unseen, at a wall corner meets a rover following behind it)."""
-    hyps = _guessed_motion_hypotheses(track, params, rover, now_s)
+    hyps = _guessed_motion_hypotheses(track, params, rover)
     if params.wall_turn_hypothesis:
         turned = wall_turn_track(track, params)
         if turned is not None:
@@ -489,21 +397,12 @@ def wall_turn_track(track: Track, params: ExecutiveParams) -> Track | None:
     return replace(track, route=(far, wall), route_seen=None)
 
 
-def _guessed_motion_hypotheses(track: Track, params: ExecutiveParams, rover: XY | None = None,
-                               now_s: float | None = None) -> list[Track]:
+def _guessed_motion_hypotheses(track: Track, params: ExecutiveParams, rover: XY | None = None) -> list[Track]:
     """The hypotheses for a prediction resting on a guess:
 
     * A route-less track that slowed below ``min_obstacle_speed_m_s`` after cruising, within
       ``turnaround_s`` of last moving: it is reversing (Hypothesis 4), so two tracks setting
       off at its cruise speed one way and the other — not a stationary obstacle.
-    * A route-less moving track coasting unseen at ``now_s`` (``hidden_turn_hypothesis``):
-      itself, and turned back at any moment since it was last seen — now (at its predicted
-      position) or as early as its last sighting (as far back from there as it has
-      coasted), at positions ``hidden_turn_spacing_m`` apart, all moving the other way at
-      its speed; none within ``hidden_turn_seen_within_m`` of ``rover`` (the lidar sees that
-      close, and a body seen there is a track of its own).  A body that turns behind a wall
-      does not run on straight.  Off by default: it measured no better in the campaign
-      (more waiting put the rover in another obstacle's band).
     * A route-less moving track within ``reverse_hypothesis_m`` of ``rover`` (off by
       default): itself, and turned back now.
     * A track whose route has a guessed end (``Track.route_seen``; while coasting, or always,
@@ -519,17 +418,6 @@ def _guessed_motion_hypotheses(track: Track, params: ExecutiveParams, rover: XY 
         # new static obstacle — it sets off again at its cruise speed, one way or the other
         ux, uy = track.vx_m_s / speed, track.vy_m_s / speed
         return [replace(track, vx_m_s=k * cruise * ux, vy_m_s=k * cruise * uy, speed_m_s=cruise) for k in (1.0, -1.0)]
-    if (track.route is None and params.hidden_turn_hypothesis and track.coasting and now_s is not None
-            and speed >= params.min_obstacle_speed_m_s and now_s > track.last_seen_s):
-        # unseen, it may have turned anywhere from its last sighting to its predicted position
-        # (Hypothesis 4: it reciprocates); now it is somewhere on that line coming back
-        back_m = 2.0 * speed * (now_s - track.last_seen_s)
-        n = min(12, int(math.ceil(back_m / params.hidden_turn_spacing_m)))
-        ux, uy = track.vx_m_s / speed, track.vy_m_s / speed
-        turned = [replace(track, x_m=track.x_m - ux * d, y_m=track.y_m - uy * d,
-                          vx_m_s=-track.vx_m_s, vy_m_s=-track.vy_m_s) for d in np.linspace(0.0, back_m, n + 1)]
-        return [track] + [h for h in turned if rover is None
-                          or math.dist(rover, (h.x_m, h.y_m)) >= params.hidden_turn_seen_within_m]
     if (track.route is None and params.reverse_hypothesis_m > 0 and rover is not None
             and math.dist(rover, (track.x_m, track.y_m)) <= params.reverse_hypothesis_m
             and track.speed_m_s >= params.min_obstacle_speed_m_s):
@@ -975,16 +863,68 @@ def joint_stretch(poly: Polyline, hazards: Sequence[Hazard], step_m: float = 0.0
 Drive = tuple  # (t s from now, arc length m) knots of the rover's drive along a path
 
 
+def sharp_vertices(poly: Polyline, corner_angle_rad: float) -> list[tuple[float, float]]:
+    """(arc length m, turn angle rad) of the vertices of ``poly`` turning by more than
+    ``corner_angle_rad`` (zero-length segments skipped)."""
+    pts = poly.p
+    keep = np.concatenate([[True], np.hypot(*np.diff(pts, axis=0).T) > 1e-9]) if len(pts) > 1 else [True]
+    q = Polyline(pts[np.asarray(keep, dtype=bool)])
+    out = []
+    for i in range(1, len(q.p) - 1):
+        a, b = q.seg[i - 1], q.seg[i]
+        la, lb = q.seg_len[i - 1], q.seg_len[i]
+        turn = math.acos(max(-1.0, min(1.0, float(np.dot(a, b) / (la * lb)))))
+        if turn > corner_angle_rad:
+            out.append((float(q.cum[i]), turn))
+    return out
+
+
+def follower_drive(corners: Sequence[tuple[float, float]], s_from: float, s_to: float, v0: float, v_cap: float,
+                   p: ExecutiveParams, accel: float) -> tuple[np.ndarray, np.ndarray]:
+    """Knots (t s, arc length m) of driving a path from ``s_from`` to ``s_to`` (either way)
+    as the follower does (:mod:`iaco_onboard.follower`), starting at speed ``v0`` and
+    stopping at ``s_to``: speed ``min(v_cap, sqrt(v0² + 2 accel u), sqrt(2 a_f d))`` with
+    ``u`` the distance since the start or the last sharp vertex, ``d`` the distance to the
+    next sharp vertex or the end, ``a_f = follower_decel_m_s2``, at least ``min_speed_m_s``;
+    each sharp vertex of ``corners`` (:func:`sharp_vertices`) turning by θ costs a turn in
+    place of ``max(0, θ - turn_in_place_rad) / corner_yaw_rate_rad_s + corner_pause_s``."""
+    length = abs(s_to - s_from)
+    if length < 1e-6:
+        return np.array([0.0]), np.array([s_from])
+    sign = 1.0 if s_to > s_from else -1.0
+    n = max(2, int(math.ceil(length / 0.02)) + 1)
+    u = np.linspace(0.0, length, n)
+    marks = sorted((abs(c - s_from), turn) for c, turn in corners
+                   if 1e-6 < sign * (c - s_from) < length - 1e-6)
+    stops = np.array([m for m, _ in marks] + [length])
+    k = np.searchsorted(stops, u, side="left")           # index of the next stop (vertex or end)
+    k = np.minimum(k, len(stops) - 1)
+    d_next = stops[k] - u
+    prev = np.concatenate([[0.0], stops[:-1]])[k]
+    first_leg = k == 0
+    v_acc = np.where(first_leg, np.sqrt(v0 * v0 + 2.0 * accel * u), np.sqrt(2.0 * accel * np.maximum(u - prev, 0.0)))
+    v_dec = np.sqrt(2.0 * p.follower_decel_m_s2 * np.maximum(d_next, 0.0))
+    v = np.clip(np.minimum(np.minimum(v_acc, v_dec), v_cap), p.min_speed_m_s, v_cap)
+    v_mid = 0.5 * (v[1:] + v[:-1])
+    t = np.concatenate([[0.0], np.cumsum(np.diff(u) / v_mid)])
+    # turning in place at each sharp vertex
+    for m, turn in marks:
+        dwell = max(0.0, turn - p.turn_in_place_rad) / p.corner_yaw_rate_rad_s + p.corner_pause_s
+        t = np.where(u >= m - 1e-9, t + dwell, t)
+        j = int(np.searchsorted(u, m - 1e-9))            # stand at the vertex during the turn
+        if 0 < j < len(u):
+            t = np.insert(t, j, t[j] - dwell)
+            u = np.insert(u, j, u[j])
+    return t, s_from + sign * u
+
+
 def drive_path(poly: Polyline, v0_m_s: float, v_r: float, params: ExecutiveParams) -> Drive:
     """Knots (t s from now, arc length m) of the rover driving ``poly`` from its first point
-    as the follower does (:func:`iaco_onboard.arbiter.follower_drive`): from ``v0_m_s``
-    up to ``v_r`` at ``start_accel_m_s2``, ramping down into every sharp vertex at
-    ``follower_decel_m_s2`` (down to ``min_speed_m_s``), turning there, and stopping at the
-    path's end.  A lump dwell at each vertex with V_R up to it put the rover ~0.2 m ahead
-    of where it was 1.5 s before a 30-degree vertex: enough to judge a passage clear that
-    was not."""
-    lane = Lane(poly, None, params.corner_angle_rad)
-    return follower_drive(lane, 0.0, poly.total, min(max(v0_m_s, 0.0), v_r), v_r, params,
+    as the follower does (:func:`follower_drive`): from ``v0_m_s`` up to ``v_r`` at
+    ``start_accel_m_s2``, ramping down into every sharp vertex, turning there, and stopping
+    at the path's end."""
+    corners = sharp_vertices(poly, params.corner_angle_rad)
+    return follower_drive(corners, 0.0, poly.total, min(max(v0_m_s, 0.0), v_r), v_r, params,
                           params.start_accel_m_s2)
 
 
@@ -1029,26 +969,6 @@ def joint_passage(poly: Polyline, hazards: Sequence[Hazard], s_in: float, s_out:
     return worst_margin(rov, ts, hazards)
 
 
-def passage_zone_blocked(poly: Polyline, hazards: Sequence[Hazard], s_in: float, s_out: float, drive: Drive,
-                         step_s: float, params: ExecutiveParams) -> int | None:
-    """The id of a track that would stand in the safety layer's stop zone
-    (:func:`iaco_onboard.arbiter.stop_zone_hits`) while the rover drives ``s_in`` to
-    ``s_out`` as :func:`joint_passage` samples it, or None: a passage the safety layer
-    would stop half-way (inside a band) is no passage."""
-    if not hazards or not params.passage_stop_zone or len(poly.seg) == 0:
-        return None
-    ts, arc, speed = _passage_samples(drive, s_in, s_out, step_s)
-    if len(ts) == 0:
-        return None
-    rov, direction = poly.point_at(arc), poly.directions_at(arc)
-    for h in hazards:
-        rel = h.motion.positions(ts) - rov
-        if np.any(stop_zone_hits(rel, direction, speed, max(2.0 * h.clearance_m - params.rover_diameter_m, 0.0),
-                                 params)):
-            return h.track_id
-    return None
-
-
 def plan_retreat(trail: Polyline | None, hazards: Sequence[Hazard], params: ExecutiveParams,
                  lag_s: float) -> tuple[tuple[XY, ...], float, int | None] | None:
     """Backing out along the trail already driven (``trail``: rover first, then older
@@ -1081,47 +1001,6 @@ def plan_retreat(trail: Polyline | None, hazards: Sequence[Hazard], params: Exec
     rov = trail.point_at(arc)
     worst, who = worst_margin(rov, ts, hazards)
     return tuple(wps), worst, who
-
-
-def plan_sidestep(rover: XY, heading: np.ndarray, grid: OccupancyGrid, hazards: Sequence[Hazard],
-                  params: ExecutiveParams, lag_s: float, v_r: float) -> tuple[XY, float, int | None] | None:
-    """A way out of the bands sideways: straight to the free cell centre (within
-    ``sidestep_max_m``, the segment's cells free on the planning ``grid``) that lies
-    ``retreat_margin_m`` outside every band and keeps the best margin (as
-    :func:`joint_passage`) while the rover turns towards it (from ``heading``, at
-    ``corner_yaw_rate_rad_s``), drives there at ``v_r`` after ``lag_s`` and stands there
-    ``retreat_hold_s``.  Returns (target, worst margin, its track) or None (no such cell)."""
-    p = params
-    here = grid.xy_to_cell(*rover)
-    if not grid.in_bounds(here):
-        return None
-    reach = int(math.ceil(p.sidestep_max_m / grid.resolution_m))
-    rows = np.arange(max(0, here[0] - reach), min(grid.rows, here[0] + reach + 1))
-    cols = np.arange(max(0, here[1] - reach), min(grid.cols, here[1] + reach + 1))
-    cells = np.array([(r, c) for r in rows for c in cols if not grid.occupied[r, c] and (r, c) != here])
-    if len(cells) == 0:
-        return None
-    centres = grid.cells_center_xy(cells)
-    dist = np.hypot(*(centres - np.asarray(rover)[None, :]).T)
-    keep = (dist <= p.sidestep_max_m) & ~band_mask(centres, hazards, p.retreat_margin_m)
-    best = None
-    h = np.asarray(heading, dtype=float)
-    h = h / max(float(np.hypot(*h)), 1e-9)
-    a = p.start_accel_m_s2
-    for cell, xy, d in zip(cells[keep], centres[keep], dist[keep]):
-        if any(grid.occupied[c] for c in supercover_cells(here, (int(cell[0]), int(cell[1])))):
-            continue
-        u = (xy - np.asarray(rover)) / d
-        turn = math.acos(max(-1.0, min(1.0, float(np.dot(h, u)))))
-        t0 = lag_s + (turn / p.corner_yaw_rate_rad_s if turn > p.turn_in_place_rad else 0.0) + v_r / (2.0 * a)
-        t_end = t0 + d / v_r
-        ts = np.arange(0.0, t_end + p.retreat_hold_s + p.sim_step_s, p.sim_step_s)
-        arc = np.clip((ts - t0) * v_r, 0.0, d)
-        rov = np.asarray(rover)[None, :] + arc[:, None] * u[None, :]
-        worst, who = worst_margin(rov, ts, hazards)
-        if best is None or (worst, -t_end) > (best[1], -best[3]):
-            best = ((float(xy[0]), float(xy[1])), worst, who, t_end)
-    return None if best is None else best[:3]
 
 
 def standing_margin(rover: XY, hazards: Sequence[Hazard], horizon_s: float, step_s: float) -> tuple[float, int | None]:
@@ -1214,7 +1093,6 @@ def _worst_hypothesis(decisions: Sequence[Decision]) -> Decision:
 
 #: The named rules by which the executive lets a less restrictive action win over a
 #: clearance STOP (each has its own test; :func:`overrule` records which one applied).
-ARBITER_VERDICT = "arbiter_verdict"      # the arbiter rolled this track out with the rest: its verdict stands
 BACK_OUT_OF_BAND = "back_out_of_band"    # a track closing in on a rover standing in its band: back out
 DRIVE_OUT_OF_BAND = "drive_out_of_band"  # ...or drive on, when the joint test says that beats standing
 
@@ -1254,7 +1132,6 @@ class CollisionExecutive:
         #: ``detour_margin_m``) off the obstacle and its route
         self.static_grid: OccupancyGrid | None = None
         self._hold: Decision | None = None
-        self._least_bad_kind: str | None = None   # the arbiter's last choice when nothing was clear
         self._path_cells = _PathCellCache()
         self.detour_plans = 0      # times a detour was planned (adopted or not): for benchmarks
         #: (blocked grid, start, sub-goal) -> PlanResult: while the rover waits (a WAIT hold
@@ -1279,7 +1156,6 @@ class CollisionExecutive:
 
     def reset(self) -> None:
         self._hold = None
-        self._least_bad_kind = None
 
     @property
     def holding(self) -> Decision | None:
@@ -1309,7 +1185,7 @@ class CollisionExecutive:
         rs = self._path_cells.cells(grid, poly)
         evals = []
         for t in confirmed:
-            hyps = track_hypotheses(t, p, rover, now_s)
+            hyps = track_hypotheses(t, p, rover)
             # a detour planned for one hypothesis keeps off the routes of the others too (a
             # route seen short, while the track coasts, put a sub-goal 0.35 m from the real end)
             self._sibling_routes = [motion_from_track(h, p).swept_segment() for h in hyps
@@ -1317,34 +1193,18 @@ class CollisionExecutive:
             evals.append(_worst_hypothesis([self._evaluate(now_s, rover, poly, rs, pts, grid, h, v_r) for h in hyps]))
         self._sibling_routes = []
         retreat = None
-        hazard_ids: frozenset[int] = frozenset()   # the tracks the arbiter rolled out
-        stand_margin = math.inf      # the arbiter's: standing here stays this clear (m)...
-        stand_contact = math.inf     # ...and is first hit this many seconds from now
         if p.joint_test and p.window_test and confirmed:
             trail = None
             if trail_xy is not None:
                 tp = np.asarray(trail_xy, dtype=float).reshape(-1, 2)
                 if len(tp) >= 2:
                     trail = Polyline(np.vstack([np.asarray(rover)[None, :], tp]))
-            if p.joint_arbiter:
-                joint, choice, hazard_ids = self._joint_rollout(now_s, rover, poly, grid, confirmed, v_r, trail,
-                                                                measured_speed_m_s)
-                if choice is not None:
-                    stand_margin, stand_contact = choice.stand_margin_m, choice.stand_contact_s
-                retreat = joint if joint is not None and joint.action is Action.RETREAT else None
-            else:
-                joint, retreat = self._joint(now_s, rover, poly, grid, confirmed, v_r, trail, measured_speed_m_s)
+            joint, retreat = self._joint(now_s, rover, poly, grid, confirmed, v_r, trail, measured_speed_m_s)
         else:
             joint = None
         if evals:
             best = most_restrictive(evals)
-            frontal = [d for d in evals if d.case == 3 and d.action in (Action.WAIT, Action.DETOUR)]
-            if p.joint_arbiter and joint is not None and frontal and joint.action is Action.RETREAT \
-                    and stand_contact > p.arbiter_frontal_defer_s:
-                # a frontal conflict is the paper's Case 3: its detour (or its wait to learn the
-                # route first) handles it; backing away only when standing is hit very soon
-                best = most_restrictive(frontal)
-            elif joint is not None:
+            if joint is not None:
                 if joint.l_rc_m == 0.0 and joint.action in (Action.CONTINUE, Action.RETREAT):
                     # inside a band the joint test decides between going on and backing out:
                     # no per-track WAIT keeps the rover standing in it
@@ -1353,17 +1213,10 @@ class CollisionExecutive:
                     if best.action is Action.CONTINUE:
                         # the paper's quantities when nothing was overruled, else the joint reason
                         best = most_restrictive(kept) if len(kept) == len(evals) else joint
-                elif p.joint_arbiter and best.action is Action.DETOUR:
-                    pass  # outside the bands the paper's detour leaves the route: no need to back out
                 elif joint.action.severity > best.action.severity:
                     # elsewhere the per-track tests (the paper's quantities) win ties
                     best = joint
-            if joint is not None:
                 evals.append(joint)
-            if p.joint_arbiter and best.action is Action.STOP and best.test == "clearance" and joint is not None \
-                    and best.track_id in hazard_ids:
-                # the arbiter has rolled this track out with the rest: its verdict, not a stop on the spot
-                best = overrule(joint, best, ARBITER_VERDICT)
             if best.action is Action.STOP and best.test == "clearance":
                 tr = next((t for t in confirmed if t.id == best.track_id), None)
                 closing = tr is not None and (rover[0] - tr.x_m) * tr.vx_m_s + (rover[1] - tr.y_m) * tr.vy_m_s > 0
@@ -1371,7 +1224,7 @@ class CollisionExecutive:
                     # it is closing in on a rover standing in a band: back out instead of stopping
                     best = overrule(retreat, best, BACK_OUT_OF_BAND)
                 elif (closing and joint is not None and joint.l_rc_m == 0.0 and joint.action is Action.CONTINUE
-                      and tr.id in {h.track_id for h in self._hazards(confirmed, rover, now_s)}):
+                      and tr.id in {h.track_id for h in self._hazards(confirmed, rover)}):
                     # ...or drive on when the joint test (this track among its hazards) says that
                     # beats standing: a stop in the band lets it run into the rover
                     best = overrule(joint, best, DRIVE_OUT_OF_BAND)
@@ -1379,29 +1232,23 @@ class CollisionExecutive:
             best = replace(best, others=others)
         else:
             best = Decision(Action.CONTINUE, 0, "no confirmed track", now_s)
-        # the WAIT hold: only a STOP overrides it; at its end the situation is re-checked
+        # the WAIT hold: only a STOP or a RETREAT overrides it; at its end the situation is re-checked
         if self._hold is not None:
             until = self._hold.until_s if self._hold.until_s is not None else now_s
-            if (now_s < until and best.action not in (Action.STOP, Action.RETREAT) and best.test != "sidestep"
-                    and stand_margin >= -0.02):
+            if now_s < until and best.action not in (Action.STOP, Action.RETREAT):
                 return replace(self._hold, stamp_s=now_s, wait_s=until - now_s)
             self._hold = None
         if best.action is Action.WAIT:
             best = replace(best, until_s=now_s + best.wait_s)
-            if not (p.joint_arbiter and best.test == "joint"):  # the arbiter's waits are re-decided every scan
-                self._hold = best
+            self._hold = best
         return best
 
     # ------------------------------------------------------------ joint tests
-    def _hazards(self, tracks: Sequence[Track], rover: XY | None = None, now_s: float | None = None) -> list[Hazard]:
-        """The confirmed moving tracks old enough to predict.  With the arbiter and a
-        ``rover`` position, a track within ``arbiter_near_m`` that is predicted on a learned
-        route also counts as a second hazard going straight on at its measured velocity for
-        ``arbiter_straight_s`` (a route end seen short, a turn not where learned), and one
-        on no learned route as sweeping its line both ways (it may turn back at any moment)."""
+    def _hazards(self, tracks: Sequence[Track], rover: XY | None = None) -> list[Hazard]:
+        """The confirmed moving tracks old enough to predict, one hazard per motion hypothesis."""
         p = self.params
         out = []
-        for t in (h for tr in tracks for h in track_hypotheses(tr, p, rover, now_s)):
+        for t in (h for tr in tracks for h in track_hypotheses(tr, p, rover)):
             if t.last_seen_s - t.first_seen_s < p.min_track_age_s:
                 continue
             m = motion_from_track(t, p)
@@ -1411,21 +1258,6 @@ class CollisionExecutive:
             clr = 0.5 * (p.rover_diameter_m + do)
             t_rw = eq5_wait_s(p.rover_diameter_m, p.rover_speed_m_s, do, m.speed_m_s)
             out.append(Hazard(t.id, m, clr, clr + p.wait_margin_m, t_rw))
-            speed = float(t.speed_m_s)
-            if (p.joint_arbiter and rover is not None and m.kind == "reciprocating" and p.arbiter_straight_s > 0
-                    and speed >= p.min_obstacle_speed_m_s and math.dist(rover, (t.x_m, t.y_m)) <= p.arbiter_near_m):
-                reach = speed * p.arbiter_straight_s
-                end = (t.x_m + t.vx_m_s / speed * reach, t.y_m + t.vy_m_s / speed * reach)
-                ray = ObstacleMotion("ray", (float(t.x_m), float(t.y_m)), (float(end[0]), float(end[1])), 0.0, True, speed)
-                out.append(Hazard(t.id, ray, clr, clr + p.wait_margin_m, t_rw))
-            if (p.joint_arbiter and rover is not None and m.kind == "linear" and p.arbiter_straight_s > 0
-                    and math.dist(rover, (t.x_m, t.y_m)) <= p.arbiter_near_m):
-                # route ends unknown: it may turn back at any moment
-                reach = m.speed_m_s * p.arbiter_straight_s
-                d = np.subtract(m.b, m.a) / max(m.length_m, 1e-9)
-                end = (float(t.x_m + d[0] * reach), float(t.y_m + d[1] * reach))
-                sweep = ObstacleMotion("sweep", (float(t.x_m), float(t.y_m)), end, 0.0, True, m.speed_m_s)
-                out.append(Hazard(t.id, sweep, clr, clr + p.wait_margin_m, t_rw))
         return out
 
     def _joint(self, now, rover, poly: Polyline, grid, tracks, v_r, trail: Polyline | None,
@@ -1434,7 +1266,7 @@ class CollisionExecutive:
         (the joint decision or None when no band lies ahead, a RETREAT that is clear or
         at least better than standing, or None)."""
         p = self.params
-        hazards = self._hazards(tracks, rover, now)
+        hazards = self._hazards(tracks, rover)
         stretch = joint_stretch(poly, hazards) if hazards else None
         if stretch is None:
             return None, None
@@ -1456,9 +1288,6 @@ class CollisionExecutive:
             drives = (self._drive(poly, v_now, v_r), self._drive(poly, 0.0, v_r))
             res = [joint_passage(poly, hazards, s_in, s_out, dr, p.sim_step_s) for dr in drives]
             worst, who = min(res, key=lambda r: r[0])
-            blocker = passage_zone_blocked(poly, hazards, s_in, s_out, drives[0], p.sim_step_s, p)
-            if blocker is not None and worst > p.passage_margin_m + p.entry_hysteresis_m:
-                worst, who = min(worst, p.passage_margin_m), blocker   # the safety layer would stop it in the band
             # entering wants entry_hysteresis_m more margin than going on inside does: a
             # prediction that shifts by a few cm once in the band must not turn into a back-out
             if worst > p.passage_margin_m + p.entry_hysteresis_m:
@@ -1480,10 +1309,6 @@ class CollisionExecutive:
                   else (self._drive(poly, v_now, v_r),))
         fwd, fwho = min((joint_passage(poly, hazards, 0.0, s_out, dr, p.sim_step_s) for dr in drives),
                         key=lambda r: r[0])
-        blocker = passage_zone_blocked(poly, hazards, 0.0, s_out, drives[0], p.sim_step_s, p)
-        if blocker is not None and fwd > p.passage_margin_m:
-            # going on would be stopped by the safety layer inside the band: not a way out
-            fwd, fwho = p.passage_margin_m, blocker
         nearly_standing = v_now <= 0.3 * v_r
         going_on = Decision(Action.CONTINUE, 2, f"inside the bands of tracks {ids}: going on clears them in "
                             f"{s_out:.2f} m (margin {fwd:.2f} m): continue (never stop in a band)", track_id=fwho,
@@ -1525,18 +1350,6 @@ class CollisionExecutive:
                 return retreat, retreat
             if rmargin > stay + 0.1:
                 retreat_better = retreat
-        if p.sidestep:
-            lag_side = p.reaction_time_s + v_now / p.stop_decel_m_s2
-            side = plan_sidestep(rover, poly.tangent_at(0.0)[0], grid, hazards, p, lag_side, v_r)
-            if side is not None and (side[1] > p.passage_margin_m or side[1] > max(stay, fwd, ret[1] if ret else -math.inf) + 0.2):
-                target, smargin, swho = side
-                return Decision(Action.DETOUR, 2, f"inside the bands of tracks {ids}: track {fwho} would meet the rover "
-                                f"going on (margin {fwd:.2f} m), standing {stay:.2f} m"
-                                f"{'' if ret is None else f', backing out {ret[1]:.2f} m'}: step aside to "
-                                f"({target[0]:.2f}, {target[1]:.2f}), {math.dist(rover, target):.2f} m, out of the bands "
-                                f"(margin {smargin:.2f} m)", track_id=swho if swho is not None else fwho, test="sidestep",
-                                c_doc_m=smargin, detour_xy=(target,), rejoin_index=0, subgoal_xy=target,
-                                **common), retreat_better
         # no clear way out: the least bad of going on, backing out and standing
         # (moving must beat standing by least_bad_move_penalty_m: a near tie is no reason to drive into it)
         k = p.least_bad_move_penalty_m
@@ -1555,66 +1368,6 @@ class CollisionExecutive:
                         f"bad (margin {stay:.2f} m, going on {fwd:.2f} m"
                         f"{'' if ret is None else f', backing out {ret[1]:.2f} m'}): wait {t_rw:.1f} s at {at}",
                         track_id=swho, test="joint", c_doc_m=stay, wait_s=t_rw, **common), retreat_better
-
-    def _joint_rollout(self, now, rover, poly: Polyline, grid, tracks, v_r, trail: Polyline | None,
-                       v_meas: float | None) -> tuple[Decision | None, MotionChoice | None, frozenset[int]]:
-        """The joint motion arbiter over every track's band (``joint_arbiter``;
-        :mod:`iaco_onboard.arbiter`).  Returns (its decision and its choice, both None when
-        no band lies ahead; the ids of the tracks it rolled out)."""
-        p = self.params
-        hazards = self._hazards(tracks, rover, now)
-        hazard_ids = frozenset(h.track_id for h in hazards)
-        stretch = joint_stretch(poly, hazards) if hazards else None
-        if stretch is None:
-            return None, None, hazard_ids
-        s_in, s_out = stretch
-        lane = Lane(poly, trail if p.retreat_speed_m_s > 0 else None, p.corner_angle_rad)
-        # an unknown speed is taken for cruising (the runtime always knows it)
-        v_now = v_r if v_meas is None or not math.isfinite(v_meas) else min(max(float(v_meas), 0.0), v_r)
-        # in a WAIT the rover is braking already: no reaction time before it
-        ch = choose_motion(lane, hazards, s_in, s_out, v_now, p, braking=self._hold is not None,
-                           prefer=self._least_bad_kind)
-        self._least_bad_kind = None if ch.clear else ch.kind
-        stand_ok = ch.stand_margin_m >= p.passage_margin_m
-        by_id = {h.track_id: h for h in hazards}
-        ids = ", ".join(str(i) for i in sorted({h.track_id for h in hazards}))
-        at = self._cell_label(grid, grid.xy_to_cell(*rover))
-        c_cell = grid.xy_to_cell(*poly.point_at(s_in)[0])
-        common = dict(stamp_s=now, conflict_cells=(grid.cell_number(c_cell),) if grid.in_bounds(c_cell) else (),
-                      l_rc_m=s_in, t_rc_s=s_in / v_r, track_id=ch.track_id, c_doc_m=ch.margin_m)
-        where = "inside the bands" if s_in <= 0.0 else f"{s_in:.2f} m before the bands"
-        head = (f"joint test over tracks {ids} ({where}, {s_out - s_in:.2f} m through them, "
-                f"{ch.rollouts} rollouts)")
-        margin = f"margin {ch.margin_m:.2f} m" + ("" if ch.track_id is None else f" to track {ch.track_id}")
-        least = "" if ch.clear else ", no clear way: the least bad"
-        if ch.kind == "go":
-            return Decision(Action.CONTINUE, 2, f"{head}: going on is clear ({margin}): continue" if ch.clear else
-                            f"{head}{least} is going on ({margin}): continue", test="joint", **common), ch, hazard_ids
-        if ch.kind == "wait":
-            d_act = p.stop_distance_m(v_now) + v_r * p.sim_step_s
-            why = "track in the stop zone" if ch.zone_blocked else f"going on: margin {ch.go_margin_m:.2f} m"
-            if ch.clear and s_in > d_act and stand_ok:
-                return Decision(Action.CONTINUE, 2, f"{head}: not clear now ({why}); continue, re-checked every scan "
-                                f"({s_in:.2f} m to the first band)", test="joint", **common), ch, hazard_ids
-            t_rw = by_id[ch.track_id].t_rw_s if ch.track_id in by_id else p.rover_diameter_m / v_r
-            wait = min(ch.wait_s, t_rw) if ch.clear else t_rw
-            return Decision(Action.WAIT, 2, f"{head}: {why}; standing {ch.wait_s:.1f} s then going on is "
-                            f"{'clear' if ch.clear else 'the least bad'} ({margin}): wait {wait:.1f} s at {at}",
-                            test="joint", wait_s=wait, **common), ch, hazard_ids
-        if (s_in > 0.0 or not ch.clear) and ch.stand_contact_s > p.retreat_urgent_s:
-            # time to spare (outside the bands, or no clear way out anyway): stand, re-checked
-            # every scan (the per-track tests may detour as the track comes closer), rather
-            # than back away from a far prediction
-            t_rw = by_id[ch.track_id].t_rw_s if ch.track_id in by_id else p.rover_diameter_m / v_r
-            return Decision(Action.WAIT, 2, f"{head}: no clear way on; standing meets track {ch.track_id} only in "
-                            f"{ch.stand_contact_s:.1f} s: wait {t_rw:.1f} s at {at}, re-checked every scan",
-                            test="joint", wait_s=t_rw, **common), ch, hazard_ids
-        back = float(sum(math.dist(ch.retreat_xy[i], ch.retreat_xy[i + 1]) for i in range(len(ch.retreat_xy) - 1)))
-        t_rw = by_id[ch.track_id].t_rw_s if ch.track_id in by_id else p.rover_diameter_m / v_r
-        return Decision(Action.RETREAT, 2, f"{head}: neither going on (margin {ch.go_margin_m:.2f} m) nor standing is "
-                        f"clear: back out {back:.2f} m along the trail from {at}, stand {ch.wait_s:.1f} s, go on "
-                        f"({margin}{least})", test="retreat", retreat_xy=ch.retreat_xy, wait_s=t_rw,
-                        **common), ch, hazard_ids
 
     # ---------------------------------------------------------------- per track
     def _evaluate(self, now, rover, poly, rs, pts, grid, track: Track, v_r: float) -> Decision:
@@ -1887,8 +1640,7 @@ class CollisionExecutive:
         if self.detour_fine_grid is not None and p.detour_geometric and _same_extent(self.detour_fine_grid, grid):
             roomy = self.detour_fine_grid
         bases = [b for b in (roomy, grid) if b is not None and _same_extent(b, grid)]
-        if not p.detour_tight_fallback and len(bases) == 2:
-            bases = bases[:1]  # a detour along a zero-margin corridor grazes walls: wait instead
+        bases = bases[:1]  # never the tight grid after a roomy one: a zero-margin corridor grazes walls
         attempts = [(base, cells) for base in bases for cells in ((full, near) if block_cells else (full,))]
         reach = clr + p.detour_margin_m - 1e-9
         # the route's end farther from the rover is the less certain one (seen at long range,

@@ -238,16 +238,13 @@ class OnboardConfig:
                               rover_speed_m_s=min(self.executive.rover_speed_m_s, v.max_speed_m_s),
                               retreat_speed_m_s=min(self.executive.retreat_speed_m_s, v.max_reverse_speed_m_s),
                               min_obstacle_diameter_m=v.obstacle_diameter_m,
-                              # the arbiter's rollouts drive like the follower and respect the safety layer
+                              # the joint tests' passages drive like the follower
                               follower_decel_m_s2=self.follower.max_accel_m_s2,
                               min_speed_m_s=min(self.follower.min_speed_m_s,
                                                 min(self.executive.rover_speed_m_s, v.max_speed_m_s)),
                               turn_in_place_rad=self.follower.turn_in_place_rad,
                               corner_angle_rad=self.follower.corner_angle_rad,
-                              corner_yaw_rate_rad_s=min(self.follower.max_yaw_rate_rad_s, v.max_yaw_rate_rad_s),
-                              stop_zone_margin_m=self.safety.margin_m,
-                              stop_zone_reaction_s=self.safety.reaction_time_s,
-                              stop_zone_decel_m_s2=self.safety.decel_m_s2),
+                              corner_yaw_rate_rad_s=min(self.follower.max_yaw_rate_rad_s, v.max_yaw_rate_rad_s)),
             safety=replace(self.safety, rover_diameter_m=rover_diameter_m, obstacle_diameter_m=v.obstacle_diameter_m),
             evasion=replace(self.evasion, rover_diameter_m=rover_diameter_m, min_obstacle_diameter_m=v.obstacle_diameter_m,
                             max_speed_m_s=v.max_speed_m_s, max_reverse_speed_m_s=v.max_reverse_speed_m_s,

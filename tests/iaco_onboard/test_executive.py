@@ -15,8 +15,9 @@ import pytest
 
 from iaco_onboard.executive import (BACK_OUT_OF_BAND, DRIVE_OUT_OF_BAND, CollisionExecutive, Decision,
                                     ExecutiveParams, ObstacleMotion, Polyline,
-                                    corner_dwells, drive_path, find_intersections, fold_route_position, joint_passage,
-                                    joint_stretch, most_restrictive, path_cells, rover_arc_at)
+                                    corner_dwells, drive_path, find_intersections, fold_route_position, follower_drive,
+                                    joint_passage, joint_stretch, most_restrictive, path_cells, rover_arc_at,
+                                    sharp_vertices)
 from iaco_onboard.grid import OccupancyGrid, supercover_cells
 from iaco_onboard.planners import astar
 from iaco_onboard.safety import Action
@@ -257,6 +258,37 @@ def test_corner_dwells_slow_the_rover_schedule():
     assert s == pytest.approx([0.5, 1.0, 1.5])
 
 
+def test_sharp_vertices_are_found_past_zero_length_segments():
+    p = ExecutiveParams()
+    path = Polyline(np.array([c(170), c(191), c(191), c(212), c(233), c(253)]))   # SE, then S at 233
+    corners = sharp_vertices(path, p.corner_angle_rad)
+    assert [round(s, 6) for s, _ in corners] == [round(3 * SQ2, 6)]
+    assert corners[0][1] == pytest.approx(math.pi / 4)
+
+
+def test_drive_from_standstill_matches_the_acceleration_and_cruise_by_hand():
+    p = ExecutiveParams()
+    t, s = follower_drive([], 0.0, 20.0, 0.0, 1.0, p, accel=1.0)
+    # 0.5 m to reach 1 m/s (1 s), cruise, 1 m of braking into the end at 0.5 m/s^2 (2 s)
+    at_10 = float(np.interp(10.0, s, t))
+    assert at_10 == pytest.approx(1.0 + 9.5, abs=0.1)             # (the follower's 0.1 m/s floor helps a little)
+    assert t[-1] == pytest.approx(1.0 + 18.5 + 2.0, abs=0.3)
+    assert np.all(np.diff(t) >= 0) and s[-1] == pytest.approx(20.0)
+    # backwards along the same path: the arc length decreases, same duration
+    tb, sb = follower_drive([], 20.0, 0.0, 0.0, 1.0, p, accel=1.0)
+    assert sb[-1] == pytest.approx(0.0) and tb[-1] == pytest.approx(t[-1], abs=1e-6)
+
+
+def test_a_sharp_vertex_costs_a_turn_in_place():
+    p = ExecutiveParams()
+    straight = Polyline(np.array([[0.0, 0.0], [4.0, 0.0]]))
+    bent = Polyline(np.array([[0.0, 0.0], [2.0, 0.0], [2.0, 2.0]]))
+    t_straight = drive_path(straight, 0.0, 1.0, p)[0][-1]
+    t_bent = drive_path(bent, 0.0, 1.0, p)[0][-1]
+    dwell = (math.pi / 2 - p.turn_in_place_rad) / p.corner_yaw_rate_rad_s + p.corner_pause_s
+    assert t_bent - t_straight > dwell          # the turn plus braking into / out of the vertex
+
+
 def test_case2_far_conflict_is_reported_but_not_acted_on():
     ex = CollisionExecutive(detour_planner=planner)
     # rover at 149: C is 4 * sqrt 2 = 5.66 m away, beyond side_act_within_s = 2 s
@@ -489,34 +521,15 @@ def test_frontal_detour_waits_until_the_route_is_seen_end_to_end():
         assert math.dist(q, a + t * (b - a)) >= band - 1e-9
 
 
-def test_inside_a_band_a_passage_the_safety_layer_would_stop_is_no_way_out():
+def test_inside_a_band_a_passage_that_keeps_the_clearance_goes_on():
     # rover inside the band of a track that moves slowly away south; going on passes its
-    # centre 1.15 m off (clear of the 1.0 m clearance) but its body would be in the safety
-    # layer's corridor ahead, which would stop the rover in the band: standing is chosen
+    # centre 1.15 m off, clear of the 1.0 m clearance: the rover goes on
     x, y = c(212)
     rover = (x + 1.3, y)
     path = [(x + 6.0, y)]
     tr = track(4, (x + 1.5, y - 1.15), (0.0, -0.2), ((x + 1.5, y - 1.15), (x + 1.5, y - 6.0)))
-    d = CollisionExecutive(ExecutiveParams(passage_stop_zone=True)).step(0.0, *rover, path, G, [tr],
-                                                                          measured_speed_m_s=1.0)
-    assert d.action is Action.WAIT and "standing" in d.reason
     d = CollisionExecutive().step(0.0, *rover, path, G, [tr], measured_speed_m_s=1.0)
     assert d.action is Action.CONTINUE and "going on clears" in " ".join(o[3] for o in d.others)
-
-
-def test_a_route_end_never_turned_at_is_pushed_out_by_unseen_end_extend_m():
-    """P1 (229..237) seen to turn at 237 only: its other end (229) is the farthest centre seen,
-    a guess.  With ``unseen_end_extend_m`` the motion model runs 1 m past it; the end the
-    track turned at stays put, and a route seen end to end is not changed."""
-    from iaco_onboard.executive import motion_from_track
-    one_turn = Track(**{**track(1, c(233), (1.0, 0.0), P1).__dict__, "turning_points": (c(237),)})
-    off = motion_from_track(one_turn, ExecutiveParams())
-    on = motion_from_track(one_turn, ExecutiveParams(unseen_end_extend_m=1.0))
-    assert off.a == pytest.approx(c(229)) and off.b == pytest.approx(c(237))
-    assert on.a == pytest.approx((c(229)[0] - 1.0, c(229)[1])) and on.b == pytest.approx(c(237))
-    assert on.kind == "reciprocating" and on.u0_m == pytest.approx(off.u0_m + 1.0)
-    both = motion_from_track(track(1, c(233), (1.0, 0.0), P1), ExecutiveParams(unseen_end_extend_m=1.0))
-    assert both.a == pytest.approx(c(229)) and both.b == pytest.approx(c(237))
 
 
 def test_a_frontal_detour_on_the_paper_map_rejoins_beyond_the_routes_band():
@@ -646,38 +659,23 @@ def test_a_route_less_track_heading_into_a_wall_also_turns_back_there():
     assert "233" in on.reason
 
 
-def test_a_coasting_track_on_no_learned_route_may_have_turned_back_since_it_was_last_seen():
+def test_a_coasting_track_on_no_learned_route_keeps_its_straight_prediction():
     """Last seen at 234 (x = 13.5) heading +x at 1 m/s, unseen for 6 s since: predicted
     at x = 19.5, moving away from 233, where the rover (at 212) crosses row 11 in 1.4 s.
-    Straight on, or turned back now (at 19.5), it misses the rover; turned back soon after
-    it was last seen (behind a wall, say) it is at 233 with the rover.
-    ``hidden_turn_hypothesis`` (opt-in) samples the turns from its predicted position back
-    to 7.5 (last seen at 13.5, 6 s of coasting back), in at most 12 steps; a track in view,
-    or the option off, keeps the single prediction; none closer than 1.5 m to the rover."""
+    Straight on, or turned back now (at 19.5), it misses the rover: one prediction, no
+    intersection ahead of it."""
     from iaco_onboard.executive import track_hypotheses
     base = track(1, (19.5, c(234)[1]), (1.0, 0.0))
     coasting = Track(**{**base.__dict__, "coasting": True})
-    p = ExecutiveParams(hidden_turn_hypothesis=True)
-    hyps = track_hypotheses(coasting, p, c(212), now_s=6.0)
-    assert hyps[0] == coasting           # 10.5..12.5 are within 1.5 m of the rover at 212: it would see them
-    assert [h.x_m for h in hyps[1:]] == pytest.approx([19.5 - k for k in range(13) if k not in (7, 8, 9)])
-    assert len(track_hypotheses(coasting, p, None, now_s=6.0)) == 1 + 13
-    assert all((h.vx_m_s, h.vy_m_s, h.y_m) == (-1.0, 0.0, coasting.y_m) for h in hyps[1:])
-    assert track_hypotheses(base, p, c(212), now_s=6.0) == [base]                   # in view
-    off = ExecutiveParams()                                                           # the default
-    assert track_hypotheses(coasting, off, c(212), now_s=6.0) == [coasting]
+    p = ExecutiveParams()
+    assert track_hypotheses(coasting, p, c(212)) == [coasting]
 
     def decide(params):
         return CollisionExecutive(params, planner).step(6.0, *c(212), path_from(212), G, [coasting])
 
-    assert decide(off).action is Action.CONTINUE and decide(off).case == 1
+    assert decide(p).action is Action.CONTINUE and decide(p).case == 1
     now_only = ExecutiveParams(reverse_hypothesis_m=10.0)
     assert decide(now_only).action is Action.CONTINUE        # turned back now: clear of 233
-    on = decide(p)
-    assert on.track_id == 1 and on.case == 2 and on.action is Action.WAIT
-    assert "side collision with track 1 at cell 233" in on.reason
-    with pytest.raises(ValueError, match="hidden_turn_spacing_m"):
-        ExecutiveParams(hidden_turn_spacing_m=0.0).validate()
 
 
 def test_a_lost_route_keeps_the_rover_out_of_its_band():
@@ -701,32 +699,6 @@ def test_a_lost_route_keeps_the_rover_out_of_its_band():
     d = CollisionExecutive(p, planner).step(0.0, *at, path_from(191), G, lost_route_tracks([lr], p, at, 0.0))
     assert d.action is Action.WAIT and d.track_id == 7 and "at cell 233" in d.reason and "before the route" in d.reason
     assert CollisionExecutive(p, planner).step(0.0, *at, path_from(191), G, []).action is Action.CONTINUE
-
-
-def test_with_sidestep_a_rover_with_no_way_on_or_back_steps_out_of_the_band():
-    """The head-on case above with no trail: going on meets the track, backing out is not
-    possible, standing is hit.  With ``sidestep`` the rover drives to a free cell out of the
-    route's band (and its margin) instead of standing in it; without, it stands."""
-    tr = track(2, c(296), (-1 / SQ2, 1 / SQ2), (c(233), c(317)))
-    d = CollisionExecutive(ExecutiveParams(sidestep=True)).step(0.0, *c(233), path_from(233), G, [tr],
-                                                                measured_speed_m_s=0.0)
-    assert d.action is Action.DETOUR and d.test == "sidestep" and d.c_doc_m > ExecutiveParams().passage_margin_m
-    target = np.asarray(d.detour_xy[0])
-    assert d.rejoin_index == 0 and math.dist(target, c(233)) <= 3.0
-    a, b = np.asarray(c(233)), np.asarray(c(317))
-    u = (b - a) / np.linalg.norm(b - a)
-    along = float(np.clip(np.dot(target - a, u), 0.0, np.linalg.norm(b - a)))
-    assert float(np.linalg.norm(target - (a + along * u))) >= 1.2 + ExecutiveParams().retreat_margin_m - 1e-6
-    off = CollisionExecutive().step(0.0, *c(233), path_from(233), G, [tr], measured_speed_m_s=0.0)
-    assert off.action is Action.WAIT
-    # walled in (every neighbour within 3 m blocked): no sidestep, it stands as before
-    occ = np.ones((20, 20), dtype=bool)
-    for n in [233] + DIAG[DIAG.index(233):]:
-        occ[G.cell_from_number(n)] = False
-    walled = OccupancyGrid(occ)
-    d = CollisionExecutive(ExecutiveParams(sidestep=True)).step(0.0, *c(233), path_from(233), walled, [tr],
-                                                                measured_speed_m_s=0.0)
-    assert d.action is Action.WAIT
 
 
 def test_a_track_that_slowed_to_a_stop_after_cruising_is_turning_not_parked():
