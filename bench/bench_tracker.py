@@ -9,7 +9,7 @@ nearest true obstacle at the scan's stamp:
 
 * position error (m) and its radial part (toward the rover: negative), by track age;
 * velocity error (m/s, vector) and the speed ratio tracked / true, by track age;
-* the executive's prediction (:func:`~iaco_onboard.executive.motion_from_track`: along the
+* the executive's prediction (:func:`~iaco_onboard.collision.prediction.motion_from_track`: along the
   learned route, or straight on) 2 s and 4 s ahead against where the obstacle really was:
   mean error, and the share more than 1 m off — what the collision tests live on.
 
@@ -35,7 +35,7 @@ REPO = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(REPO))
 
 from iaco_onboard.cli import load_config  # noqa: E402
-from iaco_onboard.executive import motion_from_track  # noqa: E402
+from iaco_onboard.collision import motion_from_track  # noqa: E402
 from iaco_onboard.replay import apply_sets, read_raw_scans, replay_tracker  # noqa: E402
 from iaco_onboard.rerun_log import read_rrd  # noqa: E402
 from iaco_onboard.scenario import load_mission  # noqa: E402

@@ -62,7 +62,7 @@ from typing import Sequence
 import numpy as np
 
 from .config import require
-from .executive import ExecutiveParams, motion_from_track
+from .collision import ExecutiveParams, motion_from_track
 from .grid import OccupancyGrid, points_clearance_m
 from .safety import Action, SafetyMonitor
 from .tracker import Track

@@ -49,11 +49,11 @@ from firmware_iface import (CommandAck, CommandKind, CompanionHeartbeat, Compani
 
 from .config import ConfigError, from_dict, read_toml, require
 from .evasion import Evasion, EvasionParams
-from .executive import CollisionExecutive, Decision, ExecutiveParams, lost_route_tracks, point_segment_distance
+from .collision import CollisionExecutive, Decision, ExecutiveParams, lost_route_tracks
 from .follower import FollowerCommand, FollowerParams, PathFollower
 from .health import MotionHealth, PoseHealth, ScanHealth, scan_layout
-from .grid import (MoveRule, OccupancyGrid, fillet_corners, inflate, pull_taut, segment_clearance_m,
-                   shorten_with_clearance)
+from .grid import (MoveRule, OccupancyGrid, fillet_corners, inflate, point_segment_distance, pull_taut,
+                   segment_clearance_m, shorten_with_clearance)
 from .planners import astar, iaco
 from .planners.base import PlanResult, PlanStatus, Termination
 from .rerun_log import NullRecorder, json_default

@@ -7,7 +7,7 @@ import pytest
 
 from iaco_onboard.config import ConfigError
 from iaco_onboard.evasion import Evasion, EvasionParams, rollout
-from iaco_onboard.executive import ExecutiveParams
+from iaco_onboard.collision import ExecutiveParams
 from iaco_onboard.grid import OccupancyGrid, points_clearance_m
 from iaco_onboard.runtime import OnboardConfig
 from iaco_onboard.safety import SafetyMonitor

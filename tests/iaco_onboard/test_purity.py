@@ -1,4 +1,4 @@
-"""The pure-core rule, exactly: the core (grid, planners, tracker, executive,
+"""The pure-core rule, exactly: the core (grid, planners, tracker, the collision layer,
 safety, health, follower, evasion) does no I/O and imports no process, link, device, sim, logging or
 plotting library.  The one exception is the numeric accelerator: numba, imported only by
 ``iaco_onboard.planners.colony_jit`` and only when a compiled solve runs (never at import),
@@ -12,7 +12,8 @@ from pathlib import Path
 
 REPO = Path(__file__).resolve().parents[2]
 PKG = REPO / "iaco_onboard"
-CORE = ["grid.py", "vehicle.py", "tracker.py", "executive.py", "safety.py", "health.py", "follower.py", "evasion.py",
+CORE = ["grid.py", "vehicle.py", "tracker.py", "safety.py", "health.py", "follower.py", "evasion.py",
+        *(f"collision/{p.name}" for p in sorted((PKG / "collision").glob("*.py"))),
         *(f"planners/{p.name}" for p in sorted((PKG / "planners").glob("*.py")))]
 #: never imported by a core module (third-party: links, sim, logging/plotting, YAML).
 FORBIDDEN = ("pymavlink", "can", "cantools", "serial", "pybullet", "rerun", "matplotlib", "yaml")
@@ -27,7 +28,9 @@ IMPORT_CORE = (
     "import iaco_onboard.grid, iaco_onboard.planners.base, iaco_onboard.planners.astar\n"
     "import iaco_onboard.planners.colony, iaco_onboard.planners.iaco, iaco_onboard.planners.aco\n"
     "import iaco_onboard.planners.smoothing, iaco_onboard.planners.accel\n"
-    "import iaco_onboard.tracker, iaco_onboard.executive, iaco_onboard.safety\n"
+    "import iaco_onboard.tracker, iaco_onboard.safety\n"
+    + "".join(f"import iaco_onboard.collision.{p.stem}\n" for p in sorted((PKG / "collision").glob("*.py"))
+              if p.stem != "__init__") +
     "import iaco_onboard.follower, iaco_onboard.evasion, iaco_onboard.health, iaco_onboard.config\n")
 PLAN = ("import numpy as np\n"
         "from iaco_onboard.grid import OccupancyGrid\n"

@@ -419,7 +419,8 @@ def test_driving_forward_over_a_backed_out_stretch_gives_the_trail_its_own_point
     creep sideways on every back-out / wait cycle (campaign seed 1100: 24 wall grazes in 680 s
     of back-out / wait cycles).  The stretch driven again gets its own trail points back; once
     past it (or on another path) the positions driven are recorded again."""
-    from iaco_onboard.executive import Action, Decision
+    from iaco_onboard.collision import Decision
+    from iaco_onboard.safety import Action
     link = open_link(f"can:virtual:trail-{uuid.uuid4().hex[:8]}", "companion")
     try:
         rt = Runtime(link, config(), grid(), (8.5, 6.5), events_path=tmp_path / "events.jsonl")
@@ -497,7 +498,7 @@ def test_no_progress_for_stuck_replan_s_replans_round_the_tracks_routes(tmp_path
         new = rt.active_path
         assert new is not direct and rt.state is State.DRIVING
         assert tuple(new[0]) == (3.5, 6.5) and tuple(new[-1]) == (3.5, 1.5)
-        from iaco_onboard.executive import point_segment_distance
+        from iaco_onboard.grid import point_segment_distance
         ex = rt.executive.params
         margin = rt.cfg.planning.stuck_route_margin_m
         # off the executive's band (Do floored at min_obstacle_diameter_m, + wait_margin_m): a

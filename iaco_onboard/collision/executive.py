@@ -1,0 +1,172 @@
+"""The collision executive: one decision per scan from the per-track cases and the joint test.
+
+Called on every scan with the rover's remaining path and the tracker's tracks, it returns
+one :class:`.decision.Decision` (CONTINUE, WAIT, DETOUR, RETREAT or STOP) with the paper's
+quantities (Li & Wang 2020, Section 3.2.2).  Map frame (m), vehicle clock (s): time comes
+in as ``now_s``.
+
+* Every confirmed track's motion hypotheses (:mod:`.prediction`) each get the paper's cases
+  (:mod:`.cases`); per track the most restrictive hypothesis wins
+  (:func:`.decision.worst_hypothesis`).
+* The joint passage test (:mod:`.joint`, with ``joint_test`` and ``window_test``) judges the
+  rover's passage of every band at once.  Inside a band it decides between going on and
+  backing out (no per-track WAIT keeps the rover standing there); elsewhere the per-track
+  tests win ties.
+* With several tracks the most restrictive decision wins (:func:`.decision.most_restrictive`).
+  A clearance STOP for a track closing in on a rover in a band becomes the joint test's
+  RETREAT (:data:`.decision.BACK_OUT_OF_BAND`) or, when that track is among its hazards,
+  its going on (:data:`.decision.DRIVE_OUT_OF_BAND`).
+* Decisions act only when the conflict is near (a WAIT when ``T_RC <= side_act_within_s``
+  or within stopping distance of the band, a DETOUR when the meeting is within
+  ``detour_act_within_s``); farther conflicts are CONTINUE with the prediction in the
+  reason, re-checked every scan.
+* **The WAIT hold**: a WAIT (Eq 5's T_RW) is a state held until ``until_s``; only a STOP or
+  a RETREAT overrides it, and at its end the situation is re-checked (possibly another wait).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import replace
+from typing import Callable, Sequence
+
+import numpy as np
+
+from ..grid import Cell, OccupancyGrid
+from ..planners.base import PlanResult
+from ..safety import Action
+from ..tracker import Track
+from .cases import evaluate_track
+from .decision import BACK_OUT_OF_BAND, DRIVE_OUT_OF_BAND, Decision, most_restrictive, overrule, worst_hypothesis
+from .detour import Detours
+from .geometry import PathCellCache, Polyline
+from .hazard import hazards
+from .joint import joint_decision
+from .params import ExecutiveParams
+from .prediction import motion_from_track, track_hypotheses
+from .scene import Scene
+
+#: ``planner(grid, start_cell, goal_cell) -> PlanResult``; e.g.
+#: ``lambda g, s, e: astar.plan(g, s, e, "strict")`` or a functools.partial of iaco.plan.
+DetourPlanner = Callable[[OccupancyGrid, Cell, Cell], PlanResult]
+
+
+class _OnDetours:
+    """An attribute of the executive that lives on its :class:`.detour.Detours`."""
+
+    def __init__(self, name: str):
+        self.name = name
+
+    def __get__(self, obj, owner=None):
+        return self if obj is None else getattr(obj.detours, self.name)
+
+    def __set__(self, obj, value) -> None:
+        setattr(obj.detours, self.name, value)
+
+
+class CollisionExecutive:
+    """Stateful wrapper (the WAIT hold) around the per-track tests and the joint test.
+
+    ``detour_planner(grid, start_cell, goal_cell) -> PlanResult`` plans Case 3 detours;
+    None disables detours (frontal conflicts then WAIT).  The detour grids (optional, see
+    :mod:`.detour`): ``detour_base_grid`` (the static map inflated by Dr/2 + a margin),
+    ``detour_fine_grid`` (that map on finer cells) and ``static_grid`` (the static map);
+    ``detour_plans`` counts the detours planned."""
+
+    detour_planner = _OnDetours("planner")
+    detour_base_grid = _OnDetours("base_grid")
+    detour_fine_grid = _OnDetours("fine_grid")
+    static_grid = _OnDetours("static_grid")
+    detour_plans = _OnDetours("plans")
+
+    def __init__(self, params: ExecutiveParams | None = None, detour_planner: DetourPlanner | None = None):
+        self.params = params or ExecutiveParams()
+        self.params.validate()
+        self.detours = Detours(detour_planner)
+        self._hold: Decision | None = None
+        self._path_cells = PathCellCache()
+
+    def reset(self) -> None:
+        self._hold = None
+
+    @property
+    def holding(self) -> Decision | None:
+        return self._hold
+
+    def step(self, now_s: float, rover_x_m: float, rover_y_m: float, path_xy, grid: OccupancyGrid,
+             tracks: Sequence[Track], rover_speed_m_s: float | None = None, trail_xy=None,
+             measured_speed_m_s: float | None = None) -> Decision:
+        """Decide for this scan.  ``path_xy``: (n, 2) remaining waypoints ahead of the rover
+        (map frame, m), ``grid``: the planning grid (static map inflated by the rover
+        radius), ``tracks``: the tracker's output (unconfirmed ones are ignored),
+        ``rover_speed_m_s``: V_R, the speed the rover will drive at (default the params'
+        cruise speed; never the measured speed, which is 0 while waiting),
+        ``trail_xy``: (m, 2) the path already driven, the rover's position first and then
+        older ones (None: no retreat possible), ``measured_speed_m_s``: the rover's
+        current forward speed (None: unknown; the joint tests then assume the worst of
+        cruising and setting off from standstill)."""
+        p = self.params
+        v_r = p.rover_speed_m_s if rover_speed_m_s is None else float(rover_speed_m_s)
+        if not (v_r > 0 and math.isfinite(v_r)):
+            raise ValueError(f"rover speed must be > 0, got {rover_speed_m_s}")
+        rover = (float(rover_x_m), float(rover_y_m))
+        pts = np.asarray(path_xy, dtype=float).reshape(-1, 2)
+        poly = Polyline(np.vstack([np.asarray(rover)[None, :], pts]))
+        confirmed = [t for t in tracks if t.confirmed]
+        sc = Scene(now_s, rover, poly, self._path_cells.cells(grid, poly), pts, grid, v_r, p)
+        evals = []
+        for t in confirmed:
+            hyps = track_hypotheses(t, p, rover)
+            # a detour planned for one hypothesis keeps off the routes of the others too
+            siblings = tuple(motion_from_track(h, p).swept_segment() for h in hyps
+                             if h.route is not None) if len(hyps) > 1 else ()
+            evals.append(worst_hypothesis([evaluate_track(sc, h, self.detours.plan, siblings) for h in hyps]))
+        retreat = joint = hz = None
+        if p.joint_test and p.window_test and confirmed:
+            trail = None
+            if trail_xy is not None:
+                tp = np.asarray(trail_xy, dtype=float).reshape(-1, 2)
+                if len(tp) >= 2:
+                    trail = Polyline(np.vstack([np.asarray(rover)[None, :], tp]))
+            hz = hazards(confirmed, p, rover)
+            joint, retreat = joint_decision(sc, hz, trail, measured_speed_m_s)
+        if evals:
+            best = most_restrictive(evals)
+            if joint is not None:
+                if joint.l_rc_m == 0.0 and joint.action in (Action.CONTINUE, Action.RETREAT):
+                    # inside a band the joint test decides between going on and backing out:
+                    # no per-track WAIT keeps the rover standing in it
+                    kept = [d for d in evals if d.action is not Action.WAIT]
+                    best = most_restrictive(kept + [joint]) if kept else joint
+                    if best.action is Action.CONTINUE:
+                        # the paper's quantities when nothing was overruled, else the joint reason
+                        best = most_restrictive(kept) if len(kept) == len(evals) else joint
+                elif joint.action.severity > best.action.severity:
+                    # elsewhere the per-track tests (the paper's quantities) win ties
+                    best = joint
+                evals.append(joint)
+            if best.action is Action.STOP and best.test == "clearance":
+                tr = next((t for t in confirmed if t.id == best.track_id), None)
+                closing = tr is not None and (rover[0] - tr.x_m) * tr.vx_m_s + (rover[1] - tr.y_m) * tr.vy_m_s > 0
+                if closing and retreat is not None:
+                    # it is closing in on a rover standing in a band: back out instead of stopping
+                    best = overrule(retreat, best, BACK_OUT_OF_BAND)
+                elif (closing and joint is not None and joint.l_rc_m == 0.0 and joint.action is Action.CONTINUE
+                      and tr.id in {h.track_id for h in hz}):
+                    # ...or drive on when the joint test (this track among its hazards) says that
+                    # beats standing: a stop in the band lets it run into the rover
+                    best = overrule(joint, best, DRIVE_OUT_OF_BAND)
+            others = tuple((d.track_id, d.action.value, d.case, d.reason) for d in evals if d is not best)
+            best = replace(best, others=others)
+        else:
+            best = Decision(Action.CONTINUE, 0, "no confirmed track", now_s)
+        # the WAIT hold: only a STOP or a RETREAT overrides it; at its end the situation is re-checked
+        if self._hold is not None:
+            until = self._hold.until_s if self._hold.until_s is not None else now_s
+            if now_s < until and best.action not in (Action.STOP, Action.RETREAT):
+                return replace(self._hold, stamp_s=now_s, wait_s=until - now_s)
+            self._hold = None
+        if best.action is Action.WAIT:
+            best = replace(best, until_s=now_s + best.wait_s)
+            self._hold = best
+        return best

@@ -1,0 +1,136 @@
+"""The collision executive's parameters (``[executive]``); units in the names (m, s, rad).
+
+Defaults suit the paper's setting (Li & Wang 2020, Section 3.2.1): Dr = Do = 1 m,
+V_R = V_DO = 1 m/s, 1 m cells.  The paper's quantities: ``rover_diameter_m`` is Dr,
+``min_obstacle_diameter_m`` the floor of Do, ``rover_speed_m_s`` V_R; the clearance
+``(Dr + Do) / 2`` and the band ``clearance + wait_margin_m`` are formed here only
+(:meth:`ExecutiveParams.clearance_m`, :meth:`ExecutiveParams.band_m`).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+from ..config import require
+
+
+@dataclass(frozen=True)
+class ExecutiveParams:
+    """Executive tuning; defaults suit the paper's Dr = Do = 1 m, V_R = V_DO = 1 m/s, 1 m cells."""
+
+    rover_diameter_m: float = 1.0          # Dr
+    rover_speed_m_s: float = 1.0           # V_R: the cruise speed the rover drives at
+    min_obstacle_diameter_m: float = 1.0   # Do = max(track estimate, this)
+    window_test: bool = True               # conservative Case 2 window (beyond the paper)
+    group_gap_m: float = 1.5               # shared cells farther apart along the path: new point
+    along_min_m: float = 1.0               # a run this long (and parallel) is a Case 3 stretch
+    along_max_angle_deg: float = 30.0
+    side_act_within_s: float = 2.0         # WAIT only when the rover is this close (time) to C
+    detour_act_within_s: float = 8.0       # DETOUR only when the meeting is this close
+    min_obstacle_speed_m_s: float = 0.15   # slower tracks are stationary
+    unknown_route_horizon_s: float = 5.0   # straight-line prediction length before a route is learned
+    route_stale_m: float = 1.0             # track farther than this from its route: route ignored
+    early_turn_hypothesis: str = "coasting"  # also predict turns at the farthest centres seen (Track.route_seen):
+                                           # "off" | "coasting" (while the track is unseen) | "always"
+    reverse_hypothesis_m: float = 0.0      # a track on no learned route this close to the rover may also turn back now
+    wall_turn_hypothesis: bool = True      # a route-less track heading into the static map also turns back there
+    wall_turn_min_seen_s: float = 1.0      # ...once followed this long (vehicle s): a fresh track's heading is a guess
+    hidden_turn_seen_within_m: float = 1.5  # lost-route stand-ins not this close to the rover: the lidar would see it there
+    turnaround_s: float = 3.0              # a route-less track that slowed to a stop after cruising is turning, not
+                                           # stationary, for this long (0: off)
+    sim_step_s: float = 0.05               # sampling of the window / frontal tests
+    detour_margin_m: float = 0.0           # extra inflation of the blocked conflict area
+    detour_body_clearance_m: float = 0.0   # > 0: shortened detour segments keep this off obstacles
+    min_track_age_s: float = 0.3           # younger tracks only count for the clearance STOP
+    min_stationary_age_s: float = 1.0      # a slow track is "stationary" only once seen this long
+    wait_margin_m: float = 0.2             # a wait happens this far outside the route's clearance band
+    passage_margin_m: float = 0.1          # the passage test wants the rover this far beyond the clearance
+    stop_decel_m_s2: float = 1.0           # braking assumed when deciding where a WAIT stops the rover
+    reaction_time_s: float = 0.25          # scan period + link latency before the rover starts braking
+    start_accel_m_s2: float = 1.0          # acceleration assumed when the rover sets off after a wait
+    detour_obstacle_block_m: float = 1.5   # the detour blocks the route this far around the obstacle
+    joint_test: bool = True                # the joint passage test over every track's band (beyond the paper;
+                                           # needs window_test, off in the paper's own mode)
+    corner_angle_rad: float = 0.5          # path vertices turning more than this slow the rover (follower's)
+    corner_yaw_rate_rad_s: float = 1.5     # ...it turns there at this rate
+    corner_slowdown_s: float = 0.5         # ...and, backing out along the trail (corner_dwells), loses this braking and speeding up
+    retreat_speed_m_s: float = 0.5         # backing out of a band (0: never retreat)
+    retreat_margin_m: float = 0.5          # a retreat ends this far outside every band
+    entry_hysteresis_m: float = 0.2        # entering the bands needs this much more than passage_margin_m
+    stand_horizon_s: float = 4.0           # inside a band, standing is an option when clear this long
+    detour_learn_s: float = 10.0           # a frontal detour waits for both route ends while the track is younger
+    follow_unlearned_route: bool = False   # follow a track along its route before both its ends are seen
+    unlearned_route_behind_m: float = 10.0  # ...its route is taken to reach this far behind it
+    detour_geometric: bool = True          # detours keep cell centres a clearance off the route (else: inflated cells)
+    detour_far_end_extend_m: float = 1.5   # ...and off the route's far end extended by this much
+    retreat_hold_s: float = 1.0            # the retreat's end must stay clear this long after it
+    least_bad_move_penalty_m: float = 0.2  # no clear way out: going on / backing out must beat standing by this
+    follower_decel_m_s2: float = 0.5       # the follower's ramp into sharp vertices and the goal
+    min_speed_m_s: float = 0.1             # the follower's least speed while moving
+    turn_in_place_rad: float = 0.6         # the follower turns in place beyond this heading error
+    corner_pause_s: float = 0.2            # extra time at each sharp vertex
+
+    def validate(self) -> None:
+        require(self.rover_diameter_m > 0, f"rover_diameter_m must be > 0, got {self.rover_diameter_m}")
+        require(self.rover_speed_m_s > 0, f"rover_speed_m_s must be > 0, got {self.rover_speed_m_s}")
+        require(self.min_obstacle_diameter_m > 0, "min_obstacle_diameter_m must be > 0")
+        require(self.group_gap_m > 0, "group_gap_m must be > 0")
+        require(self.along_min_m > 0, "along_min_m must be > 0")
+        require(0 <= self.along_max_angle_deg < 90, "along_max_angle_deg must be in [0, 90)")
+        require(self.side_act_within_s * self.rover_speed_m_s >= 0.5 * (self.rover_diameter_m + self.min_obstacle_diameter_m),
+                "side_act_within_s * rover_speed_m_s must cover the clearance (Dr + Do) / 2, "
+                "or the rover would enter the conflict before deciding to wait")
+        require(self.detour_act_within_s >= self.side_act_within_s, "detour_act_within_s must be >= side_act_within_s")
+        require(self.min_obstacle_speed_m_s >= 0, "min_obstacle_speed_m_s must be >= 0")
+        require(self.unknown_route_horizon_s > 0, "unknown_route_horizon_s must be > 0")
+        require(self.route_stale_m > 0, "route_stale_m must be > 0")
+        require(self.reverse_hypothesis_m >= 0, "reverse_hypothesis_m must be >= 0")
+        require(self.wall_turn_min_seen_s >= 0, "wall_turn_min_seen_s must be >= 0")
+        require(self.hidden_turn_seen_within_m >= 0, "hidden_turn_seen_within_m must be >= 0")
+        require(self.turnaround_s >= 0, "turnaround_s must be >= 0")
+        require(self.least_bad_move_penalty_m >= 0, "least_bad_move_penalty_m must be >= 0")
+        require(self.early_turn_hypothesis in ("off", "coasting", "always"),
+                f"early_turn_hypothesis must be 'off', 'coasting' or 'always', got {self.early_turn_hypothesis!r}")
+        require(0 < self.sim_step_s <= 0.5, "sim_step_s must be in (0, 0.5]")
+        require(self.detour_margin_m >= 0, "detour_margin_m must be >= 0")
+        require(self.detour_body_clearance_m >= 0, "detour_body_clearance_m must be >= 0")
+        require(self.min_track_age_s >= 0, "min_track_age_s must be >= 0")
+        require(self.min_stationary_age_s >= 0, "min_stationary_age_s must be >= 0")
+        require(self.wait_margin_m >= 0, "wait_margin_m must be >= 0")
+        require(self.passage_margin_m >= 0, "passage_margin_m must be >= 0")
+        require(self.stop_decel_m_s2 > 0, "stop_decel_m_s2 must be > 0")
+        require(self.reaction_time_s >= 0, "reaction_time_s must be >= 0")
+        require(self.start_accel_m_s2 > 0, "start_accel_m_s2 must be > 0")
+        require(self.detour_obstacle_block_m >= 0, "detour_obstacle_block_m must be >= 0")
+        require(0 < self.corner_angle_rad <= math.pi, "corner_angle_rad must be in (0, pi]")
+        require(self.corner_yaw_rate_rad_s > 0, "corner_yaw_rate_rad_s must be > 0")
+        require(self.corner_slowdown_s >= 0, "corner_slowdown_s must be >= 0")
+        require(self.retreat_speed_m_s >= 0, "retreat_speed_m_s must be >= 0")
+        require(self.retreat_margin_m >= 0, "retreat_margin_m must be >= 0")
+        require(self.retreat_hold_s >= 0, "retreat_hold_s must be >= 0")
+        require(self.follower_decel_m_s2 > 0, "follower_decel_m_s2 must be > 0")
+        require(0 < self.min_speed_m_s <= self.rover_speed_m_s, "min_speed_m_s must be in (0, rover_speed_m_s]")
+        require(self.turn_in_place_rad >= 0, "turn_in_place_rad must be >= 0")
+        require(self.corner_pause_s >= 0, "corner_pause_s must be >= 0")
+        require(self.stand_horizon_s >= 0, "stand_horizon_s must be >= 0")
+        require(self.entry_hysteresis_m >= 0, "entry_hysteresis_m must be >= 0")
+        require(self.detour_learn_s >= 0, "detour_learn_s must be >= 0")
+
+    def obstacle_diameter_m(self, track_diameter_m: float) -> float:
+        """Do: the track's estimate, at least ``min_obstacle_diameter_m``."""
+        return max(float(track_diameter_m), self.min_obstacle_diameter_m)
+
+    def clearance_m(self, do_m: float) -> float:
+        """The paper's collision distance ``(Dr + Do) / 2`` (m)."""
+        return 0.5 * (self.rover_diameter_m + do_m)
+
+    def band_m(self, clearance_m: float) -> float:
+        """Half-width (m) of a route's band: where the rover must not stand while the
+        obstacle can come (``clearance + wait_margin_m``)."""
+        return clearance_m + self.wait_margin_m
+
+    def stop_distance_m(self, speed_m_s: float) -> float:
+        """Path length the rover covers from a WAIT decision to standstill."""
+        v = abs(speed_m_s)
+        return v * self.reaction_time_s + v * v / (2.0 * self.stop_decel_m_s2)

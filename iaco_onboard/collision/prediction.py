@@ -1,0 +1,245 @@
+"""Prediction: where each obstacle will be (Hypotheses 2–4 of Li & Wang 2020, Section 3.2.1).
+
+Map frame (m), vehicle clock (s).  **DO_s** is the obstacle's predicted route: the learned
+reciprocating route ``(A, B)`` when known (Hypothesis 4: uniform reciprocating motion at
+V_DO, its cruise speed), else the straight segment from the obstacle to where its velocity
+takes it in ``unknown_route_horizon_s``; a slow track (below ``min_obstacle_speed_m_s``) is
+stationary.  Eq 4's folding of the travelled length onto the route is
+:func:`fold_route_position` (vectorised in :meth:`ObstacleMotion.positions`).
+
+**Motion hypotheses** (beyond the paper; :func:`track_hypotheses`): where a track's
+prediction rests on a guess, every hypothesis is tested and the most restrictive decision
+kept (and every hypothesis is a hazard of the joint tests): a route end that is a guess
+(``Track.route_seen``: the far end after one reversal, or a reversal made out of sight),
+while the track is coasting unseen (``early_turn_hypothesis``), also as turning at the
+farthest centres actually seen; a route-less track that slowed to a stop after cruising,
+within ``turnaround_s``, as setting off again either way at its cruise speed (a reversal,
+not a parked obstacle); optionally (``reverse_hypothesis_m``) a route-less track near the
+rover as turning back now; by default (``wall_turn_hypothesis``) a route-less track heading
+into the static map, once followed for ``wall_turn_min_seen_s``, as also turning back where
+the map stops it.  The tracker's lost routes become stand-in tracks
+(:func:`lost_route_tracks`).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, replace
+
+import numpy as np
+
+from ..tracker import Track
+from .geometry import XY
+from .params import ExecutiveParams
+
+
+def fold_route_position(l_doc_m: float, l_do_m: float) -> tuple[float, bool]:
+    """Eq 4: where an obstacle is after travelling ``l_doc_m`` from the start A of a
+    one-way route of length ``l_do_m`` (reciprocating).  Returns (distance from A, True
+    when moving forward A→B).  E.g. L_DO = 8, L_DOC = 19 → (3.0, True)."""
+    if l_do_m <= 0:
+        return 0.0, True
+    n = math.floor(l_doc_m / l_do_m)
+    rem = l_doc_m - n * l_do_m
+    if n % 2 == 0:
+        return rem, True
+    return l_do_m - rem, False
+
+
+@dataclass(frozen=True)
+class ObstacleMotion:
+    """Predicted obstacle motion, map frame.  ``kind``: ``"reciprocating"`` on segment
+    a→b (position ``u0_m`` from a, heading to b when ``forward``), ``"linear"`` from a
+    along a→b at ``speed_m_s`` (not folded), or ``"stationary"`` at a."""
+
+    kind: str
+    a: XY
+    b: XY
+    u0_m: float
+    forward: bool
+    speed_m_s: float
+
+    @property
+    def length_m(self) -> float:
+        return math.dist(self.a, self.b)
+
+    def _dir(self) -> np.ndarray:
+        d = np.subtract(self.b, self.a)
+        n = float(np.hypot(*d))
+        return d / n if n > 0 else np.zeros(2)
+
+    def _fold(self, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        length = self.length_m
+        w0 = self.u0_m if self.forward else 2 * length - self.u0_m
+        m = np.mod(w0 + self.speed_m_s * t, 2 * length)
+        u = np.where(m <= length, m, 2 * length - m)
+        sign = np.where(m < length, 1.0, -1.0)
+        return u, sign
+
+    def positions(self, t) -> np.ndarray:
+        """(n, 2) positions at times ``t`` (s from now)."""
+        t = np.atleast_1d(np.asarray(t, dtype=float))
+        a, d = np.asarray(self.a, dtype=float), self._dir()
+        if self.kind == "stationary" or self.speed_m_s <= 0:
+            return np.repeat(a[None, :], len(t), axis=0)
+        if self.kind == "linear" or self.length_m <= 0:
+            return a[None, :] + (self.speed_m_s * t)[:, None] * d[None, :]
+        u, _ = self._fold(t)
+        return a[None, :] + u[:, None] * d[None, :]
+
+    def velocities(self, t) -> np.ndarray:
+        t = np.atleast_1d(np.asarray(t, dtype=float))
+        d = self._dir()
+        if self.kind == "stationary" or self.speed_m_s <= 0:
+            return np.zeros((len(t), 2))
+        if self.kind == "linear" or self.length_m <= 0:
+            return np.repeat((self.speed_m_s * d)[None, :], len(t), axis=0)
+        _, sign = self._fold(t)
+        return (sign * self.speed_m_s)[:, None] * d[None, :]
+
+    def time_to_u(self, u_m: float) -> float:
+        """Earliest time (s) the obstacle is at route position ``u_m`` (inf: never)."""
+        if self.kind == "stationary" or self.speed_m_s <= 0:
+            return 0.0 if abs(u_m - self.u0_m) < 1e-9 else math.inf
+        if self.kind == "linear" or self.length_m <= 0:
+            return u_m / self.speed_m_s if u_m >= 0 else math.inf
+        length = self.length_m
+        w0 = self.u0_m if self.forward else 2 * length - self.u0_m
+        return min(((target - w0) % (2 * length)) / self.speed_m_s for target in (u_m, 2 * length - u_m))
+
+    def swept_segment(self) -> tuple[XY, XY]:
+        return (self.a, self.b)
+
+
+def motion_from_track(track: Track, params: ExecutiveParams) -> ObstacleMotion:
+    """The executive's motion model of a track (see the module docstring for DO_s)."""
+    pos = (float(track.x_m), float(track.y_m))
+    speed = float(track.speed_m_s)
+    v = np.array([track.vx_m_s, track.vy_m_s], dtype=float)
+    if track.route is not None:
+        a, b = (tuple(map(float, track.route[0])), tuple(map(float, track.route[1])))
+        ab = np.subtract(b, a)
+        length = float(np.hypot(*ab))
+        if length > 1e-6:
+            rel = np.subtract(pos, a)
+            u0 = float(np.dot(rel, ab) / length)
+            perp = abs(float(ab[0] * rel[1] - ab[1] * rel[0])) / length
+            vdo = max(speed, float(track.cruise_speed_m_s))
+            if perp <= params.route_stale_m and vdo >= params.min_obstacle_speed_m_s:
+                # at a reversal the speed dips: by the tracker's convention it heads to A then
+                forward = bool(np.dot(v, ab) > 0) if speed >= params.min_obstacle_speed_m_s else False
+                return ObstacleMotion("reciprocating", a, b, min(max(u0, 0.0), length), forward, vdo)
+    if speed >= params.min_obstacle_speed_m_s:
+        # its steady (cruise) speed, not the momentary fit, along the current heading
+        vdo = max(speed, float(track.cruise_speed_m_s))
+        u, reach = v / speed, linear_reach_m(track, params)
+        end = (pos[0] + u[0] * reach, pos[1] + u[1] * reach)
+        return ObstacleMotion("linear", pos, end, 0.0, True, vdo)
+    return ObstacleMotion("stationary", pos, pos, 0.0, True, 0.0)
+
+
+def linear_reach_m(track: Track, params: ExecutiveParams) -> float:
+    """How far (m) the straight-line prediction of a route-less track runs: its cruise
+    speed (not the momentary fit) for ``unknown_route_horizon_s``."""
+    return max(float(track.speed_m_s), float(track.cruise_speed_m_s)) * params.unknown_route_horizon_s
+
+
+def track_hypotheses(track: Track, params: ExecutiveParams, rover: XY | None = None) -> list[Track]:
+    """The motion hypotheses of one track (module docstring, "Motion hypotheses"): the
+    executive evaluates each and keeps the most restrictive decision.  Those of
+    :func:`_guessed_motion_hypotheses`, and (``wall_turn_hypothesis``) a route-less moving
+    track whose line runs into the static map within its prediction horizon
+    (``Track.free_travel_m``) also as reciprocating (Hypothesis 4) with its turn there, at
+    the wall: it cannot run on through it (an obstacle that just crossed the path and
+    turns back, unseen, at a wall corner meets a rover following behind it)."""
+    hyps = _guessed_motion_hypotheses(track, params, rover)
+    if params.wall_turn_hypothesis:
+        turned = wall_turn_track(track, params)
+        if turned is not None:
+            hyps.append(turned)
+    return hyps
+
+
+def wall_turn_track(track: Track, params: ExecutiveParams) -> Track | None:
+    """``track`` on a reciprocating route that turns where the static map stops it
+    (``free_travel_m`` ahead) and runs back as far as its linear prediction would have run
+    on; None when it has a route, is not moving, has been followed for less than
+    ``wall_turn_min_seen_s`` or the map lets it run on past the prediction horizon (a
+    track first seen a scan or two ago has a heading fitted to a few returns)."""
+    speed = float(track.speed_m_s)
+    if (track.route is not None or speed < params.min_obstacle_speed_m_s or not math.isfinite(track.free_travel_m)
+            or track.last_seen_s - track.first_seen_s < params.wall_turn_min_seen_s):
+        return None
+    reach_m = linear_reach_m(track, params)
+    if track.free_travel_m >= reach_m:
+        return None
+    ux, uy = track.vx_m_s / speed, track.vy_m_s / speed
+    ahead, back = float(track.free_travel_m), max(reach_m - float(track.free_travel_m), 0.5)
+    wall = (track.x_m + ux * ahead, track.y_m + uy * ahead)
+    far = (track.x_m - ux * back, track.y_m - uy * back)
+    # B is the turn it is heading to (the tracker's convention: from B it runs to A)
+    return replace(track, route=(far, wall), route_seen=None)
+
+
+def _guessed_motion_hypotheses(track: Track, params: ExecutiveParams, rover: XY | None = None) -> list[Track]:
+    """The hypotheses for a prediction resting on a guess:
+
+    * A route-less track that slowed below ``min_obstacle_speed_m_s`` after cruising, within
+      ``turnaround_s`` of last moving: it is reversing (Hypothesis 4), so two tracks setting
+      off at its cruise speed one way and the other — not a stationary obstacle.
+    * A route-less moving track within ``reverse_hypothesis_m`` of ``rover`` (off by
+      default): itself, and turned back now.
+    * A track whose route has a guessed end (``Track.route_seen``; while coasting, or always,
+      by ``early_turn_hypothesis``): itself, and on the route as seen, turning at the
+      farthest centres observed.  The two bound where it can be (a track coasting towards
+      a guessed end past the real one is otherwise predicted away from the rover).
+    * Otherwise the track alone."""
+    speed, cruise = float(track.speed_m_s), float(track.cruise_speed_m_s)
+    if (track.route is None and params.turnaround_s > 0 and speed < params.min_obstacle_speed_m_s
+            and cruise >= params.min_obstacle_speed_m_s and speed > 1e-3
+            and track.last_seen_s - track.last_moving_s <= params.turnaround_s):
+        # it has been moving and has slowed to (nearly) nothing: a reversal (Hypothesis 4), not a
+        # new static obstacle — it sets off again at its cruise speed, one way or the other
+        ux, uy = track.vx_m_s / speed, track.vy_m_s / speed
+        return [replace(track, vx_m_s=k * cruise * ux, vy_m_s=k * cruise * uy, speed_m_s=cruise) for k in (1.0, -1.0)]
+    if (track.route is None and params.reverse_hypothesis_m > 0 and rover is not None
+            and math.dist(rover, (track.x_m, track.y_m)) <= params.reverse_hypothesis_m
+            and track.speed_m_s >= params.min_obstacle_speed_m_s):
+        # no reversal seen yet (Hypothesis 4: it reciprocates): near the rover it may turn back now
+        return [track, replace(track, vx_m_s=-track.vx_m_s, vy_m_s=-track.vy_m_s)]
+    mode = params.early_turn_hypothesis
+    if (track.route is None or track.route_seen is None or mode == "off"
+            or (mode == "coasting" and not track.coasting)):
+        return [track]
+    a, b = (tuple(map(float, e)) for e in track.route_seen)
+    if math.dist(a, b) < 0.5:
+        return [track]
+    return [track, replace(track, route=(a, b))]
+
+
+def lost_route_tracks(lost_routes, params: ExecutiveParams, rover: XY | None, now_s: float,
+                      spacing_m: float = 1.0) -> list[Track]:
+    """Stand-ins for the obstacles of the tracker's lost routes (:class:`~.tracker.LostRoute`:
+    the route of a dropped track, its obstacle somewhere on it, phase unknown): on each
+    route, one every ``spacing_m`` from end to end, each heading either way at the route's
+    speed, both ends as turning points — none within ``hidden_turn_seen_within_m`` of
+    ``rover`` (the lidar sees that close: it would be a track).  The executive tests them
+    like tracks, so the rover keeps out of the route's band until the route is forgotten."""
+    out = []
+    for lr in lost_routes:
+        a, b = np.asarray(lr.a, dtype=float), np.asarray(lr.b, dtype=float)
+        length = float(np.hypot(*(b - a)))
+        if length < 1e-6 or lr.speed_m_s < params.min_obstacle_speed_m_s:
+            continue
+        u = (b - a) / length
+        n = max(1, int(math.ceil(length / spacing_m)))
+        for f in np.linspace(0.0, length, n + 1):
+            x, y = (float(v) for v in a + f * u)
+            if rover is not None and math.dist(rover, (x, y)) < params.hidden_turn_seen_within_m:
+                continue
+            for k in (1.0, -1.0):
+                out.append(Track(lr.id, x, y, k * lr.speed_m_s * float(u[0]), k * lr.speed_m_s * float(u[1]),
+                                 lr.diameter_m, lr.speed_m_s, now_s, 1000, (lr.a, lr.b), True,
+                                 first_seen_s=lr.lost_s - 60.0, cruise_speed_m_s=lr.speed_m_s,
+                                 turning_points=(lr.a, lr.b), coasting=True, last_moving_s=now_s))
+    return out

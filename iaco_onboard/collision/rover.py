@@ -1,0 +1,115 @@
+"""The rover's own motion as the executive predicts it: the follower's drive along a path.
+
+Li & Wang's Hypothesis 2 has the rover in uniform motion at V_R; the follower
+(:mod:`iaco_onboard.follower`) does not drive like that, and a passage judged on a uniform
+motion can be judged clear when it is not.  Every passage test (the per-track Case 2
+passage, the joint test) samples the rover on :func:`drive_path`: from its speed now up to
+V_R at ``start_accel_m_s2``, ramping down into each sharp vertex (turning by more than
+``corner_angle_rad``) at ``follower_decel_m_s2``, turning there in place, speeding up
+again, stopping at the path's end.  The paper's own tests (Eqs 2–4, Case 3 (a)–(c)) keep
+its uniform motion.  Times s from now, arc lengths m from the rover.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Sequence
+
+import numpy as np
+
+from .geometry import Polyline
+from .params import ExecutiveParams
+from .prediction import ObstacleMotion
+
+
+Drive = tuple  # (t s from now, arc length m) knots of the rover's drive along a path
+
+
+def sharp_vertices(poly: Polyline, corner_angle_rad: float) -> list[tuple[float, float]]:
+    """(arc length m, turn angle rad) of the vertices of ``poly`` turning by more than
+    ``corner_angle_rad`` (zero-length segments skipped)."""
+    pts = poly.p
+    keep = np.concatenate([[True], np.hypot(*np.diff(pts, axis=0).T) > 1e-9]) if len(pts) > 1 else [True]
+    q = Polyline(pts[np.asarray(keep, dtype=bool)])
+    out = []
+    for i in range(1, len(q.p) - 1):
+        a, b = q.seg[i - 1], q.seg[i]
+        la, lb = q.seg_len[i - 1], q.seg_len[i]
+        turn = math.acos(max(-1.0, min(1.0, float(np.dot(a, b) / (la * lb)))))
+        if turn > corner_angle_rad:
+            out.append((float(q.cum[i]), turn))
+    return out
+
+
+def follower_drive(corners: Sequence[tuple[float, float]], s_from: float, s_to: float, v0: float, v_cap: float,
+                   p: ExecutiveParams, accel: float) -> tuple[np.ndarray, np.ndarray]:
+    """Knots (t s, arc length m) of driving a path from ``s_from`` to ``s_to`` (either way)
+    as the follower does (:mod:`iaco_onboard.follower`), starting at speed ``v0`` and
+    stopping at ``s_to``: speed ``min(v_cap, sqrt(v0² + 2 accel u), sqrt(2 a_f d))`` with
+    ``u`` the distance since the start or the last sharp vertex, ``d`` the distance to the
+    next sharp vertex or the end, ``a_f = follower_decel_m_s2``, at least ``min_speed_m_s``;
+    each sharp vertex of ``corners`` (:func:`sharp_vertices`) turning by θ costs a turn in
+    place of ``max(0, θ - turn_in_place_rad) / corner_yaw_rate_rad_s + corner_pause_s``."""
+    length = abs(s_to - s_from)
+    if length < 1e-6:
+        return np.array([0.0]), np.array([s_from])
+    sign = 1.0 if s_to > s_from else -1.0
+    n = max(2, int(math.ceil(length / 0.02)) + 1)
+    u = np.linspace(0.0, length, n)
+    marks = sorted((abs(c - s_from), turn) for c, turn in corners
+                   if 1e-6 < sign * (c - s_from) < length - 1e-6)
+    stops = np.array([m for m, _ in marks] + [length])
+    k = np.searchsorted(stops, u, side="left")           # index of the next stop (vertex or end)
+    k = np.minimum(k, len(stops) - 1)
+    d_next = stops[k] - u
+    prev = np.concatenate([[0.0], stops[:-1]])[k]
+    first_leg = k == 0
+    v_acc = np.where(first_leg, np.sqrt(v0 * v0 + 2.0 * accel * u), np.sqrt(2.0 * accel * np.maximum(u - prev, 0.0)))
+    v_dec = np.sqrt(2.0 * p.follower_decel_m_s2 * np.maximum(d_next, 0.0))
+    v = np.clip(np.minimum(np.minimum(v_acc, v_dec), v_cap), p.min_speed_m_s, v_cap)
+    v_mid = 0.5 * (v[1:] + v[:-1])
+    t = np.concatenate([[0.0], np.cumsum(np.diff(u) / v_mid)])
+    # turning in place at each sharp vertex
+    for m, turn in marks:
+        dwell = max(0.0, turn - p.turn_in_place_rad) / p.corner_yaw_rate_rad_s + p.corner_pause_s
+        t = np.where(u >= m - 1e-9, t + dwell, t)
+        j = int(np.searchsorted(u, m - 1e-9))            # stand at the vertex during the turn
+        if 0 < j < len(u):
+            t = np.insert(t, j, t[j] - dwell)
+            u = np.insert(u, j, u[j])
+    return t, s_from + sign * u
+
+
+def drive_path(poly: Polyline, v0_m_s: float, v_r: float, params: ExecutiveParams) -> Drive:
+    """Knots (t s from now, arc length m) of the rover driving ``poly`` from its first point
+    as the follower does (:func:`follower_drive`): from ``v0_m_s`` up to ``v_r`` at
+    ``start_accel_m_s2``, ramping down into every sharp vertex, turning there, and stopping
+    at the path's end."""
+    corners = sharp_vertices(poly, params.corner_angle_rad)
+    return follower_drive(corners, 0.0, poly.total, min(max(v0_m_s, 0.0), v_r), v_r, params,
+                          params.start_accel_m_s2)
+
+
+def passage_samples(drive: Drive, s_in: float, s_out: float,
+                     step_s: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(times, arc lengths, speeds) of the rover's ``drive`` while its centre is in
+    ``[s_in, s_out]``, sampled every ``step_s`` from now (empty when it never is)."""
+    tk, sk = drive
+    j = int(np.searchsorted(sk, s_out - 1e-9, side="left"))
+    t_hi = float(tk[min(j, len(tk) - 1)]) + step_s
+    ts = np.arange(0.0, t_hi + step_s, step_s)
+    arc = np.interp(ts, tk, sk)
+    speed = np.gradient(arc, ts) if len(ts) > 1 else np.zeros(len(ts))
+    keep = (arc >= s_in - 1e-9) & (arc <= s_out + 1e-9)
+    return ts[keep], arc[keep], speed[keep]
+
+
+def passage_min_distance(poly: Polyline, motion: ObstacleMotion, s_in: float, s_out: float,
+                         drive: Drive, step_s: float) -> float:
+    """Closest predicted approach (m) of the obstacle to the rover while the rover's
+    centre is in ``[s_in, s_out]``, the rover driving the path as ``drive`` (from
+    :func:`drive_path`: as the follower drives it, from its speed now)."""
+    ts, arc, _ = passage_samples(drive, s_in, s_out, step_s)
+    if len(ts) == 0:
+        return math.inf
+    return float(np.min(np.hypot(*(poly.point_at(arc) - motion.positions(ts)).T)))

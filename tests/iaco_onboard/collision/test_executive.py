@@ -1,0 +1,79 @@
+"""The collision executive (iaco_onboard/collision/executive.py): the WAIT hold, arbitration, named rules.
+
+The paper's 20x20 grid, 1 m cells: cell 212 = (row 10, col 11), 233 = (11, 12); DO_S1
+reciprocates on P1 = 229..237 (row 11, cols 8..16, L_DO = 8 m); DO_S2 on
+P2 = 170, 191, 212, 233 (the diagonal the rover drives).  Dr = Do = 1, V_R = V_DO = 1.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from iaco_onboard.collision.decision import Decision, BACK_OUT_OF_BAND, DRIVE_OUT_OF_BAND, most_restrictive
+from iaco_onboard.collision.executive import CollisionExecutive
+from iaco_onboard.collision.params import ExecutiveParams
+from iaco_onboard.safety import Action
+
+from paper_grid import G, SQ2, c, planner, track, do_s1, path_from, TRAIL_233
+
+
+def test_wait_is_held_until_until_s_then_rechecked():
+    ex = CollisionExecutive(detour_planner=planner)
+    d = ex.step(0.0, *c(212), path_from(212), G, [do_s1(4.0 - SQ2, True)])
+    assert d.action is Action.WAIT and d.until_s == pytest.approx(1.0)
+    # mid-wait: held even though we pass a track that would be clear
+    d = ex.step(0.5, *c(212), path_from(212), G, [do_s1(7.9, False)])
+    assert d.action is Action.WAIT and d.wait_s == pytest.approx(0.5)
+    # at the end: re-checked with where the obstacle is now (passed 233, 1 m beyond)
+    d = ex.step(1.0, *c(212), path_from(212), G, [do_s1(4.0 - SQ2 + 1.0, True)])
+    assert d.action is Action.WAIT  # 0.59 + 1.41 ... still within the window
+    d = ex.step(2.0, *c(212), path_from(212), G, [do_s1(4.0 - SQ2 + 2.0, True)])
+    d = ex.step(3.0, *c(212), path_from(212), G, [do_s1(4.0 - SQ2 + 3.0, True)])
+    assert d.action is Action.CONTINUE
+
+
+def test_a_clearance_stop_becomes_a_retreat_when_the_track_closes_in():
+    tr = track(2, (c(233)[0] + 0.6, c(233)[1] - 0.6), (-1 / SQ2, 1 / SQ2), (c(233), c(317)))
+    d = CollisionExecutive().step(0.0, *c(233), path_from(233), G, [tr], trail_xy=TRAIL_233, measured_speed_m_s=0.0)
+    assert (d.action, d.rule) == (Action.RETREAT, BACK_OUT_OF_BAND)
+    assert "inside the" in d.overruled and "clearance" in d.overruled and d.overruled != d.reason
+    assert d.rule in d.text and d.overruled in d.text
+    away = track(2, (c(233)[0] + 0.6, c(233)[1] - 0.6), (1 / SQ2, -1 / SQ2), (c(233), c(317)))
+    d = CollisionExecutive().step(0.0, *c(233), path_from(233), G, [away], trail_xy=TRAIL_233, measured_speed_m_s=0.0)
+    assert d.action is Action.STOP
+
+
+def test_a_clearance_stop_becomes_going_on_when_that_beats_standing():
+    # rover inside a crossing track's band heading east; the track is 0.96 m off, just ahead,
+    # and closing in from the side: stopping lets it run into the rover, going on gets out of
+    # its way (seed 1029); with no trail to back along, the joint test's verdict stands
+    rover = np.asarray(c(233))
+    east = np.asarray(c(234)) - rover
+    side = np.array([-east[1], east[0]])
+    path = [c(k) for k in range(234, 239)]
+    closing = track(2, tuple(rover + 0.1 * east - 0.95 * side), tuple(0.3 * side), None)
+    d = CollisionExecutive().step(0.0, *rover, path, G, [closing], measured_speed_m_s=1.0)
+    assert (d.action, d.test, d.rule) == (Action.CONTINUE, "joint", DRIVE_OUT_OF_BAND)
+    assert "clearance" in d.overruled and d.overruled != d.reason
+    leaving = track(2, tuple(rover + 0.1 * east - 0.95 * side), tuple(-0.3 * side), None)
+    d = CollisionExecutive().step(0.0, *rover, path, G, [leaving], measured_speed_m_s=1.0)
+    assert d.action is Action.STOP
+
+
+def test_most_restrictive_decision_wins_ties_to_earliest():
+    ex = CollisionExecutive(detour_planner=planner)
+    side = do_s1(4.0 - SQ2, True, tid=1)                                   # WAIT
+    front = track(2, c(275), (-1 / SQ2, 1 / SQ2), (c(233), c(275)))        # frontal on 233..275
+    d = ex.step(0.0, *c(212), path_from(212), G, [side, front])
+    assert (d.action, d.track_id) == (Action.DETOUR, 2)
+    assert {o[0] for o in d.others} == {1}          # track 1's WAIT and the joint passage test
+    mk = lambda a, t: Decision(a, 2, "x", 0.0, t_rc_s=t)  # noqa: E731
+    assert most_restrictive([mk(Action.WAIT, 3.0), mk(Action.WAIT, 1.0), mk(Action.CONTINUE, 0.1)]).t_rc_s == 1.0
+    assert most_restrictive([mk(Action.WAIT, 0.1), mk(Action.STOP, 9.0)]).action is Action.STOP
+
+
+def test_params_validate():
+    with pytest.raises(ValueError):
+        ExecutiveParams(side_act_within_s=0.5).validate()  # would enter the conflict before deciding
+    ExecutiveParams().validate()

@@ -1,0 +1,201 @@
+"""Prediction (iaco_onboard/collision/prediction.py): Eq 4 folding, motion hypotheses, lost routes.
+
+The paper's 20x20 grid, 1 m cells: cell 212 = (row 10, col 11), 233 = (11, 12); DO_S1
+reciprocates on P1 = 229..237 (row 11, cols 8..16, L_DO = 8 m); DO_S2 on
+P2 = 170, 191, 212, 233 (the diagonal the rover drives).  Dr = Do = 1, V_R = V_DO = 1.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from iaco_onboard.collision.executive import CollisionExecutive
+from iaco_onboard.collision.params import ExecutiveParams
+from iaco_onboard.collision.prediction import ObstacleMotion, fold_route_position
+from iaco_onboard.safety import Action
+from iaco_onboard.tracker import Track
+
+from paper_grid import G, c, planner, track, path_from
+
+
+def test_eq4_folding_hand_worked():
+    assert fold_route_position(19.0, 8.0) == (3.0, True)     # n = 2: 19 - 16 = 3 from the start, forward
+    assert fold_route_position(11.0, 8.0) == (5.0, False)    # n = 1: 8 - (11 - 8) = 5, coming back
+    assert fold_route_position(5.0, 8.0) == (5.0, True)      # L_DOC <= L_DO: directly
+    m = ObstacleMotion("reciprocating", (0.0, 0.0), (8.0, 0.0), 0.0, True, 1.0)
+    for l_doc in (0.0, 3.0, 8.0, 11.0, 19.0, 30.5):
+        pos, fwd = fold_route_position(l_doc, 8.0)
+        assert m.positions(l_doc)[0] == pytest.approx([pos, 0.0])
+        if l_doc % 8:
+            assert (m.velocities(l_doc)[0][0] > 0) == fwd
+
+
+def test_a_track_coasting_towards_a_guessed_route_end_may_also_turn_where_it_was_last_seen():
+    """Row 11 (cells 227..237): the track turned at 237 and heads back; its other end A (227)
+    is the tracker's guess (free space pushed on past the farthest centre seen, 231).  It is
+    coasting (unseen) at col 9.5.  Turning at 227 it is far from 233 when the rover crosses
+    there; turning where it was last seen (231) it meets the rover at 233.  With
+    ``early_turn_hypothesis`` = "coasting" (default) the executive takes the worse of the two;
+    "off", or a track in view, keeps the single prediction."""
+    from iaco_onboard.collision.prediction import track_hypotheses
+    route = (c(227), c(237))
+    base = track(1, (c(231)[0] - 0.5, c(231)[1]), (-1.0, 0.0), route)
+    guessed = Track(**{**base.__dict__, "turning_points": (c(237),), "route_seen": (c(231), c(237)), "coasting": True})
+    in_view = Track(**{**guessed.__dict__, "coasting": False})
+    on = ExecutiveParams()
+    assert len(track_hypotheses(guessed, on)) == 2
+    assert track_hypotheses(guessed, on)[1].route == (c(231), c(237))
+    assert len(track_hypotheses(in_view, on)) == 1
+    assert len(track_hypotheses(in_view, ExecutiveParams(early_turn_hypothesis="always"))) == 2
+    assert len(track_hypotheses(guessed, ExecutiveParams(early_turn_hypothesis="off"))) == 1
+
+    def decide(params, tr):
+        return CollisionExecutive(params, planner).step(0.0, *c(191), path_from(191), G, [tr])
+
+    single = decide(ExecutiveParams(early_turn_hypothesis="off"), guessed)
+    assert single.action is Action.CONTINUE and single.c_doc_m > 2.0       # far down the row at T_RC
+    both = decide(on, guessed)
+    assert both.track_id == 1 and both.c_doc_m < 1.0                       # back at 233 with the rover
+    assert "side collision" in both.reason and "no side collision" not in both.reason
+    assert decide(on, in_view).c_doc_m == pytest.approx(single.c_doc_m)
+    with pytest.raises(ValueError, match="early_turn_hypothesis"):
+        ExecutiveParams(early_turn_hypothesis="sometimes").validate()
+
+
+def test_a_near_track_on_no_learned_route_may_turn_back_now_with_reverse_hypothesis_m():
+    """A track on row 11 at col 14 heading +x, no reversal seen yet (linear): the rover's
+    diagonal crosses row 11 at 233 (col 12), behind it.  Straight on, it never comes back;
+    turned back now (Hypothesis 4: it reciprocates) it is at 233 with the rover.  Within
+    ``reverse_hypothesis_m`` of the rover both count; farther away, or off (default), one."""
+    from iaco_onboard.collision.prediction import track_hypotheses
+    tr = track(1, c(235), (1.0, 0.0))
+    near = ExecutiveParams(reverse_hypothesis_m=5.0)
+    hyps = track_hypotheses(tr, near, c(191))
+    assert len(hyps) == 2 and (hyps[1].vx_m_s, hyps[1].vy_m_s) == (-1.0, 0.0)
+    assert len(track_hypotheses(tr, ExecutiveParams(reverse_hypothesis_m=4.0), c(191))) == 1  # 4.47 m away
+    assert len(track_hypotheses(tr, ExecutiveParams(), c(191))) == 1
+
+    def decide(params):
+        return CollisionExecutive(params, planner).step(0.0, *c(191), path_from(191), G, [tr])
+
+    off = decide(ExecutiveParams())
+    assert off.action is Action.CONTINUE and off.case == 1            # no intersection ahead of it
+    on = decide(near)
+    assert on.track_id == 1 and on.case == 2 and on.c_doc_m < 0.9     # back at 233 with the rover
+
+
+def test_the_shipped_config_does_not_follow_a_route_less_track_across_its_line():
+    """Campaign seed 1120, on the paper grid: the rover at 213 drives down column 12 and
+    crosses row 11 at 233 in 1 s; an obstacle on no learned route has just crossed there
+    and is 1 m past it, heading +x, 1.4 m from the rover.  Straight on it never comes back
+    and the library default goes; the shipped ``configs/onboard.toml`` also has it turn
+    back now (``reverse_hypothesis_m``), which brings it back to 233 with the rover."""
+    from pathlib import Path
+
+    from iaco_onboard.runtime import OnboardConfig
+    shipped = OnboardConfig.load(Path(__file__).parents[3] / "configs" / "onboard.toml").executive
+    column = [c(n) for n in (233, 253, 273, 293)]
+    tr = track(1, (c(233)[0] + 1.0, c(233)[1]), (1.0, 0.0))
+
+    def decide(params):
+        return CollisionExecutive(params, planner).step(0.0, *c(213), column, G, [tr])
+
+    assert decide(ExecutiveParams()).action is Action.CONTINUE
+    held = decide(shipped)
+    assert held.action is Action.WAIT and held.track_id == 1 and "233" in held.reason, held.reason
+
+
+def test_a_route_less_track_heading_into_a_wall_also_turns_back_there():
+    """The track of the test above, 0.5 m short of a wall (``free_travel_m``, the tracker's):
+    it cannot run on, so it also reciprocates (Hypothesis 4) with its turn at the wall,
+    back at 233 as the rover crosses there.  Open space ahead (more than its 5 s
+    prediction), a track followed for less than ``wall_turn_min_seen_s``, or
+    ``wall_turn_hypothesis`` off, leaves the straight prediction alone."""
+    from iaco_onboard.collision.prediction import track_hypotheses
+    tr = replace(track(1, c(235), (1.0, 0.0)), free_travel_m=0.5)
+    (straight, turned) = track_hypotheses(tr, ExecutiveParams())
+    assert straight == tr and np.allclose(turned.route, ((14.5 - 4.5, 8.5), (15.0, 8.5)))   # 5 m of travel: 0.5 on, 4.5 back
+    assert track_hypotheses(replace(tr, free_travel_m=5.5), ExecutiveParams()) == [replace(tr, free_travel_m=5.5)]
+    off = ExecutiveParams(wall_turn_hypothesis=False)
+    assert track_hypotheses(tr, off) == [tr]
+    assert track_hypotheses(replace(tr, vx_m_s=0.0, speed_m_s=0.0, cruise_speed_m_s=0.0), ExecutiveParams())[1:] == []
+    fresh = replace(tr, first_seen_s=-0.5)                  # followed 0.5 s: its heading is a guess
+    assert track_hypotheses(fresh, ExecutiveParams()) == [fresh]
+    assert len(track_hypotheses(fresh, ExecutiveParams(wall_turn_min_seen_s=0.5))) == 2
+
+    def decide(params):
+        return CollisionExecutive(params, planner).step(0.0, *c(191), path_from(191), G, [tr])
+
+    assert decide(off).case == 1                                     # no intersection ahead of it
+    on = decide(ExecutiveParams())
+    assert on.track_id == 1 and on.case == 2 and on.c_doc_m < 0.9    # back at 233 with the rover
+    assert "233" in on.reason
+
+
+def test_a_coasting_track_on_no_learned_route_keeps_its_straight_prediction():
+    """Last seen at 234 (x = 13.5) heading +x at 1 m/s, unseen for 6 s since: predicted
+    at x = 19.5, moving away from 233, where the rover (at 212) crosses row 11 in 1.4 s.
+    Straight on, or turned back now (at 19.5), it misses the rover: one prediction, no
+    intersection ahead of it."""
+    from iaco_onboard.collision.prediction import track_hypotheses
+    base = track(1, (19.5, c(234)[1]), (1.0, 0.0))
+    coasting = Track(**{**base.__dict__, "coasting": True})
+    p = ExecutiveParams()
+    assert track_hypotheses(coasting, p, c(212)) == [coasting]
+
+    def decide(params):
+        return CollisionExecutive(params, planner).step(6.0, *c(212), path_from(212), G, [coasting])
+
+    assert decide(p).action is Action.CONTINUE and decide(p).case == 1
+    now_only = ExecutiveParams(reverse_hypothesis_m=10.0)
+    assert decide(now_only).action is Action.CONTINUE        # turned back now: clear of 233
+
+
+def test_a_lost_route_keeps_the_rover_out_of_its_band():
+    """A lost route on row 11 (cells 229..237, x 8.5..16.5; its track dropped, phase
+    unknown): stand-ins every metre along it, each heading either way, none within 1.5 m of
+    the rover.  The rover past 191, about to cross row 11 at 233, waits before the band; with
+    no lost route it drives on."""
+    from iaco_onboard.collision.prediction import lost_route_tracks
+    from iaco_onboard.tracker import LostRoute
+    lr = LostRoute(7, c(229), c(237), 1.0, 1.0, -3.0)
+    p = ExecutiveParams()
+    far = lost_route_tracks([lr], p, None, 0.0)
+    assert len(far) == 2 * 9 and {t.id for t in far} == {7}
+    assert sorted({t.x_m for t in far}) == pytest.approx([8.5 + k for k in range(9)])
+    assert all(t.route == (c(229), c(237)) and t.confirmed and t.coasting for t in far)
+    assert {(t.vx_m_s, t.vy_m_s) for t in far} == {(1.0, 0.0), (-1.0, 0.0)}
+    near = lost_route_tracks([lr], p, c(212), 0.0)
+    assert all(math.dist(c(212), (t.x_m, t.y_m)) >= 1.5 for t in near) and len(near) == 2 * 6
+    assert lost_route_tracks([replace(lr, speed_m_s=0.05)], p, None, 0.0) == []        # no motion to fear
+    at = (c(191)[0] + 0.35, c(191)[1] - 0.35)             # 0.5 m on from 191 towards 212
+    d = CollisionExecutive(p, planner).step(0.0, *at, path_from(191), G, lost_route_tracks([lr], p, at, 0.0))
+    assert d.action is Action.WAIT and d.track_id == 7 and "at cell 233" in d.reason and "before the route" in d.reason
+    assert CollisionExecutive(p, planner).step(0.0, *at, path_from(191), G, []).action is Action.CONTINUE
+
+
+def test_a_track_that_slowed_to_a_stop_after_cruising_is_turning_not_parked():
+    """No route learned yet; it cruised at 1 m/s and is at 0.05 m/s now, 0.5 s after it last
+    moved: a reversal (Hypothesis 4), predicted setting off again either way at its cruise
+    speed — not a stationary obstacle to detour around.  Slow for longer than
+    ``turnaround_s``, it is stationary."""
+    from iaco_onboard.collision.prediction import motion_from_track, track_hypotheses
+    base = track(1, c(234), (0.05, 0.0))
+    turning = Track(**{**base.__dict__, "cruise_speed_m_s": 1.0, "last_seen_s": 0.0, "last_moving_s": -0.5})
+    parked = Track(**{**turning.__dict__, "last_moving_s": -10.0})
+    p = ExecutiveParams()
+    hyps = track_hypotheses(turning, p)
+    assert [(h.vx_m_s, h.speed_m_s) for h in hyps] == [(1.0, 1.0), (-1.0, 1.0)]
+    assert {motion_from_track(h, p).kind for h in hyps} == {"linear"}
+    assert track_hypotheses(parked, p) == [parked] and motion_from_track(parked, p).kind == "stationary"
+    assert track_hypotheses(turning, ExecutiveParams(turnaround_s=0.0)) == [turning]
+    # on the rover's diagonal at 234, next to 233: parked, the rover detours around it;
+    # turning, it is a moving conflict on row 11 and nothing to detour around
+    d_parked = CollisionExecutive(p, planner).step(0.0, *c(191), path_from(191), G, [parked])
+    assert d_parked.action is Action.DETOUR and d_parked.test == "stationary"
+    d_turning = CollisionExecutive(p, planner).step(0.0, *c(191), path_from(191), G, [turning])
+    assert d_turning.test != "stationary" and d_turning.case in (2, 3)
