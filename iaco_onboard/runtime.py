@@ -233,18 +233,6 @@ class OnboardConfig:
             follower=replace(self.follower, max_speed_m_s=min(self.follower.max_speed_m_s, v.max_speed_m_s),
                              max_yaw_rate_rad_s=min(self.follower.max_yaw_rate_rad_s, v.max_yaw_rate_rad_s),
                              max_reverse_speed_m_s=min(self.follower.max_reverse_speed_m_s, v.max_reverse_speed_m_s)),
-            executive=replace(self.executive, rover_diameter_m=rover_diameter_m,
-                              detour_body_clearance_m=0.5 * rover_diameter_m + self.planning.smoothing_margin_m,
-                              rover_speed_m_s=min(self.executive.rover_speed_m_s, v.max_speed_m_s),
-                              retreat_speed_m_s=min(self.executive.retreat_speed_m_s, v.max_reverse_speed_m_s),
-                              min_obstacle_diameter_m=v.obstacle_diameter_m,
-                              # the joint tests' passages drive like the follower
-                              follower_decel_m_s2=self.follower.max_accel_m_s2,
-                              min_speed_m_s=min(self.follower.min_speed_m_s,
-                                                min(self.executive.rover_speed_m_s, v.max_speed_m_s)),
-                              turn_in_place_rad=self.follower.turn_in_place_rad,
-                              corner_angle_rad=self.follower.corner_angle_rad,
-                              corner_yaw_rate_rad_s=min(self.follower.max_yaw_rate_rad_s, v.max_yaw_rate_rad_s)),
             safety=replace(self.safety, rover_diameter_m=rover_diameter_m, obstacle_diameter_m=v.obstacle_diameter_m),
             evasion=replace(self.evasion, rover_diameter_m=rover_diameter_m, min_obstacle_diameter_m=v.obstacle_diameter_m,
                             max_speed_m_s=v.max_speed_m_s, max_reverse_speed_m_s=v.max_reverse_speed_m_s,
@@ -398,7 +386,9 @@ class Runtime:
         self.follower = PathFollower(config.follower, config.vehicle.steering, config.vehicle.min_turn_radius_m)
         self.tracker = ObstacleTracker(static_grid, config.tracker)
         self.safety = SafetyMonitor(config.safety)
-        self.executive = CollisionExecutive(config.executive, self._detour_planner)
+        self.executive = CollisionExecutive(config.executive, self._detour_planner, vehicle=config.vehicle,
+                                            follower=config.follower)
+        self.executive.detour_body_clearance_m = 0.5 * config.vehicle.rover_diameter_m + config.planning.smoothing_margin_m
         self.evasion = Evasion(config.evasion, config.executive, self.safety, self.follower.max_curvature_per_m)
         self.evasions = 0                       # evasion manoeuvres started
         roomy_m = 0.5 * config.vehicle.rover_diameter_m + config.planning.detour_clearance_margin_m

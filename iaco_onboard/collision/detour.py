@@ -17,7 +17,7 @@ Grids: the roomy ``base_grid`` (the static map inflated by Dr/2 + a margin) is t
 never the tight planning grid when it is given (a zero-margin corridor grazes walls);
 ``fine_grid`` (that roomy map on finer cells, same origin and extent) replaces it when
 given, and a detour on it is shortened from the rover's own position with exact distances
-— ``detour_body_clearance_m`` off ``static_grid``, the blocking reach off the route — not
+— ``body_clearance_m`` off ``static_grid``, the blocking reach off the route — not
 cell by cell.  The planner runs once per blocked grid, start and sub-goal: a WAIT hold
 re-plans every scan, and a hit returns what the planner returned for the same question.
 """
@@ -90,8 +90,9 @@ def _keepout_distance(pts: np.ndarray, keepout: Sequence[tuple[XY, XY]]) -> np.n
 
 class Detours:
     """The detour planner (``planner``; None: no detours, frontal conflicts WAIT), its
-    grids (module docstring; None: not given) and its cache; ``plans`` counts the detours
-    planned (adopted or not)."""
+    grids (module docstring; None: not given), the clearance (m) a shortened detour keeps
+    off the static map (``body_clearance_m``; 0: none) and its cache; ``plans`` counts the
+    detours planned (adopted or not)."""
 
     CACHE_SIZE = 32
 
@@ -100,6 +101,7 @@ class Detours:
         self.base_grid: OccupancyGrid | None = None
         self.fine_grid: OccupancyGrid | None = None
         self.static_grid: OccupancyGrid | None = None
+        self.body_clearance_m = 0.0
         self.plans = 0
         self._cache: collections.OrderedDict = collections.OrderedDict()
 
@@ -215,7 +217,7 @@ class Detours:
                 break
         if res is None:
             return None, msgs[0] + (f" ({len(msgs)} attempts)" if len(msgs) > 1 else "")
-        if p.detour_body_clearance_m > 0 and g2.resolution_m < grid.resolution_m and \
+        if self.body_clearance_m > 0 and g2.resolution_m < grid.resolution_m and \
                 self.static_grid is not None and kept_out is not None:
             # on fine cells the blocked neighbours of every cell lie a quarter cell away: a
             # shortcut is judged by its true distances to the static map and the blocked area
@@ -223,11 +225,11 @@ class Detours:
             # a wall than the rover (driving to it can graze the wall)
             xy = g2.cells_center_xy(np.asarray(res.path))
             xy[0] = rover
-            taut = _shorten_clear_of(xy, self.static_grid, p.detour_body_clearance_m, kept_out, reach)[1:]
+            taut = _shorten_clear_of(xy, self.static_grid, self.body_clearance_m, kept_out, reach)[1:]
             if not len(taut):   # the sub-goal is the rover's own cell
                 taut = g2.cells_center_xy(np.asarray([sub[0]]))
-        elif p.detour_body_clearance_m > 0:  # a round body, not a point, must fit the shortcut
-            taut = g2.cells_center_xy(np.asarray(shorten_with_clearance(g2, list(res.path), p.detour_body_clearance_m)))
+        elif self.body_clearance_m > 0:  # a round body, not a point, must fit the shortcut
+            taut = g2.cells_center_xy(np.asarray(shorten_with_clearance(g2, list(res.path), self.body_clearance_m)))
         else:
             taut = g2.cells_center_xy(np.asarray(shorten(g2, list(res.path))))
         detour_xy = tuple(tuple(map(float, q)) for q in taut)

@@ -42,7 +42,9 @@ from .detour import Detours
 from .geometry import PathCellCache, Polyline
 from .hazard import hazards
 from .joint import joint_decision
-from .params import ExecutiveParams
+from ..follower import FollowerParams
+from ..vehicle import VehicleParams
+from .params import CollisionModel, ExecutiveParams
 from .prediction import motion_from_track, track_hypotheses
 from .scene import Scene
 
@@ -68,19 +70,24 @@ class CollisionExecutive:
     """Stateful wrapper (the WAIT hold) around the per-track tests and the joint test.
 
     ``detour_planner(grid, start_cell, goal_cell) -> PlanResult`` plans Case 3 detours;
-    None disables detours (frontal conflicts then WAIT).  The detour grids (optional, see
+    None disables detours (frontal conflicts then WAIT).  ``vehicle`` and ``follower`` are
+    the one vehicle model and the follower's limits, read by reference (:class:`.params.
+    CollisionModel`; defaults: the paper's rover).  The detours' surroundings (optional, see
     :mod:`.detour`): ``detour_base_grid`` (the static map inflated by Dr/2 + a margin),
-    ``detour_fine_grid`` (that map on finer cells) and ``static_grid`` (the static map);
+    ``detour_fine_grid`` (that map on finer cells), ``static_grid`` (the static map) and
+    ``detour_body_clearance_m`` (m kept off the static map by a shortened detour; 0: none);
     ``detour_plans`` counts the detours planned."""
 
     detour_planner = _OnDetours("planner")
     detour_base_grid = _OnDetours("base_grid")
     detour_fine_grid = _OnDetours("fine_grid")
     static_grid = _OnDetours("static_grid")
+    detour_body_clearance_m = _OnDetours("body_clearance_m")
     detour_plans = _OnDetours("plans")
 
-    def __init__(self, params: ExecutiveParams | None = None, detour_planner: DetourPlanner | None = None):
-        self.params = params or ExecutiveParams()
+    def __init__(self, params: ExecutiveParams | None = None, detour_planner: DetourPlanner | None = None,
+                 vehicle: VehicleParams | None = None, follower: FollowerParams | None = None):
+        self.params = CollisionModel.of(params, vehicle, follower)
         self.params.validate()
         self.detours = Detours(detour_planner)
         self._hold: Decision | None = None
@@ -100,7 +107,7 @@ class CollisionExecutive:
         (map frame, m), ``grid``: the planning grid (static map inflated by the rover
         radius), ``tracks``: the tracker's output (unconfirmed ones are ignored),
         ``rover_speed_m_s``: V_R, the speed the rover will drive at (default the params'
-        cruise speed; never the measured speed, which is 0 while waiting),
+        cruise speed V_R; never the measured speed, which is 0 while waiting),
         ``trail_xy``: (m, 2) the path already driven, the rover's position first and then
         older ones (None: no retreat possible), ``measured_speed_m_s``: the rover's
         current forward speed (None: unknown; the joint tests then assume the worst of

@@ -18,7 +18,7 @@ import numpy as np
 from ..tracker import Track
 from .cases import eq5_wait_s
 from .geometry import XY
-from .params import ExecutiveParams
+from .params import CollisionModel
 from .prediction import ObstacleMotion, motion_from_track, track_hypotheses
 
 
@@ -34,7 +34,7 @@ class Hazard:
     t_rw_s: float
 
 
-def hazards(tracks: Sequence[Track], p: ExecutiveParams, rover: XY | None = None) -> list[Hazard]:
+def hazards(tracks: Sequence[Track], p: CollisionModel, rover: XY | None = None) -> list[Hazard]:
     """The confirmed moving tracks old enough to predict, one hazard per motion hypothesis."""
     out = []
     for t in (h for tr in tracks for h in track_hypotheses(tr, p, rover)):

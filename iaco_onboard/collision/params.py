@@ -1,27 +1,28 @@
 """The collision executive's parameters (``[executive]``); units in the names (m, s, rad).
 
 Defaults suit the paper's setting (Li & Wang 2020, Section 3.2.1): Dr = Do = 1 m,
-V_R = V_DO = 1 m/s, 1 m cells.  The paper's quantities: ``rover_diameter_m`` is Dr,
-``min_obstacle_diameter_m`` the floor of Do, ``rover_speed_m_s`` V_R; the clearance
-``(Dr + Do) / 2`` and the band ``clearance + wait_margin_m`` are formed here only
-(:meth:`ExecutiveParams.clearance_m`, :meth:`ExecutiveParams.band_m`).
+V_R = V_DO = 1 m/s, 1 m cells.  The rover's own quantities are not keys of this table:
+:class:`CollisionModel` reads them by reference from the one vehicle model
+(:class:`iaco_onboard.vehicle.VehicleParams`: Dr, the floor of Do) and the follower's
+limits (:class:`iaco_onboard.follower.FollowerParams`: V_R, its ramps and turns).  The
+clearance ``(Dr + Do) / 2`` and the band ``clearance + wait_margin_m`` are formed here only
+(:meth:`CollisionModel.clearance_m`, :meth:`ExecutiveParams.band_m`).
 """
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
 from ..config import require
+from ..follower import FollowerParams
+from ..vehicle import VehicleParams
 
 
 @dataclass(frozen=True)
 class ExecutiveParams:
-    """Executive tuning; defaults suit the paper's Dr = Do = 1 m, V_R = V_DO = 1 m/s, 1 m cells."""
+    """The ``[executive]`` keys (the rover's own size and limits are not among them: see
+    :class:`CollisionModel`); defaults suit the paper's Dr = Do = 1 m, V_R = V_DO = 1 m/s, 1 m cells."""
 
-    rover_diameter_m: float = 1.0          # Dr
-    rover_speed_m_s: float = 1.0           # V_R: the cruise speed the rover drives at
-    min_obstacle_diameter_m: float = 1.0   # Do = max(track estimate, this)
     window_test: bool = True               # conservative Case 2 window (beyond the paper)
     group_gap_m: float = 1.5               # shared cells farther apart along the path: new point
     along_min_m: float = 1.0               # a run this long (and parallel) is a Case 3 stretch
@@ -41,7 +42,6 @@ class ExecutiveParams:
                                            # stationary, for this long (0: off)
     sim_step_s: float = 0.05               # sampling of the window / frontal tests
     detour_margin_m: float = 0.0           # extra inflation of the blocked conflict area
-    detour_body_clearance_m: float = 0.0   # > 0: shortened detour segments keep this off obstacles
     min_track_age_s: float = 0.3           # younger tracks only count for the clearance STOP
     min_stationary_age_s: float = 1.0      # a slow track is "stationary" only once seen this long
     wait_margin_m: float = 0.2             # a wait happens this far outside the route's clearance band
@@ -52,10 +52,7 @@ class ExecutiveParams:
     detour_obstacle_block_m: float = 1.5   # the detour blocks the route this far around the obstacle
     joint_test: bool = True                # the joint passage test over every track's band (beyond the paper;
                                            # needs window_test, off in the paper's own mode)
-    corner_angle_rad: float = 0.5          # path vertices turning more than this slow the rover (follower's)
-    corner_yaw_rate_rad_s: float = 1.5     # ...it turns there at this rate
-    corner_slowdown_s: float = 0.5         # ...and, backing out along the trail (corner_dwells), loses this braking and speeding up
-    retreat_speed_m_s: float = 0.5         # backing out of a band (0: never retreat)
+    corner_slowdown_s: float = 0.5         # backing out along the trail (corner_dwells), each sharp vertex costs this too
     retreat_margin_m: float = 0.5          # a retreat ends this far outside every band
     entry_hysteresis_m: float = 0.2        # entering the bands needs this much more than passage_margin_m
     stand_horizon_s: float = 4.0           # inside a band, standing is an option when clear this long
@@ -66,21 +63,12 @@ class ExecutiveParams:
     detour_far_end_extend_m: float = 1.5   # ...and off the route's far end extended by this much
     retreat_hold_s: float = 1.0            # the retreat's end must stay clear this long after it
     least_bad_move_penalty_m: float = 0.2  # no clear way out: going on / backing out must beat standing by this
-    follower_decel_m_s2: float = 0.5       # the follower's ramp into sharp vertices and the goal
-    min_speed_m_s: float = 0.1             # the follower's least speed while moving
-    turn_in_place_rad: float = 0.6         # the follower turns in place beyond this heading error
     corner_pause_s: float = 0.2            # extra time at each sharp vertex
 
     def validate(self) -> None:
-        require(self.rover_diameter_m > 0, f"rover_diameter_m must be > 0, got {self.rover_diameter_m}")
-        require(self.rover_speed_m_s > 0, f"rover_speed_m_s must be > 0, got {self.rover_speed_m_s}")
-        require(self.min_obstacle_diameter_m > 0, "min_obstacle_diameter_m must be > 0")
         require(self.group_gap_m > 0, "group_gap_m must be > 0")
         require(self.along_min_m > 0, "along_min_m must be > 0")
         require(0 <= self.along_max_angle_deg < 90, "along_max_angle_deg must be in [0, 90)")
-        require(self.side_act_within_s * self.rover_speed_m_s >= 0.5 * (self.rover_diameter_m + self.min_obstacle_diameter_m),
-                "side_act_within_s * rover_speed_m_s must cover the clearance (Dr + Do) / 2, "
-                "or the rover would enter the conflict before deciding to wait")
         require(self.detour_act_within_s >= self.side_act_within_s, "detour_act_within_s must be >= side_act_within_s")
         require(self.min_obstacle_speed_m_s >= 0, "min_obstacle_speed_m_s must be >= 0")
         require(self.unknown_route_horizon_s > 0, "unknown_route_horizon_s must be > 0")
@@ -94,7 +82,6 @@ class ExecutiveParams:
                 f"early_turn_hypothesis must be 'off', 'coasting' or 'always', got {self.early_turn_hypothesis!r}")
         require(0 < self.sim_step_s <= 0.5, "sim_step_s must be in (0, 0.5]")
         require(self.detour_margin_m >= 0, "detour_margin_m must be >= 0")
-        require(self.detour_body_clearance_m >= 0, "detour_body_clearance_m must be >= 0")
         require(self.min_track_age_s >= 0, "min_track_age_s must be >= 0")
         require(self.min_stationary_age_s >= 0, "min_stationary_age_s must be >= 0")
         require(self.wait_margin_m >= 0, "wait_margin_m must be >= 0")
@@ -103,27 +90,13 @@ class ExecutiveParams:
         require(self.reaction_time_s >= 0, "reaction_time_s must be >= 0")
         require(self.start_accel_m_s2 > 0, "start_accel_m_s2 must be > 0")
         require(self.detour_obstacle_block_m >= 0, "detour_obstacle_block_m must be >= 0")
-        require(0 < self.corner_angle_rad <= math.pi, "corner_angle_rad must be in (0, pi]")
-        require(self.corner_yaw_rate_rad_s > 0, "corner_yaw_rate_rad_s must be > 0")
         require(self.corner_slowdown_s >= 0, "corner_slowdown_s must be >= 0")
-        require(self.retreat_speed_m_s >= 0, "retreat_speed_m_s must be >= 0")
         require(self.retreat_margin_m >= 0, "retreat_margin_m must be >= 0")
         require(self.retreat_hold_s >= 0, "retreat_hold_s must be >= 0")
-        require(self.follower_decel_m_s2 > 0, "follower_decel_m_s2 must be > 0")
-        require(0 < self.min_speed_m_s <= self.rover_speed_m_s, "min_speed_m_s must be in (0, rover_speed_m_s]")
-        require(self.turn_in_place_rad >= 0, "turn_in_place_rad must be >= 0")
         require(self.corner_pause_s >= 0, "corner_pause_s must be >= 0")
         require(self.stand_horizon_s >= 0, "stand_horizon_s must be >= 0")
         require(self.entry_hysteresis_m >= 0, "entry_hysteresis_m must be >= 0")
         require(self.detour_learn_s >= 0, "detour_learn_s must be >= 0")
-
-    def obstacle_diameter_m(self, track_diameter_m: float) -> float:
-        """Do: the track's estimate, at least ``min_obstacle_diameter_m``."""
-        return max(float(track_diameter_m), self.min_obstacle_diameter_m)
-
-    def clearance_m(self, do_m: float) -> float:
-        """The paper's collision distance ``(Dr + Do) / 2`` (m)."""
-        return 0.5 * (self.rover_diameter_m + do_m)
 
     def band_m(self, clearance_m: float) -> float:
         """Half-width (m) of a route's band: where the rover must not stand while the
@@ -134,3 +107,90 @@ class ExecutiveParams:
         """Path length the rover covers from a WAIT decision to standstill."""
         v = abs(speed_m_s)
         return v * self.reaction_time_s + v * v / (2.0 * self.stop_decel_m_s2)
+
+
+@dataclass(frozen=True)
+class CollisionModel:
+    """What the collision layer reads: its own ``[executive]`` keys (``executive``) and, by
+    reference, the one vehicle model (``vehicle``: Dr, Do's floor, speed and yaw-rate
+    limits) and the follower's limits (``follower``: the rover drives as the follower
+    drives it).  Nothing is copied: the rover's quantities below are read from those objects
+    each time.  Any other attribute is the ``[executive]`` key of that name."""
+
+    executive: ExecutiveParams
+    vehicle: VehicleParams
+    follower: FollowerParams
+
+    @classmethod
+    def of(cls, executive: ExecutiveParams | None = None, vehicle: VehicleParams | None = None,
+           follower: FollowerParams | None = None) -> "CollisionModel":
+        """The model of those objects (by reference), each defaulting to its table's defaults."""
+        return cls(executive or ExecutiveParams(), vehicle or VehicleParams(), follower or FollowerParams())
+
+    def __getattr__(self, name: str):
+        executive = self.__dict__.get("executive")
+        if executive is None or name.startswith("__"):
+            raise AttributeError(name)
+        return getattr(executive, name)
+
+    @property
+    def rover_diameter_m(self) -> float:
+        """Dr (m)."""
+        return self.vehicle.rover_diameter_m
+
+    @property
+    def min_obstacle_diameter_m(self) -> float:
+        """The floor of Do (m): a track's estimate is taken at least this large."""
+        return self.vehicle.obstacle_diameter_m
+
+    @property
+    def rover_speed_m_s(self) -> float:
+        """V_R (m/s): the cruise speed the follower drives at, within the vehicle's limit."""
+        return min(self.follower.max_speed_m_s, self.vehicle.max_speed_m_s)
+
+    @property
+    def retreat_speed_m_s(self) -> float:
+        """Backing out of a band (m/s; 0: never retreat)."""
+        return min(self.follower.max_reverse_speed_m_s, self.vehicle.max_reverse_speed_m_s)
+
+    @property
+    def follower_decel_m_s2(self) -> float:
+        """The follower's ramp into sharp vertices and the goal (m/s²)."""
+        return self.follower.max_accel_m_s2
+
+    @property
+    def min_speed_m_s(self) -> float:
+        """The follower's least speed while moving (m/s)."""
+        return min(self.follower.min_speed_m_s, self.rover_speed_m_s)
+
+    @property
+    def turn_in_place_rad(self) -> float:
+        """The follower turns in place beyond this heading error (rad)."""
+        return self.follower.turn_in_place_rad
+
+    @property
+    def corner_angle_rad(self) -> float:
+        """Path vertices turning by more than this are driven to and turned at (rad)."""
+        return self.follower.corner_angle_rad
+
+    @property
+    def corner_yaw_rate_rad_s(self) -> float:
+        """The rover turns at sharp vertices at this rate (rad/s)."""
+        return min(self.follower.max_yaw_rate_rad_s, self.vehicle.max_yaw_rate_rad_s)
+
+    def obstacle_diameter_m(self, track_diameter_m: float) -> float:
+        """Do: the track's estimate, at least ``min_obstacle_diameter_m``."""
+        return max(float(track_diameter_m), self.min_obstacle_diameter_m)
+
+    def clearance_m(self, do_m: float) -> float:
+        """The paper's collision distance ``(Dr + Do) / 2`` (m)."""
+        return 0.5 * (self.rover_diameter_m + do_m)
+
+    def validate(self) -> None:
+        self.executive.validate()
+        self.vehicle.validate()
+        self.follower.validate()
+        require(self.min_speed_m_s > 0, "the follower's min_speed_m_s must be > 0 (the executive times passages on it)")
+        require(self.side_act_within_s * self.rover_speed_m_s >= self.clearance_m(self.min_obstacle_diameter_m),
+                "[executive] side_act_within_s * V_R must cover the clearance (Dr + Do) / 2, "
+                "or the rover would enter the conflict before deciding to wait")

@@ -17,10 +17,10 @@ import numpy as np
 
 from .geometry import XY, Polyline, band_mask
 from .hazard import Hazard, worst_margin
-from .params import ExecutiveParams
+from .params import CollisionModel
 
 
-def corner_dwells(poly: Polyline, params: ExecutiveParams) -> list[tuple[float, float]]:
+def corner_dwells(poly: Polyline, params: CollisionModel) -> list[tuple[float, float]]:
     """(arc length, seconds lost) of the path's sharp vertices: the follower drives to a
     vertex turning by more than ``corner_angle_rad``, turns and sets off again."""
     out = []
@@ -53,7 +53,7 @@ def rover_arc_at(ts, v_r: float, lag_s: float, dwells: Sequence[tuple[float, flo
     return np.interp(ts, knots_t, knots_s)
 
 
-def plan_retreat(trail: Polyline | None, hazards: Sequence[Hazard], params: ExecutiveParams,
+def plan_retreat(trail: Polyline | None, hazards: Sequence[Hazard], params: CollisionModel,
                  lag_s: float) -> tuple[tuple[XY, ...], float, int | None] | None:
     """Backing out along the trail already driven (``trail``: rover first, then older
     positions): to the first trail point ``retreat_margin_m`` outside every band, at

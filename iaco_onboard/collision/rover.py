@@ -18,7 +18,7 @@ from typing import Sequence
 import numpy as np
 
 from .geometry import Polyline
-from .params import ExecutiveParams
+from .params import CollisionModel
 from .prediction import ObstacleMotion
 
 
@@ -42,7 +42,7 @@ def sharp_vertices(poly: Polyline, corner_angle_rad: float) -> list[tuple[float,
 
 
 def follower_drive(corners: Sequence[tuple[float, float]], s_from: float, s_to: float, v0: float, v_cap: float,
-                   p: ExecutiveParams, accel: float) -> tuple[np.ndarray, np.ndarray]:
+                   p: CollisionModel, accel: float) -> tuple[np.ndarray, np.ndarray]:
     """Knots (t s, arc length m) of driving a path from ``s_from`` to ``s_to`` (either way)
     as the follower does (:mod:`iaco_onboard.follower`), starting at speed ``v0`` and
     stopping at ``s_to``: speed ``min(v_cap, sqrt(v0² + 2 accel u), sqrt(2 a_f d))`` with
@@ -80,7 +80,7 @@ def follower_drive(corners: Sequence[tuple[float, float]], s_from: float, s_to: 
     return t, s_from + sign * u
 
 
-def drive_path(poly: Polyline, v0_m_s: float, v_r: float, params: ExecutiveParams) -> Drive:
+def drive_path(poly: Polyline, v0_m_s: float, v_r: float, params: CollisionModel) -> Drive:
     """Knots (t s from now, arc length m) of the rover driving ``poly`` from its first point
     as the follower does (:func:`follower_drive`): from ``v0_m_s`` up to ``v_r`` at
     ``start_accel_m_s2``, ramping down into every sharp vertex, turning there, and stopping

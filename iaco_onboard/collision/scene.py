@@ -15,7 +15,7 @@ import numpy as np
 
 from ..grid import Cell, OccupancyGrid
 from .geometry import XY, Polyline
-from .params import ExecutiveParams
+from .params import CollisionModel
 from .rover import Drive, drive_path
 
 
@@ -33,7 +33,7 @@ class Scene:
     pts: np.ndarray
     grid: OccupancyGrid
     v_r: float
-    params: ExecutiveParams
+    params: CollisionModel
     _drives: dict = field(default_factory=dict, compare=False, repr=False)
 
     @property

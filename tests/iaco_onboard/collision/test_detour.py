@@ -33,7 +33,8 @@ def test_a_frontal_detour_on_the_paper_map_rejoins_beyond_the_routes_band():
     m = load_map(Path(__file__).resolve().parents[3] / "configs" / "maps" / "paper_diag20.txt")
     static = m.grid if hasattr(m, "grid") else m
     grid = inflate(static, 0.5)
-    ex = CollisionExecutive(ExecutiveParams(detour_body_clearance_m=0.5), detour_planner=planner)
+    ex = CollisionExecutive(detour_planner=planner)
+    ex.detour_body_clearance_m = 0.5
     ex.detour_base_grid = inflate(static, 0.7)
     n = lambda k: grid.number_center_xy(k)  # noqa: E731
     path = [n(k) for k in (107, 128, 149, 170, 191, 212, 233, 254, 275, 296, 317, 338, 359, 380)]
@@ -63,7 +64,8 @@ def _paper_frontal_detour_setup():
     a, b = tuple(a0 - 0.15 * u), tuple(b0 + 0.15 * u)
 
     def executive(fine: bool) -> CollisionExecutive:
-        ex = CollisionExecutive(ExecutiveParams(detour_body_clearance_m=0.6), detour_planner=planner)
+        ex = CollisionExecutive(detour_planner=planner)
+        ex.detour_body_clearance_m = 0.6
         ex.detour_base_grid = inflate(static, 0.6)
         if fine:
             ex.detour_fine_grid = inflate(static.subdivided(2), 0.6)

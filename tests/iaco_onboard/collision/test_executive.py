@@ -13,7 +13,9 @@ import pytest
 from iaco_onboard.collision.decision import Decision, BACK_OUT_OF_BAND, DRIVE_OUT_OF_BAND, most_restrictive
 from iaco_onboard.collision.executive import CollisionExecutive
 from iaco_onboard.collision.params import ExecutiveParams
+from iaco_onboard.follower import FollowerParams
 from iaco_onboard.safety import Action
+from iaco_onboard.vehicle import VehicleParams
 
 from paper_grid import G, SQ2, c, planner, track, do_s1, path_from, TRAIL_233
 
@@ -75,5 +77,20 @@ def test_most_restrictive_decision_wins_ties_to_earliest():
 
 def test_params_validate():
     with pytest.raises(ValueError):
-        ExecutiveParams(side_act_within_s=0.5).validate()  # would enter the conflict before deciding
-    ExecutiveParams().validate()
+        CollisionExecutive(ExecutiveParams(side_act_within_s=0.5))  # would enter the conflict before deciding
+    with pytest.raises(ValueError, match="side_act_within_s"):
+        CollisionExecutive(vehicle=VehicleParams(rover_diameter_m=3.5))   # V_R 1 m/s for 2 s < (3.5 + 1) / 2
+    CollisionExecutive(ExecutiveParams(), vehicle=VehicleParams(), follower=FollowerParams()).params.validate()
+
+
+def test_the_rover_is_read_from_the_vehicle_model_and_the_follower_by_reference():
+    vehicle = VehicleParams(rover_diameter_m=0.8, max_speed_m_s=0.9, obstacle_diameter_m=0.6, max_yaw_rate_rad_s=1.2)
+    follower = FollowerParams(max_speed_m_s=1.0, max_reverse_speed_m_s=0.4, corner_angle_rad=0.7)
+    ex = CollisionExecutive(vehicle=vehicle, follower=follower)
+    assert ex.params.vehicle is vehicle and ex.params.follower is follower
+    p = ex.params
+    assert (p.rover_diameter_m, p.min_obstacle_diameter_m, p.rover_speed_m_s) == (0.8, 0.6, 0.9)   # V_R within the vehicle
+    assert (p.retreat_speed_m_s, p.corner_angle_rad, p.corner_yaw_rate_rad_s) == (0.4, 0.7, 1.2)
+    assert p.clearance_m(p.obstacle_diameter_m(0.2)) == pytest.approx(0.7)
+    assert p.wait_margin_m == ExecutiveParams().wait_margin_m                                     # the [executive] keys
+    assert not {"rover_diameter_m", "rover_speed_m_s", "min_obstacle_diameter_m"} & set(ExecutiveParams.__dataclass_fields__)

@@ -16,7 +16,7 @@ from iaco_onboard.collision.executive import CollisionExecutive
 from iaco_onboard.collision.geometry import Polyline, joint_stretch
 from iaco_onboard.collision.hazard import hazards
 from iaco_onboard.collision.joint import joint_passage
-from iaco_onboard.collision.params import ExecutiveParams
+from iaco_onboard.collision.params import CollisionModel, ExecutiveParams
 from iaco_onboard.collision.retreat import corner_dwells, rover_arc_at
 from iaco_onboard.collision.rover import drive_path
 from iaco_onboard.safety import Action
@@ -63,7 +63,7 @@ def test_joint_passage_considers_both_tracks_together():
     rover = c(213)
     s1 = do_s1(4.0 - 3.6, True, tid=1)          # reaches 233 well after the rover has left DO_S2's band
     s2 = track(2, c(170), (1 / SQ2, -1 / SQ2), (c(170), c(233)))
-    p = ExecutiveParams()
+    p = CollisionModel.of()
     poly = Polyline(np.array([rover] + path))
     hz = hazards([s1, s2], p)
     s_in, s_out = joint_stretch(poly, hz)
@@ -81,7 +81,7 @@ def test_joint_passage_considers_both_tracks_together():
 
 def test_corner_dwells_slow_the_rover_schedule():
     poly = Polyline(np.array([c(213), c(233), c(254)]))   # south, then south-east: a 45-degree vertex
-    p = ExecutiveParams()
+    p = CollisionModel.of()
     dw = corner_dwells(poly, p)
     assert len(dw) == 1 and dw[0][0] == pytest.approx(1.0)
     assert dw[0][1] == pytest.approx(math.pi / 4 / p.corner_yaw_rate_rad_s + p.corner_slowdown_s)

@@ -9,14 +9,14 @@ import numpy as np
 import pytest
 
 from iaco_onboard.collision.geometry import Polyline
-from iaco_onboard.collision.params import ExecutiveParams
+from iaco_onboard.collision.params import CollisionModel
 from iaco_onboard.collision.rover import drive_path, follower_drive, sharp_vertices
 
 from paper_grid import SQ2, c
 
 
 def test_sharp_vertices_are_found_past_zero_length_segments():
-    p = ExecutiveParams()
+    p = CollisionModel.of()
     path = Polyline(np.array([c(170), c(191), c(191), c(212), c(233), c(253)]))   # SE, then S at 233
     corners = sharp_vertices(path, p.corner_angle_rad)
     assert [round(s, 6) for s, _ in corners] == [round(3 * SQ2, 6)]
@@ -24,7 +24,7 @@ def test_sharp_vertices_are_found_past_zero_length_segments():
 
 
 def test_drive_from_standstill_matches_the_acceleration_and_cruise_by_hand():
-    p = ExecutiveParams()
+    p = CollisionModel.of()
     t, s = follower_drive([], 0.0, 20.0, 0.0, 1.0, p, accel=1.0)
     # 0.5 m to reach 1 m/s (1 s), cruise, 1 m of braking into the end at 0.5 m/s^2 (2 s)
     at_10 = float(np.interp(10.0, s, t))
@@ -37,7 +37,7 @@ def test_drive_from_standstill_matches_the_acceleration_and_cruise_by_hand():
 
 
 def test_a_sharp_vertex_costs_a_turn_in_place():
-    p = ExecutiveParams()
+    p = CollisionModel.of()
     straight = Polyline(np.array([[0.0, 0.0], [4.0, 0.0]]))
     bent = Polyline(np.array([[0.0, 0.0], [2.0, 0.0], [2.0, 2.0]]))
     t_straight = drive_path(straight, 0.0, 1.0, p)[0][-1]
