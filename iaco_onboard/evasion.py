@@ -17,7 +17,7 @@ The check, on every setpoint:
 
 * **Obstacles.**  Each confirmed track seen within ``MAX_TRACK_AGE_S`` gives two predicted
   motions: straight on at its measured velocity, and the executive's route model
-  (:func:`~iaco_onboard.executive.motion_from_track`, a reciprocating route folds at its
+  (:func:`~iaco_onboard.collision.prediction.motion_from_track`, a reciprocating route folds at its
   ends).  Both start at the track's scan stamp.  Its clearance is the paper's
   ``(Dr + Do) / 2`` with ``Do`` at least the vehicle config's obstacle diameter.
 * **Rollouts.**  The rover is a unicycle: speed and yaw rate move toward the command at
@@ -61,8 +61,8 @@ from typing import Sequence
 
 import numpy as np
 
+from .collision import ExecutiveParams, motion_from_track
 from .config import knob, require
-from .executive import ExecutiveParams, motion_from_track
 from .grid import OccupancyGrid, points_clearance_m
 from .safety import Action, SafetyMonitor
 from .tracker import Track

@@ -49,11 +49,11 @@ from firmware_iface import (CommandAck, CommandKind, CompanionHeartbeat, Compani
 
 from .config import ConfigError, from_dict, knob, read_toml, require, table
 from .evasion import Evasion, EvasionParams
-from .executive import CollisionExecutive, Decision, ExecutiveParams, lost_route_tracks, point_segment_distance
+from .collision import CollisionExecutive, Decision, ExecutiveParams, lost_route_tracks
 from .follower import FollowerCommand, FollowerParams, PathFollower
 from .health import MotionHealth, PoseHealth, ScanHealth, scan_layout
-from .grid import (MoveRule, OccupancyGrid, fillet_corners, inflate, pull_taut, segment_clearance_m,
-                   shorten_with_clearance)
+from .grid import (MoveRule, OccupancyGrid, fillet_corners, inflate, point_segment_distance, pull_taut,
+                   segment_clearance_m, shorten_with_clearance)
 from .planners import astar, iaco
 from .planners.base import PlanResult, PlanStatus, Termination
 from .rerun_log import NullRecorder, json_default
@@ -220,28 +220,9 @@ class OnboardConfig:
         return from_dict(cls, read_toml(path), str(path))
 
     def with_rover(self, rover_diameter_m: float) -> "OnboardConfig":
-        """This config for a rover of diameter Dr (e.g. a scenario's).  The follower, safety
-        and evasion layers read the one vehicle model by reference; the executive still
-        takes copies."""
-        v = replace(self.vehicle, rover_diameter_m=rover_diameter_m)
-        return replace(
-            self, vehicle=v,
-            executive=replace(self.executive, rover_diameter_m=rover_diameter_m,
-                              detour_body_clearance_m=0.5 * rover_diameter_m + self.planning.smoothing_margin_m,
-                              rover_speed_m_s=min(self.executive.rover_speed_m_s, v.max_speed_m_s),
-                              retreat_speed_m_s=min(self.executive.retreat_speed_m_s, v.max_reverse_speed_m_s),
-                              min_obstacle_diameter_m=v.obstacle_diameter_m,
-                              # the arbiter's rollouts drive like the follower and respect the safety layer
-                              follower_decel_m_s2=v.max_accel_m_s2,
-                              min_speed_m_s=min(self.follower.min_speed_m_s,
-                                                min(self.executive.rover_speed_m_s, v.max_speed_m_s)),
-                              turn_in_place_rad=self.follower.turn_in_place_rad,
-                              corner_angle_rad=self.follower.corner_angle_rad,
-                              corner_yaw_rate_rad_s=v.max_yaw_rate_rad_s,
-                              stop_zone_margin_m=self.safety.margin_m,
-                              stop_zone_reaction_s=self.safety.reaction_time_s,
-                              stop_zone_decel_m_s2=self.safety.decel_m_s2),
-        )
+        """This config for a rover of diameter Dr (e.g. a scenario's).  Every layer reads
+        the one vehicle model by reference: nothing else changes."""
+        return replace(self, vehicle=replace(self.vehicle, rover_diameter_m=rover_diameter_m))
 
 
 # ----------------------------------------------------------------------- events
@@ -390,7 +371,9 @@ class Runtime:
         self.follower = PathFollower(config.follower, config.vehicle)
         self.tracker = ObstacleTracker(static_grid, config.tracker)
         self.safety = SafetyMonitor(config.safety, config.vehicle)
-        self.executive = CollisionExecutive(config.executive, self._detour_planner)
+        self.executive = CollisionExecutive(config.executive, self._detour_planner, vehicle=config.vehicle,
+                                            follower=config.follower)
+        self.executive.detour_body_clearance_m = 0.5 * config.vehicle.rover_diameter_m + config.planning.smoothing_margin_m
         self.evasion = Evasion(config.evasion, config.vehicle, config.executive, self.safety)
         self.evasions = 0                       # evasion manoeuvres started
         roomy_m = 0.5 * config.vehicle.rover_diameter_m + DETOUR_CLEARANCE_MARGIN_M
