@@ -129,8 +129,9 @@ class CollisionModel:
 
     def __getattr__(self, name: str):
         executive = self.__dict__.get("executive")
-        if executive is None or name.startswith("__"):
-            raise AttributeError(name)
+        if executive is None or name.startswith("__") or name in type(self).__dict__:
+            # (a property of the model that raised AttributeError itself lands here too)
+            raise AttributeError(f"CollisionModel.{name} failed or does not exist")
         return getattr(executive, name)
 
     @property
@@ -145,18 +146,18 @@ class CollisionModel:
 
     @property
     def rover_speed_m_s(self) -> float:
-        """V_R (m/s): the cruise speed the follower drives at, within the vehicle's limit."""
-        return min(self.follower.max_speed_m_s, self.vehicle.max_speed_m_s)
+        """V_R (m/s): the cruise speed the follower drives at (the vehicle's limit)."""
+        return self.vehicle.max_speed_m_s
 
     @property
     def retreat_speed_m_s(self) -> float:
         """Backing out of a band (m/s; 0: never retreat)."""
-        return min(self.follower.max_reverse_speed_m_s, self.vehicle.max_reverse_speed_m_s)
+        return self.vehicle.max_reverse_speed_m_s
 
     @property
     def follower_decel_m_s2(self) -> float:
-        """The follower's ramp into sharp vertices and the goal (m/s²)."""
-        return self.follower.max_accel_m_s2
+        """The follower's ramp into sharp vertices and the goal (m/s², the vehicle's limit)."""
+        return self.vehicle.max_accel_m_s2
 
     @property
     def min_speed_m_s(self) -> float:
@@ -175,8 +176,8 @@ class CollisionModel:
 
     @property
     def corner_yaw_rate_rad_s(self) -> float:
-        """The rover turns at sharp vertices at this rate (rad/s)."""
-        return min(self.follower.max_yaw_rate_rad_s, self.vehicle.max_yaw_rate_rad_s)
+        """The rover turns at sharp vertices at this rate (rad/s, the vehicle's limit)."""
+        return self.vehicle.max_yaw_rate_rad_s
 
     def obstacle_diameter_m(self, track_diameter_m: float) -> float:
         """Do: the track's estimate, at least ``min_obstacle_diameter_m``."""
