@@ -64,9 +64,15 @@ class ObstacleMotion:
         return math.dist(self.a, self.b)
 
     def _dir(self) -> np.ndarray:
-        d = np.subtract(self.b, self.a)
-        n = float(np.hypot(*d))
-        return d / n if n > 0 else np.zeros(2)
+        """Unit direction a→b (zeros when a = b); computed once (read-only)."""
+        d = self.__dict__.get("_unit")
+        if d is None:
+            d = np.subtract(self.b, self.a)
+            n = float(np.hypot(*d))
+            d = d / n if n > 0 else np.zeros(2)
+            d.flags.writeable = False
+            self.__dict__["_unit"] = d       # a cache, not a field: equality and hashing ignore it
+        return d
 
     def _fold(self, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         length = self.length_m
@@ -111,8 +117,27 @@ class ObstacleMotion:
         return (self.a, self.b)
 
 
+#: motion_from_track's answers for the tracks of the latest scans: the executive, the
+#: evasion layer (every pose) and the stuck replan ask again and again about the same
+#: (immutable) Track objects.  Keyed by identity; holds its objects, so ids are not reused.
+_MOTIONS: dict[tuple[int, int], tuple[Track, object, "ObstacleMotion"]] = {}
+_MOTIONS_MAX = 512
+
+
 def motion_from_track(track: Track, params: ExecutiveParams) -> ObstacleMotion:
     """The executive's motion model of a track (see the module docstring for DO_s)."""
+    key = (id(track), id(params))
+    hit = _MOTIONS.get(key)
+    if hit is not None and hit[0] is track and hit[1] is params:
+        return hit[2]
+    motion = _motion_from_track(track, params)
+    if len(_MOTIONS) >= _MOTIONS_MAX:
+        _MOTIONS.clear()
+    _MOTIONS[key] = (track, params, motion)
+    return motion
+
+
+def _motion_from_track(track: Track, params: ExecutiveParams) -> ObstacleMotion:
     pos = (float(track.x_m), float(track.y_m))
     speed = float(track.speed_m_s)
     v = np.array([track.vx_m_s, track.vy_m_s], dtype=float)

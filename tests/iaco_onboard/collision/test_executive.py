@@ -84,13 +84,15 @@ def test_params_validate():
 
 
 def test_the_rover_is_read_from_the_vehicle_model_and_the_follower_by_reference():
-    vehicle = VehicleParams(rover_diameter_m=0.8, max_speed_m_s=0.9, obstacle_diameter_m=0.6, max_yaw_rate_rad_s=1.2)
-    follower = FollowerParams(max_speed_m_s=1.0, max_reverse_speed_m_s=0.4, corner_angle_rad=0.7)
+    vehicle = VehicleParams(rover_diameter_m=0.8, max_speed_m_s=0.9, obstacle_diameter_m=0.6, max_yaw_rate_rad_s=1.2,
+                            max_reverse_speed_m_s=0.4, max_accel_m_s2=0.7)
+    follower = FollowerParams(corner_angle_rad=0.7, min_speed_m_s=0.2)
     ex = CollisionExecutive(vehicle=vehicle, follower=follower)
     assert ex.params.vehicle is vehicle and ex.params.follower is follower
     p = ex.params
-    assert (p.rover_diameter_m, p.min_obstacle_diameter_m, p.rover_speed_m_s) == (0.8, 0.6, 0.9)   # V_R within the vehicle
+    assert (p.rover_diameter_m, p.min_obstacle_diameter_m, p.rover_speed_m_s) == (0.8, 0.6, 0.9)   # V_R: the vehicle's
     assert (p.retreat_speed_m_s, p.corner_angle_rad, p.corner_yaw_rate_rad_s) == (0.4, 0.7, 1.2)
+    assert (p.follower_decel_m_s2, p.min_speed_m_s) == (0.7, 0.2)
     assert p.clearance_m(p.obstacle_diameter_m(0.2)) == pytest.approx(0.7)
     assert p.wait_margin_m == ExecutiveParams().wait_margin_m                                     # the [executive] keys
     assert not {"rover_diameter_m", "rover_speed_m_s", "min_obstacle_diameter_m"} & set(ExecutiveParams.__dataclass_fields__)
