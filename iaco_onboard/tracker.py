@@ -756,7 +756,8 @@ class ObstacleTracker:
     def _route(self, tr: _TrackState, pos: XY, speed: float, n_hist: int) -> None:
         """Axis, turning points and route from the whole centre history (module docstring)."""
         p = self.params
-        c = np.asarray(tr.centres, dtype=float)[:, 1:]
+        centres = np.asarray(tr.centres, dtype=float)      # (t, x, y) rows, once per call
+        c = centres[:, 1:]
         tr.free_stop = self._free_travel(tr)
         if len(c) < 3:
             return
@@ -791,7 +792,7 @@ class ObstacleTracker:
                 sign, ext_i = -sign, i
         # a turning point is the raw extreme around the smoothed one
         half = max(n, 2)
-        times = np.asarray(tr.centres, dtype=float)[:, 0]
+        times = centres[:, 0]
         tq, tq_seen = [], []
         for i, sg in turns:
             lo, hi = max(0, i + off - half), min(len(q), i + off + half + 1)
@@ -935,17 +936,26 @@ class ObstacleTracker:
         if v <= 1e-9:
             return 0.0
         g = self.grid
-        step = 0.25 * g.resolution_m
+        res = g.resolution_m
+        step = 0.25 * res
         ux, uy = tr.vx / v, tr.vy / v
         limit = 30.0
-        d = 0.0
+        ds, d = [], 0.0                  # the samples by repeated addition, as a walk adds them
         while d < limit:
-            x, y = tr.x + ux * (d + 0.5 * g.resolution_m), tr.y + uy * (d + 0.5 * g.resolution_m)
-            cell = g.xy_to_cell(x, y)
-            if not g.in_bounds(cell) or g.occupied[cell]:
-                return d
+            ds.append(d)
             d += step
-        return limit
+        if not ds:
+            return limit
+        dd = np.asarray(ds) + 0.5 * res
+        xs, ys = tr.x + ux * dd, tr.y + uy * dd
+        ox, oy = g.origin_xy_m
+        cols = np.floor((xs - ox) / res).astype(np.int64)
+        rows = (g.rows - 1 - np.floor((ys - oy) / res)).astype(np.int64)
+        stop = ~((rows >= 0) & (rows < g.rows) & (cols >= 0) & (cols < g.cols))
+        inside = ~stop
+        stop[inside] = g.occupied[rows[inside], cols[inside]]
+        first = int(np.argmax(stop)) if bool(stop.any()) else -1
+        return ds[first] if first >= 0 else limit
 
     def _snapshot(self, tr: _TrackState) -> Track:
         p = self.params
