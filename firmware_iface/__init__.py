@@ -7,7 +7,7 @@ when a link string asks for them.
 """
 
 from .link import (BACKENDS, RESTART_BEHIND_US, Link, LinkError, LinkHealth, Role, VehicleLimits, backend_for,
-                   behind_for_restart, clock_went_back, open_link)
+                   RestartDetector, behind_for_restart, clock_went_back, open_link)
 from .messages import *  # noqa: F401,F403  (the message vocabulary is the package's API)
 from .messages import __all__ as _msg_all  # type: ignore[attr-defined]
 

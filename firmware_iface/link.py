@@ -64,6 +64,48 @@ def clock_went_back(behind_stamps_us: "list[int]", newest_us: int, after_silence
         or newest_us - behind_stamps_us[0] > RESTART_MIN_JUMP_US)
 
 
+class RestartDetector:
+    """The one detector of a vehicle restart from its stamps, for the links and the planner:
+    a run of increasing stamps behind the newest one (:func:`behind_for_restart`) that
+    :func:`clock_went_back` confirms.  The caller says which stamps are behind and what
+    breaks a run (a stamp that is not behind); the detector keeps the run.
+
+    ``repeats_break``: a stamp equal to the run's last one starts the run again (poses: a
+    repeat is a replayed datagram) instead of counting once (a link's messages of one
+    instant, ATTITUDE and LOCAL_POSITION_NED).  ``span_after_silence_s``: after a silence
+    the run must also have kept coming this long (wall s) — a stalled link, or a stalled
+    planner, hands over its backlog at once."""
+
+    def __init__(self, repeats_break: bool = False, span_after_silence_s: float = 0.0):
+        self.repeats_break = repeats_break
+        self.span_after_silence_s = float(span_after_silence_s)
+        self.run: list[int] = []
+        self._since_s = 0.0
+
+    def clear(self) -> None:
+        self.run.clear()
+
+    @staticmethod
+    def behind(stamp_us: int, newest_us: int, after_silence: bool) -> bool:
+        return behind_for_restart(stamp_us, newest_us, after_silence)
+
+    def offer(self, stamp_us: int, newest_us: int, after_silence: bool, now_s: float) -> bool:
+        """A stamp that is behind the newest: True when the run now confirms a restart (the
+        run is then cleared)."""
+        run = self.run
+        if run and (stamp_us <= run[-1] if self.repeats_break else stamp_us < run[-1]):
+            run.clear()
+        if not run:
+            self._since_s = now_s
+        if not run or stamp_us > run[-1]:
+            run.append(stamp_us)
+        restarted = clock_went_back(run, newest_us, after_silence) and (
+            not after_silence or now_s - self._since_s >= self.span_after_silence_s)
+        if restarted:
+            run.clear()
+        return restarted
+
+
 class Role(str, Enum):
     """Which end of the link this process is."""
 

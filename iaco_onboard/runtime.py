@@ -45,7 +45,7 @@ import numpy as np
 from firmware_iface import (CommandAck, CommandKind, CompanionHeartbeat, CompanionState, GeoOrigin,
                             GoalRequest, GoalResponse, Link, ObstacleScan, Pose, Severity, StatusText,
                             TelemetryRate, VehicleCommand, VehicleMode, VehicleState, Velocity, VelocitySetpoint,
-                            behind_for_restart, clock_went_back)
+                            RestartDetector)
 
 from .config import ConfigError, from_dict, knob, read_toml, require, table
 from .evasion import Evasion, EvasionParams
@@ -440,8 +440,8 @@ class Runtime:
         self.used_scans = 0
         self._last_scan_stamp_us = -1
         self.sync = PoseScanSync(SCAN_POSE_MAX_GAP_US)   # poses kept and scans waiting for them
-        self._behind_stamps: list[int] = []     # a run of poses far behind the newest: a restart?
-        self._behind_since_wall = 0.0            # when the first pose of that run arrived (wall s)
+        # a run of poses far behind the newest: a restart? (a replayed pose breaks the run)
+        self._restart = RestartDetector(repeats_break=True, span_after_silence_s=RESTART_STREAM_SPAN_S)
         self._tracks: list = []                  # the tracker's tracks as of the last scan used
         self._last_cmd = (0.0, 0.0)              # the last setpoint sent (m/s, rad/s)
         # link rates, geodetic origin, scan forwarding (see _on_rate, _on_geo, _forward_scan)
@@ -608,18 +608,9 @@ class Runtime:
             # keeps coming for RESTART_STREAM_SPAN_S: a stalled link (or a stalled planner)
             # hands over its backlog at once, reordered and duplicated datagrams included.
             silent = now - self.last_pose_wall > self.pose_timeout_s
-            far_behind = behind_for_restart(msg.stamp_us, self.pose.stamp_us, after_silence=False)
-            if behind_for_restart(msg.stamp_us, self.pose.stamp_us, silent):
-                run = self._behind_stamps
-                if run and msg.stamp_us <= run[-1]:
-                    run.clear()
-                if not run:
-                    self._behind_since_wall = now
-                run.append(msg.stamp_us)
-                restarted = (clock_went_back(run, self.pose.stamp_us, after_silence=silent)
-                             and (not silent or now - self._behind_since_wall >= RESTART_STREAM_SPAN_S))
-            else:
-                restarted = False
+            far_behind = self._restart.behind(msg.stamp_us, self.pose.stamp_us, after_silence=False)
+            restarted = (self._restart.behind(msg.stamp_us, self.pose.stamp_us, silent)
+                         and self._restart.offer(msg.stamp_us, self.pose.stamp_us, silent, now))
             if not restarted:
                 self.out_of_order_poses += 1
                 if not far_behind:
@@ -627,7 +618,6 @@ class Runtime:
                     if self.sync.pending:
                         self._project_pending_scans()
                 return
-            run.clear()
             # the vehicle's clock went back: it restarted; what we tracked is void
             self.events.emit("event", msg.stamp_us / 1e6, "vehicle clock went back (vehicle restarted): "
                              "resetting tracks and replanning from the current pose", Severity.WARNING)
@@ -637,7 +627,7 @@ class Runtime:
             self.sync.void_before_us = -1
             if self.goal_xy is not None:
                 self.pending_goal = (self.goal_xy, None)
-        self._behind_stamps.clear()
+        self._restart.clear()
         jump = self.pose_health.update(msg.stamp_us / 1e6, msg.x_m, msg.y_m)
         if jump:
             self._pose_jumped(jump, msg, now)

@@ -31,7 +31,7 @@ import time
 
 from pymavlink.dialects.v20 import ardupilotmega as mav2
 
-from ..link import Link, LinkError, Role, VehicleLimits, behind_for_restart, clock_went_back
+from ..link import Link, LinkError, RestartDetector, Role, VehicleLimits
 from ..messages import (CommandAck, CommandKind, CompanionHeartbeat, GeoOrigin, GoalRequest, GoalResponse, GoalSource,
                         Message, ObstacleScan, Severity, StatusText, TelemetryRate, VehicleCommand, VelocitySetpoint)
 from . import mapping
@@ -108,7 +108,7 @@ class MavlinkCompanion(MavlinkLink):
         self._sends = self._sends + (ObstacleScan,)   # forwarded to the autopilot
         # the vehicle clock and the heading of its poses
         self._vclock_wall = -math.inf          # monotonic s of the last stamped message not behind it
-        self._behind_stamps: list[int] = []    # distinct stamps of a run of messages > 1 s behind it
+        self._restart = RestartDetector()       # distinct stamps of a run of messages > 1 s behind it
         self._atts: collections.deque = collections.deque(maxlen=16)  # (stamp_us, yaw_ned, yawspeed_frd)
         # telemetry rates
         self._rate_wanted = rates
@@ -328,21 +328,15 @@ class MavlinkCompanion(MavlinkLink):
         now = time.monotonic()
         restarted = False
         with self._state_lock:
-            run = self._behind_stamps
             silent = now - self._vclock_wall > self.peer_timeout_s
-            if behind_for_restart(stamp, self._vclock_us, silent):
-                if run and stamp < run[-1]:
-                    run.clear()
-                if not run or stamp > run[-1]:
-                    run.append(stamp)
-                if clock_went_back(run, self._vclock_us, silent):
+            if self._restart.behind(stamp, self._vclock_us, silent):
+                if self._restart.offer(stamp, self._vclock_us, silent, now):
                     restarted = True
                     self._vclock_us = stamp
                     self._vclock_wall = now
                     self._atts.clear()
-                    run.clear()
             else:
-                run.clear()
+                self._restart.clear()
                 self._vclock_wall = now
                 if stamp > self._vclock_us:
                     self._vclock_us = stamp
