@@ -445,6 +445,7 @@ class ObstacleTracker:
         self.last_observations: list[Observation] = []
         self.last_dropped: list[tuple[int, str]] = []   # (id, why) of the tracks the latest scan dropped
         self._now = -math.inf
+        self._increment_memo: tuple[bytes, float] | None = None   # (scan angles, their spacing)
 
     # ------------------------------------------------------------------ public
     def reset(self) -> None:
@@ -475,7 +476,11 @@ class ObstacleTracker:
         pts, rng, world, _ = scan_to_points(rover_x_m, rover_y_m, rover_yaw_rad, angles_rad, ranges_m, p.min_range_m)
         static = self.static_test.explains(pts, rng)
         self.last_scan = ScanPoints(pts, rng, world, static)
-        increment = _angular_increment(np.asarray(angles_rad, dtype=float).reshape(-1))
+        angles = np.asarray(angles_rad, dtype=float).reshape(-1)
+        key = angles.tobytes()                  # a scan layout rarely changes: its spacing once
+        if self._increment_memo is None or self._increment_memo[0] != key:
+            self._increment_memo = (key, _angular_increment(angles))
+        increment = self._increment_memo[1]
         obs = self._observations(np.array([rover_x_m, rover_y_m]), pts, rng, world, static, increment)
         self.last_observations = obs
         self._associate(stamp_s, obs)
