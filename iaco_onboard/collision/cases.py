@@ -7,7 +7,7 @@ Per track (per motion hypothesis, :mod:`.prediction`), against the path (:class:
   ``L_RC`` is the path length (m) from the rover to C, ``T_RC = L_RC / V_R`` (Eq 2),
   ``L_DOC = V_DO T_RC`` (Eq 3), the obstacle's position after ``T_RC`` on its reciprocating
   route by Eq 4's folding, ``C_DOC`` its distance to C; collision when
-  ``C_DOC <= (Dr + Do) / 2``.  Beyond the paper (``window_test``, on by default): the rover
+  ``C_DOC <= (Dr + Do) / 2``.  Beyond the paper (the window test): the rover
   occupies C's clearance disc for ``(Dr + Do) / V_R`` s, so it also collides when the
   obstacle comes within the clearance of C at any time in ``[T_RC - w, T_RC + w]``,
   ``w = (Dr + Do) / (2 V_R)``; and the **passage test**: both motions sampled over the
@@ -36,7 +36,7 @@ turn at both ends, while the track is younger than ``detour_learn_s`` and the me
 than ``side_act_within_s`` away, is a WAIT (a detour round half a route rejoins the path on
 its unseen rest); a conflict with the obstacle moving the *same* way → WAIT T_RW (follow
 at a distance); a track ahead moving the same way whose route is not seen end to end is
-not followed onto its line (test ``"follow"``; ``follow_unlearned_route`` restores it).
+not followed onto its line (test ``"follow"``).
 No free sub-goal or no detour → WAIT (the reason says why).
 """
 
@@ -135,7 +135,7 @@ def side_collision(sc: Scene, ob: Obstacle, it: Intersection) -> Decision:
     c_doc = float(np.hypot(*(pos - c)))
     t_obs = motion.time_to_u(it.u_start_m)
     hit, test = c_doc <= clr, "instant"
-    if not hit and p.window_test:
+    if not hit:
         w = clr / v_r
         n = max(3, int(math.ceil(2 * w / p.sim_step_s)) + 1)
         ts = np.linspace(max(0.0, t_rc - w), t_rc + w, n)
@@ -144,15 +144,14 @@ def side_collision(sc: Scene, ob: Obstacle, it: Intersection) -> Decision:
             hit, test = True, "window"
     band = p.band_m(clr)
     s_in, s_out = band_interval(poly, motion.a, motion.b, band, l_rc)
-    pass_hit = p.window_test and any(passage_min_distance(poly, motion, s_in, s_out, sc.drive(v0),
-                                                          p.sim_step_s) <= clr + p.passage_margin_m
-                                     for v0 in (v_r, 0.0))   # on at V_R, or from standstill
-    inside = p.window_test and s_in <= 0.0
+    pass_hit = any(passage_min_distance(poly, motion, s_in, s_out, sc.drive(v0), p.sim_step_s)
+                   <= clr + p.passage_margin_m for v0 in (v_r, 0.0))   # on at V_R, or from standstill
+    inside = s_in <= 0.0
     if inside:
         # in the band a stop is the worst place to be: only the passage itself counts
         # (with the joint test on, it decides: on, or back out of the band)
         hit, test = pass_hit, "passage"
-    elif not hit and p.window_test and pass_hit:
+    elif not hit and pass_hit:
         hit, test = True, "passage"
     cells = tuple(grid.cell_number(x) for x in it.cells if grid.in_bounds(x))
     common = dict(stamp_s=now, track_id=track.id, conflict_cells=c_num, intersection_cells=cells,
@@ -246,15 +245,14 @@ def _follow_unlearned(sc: Scene, ob: Obstacle, s1: float, span: str, common: dic
     closing in from behind it) whose route has not been seen to turn at both ends may
     turn back at any moment, and then meets a rover following it along its route
     head-on, too close to back out of the band (an obstacle turning at a route end
-    just ahead of the rover).  Unless ``follow_unlearned_route``, the
-    rover does not enter the band (clearance + ``wait_margin_m``) of the line it has
+    just ahead of the rover).  The rover does not enter the band (clearance + ``wait_margin_m``) of the line it has
     come along (behind it, up to ``unlearned_route_behind_m``) until both ends are seen or the
     track is ``detour_learn_s`` old: a WAIT once within stopping distance of the band,
     as a head-on detour waits to learn the route.  None when that does not apply
     (learned, old, or the rover in that band already)."""
     p, poly, v_r, at = sc.params, sc.poly, sc.v_r, sc.at
     track, motion, do, clr = ob.track, ob.motion, ob.do_m, ob.clearance_m
-    if (p.follow_unlearned_route or len(track.turning_points) >= 2
+    if (len(track.turning_points) >= 2
             or track.last_seen_s - track.first_seen_s >= p.detour_learn_s or motion.speed_m_s <= 0):
         return None
     here = np.asarray(motion.positions(0.0)[0])

@@ -2,13 +2,11 @@
 sub-goal mode"): a local path round the conflict area, rejoining the global path past it.
 
 The injected planner (``planner(grid, start_cell, goal_cell) -> PlanResult``) plans on a
-grid with the conflict area blocked: with ``detour_geometric`` (default) every cell whose
-centre is closer than ``(Dr + Do) / 2 + detour_margin_m`` to the obstacle's swept route
+grid with the conflict area blocked: every cell whose centre is closer than ``(Dr + Do) / 2 + detour_margin_m`` to the obstacle's swept route
 segment — its end farther from the rover (the less certain one) pushed on by
 ``detour_far_end_extend_m``, and the routes of the track's other motion hypotheses — or to
 the obstacle itself; when that seals the map only the obstacle, the C1..C2 cells and the
-route within ``detour_obstacle_block_m`` of the obstacle; else (``detour_geometric``
-off) the swept route cells inflated by that radius.  The sub-goal is the first free core
+route within ``detour_obstacle_block_m`` of the obstacle.  The sub-goal is the first free core
 path cell past C2 (or 2 / 4 m further on) that lies off the whole route's band.  It returns
 the detour waypoints (m, map frame), the index of the remaining path where it rejoins, the
 sub-goal and the planning time (s, wall clock: reported, never decided on).
@@ -31,7 +29,7 @@ from typing import Sequence
 
 import numpy as np
 
-from ..grid import Cell, OccupancyGrid, inflate, point_segment_distance, pull_taut, segment_clearance_m, \
+from ..grid import Cell, OccupancyGrid, point_segment_distance, pull_taut, segment_clearance_m, \
     shorten_with_clearance, supercover_cells
 from ..planners.base import PlanResult
 from ..planners.smoothing import shorten
@@ -144,7 +142,7 @@ class Detours:
         # finer cells when there is one (a gap narrower than a map cell between a wall and the
         # band is open there), else the planning grid itself
         roomy = self.base_grid
-        if self.fine_grid is not None and p.detour_geometric and _same_extent(self.fine_grid, grid):
+        if self.fine_grid is not None and _same_extent(self.fine_grid, grid):
             roomy = self.fine_grid
         bases = [b for b in (roomy, grid) if b is not None and _same_extent(b, grid)]
         bases = bases[:1]  # never the tight grid after a roomy one: a zero-margin corridor grazes walls
@@ -181,19 +179,12 @@ class Detours:
             # is blocked (near): rejoining the path inside it — e.g. at the route's end cell —
             # leaves the rover riding the band out with the obstacle coming back to that end
             on_band = (to_route < reach).reshape(base.shape)
-            if p.detour_geometric:
-                # the rover centre must stay clear of the obstacle's body: blocked where a cell
-                # centre is closer than the clearance to the swept route segment
-                # (full) or to the obstacle / the conflict stretch / the route near it (near)
-                keepout = keep_full if cells is full else keep_near
-                dist = to_route if cells is full else _keepout_distance(centres, keep_near)
-                area = (dist < reach).reshape(base.shape)
-            else:
-                blocked = np.zeros(grid.shape, dtype=bool)
-                for cell in cells:
-                    if grid.in_bounds(cell):
-                        blocked[cell] = True
-                area = inflate(grid.with_occupied(blocked), clr + p.detour_margin_m).occupied
+            # the rover centre must stay clear of the obstacle's body: blocked where a cell
+            # centre is closer than the clearance to the swept route segment
+            # (full) or to the obstacle / the conflict stretch / the route near it (near)
+            keepout = keep_full if cells is full else keep_near
+            dist = to_route if cells is full else _keepout_distance(centres, keep_near)
+            area = (dist < reach).reshape(base.shape)
             combined = base.occupied | area
             combined[start] = False
             candidates = []
@@ -210,7 +201,7 @@ class Detours:
             for cand in candidates:
                 r = self._cached(g, start, cand[0])
                 if r.ok and r.path:
-                    res, sub, g2, kept_out = r, cand, g, keepout if p.detour_geometric else None
+                    res, sub, g2, kept_out = r, cand, g, keepout
                     break
                 msgs.append(f"the planner found none: {r.message or r.status.value}")
             if res is not None:
@@ -218,7 +209,7 @@ class Detours:
         if res is None:
             return None, msgs[0] + (f" ({len(msgs)} attempts)" if len(msgs) > 1 else "")
         if self.body_clearance_m > 0 and g2.resolution_m < grid.resolution_m and \
-                self.static_grid is not None and kept_out is not None:
+                self.static_grid is not None:
             # on fine cells the blocked neighbours of every cell lie a quarter cell away: a
             # shortcut is judged by its true distances to the static map and the blocked area
             # from the rover itself, not its cell's centre: a fine cell's centre may lie nearer

@@ -8,10 +8,9 @@ in as ``now_s``.
 * Every confirmed track's motion hypotheses (:mod:`.prediction`) each get the paper's cases
   (:mod:`.cases`); per track the most restrictive hypothesis wins
   (:func:`.decision.worst_hypothesis`).
-* The joint passage test (:mod:`.joint`, with ``joint_test`` and ``window_test``) judges the
-  rover's passage of every band at once.  Inside a band it decides between going on and
-  backing out (no per-track WAIT keeps the rover standing there); elsewhere the per-track
-  tests win ties.
+* The joint passage test (:mod:`.joint`) judges the rover's passage of every band at
+  once.  Inside a band it decides between going on and backing out (no per-track WAIT
+  keeps the rover standing there); elsewhere the per-track tests win ties.
 * With several tracks the most restrictive decision wins (:func:`.decision.most_restrictive`).
   A clearance STOP for a track closing in on a rover in a band becomes the joint test's
   RETREAT (:data:`.decision.BACK_OUT_OF_BAND`) or, when that track is among its hazards,
@@ -129,7 +128,7 @@ class CollisionExecutive:
                              if h.route is not None) if len(hyps) > 1 else ()
             evals.append(worst_hypothesis([evaluate_track(sc, h, self.detours.plan, siblings) for h in hyps]))
         retreat = joint = hz = None
-        if p.joint_test and p.window_test and confirmed:
+        if confirmed:
             trail = None
             if trail_xy is not None:
                 tp = np.asarray(trail_xy, dtype=float).reshape(-1, 2)

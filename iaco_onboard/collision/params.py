@@ -23,7 +23,6 @@ class ExecutiveParams:
     """The ``[executive]`` keys (the rover's own size and limits are not among them: see
     :class:`CollisionModel`); defaults suit the paper's Dr = Do = 1 m, V_R = V_DO = 1 m/s, 1 m cells."""
 
-    window_test: bool = True               # conservative Case 2 window (beyond the paper)
     group_gap_m: float = 1.5               # shared cells farther apart along the path: new point
     along_min_m: float = 1.0               # a run this long (and parallel) is a Case 3 stretch
     along_max_angle_deg: float = 30.0
@@ -32,10 +31,7 @@ class ExecutiveParams:
     min_obstacle_speed_m_s: float = 0.15   # slower tracks are stationary
     unknown_route_horizon_s: float = 5.0   # straight-line prediction length before a route is learned
     route_stale_m: float = 1.0             # track farther than this from its route: route ignored
-    early_turn_hypothesis: str = "coasting"  # also predict turns at the farthest centres seen (Track.route_seen):
-                                           # "off" | "coasting" (while the track is unseen) | "always"
     reverse_hypothesis_m: float = 0.0      # a track on no learned route this close to the rover may also turn back now
-    wall_turn_hypothesis: bool = True      # a route-less track heading into the static map also turns back there
     wall_turn_min_seen_s: float = 1.0      # ...once followed this long (vehicle s): a fresh track's heading is a guess
     hidden_turn_seen_within_m: float = 1.5  # lost-route stand-ins not this close to the rover: the lidar would see it there
     turnaround_s: float = 3.0              # a route-less track that slowed to a stop after cruising is turning, not
@@ -50,16 +46,12 @@ class ExecutiveParams:
     reaction_time_s: float = 0.25          # scan period + link latency before the rover starts braking
     start_accel_m_s2: float = 1.0          # acceleration assumed when the rover sets off after a wait
     detour_obstacle_block_m: float = 1.5   # the detour blocks the route this far around the obstacle
-    joint_test: bool = True                # the joint passage test over every track's band (beyond the paper;
-                                           # needs window_test, off in the paper's own mode)
     corner_slowdown_s: float = 0.5         # backing out along the trail (corner_dwells), each sharp vertex costs this too
     retreat_margin_m: float = 0.5          # a retreat ends this far outside every band
     entry_hysteresis_m: float = 0.2        # entering the bands needs this much more than passage_margin_m
     stand_horizon_s: float = 4.0           # inside a band, standing is an option when clear this long
     detour_learn_s: float = 10.0           # a frontal detour waits for both route ends while the track is younger
-    follow_unlearned_route: bool = False   # follow a track along its route before both its ends are seen
     unlearned_route_behind_m: float = 10.0  # ...its route is taken to reach this far behind it
-    detour_geometric: bool = True          # detours keep cell centres a clearance off the route (else: inflated cells)
     detour_far_end_extend_m: float = 1.5   # ...and off the route's far end extended by this much
     retreat_hold_s: float = 1.0            # the retreat's end must stay clear this long after it
     least_bad_move_penalty_m: float = 0.2  # no clear way out: going on / backing out must beat standing by this
@@ -78,8 +70,6 @@ class ExecutiveParams:
         require(self.hidden_turn_seen_within_m >= 0, "hidden_turn_seen_within_m must be >= 0")
         require(self.turnaround_s >= 0, "turnaround_s must be >= 0")
         require(self.least_bad_move_penalty_m >= 0, "least_bad_move_penalty_m must be >= 0")
-        require(self.early_turn_hypothesis in ("off", "coasting", "always"),
-                f"early_turn_hypothesis must be 'off', 'coasting' or 'always', got {self.early_turn_hypothesis!r}")
         require(0 < self.sim_step_s <= 0.5, "sim_step_s must be in (0, 0.5]")
         require(self.detour_margin_m >= 0, "detour_margin_m must be >= 0")
         require(self.min_track_age_s >= 0, "min_track_age_s must be >= 0")

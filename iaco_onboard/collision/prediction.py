@@ -11,11 +11,11 @@ stationary.  Eq 4's folding of the travelled length onto the route is
 prediction rests on a guess, every hypothesis is tested and the most restrictive decision
 kept (and every hypothesis is a hazard of the joint tests): a route end that is a guess
 (``Track.route_seen``: the far end after one reversal, or a reversal made out of sight),
-while the track is coasting unseen (``early_turn_hypothesis``), also as turning at the
+while the track is coasting unseen, also as turning at the
 farthest centres actually seen; a route-less track that slowed to a stop after cruising,
 within ``turnaround_s``, as setting off again either way at its cruise speed (a reversal,
 not a parked obstacle); optionally (``reverse_hypothesis_m``) a route-less track near the
-rover as turning back now; by default (``wall_turn_hypothesis``) a route-less track heading
+rover as turning back now; a route-less track heading
 into the static map, once followed for ``wall_turn_min_seen_s``, as also turning back where
 the map stops it.  The tracker's lost routes become stand-in tracks
 (:func:`lost_route_tracks`).
@@ -147,16 +147,14 @@ def linear_reach_m(track: Track, params: ExecutiveParams) -> float:
 def track_hypotheses(track: Track, params: ExecutiveParams, rover: XY | None = None) -> list[Track]:
     """The motion hypotheses of one track (module docstring, "Motion hypotheses"): the
     executive evaluates each and keeps the most restrictive decision.  Those of
-    :func:`_guessed_motion_hypotheses`, and (``wall_turn_hypothesis``) a route-less moving
-    track whose line runs into the static map within its prediction horizon
-    (``Track.free_travel_m``) also as reciprocating (Hypothesis 4) with its turn there, at
+    :func:`_guessed_motion_hypotheses`, and a route-less moving track whose line runs into
+    the static map within its prediction horizon (``Track.free_travel_m``) also as reciprocating (Hypothesis 4) with its turn there, at
     the wall: it cannot run on through it (an obstacle that just crossed the path and
     turns back, unseen, at a wall corner meets a rover following behind it)."""
     hyps = _guessed_motion_hypotheses(track, params, rover)
-    if params.wall_turn_hypothesis:
-        turned = wall_turn_track(track, params)
-        if turned is not None:
-            hyps.append(turned)
+    turned = wall_turn_track(track, params)
+    if turned is not None:
+        hyps.append(turned)
     return hyps
 
 
@@ -189,8 +187,8 @@ def _guessed_motion_hypotheses(track: Track, params: ExecutiveParams, rover: XY 
       off at its cruise speed one way and the other — not a stationary obstacle.
     * A route-less moving track within ``reverse_hypothesis_m`` of ``rover`` (off by
       default): itself, and turned back now.
-    * A track whose route has a guessed end (``Track.route_seen``; while coasting, or always,
-      by ``early_turn_hypothesis``): itself, and on the route as seen, turning at the
+    * A track whose route has a guessed end (``Track.route_seen``) while it is coasting
+      (unseen): itself, and on the route as seen, turning at the
       farthest centres observed.  The two bound where it can be (a track coasting towards
       a guessed end past the real one is otherwise predicted away from the rover).
     * Otherwise the track alone."""
@@ -207,9 +205,7 @@ def _guessed_motion_hypotheses(track: Track, params: ExecutiveParams, rover: XY 
             and track.speed_m_s >= params.min_obstacle_speed_m_s):
         # no reversal seen yet (Hypothesis 4: it reciprocates): near the rover it may turn back now
         return [track, replace(track, vx_m_s=-track.vx_m_s, vy_m_s=-track.vy_m_s)]
-    mode = params.early_turn_hypothesis
-    if (track.route is None or track.route_seen is None or mode == "off"
-            or (mode == "coasting" and not track.coasting)):
+    if track.route is None or track.route_seen is None or not track.coasting:
         return [track]
     a, b = (tuple(map(float, e)) for e in track.route_seen)
     if math.dist(a, b) < 0.5:

@@ -60,13 +60,10 @@ def test_case2_window_test_is_more_conservative_than_the_instant():
     # the obstacle reaches 233 1.5 s after the rover: instant C_DOC = 1.5 > 1, but within
     # the rover's passage window it comes to 0.5 m of C
     tr = do_s1(4.0 - SQ2 - 1.5, True)
-    paper = CollisionExecutive(ExecutiveParams(window_test=False), planner)
-    d = paper.step(0.0, *c(212), path_from(212), G, [tr])
-    assert d.action is Action.CONTINUE and d.c_doc_m == pytest.approx(1.5)
-    ours = CollisionExecutive(ExecutiveParams(window_test=True), planner)
+    ours = CollisionExecutive(detour_planner=planner)
     d = ours.step(0.0, *c(212), path_from(212), G, [tr])
     # 212 is inside the route's clearance + wait_margin band, where the passage test decides
-    assert d.action is Action.WAIT and d.test == "passage"
+    assert d.action is Action.WAIT and d.test == "passage" and d.c_doc_m == pytest.approx(1.5)   # the instant C_DOC
     d = ours.step(0.0, *c(191), path_from(191), G, [do_s1(4.0 - 2 * SQ2 - 1.5, True)])  # same timing from 191
     assert d.action is Action.WAIT and d.test in ("window", "passage")
 
@@ -227,8 +224,6 @@ def test_a_track_ahead_on_an_unlearned_route_is_not_followed_onto_it():
     old = replace(ahead, first_seen_s=-ExecutiveParams().detour_learn_s - 1.0)
     d = CollisionExecutive(detour_planner=planner).step(0.0, *rover, path, G, [old])
     assert (d.action, d.test) == (Action.CONTINUE, "(b)")            # watched long enough: the paper's (b)
-    lax = CollisionExecutive(ExecutiveParams(follow_unlearned_route=True), detour_planner=planner)
-    assert lax.step(0.0, *rover, path, G, [ahead]).test == "(b)"
     on_row = CollisionExecutive(detour_planner=planner).step(0.0, *c(209), path[2:], G, [ahead])
     assert on_row.test != "follow"                                    # on its line already: keep following
 

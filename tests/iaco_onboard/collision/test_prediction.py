@@ -39,8 +39,8 @@ def test_a_track_coasting_towards_a_guessed_route_end_may_also_turn_where_it_was
     is the tracker's guess (free space pushed on past the farthest centre seen, 231).  It is
     coasting (unseen) at col 9.5.  Turning at 227 it is far from 233 when the rover crosses
     there; turning where it was last seen (231) it meets the rover at 233.  With
-    ``early_turn_hypothesis`` = "coasting" (default) the executive takes the worse of the two;
-    "off", or a track in view, keeps the single prediction."""
+    the track coasting the executive takes the worse of the two; a track in view keeps the
+    single prediction."""
     from iaco_onboard.collision.prediction import track_hypotheses
     route = (c(227), c(237))
     base = track(1, (c(231)[0] - 0.5, c(231)[1]), (-1.0, 0.0), route)
@@ -49,21 +49,16 @@ def test_a_track_coasting_towards_a_guessed_route_end_may_also_turn_where_it_was
     on = ExecutiveParams()
     assert len(track_hypotheses(guessed, on)) == 2
     assert track_hypotheses(guessed, on)[1].route == (c(231), c(237))
-    assert len(track_hypotheses(in_view, on)) == 1
-    assert len(track_hypotheses(in_view, ExecutiveParams(early_turn_hypothesis="always"))) == 2
-    assert len(track_hypotheses(guessed, ExecutiveParams(early_turn_hypothesis="off"))) == 1
+    assert track_hypotheses(in_view, on) == [in_view]
 
     def decide(params, tr):
         return CollisionExecutive(params, planner).step(0.0, *c(191), path_from(191), G, [tr])
 
-    single = decide(ExecutiveParams(early_turn_hypothesis="off"), guessed)
+    single = decide(on, in_view)
     assert single.action is Action.CONTINUE and single.c_doc_m > 2.0       # far down the row at T_RC
     both = decide(on, guessed)
     assert both.track_id == 1 and both.c_doc_m < 1.0                       # back at 233 with the rover
     assert "side collision" in both.reason and "no side collision" not in both.reason
-    assert decide(on, in_view).c_doc_m == pytest.approx(single.c_doc_m)
-    with pytest.raises(ValueError, match="early_turn_hypothesis"):
-        ExecutiveParams(early_turn_hypothesis="sometimes").validate()
 
 
 def test_a_near_track_on_no_learned_route_may_turn_back_now_with_reverse_hypothesis_m():
@@ -113,24 +108,23 @@ def test_a_route_less_track_heading_into_a_wall_also_turns_back_there():
     """The track of the test above, 0.5 m short of a wall (``free_travel_m``, the tracker's):
     it cannot run on, so it also reciprocates (Hypothesis 4) with its turn at the wall,
     back at 233 as the rover crosses there.  Open space ahead (more than its 5 s
-    prediction), a track followed for less than ``wall_turn_min_seen_s``, or
-    ``wall_turn_hypothesis`` off, leaves the straight prediction alone."""
+    prediction) or a track followed for less than ``wall_turn_min_seen_s`` leaves the
+    straight prediction alone."""
     from iaco_onboard.collision.prediction import track_hypotheses
     tr = replace(track(1, c(235), (1.0, 0.0)), free_travel_m=0.5)
     (straight, turned) = track_hypotheses(tr, ExecutiveParams())
     assert straight == tr and np.allclose(turned.route, ((14.5 - 4.5, 8.5), (15.0, 8.5)))   # 5 m of travel: 0.5 on, 4.5 back
-    assert track_hypotheses(replace(tr, free_travel_m=5.5), ExecutiveParams()) == [replace(tr, free_travel_m=5.5)]
-    off = ExecutiveParams(wall_turn_hypothesis=False)
-    assert track_hypotheses(tr, off) == [tr]
+    open_space = replace(tr, free_travel_m=5.5)
+    assert track_hypotheses(open_space, ExecutiveParams()) == [open_space]
     assert track_hypotheses(replace(tr, vx_m_s=0.0, speed_m_s=0.0, cruise_speed_m_s=0.0), ExecutiveParams())[1:] == []
     fresh = replace(tr, first_seen_s=-0.5)                  # followed 0.5 s: its heading is a guess
     assert track_hypotheses(fresh, ExecutiveParams()) == [fresh]
     assert len(track_hypotheses(fresh, ExecutiveParams(wall_turn_min_seen_s=0.5))) == 2
 
-    def decide(params):
+    def decide(params, tr=tr):
         return CollisionExecutive(params, planner).step(0.0, *c(191), path_from(191), G, [tr])
 
-    assert decide(off).case == 1                                     # no intersection ahead of it
+    assert decide(ExecutiveParams(), open_space).case == 1           # no intersection ahead of it
     on = decide(ExecutiveParams())
     assert on.track_id == 1 and on.case == 2 and on.c_doc_m < 0.9    # back at 233 with the rover
     assert "233" in on.reason
