@@ -61,7 +61,7 @@ from typing import Sequence
 
 import numpy as np
 
-from .collision import ExecutiveParams, motion_from_track
+from .collision import MIN_OBSTACLE_SPEED_M_S, ExecutiveParams, motion_from_track
 from .config import knob, require
 from .grid import OccupancyGrid, points_clearance_m
 from .safety import Action, SafetyMonitor
@@ -225,7 +225,7 @@ class Evasion:
                 clr.append(c)
                 ids.append(tr.id)
             speed = math.hypot(tr.vx_m_s, tr.vy_m_s)
-            if speed >= self.executive_params.min_obstacle_speed_m_s:
+            if speed >= MIN_OBSTACLE_SPEED_M_S:
                 vdo = max(speed, float(tr.cruise_speed_m_s))
                 sweeps.append(((tr.x_m + tr.vx_m_s * lag, tr.y_m + tr.vy_m_s * lag),
                                (tr.vx_m_s / speed, tr.vy_m_s / speed), vdo, c, tr.id))

@@ -14,9 +14,9 @@ vehicle clock (time comes in as an argument).  The parameters: :mod:`.params`.
 
 from .decision import BACK_OUT_OF_BAND, DRIVE_OUT_OF_BAND, Decision, most_restrictive
 from .executive import CollisionExecutive, DetourPlanner
-from .params import ExecutiveParams
+from .params import MIN_OBSTACLE_SPEED_M_S, ExecutiveParams
 from .prediction import ObstacleMotion, lost_route_tracks, motion_from_track, track_hypotheses
 
 __all__ = ["BACK_OUT_OF_BAND", "DRIVE_OUT_OF_BAND", "CollisionExecutive", "Decision", "DetourPlanner",
-           "ExecutiveParams", "ObstacleMotion", "lost_route_tracks", "most_restrictive", "motion_from_track",
+           "ExecutiveParams", "MIN_OBSTACLE_SPEED_M_S", "ObstacleMotion", "lost_route_tracks", "most_restrictive", "motion_from_track",
            "track_hypotheses"]

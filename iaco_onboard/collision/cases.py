@@ -16,11 +16,11 @@ Per track (per motion hypothesis, :mod:`.prediction`), against the path (:class:
   collide when they come within ``clearance + passage_margin_m``.  Inside the band only the
   passage counts (stopping there is the worst option).  On a collision the rover WAITs
   ``T_RW = max(Dr / V_R, Do / V_DO)`` (Eq 5, :func:`eq5_wait_s`), decided while it can
-  still stop outside the band (``s_in <= stop_distance(V_R) + V_R sim_step_s``) or when
+  still stop outside the band (``s_in <= stop_distance(V_R) + V_R SIM_STEP_S``) or when
   ``T_RC <= side_act_within_s``.
 * **Case 3** at least one stretch C1..C2 → the frontal test (:func:`frontal_collision`):
   both predicted motions (the rover uniform at V_R, Hypothesis 2) sampled every
-  ``sim_step_s`` while the rover is within the clearance of the stretch.  No sample within
+  ``SIM_STEP_S`` while the rover is within the clearance of the stretch.  No sample within
   the clearance → (a) when the obstacle stays clear of C2 until the rover has passed it,
   else (b).  The first sample within it with the two moving in opposite directions is (c),
   a frontal collision → DETOUR on a local sub-goal path (:mod:`.detour`), when the meeting
@@ -28,9 +28,9 @@ Per track (per motion hypothesis, :mod:`.prediction`), against the path (:class:
   the most restrictive wins.
 
 Beyond the paper: an obstacle already within the clearance ahead → STOP (re-evaluated
-every scan); a track seen for less than ``min_track_age_s`` counts only for that STOP; a
-*stationary* track (slower than ``min_obstacle_speed_m_s``, seen for
-``min_stationary_age_s``) within the clearance of the path is a new static obstacle →
+every scan); a track seen for less than ``MIN_TRACK_AGE_S`` counts only for that STOP; a
+*stationary* track (slower than ``MIN_OBSTACLE_SPEED_M_S``, seen for
+``MIN_STATIONARY_AGE_S``) within the clearance of the path is a new static obstacle →
 DETOUR round it (:func:`stationary_obstacle`); a (c) conflict with a route not yet seen to
 turn at both ends, while the track is younger than ``detour_learn_s`` and the meeting more
 than ``side_act_within_s`` away, is a WAIT (a detour round half a route rejoins the path on
@@ -52,9 +52,15 @@ from ..safety import Action
 from ..tracker import Track
 from .decision import Decision, most_restrictive
 from .geometry import XY, Intersection, band_interval, find_intersections, in_band
+from .params import MIN_TRACK_AGE_S, SIM_STEP_S
 from .prediction import ObstacleMotion, motion_from_track
 from .rover import passage_min_distance
 from .scene import Scene
+
+#: A track that looks stationary is one only once followed this long (s).
+MIN_STATIONARY_AGE_S = 1.0
+#: An unlearned route a track ahead came along is taken to reach this far (m) behind it.
+UNLEARNED_ROUTE_BEHIND_M = 10.0
 
 
 def eq5_wait_s(rover_diameter_m: float, v_r: float, do_m: float, obstacle_speed_m_s: float) -> float:
@@ -96,17 +102,17 @@ def evaluate_track(sc: Scene, track: Track, detour: DetourFn, siblings: tuple = 
     if d_now <= clr and float(np.dot(off, tan0)) > 0:
         return Decision(Action.STOP, 0, f"track {track.id} is {d_now:.2f} m ahead, inside the {clr:.2f} m "
                         f"clearance: stop at {at}", now, track.id, t_rc_s=0.0, test="clearance")
-    if track.last_seen_s - track.first_seen_s < p.min_track_age_s:
+    if track.last_seen_s - track.first_seen_s < MIN_TRACK_AGE_S:
         return Decision(Action.CONTINUE, 0, f"track {track.id} is too new to predict: continue, re-checked "
                         "every scan", now, track.id, test="young")
     motion = motion_from_track(track, p)
     ob = Obstacle(track, motion, do, clr, siblings)
-    if motion.kind == "stationary" and track.last_seen_s - track.first_seen_s < p.min_stationary_age_s:
+    if motion.kind == "stationary" and track.last_seen_s - track.first_seen_s < MIN_STATIONARY_AGE_S:
         return Decision(Action.CONTINUE, 0, f"track {track.id} looks stationary but is too new to tell: continue, "
                         "re-checked every scan", now, track.id, test="young")
     if motion.kind == "stationary":
         return stationary_obstacle(sc, ob, detour)
-    inters = find_intersections(grid, poly, motion.a, motion.b, p, rs)
+    inters = find_intersections(grid, poly, motion.a, motion.b, rs)
     if not inters:
         return Decision(Action.CONTINUE, 1, f"no intersection with track {track.id}'s {motion.kind} route: continue",
                         now, track.id, test="none")
@@ -137,14 +143,14 @@ def side_collision(sc: Scene, ob: Obstacle, it: Intersection) -> Decision:
     hit, test = c_doc <= clr, "instant"
     if not hit:
         w = clr / v_r
-        n = max(3, int(math.ceil(2 * w / p.sim_step_s)) + 1)
+        n = max(3, int(math.ceil(2 * w / SIM_STEP_S)) + 1)
         ts = np.linspace(max(0.0, t_rc - w), t_rc + w, n)
         dmin = float(np.min(np.hypot(*(motion.positions(ts) - c[None, :]).T)))
         if dmin <= clr:
             hit, test = True, "window"
     band = p.band_m(clr)
     s_in, s_out = band_interval(poly, motion.a, motion.b, band, l_rc)
-    pass_hit = any(passage_min_distance(poly, motion, s_in, s_out, sc.drive(v0), p.sim_step_s)
+    pass_hit = any(passage_min_distance(poly, motion, s_in, s_out, sc.drive(v0), SIM_STEP_S)
                    <= clr + p.passage_margin_m for v0 in (v_r, 0.0))   # on at V_R, or from standstill
     inside = s_in <= 0.0
     if inside:
@@ -165,7 +171,7 @@ def side_collision(sc: Scene, ob: Obstacle, it: Intersection) -> Decision:
         return Decision(Action.CONTINUE, 2, f"no side collision with track {track.id} at {cname}: C_DOC "
                         f"{c_doc:.2f} m > {clr:.2f} m: continue", **common)
     # act while the rover can still stop outside the band (clearance + margin from the route)
-    d_act = p.stop_distance_m(v_r) + v_r * p.sim_step_s
+    d_act = p.stop_distance_m(v_r) + v_r * SIM_STEP_S
     if s_in > d_act and t_rc > p.side_act_within_s:
         return Decision(Action.CONTINUE, 2, f"side collision with track {track.id} predicted at {cname} in "
                         f"{t_rc:.1f} s ({test} test): continue, re-checked every scan "
@@ -184,7 +190,7 @@ def frontal_collision(sc: Scene, ob: Obstacle, it: Intersection, detour: DetourF
     s1, s2 = it.s_start_m, it.s_end_m
     t_in = max(0.0, (s1 - clr) / v_r)
     t_out = (s2 + clr) / v_r
-    ts = np.arange(t_in, t_out + p.sim_step_s, p.sim_step_s)
+    ts = np.arange(t_in, t_out + SIM_STEP_S, SIM_STEP_S)
     rov = poly.point_at(v_r * ts)
     obs = motion.positions(ts)
     d = np.hypot(*(rov - obs).T)
@@ -200,7 +206,7 @@ def frontal_collision(sc: Scene, ob: Obstacle, it: Intersection, detour: DetourF
     span = f"cells {nums[0]}..{nums[-1]}" if nums else "C1..C2"
     hits = np.nonzero(d <= clr)[0]
     if len(hits) == 0:
-        tt = np.arange(0.0, t2 + p.sim_step_s, p.sim_step_s)
+        tt = np.arange(0.0, t2 + SIM_STEP_S, SIM_STEP_S)
         clear_of_c2 = bool(np.all(np.hypot(*(motion.positions(tt) - c2[None, :]).T) > clr))
         test = "(a)" if clear_of_c2 else "(b)"
         why = ("the rover passes C2 before the obstacle reaches it" if clear_of_c2
@@ -246,7 +252,7 @@ def _follow_unlearned(sc: Scene, ob: Obstacle, s1: float, span: str, common: dic
     turn back at any moment, and then meets a rover following it along its route
     head-on, too close to back out of the band (an obstacle turning at a route end
     just ahead of the rover).  The rover does not enter the band (clearance + ``wait_margin_m``) of the line it has
-    come along (behind it, up to ``unlearned_route_behind_m``) until both ends are seen or the
+    come along (behind it, up to ``UNLEARNED_ROUTE_BEHIND_M``) until both ends are seen or the
     track is ``detour_learn_s`` old: a WAIT once within stopping distance of the band,
     as a head-on detour waits to learn the route.  None when that does not apply
     (learned, old, or the rover in that band already)."""
@@ -257,14 +263,14 @@ def _follow_unlearned(sc: Scene, ob: Obstacle, s1: float, span: str, common: dic
         return None
     here = np.asarray(motion.positions(0.0)[0])
     u = np.asarray(motion.velocities(0.0)[0]) / motion.speed_m_s
-    behind = here - p.unlearned_route_behind_m * u
+    behind = here - UNLEARNED_ROUTE_BEHIND_M * u
     ss = np.arange(0.0, min(max(s1, 0.0), poly.total) + 0.05, 0.05)
     inside = in_band(poly.point_at(ss), tuple(behind), tuple(here), p.band_m(clr))
     if not np.any(inside) or inside[0]:
         return None
     s_band = float(ss[int(np.argmax(inside))])
     t_rw = eq5_wait_s(p.rover_diameter_m, v_r, do, motion.speed_m_s)
-    d_act = p.stop_distance_m(v_r) + v_r * p.sim_step_s
+    d_act = p.stop_distance_m(v_r) + v_r * SIM_STEP_S
     if s_band > d_act:
         return Decision(Action.CONTINUE, 3, f"track {track.id} ahead on {span} moving the same way, its route not "
                         f"seen end to end: continue, re-checked every scan ({s_band:.2f} m to the band of "

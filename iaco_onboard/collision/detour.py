@@ -4,9 +4,9 @@ sub-goal mode"): a local path round the conflict area, rejoining the global path
 The injected planner (``planner(grid, start_cell, goal_cell) -> PlanResult``) plans on a
 grid with the conflict area blocked: every cell whose centre is closer than ``(Dr + Do) / 2 + detour_margin_m`` to the obstacle's swept route
 segment — its end farther from the rover (the less certain one) pushed on by
-``detour_far_end_extend_m``, and the routes of the track's other motion hypotheses — or to
+``DETOUR_FAR_END_EXTEND_M``, and the routes of the track's other motion hypotheses — or to
 the obstacle itself; when that seals the map only the obstacle, the C1..C2 cells and the
-route within ``detour_obstacle_block_m`` of the obstacle.  The sub-goal is the first free core
+route within ``DETOUR_OBSTACLE_BLOCK_M`` of the obstacle.  The sub-goal is the first free core
 path cell past C2 (or 2 / 4 m further on) that lies off the whole route's band.  It returns
 the detour waypoints (m, map frame), the index of the remaining path where it rejoins, the
 sub-goal and the planning time (s, wall clock: reported, never decided on).
@@ -36,6 +36,11 @@ from ..planners.smoothing import shorten
 from .cases import Obstacle
 from .geometry import XY, path_cells
 from .scene import Scene
+
+#: When blocking the whole route seals the map, the route is blocked this far (m) either side of the obstacle.
+DETOUR_OBSTACLE_BLOCK_M = 1.5
+#: The route's end farther from the rover (the less certain one) is blocked this far (m) beyond it.
+DETOUR_FAR_END_EXTEND_M = 1.5
 
 
 def _same_extent(a: OccupancyGrid, b: OccupancyGrid) -> bool:
@@ -119,7 +124,7 @@ class Detours:
         """The conflict area blocked for the detour, inflated by the clearance: first the
         obstacle's whole swept route and its cell; when that seals the map (a corridor),
         only the stretch C1..C2 (``block_cells``), the obstacle's cell and its route within
-        ``detour_obstacle_block_m`` of it.  Up to three sub-goals each: the first free
+        ``DETOUR_OBSTACLE_BLOCK_M`` of it.  Up to three sub-goals each: the first free
         path cell past C2 off the whole route's band, then 2 m and 4 m further on."""
         p, rover, poly, rs, pts, grid = sc.params, sc.rover, sc.poly, sc.path_cells, sc.pts, sc.grid
         motion, clr = ob.motion, ob.clearance_m
@@ -135,7 +140,7 @@ class Detours:
         swept = list(supercover_cells(grid.xy_to_cell(*a), grid.xy_to_cell(*b)))
         full = [grid.xy_to_cell(*here)] + swept
         near = [grid.xy_to_cell(*here)] + list(block_cells) + \
-            [c for c in swept if math.dist(grid.cell_center_xy(c), here) <= p.detour_obstacle_block_m]
+            [c for c in swept if math.dist(grid.cell_center_xy(c), here) <= DETOUR_OBSTACLE_BLOCK_M]
         res = sub = g2 = kept_out = None
         msgs = []
         # the roomy base (static map inflated by Dr/2 + margin: no zero-margin corridors), on
@@ -150,19 +155,19 @@ class Detours:
         reach = clr + p.detour_margin_m - 1e-9
         # the route's end farther from the rover is the less certain one (seen at long range,
         # or the sensor's range limit taken for a turn): blocked a little beyond it
-        seg_a, seg_b = _far_end_extended(a, b, rover, p.detour_far_end_extend_m)
-        siblings = [_far_end_extended(sa, sb, rover, p.detour_far_end_extend_m) for sa, sb in ob.siblings
+        seg_a, seg_b = _far_end_extended(a, b, rover, DETOUR_FAR_END_EXTEND_M)
+        siblings = [_far_end_extended(sa, sb, rover, DETOUR_FAR_END_EXTEND_M) for sa, sb in ob.siblings
                     if math.dist(sa, a) > 1e-6 or math.dist(sb, b) > 1e-6]
         # what the rover's centre keeps ``reach`` off, as segments (a point is one of length 0):
         # the whole route (full: its far end extended, the other hypotheses' routes too) and
         # the obstacle; or (near) the obstacle, the conflict stretch's cells and the route
-        # within detour_obstacle_block_m of it
+        # within DETOUR_OBSTACLE_BLOCK_M of it
         hx = (float(here[0]), float(here[1]))
         keep_full = [(seg_a, seg_b), (hx, hx)] + siblings
         keep_near = [(hx, hx)] + [(q, q) for q in (tuple(map(float, grid.cell_center_xy(c))) for c in block_cells)]
         u_here = float(np.dot(here - np.asarray(a), np.asarray(motion._dir())))
-        lo = max(0.0, u_here - p.detour_obstacle_block_m)
-        hi = min(motion.length_m, u_here + p.detour_obstacle_block_m)
+        lo = max(0.0, u_here - DETOUR_OBSTACLE_BLOCK_M)
+        hi = min(motion.length_m, u_here + DETOUR_OBSTACLE_BLOCK_M)
         if hi > lo:
             keep_near.append(tuple(tuple(map(float, np.asarray(a) + u * motion._dir())) for u in (lo, hi)))
         geometry: dict[int, tuple] = {}

@@ -11,9 +11,9 @@ obstacle's route (from its end A).
   (:mod:`.prediction`), each with ``u``.
 * **Intersection points** (:func:`find_intersections`) — the shared cells ``R_s ∩ DO_s``
   sorted by ``s`` and split into maximal runs wherever consecutive shared cells are more
-  than ``group_gap_m`` apart along the path.  A run is a **stretch** (the route runs along
-  the path: the paper's C1..C2) when it is at least ``along_min_m`` long along the path
-  and the path and route directions over it differ by at most ``along_max_angle_deg``;
+  than ``GROUP_GAP_M`` apart along the path.  A run is a **stretch** (the route runs along
+  the path: the paper's C1..C2) when it is at least ``ALONG_MIN_M`` long along the path
+  and the path and route directions over it differ by at most ``ALONG_MAX_ANGLE_DEG``;
   otherwise it is one **crossing** point C: the exact intersection of the path and route
   segments when they meet inside the run, else the shared cell centre closest to both.
 * **Band** (:func:`in_band`, the one test) — where the rover centre is closer than
@@ -31,12 +31,18 @@ from typing import TYPE_CHECKING, Sequence
 import numpy as np
 
 from ..grid import Cell, OccupancyGrid, point_segment_distance, supercover_cells
-from .params import ExecutiveParams
 
 if TYPE_CHECKING:  # pragma: no cover - typing only
     from .hazard import Hazard
 
 XY = tuple[float, float]
+
+#: Shared cells farther apart than this (m along the path) start a new intersection point.
+GROUP_GAP_M = 1.5
+#: A run of shared cells this long (m along the path) ...
+ALONG_MIN_M = 1.0
+#: ... with the path and route directions within this angle (deg) is a Case 3 stretch.
+ALONG_MAX_ANGLE_DEG = 30.0
 
 
 class Polyline:
@@ -216,7 +222,7 @@ def _segment_intersection(p, q, a, b) -> tuple[float, float] | None:
     return None
 
 
-def find_intersections(grid: OccupancyGrid, poly: Polyline, a: XY, b: XY, params: ExecutiveParams,
+def find_intersections(grid: OccupancyGrid, poly: Polyline, a: XY, b: XY,
                        rs: list | None = None) -> list[Intersection]:
     """Group R_s ∩ DO_s into intersection points / stretches (module docstring)."""
     rs = path_cells(grid, poly) if rs is None else rs
@@ -226,7 +232,7 @@ def find_intersections(grid: OccupancyGrid, poly: Polyline, a: XY, b: XY, params
         return []
     groups: list[list[tuple[Cell, float]]] = [[shared[0]]]
     for item in shared[1:]:
-        if item[1] - groups[-1][-1][1] > params.group_gap_m:
+        if item[1] - groups[-1][-1][1] > GROUP_GAP_M:
             groups.append([item])
         else:
             groups[-1].append(item)
@@ -246,7 +252,7 @@ def find_intersections(grid: OccupancyGrid, poly: Polyline, a: XY, b: XY, params
             pdir = poly.tangent_at(s0)[0]
         cosang = abs(float(np.dot(pdir, route_dir))) if ab_len > 0 else 0.0
         angle = math.degrees(math.acos(min(1.0, cosang))) if ab_len > 0 else 90.0
-        if s1 - s0 >= params.along_min_m and angle <= params.along_max_angle_deg:
+        if s1 - s0 >= ALONG_MIN_M and angle <= ALONG_MAX_ANGLE_DEG:
             c1, c2 = poly.point_at(s0)[0], poly.point_at(s1)[0]
             out.append(Intersection("along", cells, s0, s1, do[cells[0]], do[cells[-1]],
                                     ((float(c1[0]), float(c1[1])), (float(c2[0]), float(c2[1]))), angle))

@@ -1,7 +1,7 @@
 """Hazards: the confirmed moving tracks as the joint tests see them, and margins to them.
 
 One :class:`Hazard` per motion hypothesis (:func:`.prediction.track_hypotheses`) of every
-confirmed track followed for at least ``min_track_age_s`` that is not stationary: its
+confirmed track followed for at least ``MIN_TRACK_AGE_S`` that is not stationary: its
 predicted motion, the paper's clearance ``(Dr + Do) / 2``, its band half-width
 (:meth:`ExecutiveParams.band_m`) and its Eq 5 wait T_RW.  A *margin* is a predicted
 distance (m) minus that track's clearance: negative is a collision.
@@ -18,7 +18,7 @@ import numpy as np
 from ..tracker import Track
 from .cases import eq5_wait_s
 from .geometry import XY
-from .params import CollisionModel
+from .params import MIN_TRACK_AGE_S, CollisionModel
 from .prediction import ObstacleMotion, motion_from_track, track_hypotheses
 
 
@@ -38,7 +38,7 @@ def hazards(tracks: Sequence[Track], p: CollisionModel, rover: XY | None = None)
     """The confirmed moving tracks old enough to predict, one hazard per motion hypothesis."""
     out = []
     for t in (h for tr in tracks for h in track_hypotheses(tr, p, rover)):
-        if t.last_seen_s - t.first_seen_s < p.min_track_age_s:
+        if t.last_seen_s - t.first_seen_s < MIN_TRACK_AGE_S:
             continue
         m = motion_from_track(t, p)
         if m.kind == "stationary":

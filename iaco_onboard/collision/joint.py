@@ -7,16 +7,16 @@ against every hazard at once (:func:`joint_passage`: the worst margin, m, over t
 follower's drive, :mod:`.rover`):
 
 * **Before the bands** (``s_in > 0``): clear (margin > ``passage_margin_m +
-  entry_hysteresis_m``, from the speed now and from standstill) → CONTINUE; else a WAIT of
+  ENTRY_HYSTERESIS_M``, from the speed now and from standstill) → CONTINUE; else a WAIT of
   T_RW (Eq 5) once the rover is within stopping distance of the first band
-  (:meth:`ExecutiveParams.stop_distance_m` + one ``sim_step_s`` of travel).  Entering wants
-  ``entry_hysteresis_m`` more than going on inside, so a prediction that shifts by a few cm
+  (:meth:`ExecutiveParams.stop_distance_m` + one ``SIM_STEP_S`` of travel).  Entering wants
+  ``ENTRY_HYSTERESIS_M`` more than going on inside, so a prediction that shifts by a few cm
   once inside does not become a back-out.
 * **Inside a band** (``s_in = 0``): going on if that clears it (never stop in a band); a
   rover (nearly, <= 0.3 V_R) standing where standing stays clear of every track for
-  ``stand_horizon_s`` WAITs there (test ``"stand"``); else a RETREAT along the trail
+  ``STAND_HORIZON_S`` WAITs there (test ``"stand"``); else a RETREAT along the trail
   (:mod:`.retreat`) when that is clear; else the least bad of going on, backing out and
-  standing, moving having to beat standing by ``least_bad_move_penalty_m``.
+  standing, moving having to beat standing by ``LEAST_BAD_MOVE_PENALTY_M``.
 """
 
 from __future__ import annotations
@@ -29,9 +29,17 @@ from ..safety import Action
 from .decision import Decision
 from .geometry import Polyline, joint_stretch
 from .hazard import Hazard, standing_margin, worst_margin
+from .params import SIM_STEP_S
 from .retreat import plan_retreat
 from .rover import Drive, passage_samples
 from .scene import Scene
+
+#: Entering the bands wants this much (m) more margin than going on inside them.
+ENTRY_HYSTERESIS_M = 0.2
+#: Inside a band, standing is an option when it stays clear this long (s; 0: never).
+STAND_HORIZON_S = 4.0
+#: No clear way out: going on or backing out must beat standing by this (m).
+LEAST_BAD_MOVE_PENALTY_M = 0.2
 
 
 def joint_passage(poly: Polyline, hazards: Sequence[Hazard], s_in: float, s_out: float, drive: Drive,
@@ -76,15 +84,15 @@ def joint_decision(sc: Scene, hazards: Sequence[Hazard], trail: Polyline | None,
     if s_in > 0.0:
         # from the speed now, and from standstill (a wait may come first)
         drives = (sc.drive(v_now), sc.drive(0.0))
-        res = [joint_passage(poly, hazards, s_in, s_out, dr, p.sim_step_s) for dr in drives]
+        res = [joint_passage(poly, hazards, s_in, s_out, dr, SIM_STEP_S) for dr in drives]
         worst, who = min(res, key=lambda r: r[0])
-        # entering wants entry_hysteresis_m more margin than going on inside does: a
+        # entering wants ENTRY_HYSTERESIS_M more margin than going on inside does: a
         # prediction that shifts by a few cm once in the band must not turn into a back-out
-        if worst > p.passage_margin_m + p.entry_hysteresis_m:
+        if worst > p.passage_margin_m + ENTRY_HYSTERESIS_M:
             return Decision(Action.CONTINUE, 2, f"joint passage test over tracks {ids}: the {s_out - s_in:.2f} m "
                             f"through their bands is clear (margin {worst:.2f} m): continue", track_id=who,
                             test="joint", c_doc_m=worst, **common), None
-        d_act = p.stop_distance_m(v_now) + v_r * p.sim_step_s
+        d_act = p.stop_distance_m(v_now) + v_r * SIM_STEP_S
         what = (f"joint passage test over tracks {ids}: track {who} comes within {worst + by_id[who].clearance_m:.2f} m "
                 f"of the rover on the {s_out - s_in:.2f} m through the bands")
         if s_in > d_act:
@@ -97,31 +105,31 @@ def joint_decision(sc: Scene, hazards: Sequence[Hazard], trail: Polyline | None,
     # (an unknown speed: the worse of cruising and setting off from standstill)
     drives = ((sc.drive(v_now), sc.drive(0.0)) if v_meas is None
               else (sc.drive(v_now),))
-    fwd, fwho = min((joint_passage(poly, hazards, 0.0, s_out, dr, p.sim_step_s) for dr in drives),
+    fwd, fwho = min((joint_passage(poly, hazards, 0.0, s_out, dr, SIM_STEP_S) for dr in drives),
                     key=lambda r: r[0])
     nearly_standing = v_now <= 0.3 * v_r
     going_on = Decision(Action.CONTINUE, 2, f"inside the bands of tracks {ids}: going on clears them in "
                         f"{s_out:.2f} m (margin {fwd:.2f} m): continue (never stop in a band)", track_id=fwho,
                         test="joint", c_doc_m=fwd, **common)
     # a rover (nearly) standing in a band sets off into it as if entering it (it stopped at
-    # the band's edge, a few cm in): with entry_hysteresis_m more, unless standing is no
+    # the band's edge, a few cm in): with ENTRY_HYSTERESIS_M more, unless standing is no
     # better (a margin of a few tenths is within a route end's error)
-    if fwd > p.passage_margin_m + (p.entry_hysteresis_m if nearly_standing else 0.0):
+    if fwd > p.passage_margin_m + (ENTRY_HYSTERESIS_M if nearly_standing else 0.0):
         return going_on, None
     lag_back = p.reaction_time_s + v_now / p.stop_decel_m_s2 + p.retreat_speed_m_s / (2.0 * a)
     horizon = max(3.0, lag_now + s_out / v_r)
-    stay, swho = standing_margin(rover, hazards, horizon, p.sim_step_s)
-    if p.stand_horizon_s > 0 and nearly_standing:
+    stay, swho = standing_margin(rover, hazards, horizon, SIM_STEP_S)
+    if STAND_HORIZON_S > 0 and nearly_standing:
         # (nearly) standing where no track comes within its clearance for a while (e.g. just
         # inside a band's edge): wait there, re-checked every scan, rather than back out and
         # come forward again (the back-out / wait cycle at the band edge)
-        calm, cwho = standing_margin(rover, hazards, max(horizon, p.stand_horizon_s), p.sim_step_s)
+        calm, cwho = standing_margin(rover, hazards, max(horizon, STAND_HORIZON_S), SIM_STEP_S)
         if calm > p.passage_margin_m:
             cwho = cwho if cwho in by_id else fwho
             t_rw = by_id[cwho].t_rw_s if cwho in by_id else p.rover_diameter_m / v_r
             return Decision(Action.WAIT, 2, f"inside the bands of tracks {ids}: track {fwho} would meet the rover "
                             f"going on (margin {fwd:.2f} m) but standing stays clear for "
-                            f"{max(horizon, p.stand_horizon_s):.1f} s (margin {calm:.2f} m): wait {t_rw:.1f} s "
+                            f"{max(horizon, STAND_HORIZON_S):.1f} s (margin {calm:.2f} m): wait {t_rw:.1f} s "
                             f"at {at}", track_id=cwho, test="stand", c_doc_m=calm, wait_s=t_rw, **common), None
     if fwd > p.passage_margin_m:
         return going_on, None
@@ -141,8 +149,8 @@ def joint_decision(sc: Scene, hazards: Sequence[Hazard], trail: Polyline | None,
         if rmargin > stay + 0.1:
             retreat_better = retreat
     # no clear way out: the least bad of going on, backing out and standing
-    # (moving must beat standing by least_bad_move_penalty_m: a near tie is no reason to drive into it)
-    k = p.least_bad_move_penalty_m
+    # (moving must beat standing by LEAST_BAD_MOVE_PENALTY_M: a near tie is no reason to drive into it)
+    k = LEAST_BAD_MOVE_PENALTY_M
     options = [(fwd - k, "forward"), (stay, "stay")] + ([(ret[1] - k, "retreat")] if ret is not None else [])
     m, how = max(options)
     if how == "retreat":

@@ -6,86 +6,63 @@ V_R = V_DO = 1 m/s, 1 m cells.  The rover's own quantities are not keys of this 
 (:class:`iaco_onboard.vehicle.VehicleParams`: Dr, the floor of Do) and the follower's
 limits (:class:`iaco_onboard.follower.FollowerParams`: V_R, its ramps and turns).  The
 clearance ``(Dr + Do) / 2`` and the band ``clearance + wait_margin_m`` are formed here only
-(:meth:`CollisionModel.clearance_m`, :meth:`ExecutiveParams.band_m`).
+(:meth:`CollisionModel.clearance_m`, :meth:`ExecutiveParams.band_m`).  The layer's fixed
+quantities are not keys: module constants, here (those several modules use) and in the
+module that uses each.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
 
-from ..config import require
+from ..config import knob, require
 from ..follower import FollowerParams
 from ..vehicle import VehicleParams
+
+
+#: Time step (s) of every sampled test: the Case 2 window and passage, Case 3, the joint test, the retreat.
+SIM_STEP_S = 0.05
+#: A track slower than this (m/s) is stationary (and a lost route this slow is no hazard).
+MIN_OBSTACLE_SPEED_M_S = 0.15
+#: A track followed for less than this (s) counts only for the clearance STOP.
+MIN_TRACK_AGE_S = 0.3
 
 
 @dataclass(frozen=True)
 class ExecutiveParams:
     """The ``[executive]`` keys (the rover's own size and limits are not among them: see
-    :class:`CollisionModel`); defaults suit the paper's Dr = Do = 1 m, V_R = V_DO = 1 m/s, 1 m cells."""
+    :class:`CollisionModel`; the layer's fixed quantities are module constants, e.g.
+    :data:`SIM_STEP_S`); defaults suit the paper's Dr = Do = 1 m, V_R = V_DO = 1 m/s, 1 m cells."""
 
-    group_gap_m: float = 1.5               # shared cells farther apart along the path: new point
-    along_min_m: float = 1.0               # a run this long (and parallel) is a Case 3 stretch
-    along_max_angle_deg: float = 30.0
-    side_act_within_s: float = 2.0         # WAIT only when the rover is this close (time) to C
-    detour_act_within_s: float = 8.0       # DETOUR only when the meeting is this close
-    min_obstacle_speed_m_s: float = 0.15   # slower tracks are stationary
-    unknown_route_horizon_s: float = 5.0   # straight-line prediction length before a route is learned
-    route_stale_m: float = 1.0             # track farther than this from its route: route ignored
-    reverse_hypothesis_m: float = 0.0      # a track on no learned route this close to the rover may also turn back now
-    wall_turn_min_seen_s: float = 1.0      # ...once followed this long (vehicle s): a fresh track's heading is a guess
-    hidden_turn_seen_within_m: float = 1.5  # lost-route stand-ins not this close to the rover: the lidar would see it there
-    turnaround_s: float = 3.0              # a route-less track that slowed to a stop after cruising is turning, not
-                                           # stationary, for this long (0: off)
-    sim_step_s: float = 0.05               # sampling of the window / frontal tests
-    detour_margin_m: float = 0.0           # extra inflation of the blocked conflict area
-    min_track_age_s: float = 0.3           # younger tracks only count for the clearance STOP
-    min_stationary_age_s: float = 1.0      # a slow track is "stationary" only once seen this long
-    wait_margin_m: float = 0.2             # a wait happens this far outside the route's clearance band
-    passage_margin_m: float = 0.1          # the passage test wants the rover this far beyond the clearance
-    stop_decel_m_s2: float = 1.0           # braking assumed when deciding where a WAIT stops the rover
-    reaction_time_s: float = 0.25          # scan period + link latency before the rover starts braking
-    start_accel_m_s2: float = 1.0          # acceleration assumed when the rover sets off after a wait
-    detour_obstacle_block_m: float = 1.5   # the detour blocks the route this far around the obstacle
-    corner_slowdown_s: float = 0.5         # backing out along the trail (corner_dwells), each sharp vertex costs this too
-    retreat_margin_m: float = 0.5          # a retreat ends this far outside every band
-    entry_hysteresis_m: float = 0.2        # entering the bands needs this much more than passage_margin_m
-    stand_horizon_s: float = 4.0           # inside a band, standing is an option when clear this long
-    detour_learn_s: float = 10.0           # a frontal detour waits for both route ends while the track is younger
-    unlearned_route_behind_m: float = 10.0  # ...its route is taken to reach this far behind it
-    detour_far_end_extend_m: float = 1.5   # ...and off the route's far end extended by this much
-    retreat_hold_s: float = 1.0            # the retreat's end must stay clear this long after it
-    least_bad_move_penalty_m: float = 0.2  # no clear way out: going on / backing out must beat standing by this
-    corner_pause_s: float = 0.2            # extra time at each sharp vertex
+    side_act_within_s: float = knob(2.0, "Case 2: WAIT once T_RC (the rover's time to the crossing) is this "
+                                         "short, or the band is within stopping distance")
+    detour_act_within_s: float = knob(8.0, "Case 3 or a stationary track: DETOUR once the meeting is this close "
+                                           "(>= side_act_within_s)")
+    wait_margin_m: float = knob(0.2, "a route's band, where a WAIT never stops the rover: the clearance "
+                                     "(Dr + Do) / 2 + this")
+    passage_margin_m: float = knob(0.1, "a passage is clear when every track stays this far beyond its clearance")
+    stop_decel_m_s2: float = knob(1.0, "braking assumed when deciding where a WAIT stops the rover")
+    reaction_time_s: float = knob(0.25, "scan period + link latency before the rover starts braking")
+    start_accel_m_s2: float = knob(1.0, "acceleration assumed when the rover sets off or speeds up to V_R")
+    reverse_hypothesis_m: float = knob(0.0, "a moving track on no learned route this close to the rover may also "
+                                            "turn back now (0: never)")
+    detour_margin_m: float = knob(0.0, "a detour keeps the clearance + this off the obstacle and its route")
+    retreat_margin_m: float = knob(0.5, "a retreat along the trail ends this far outside every band")
+    unknown_route_horizon_s: float = knob(5.0, "a track on no learned route is predicted straight on for this long")
+    detour_learn_s: float = knob(10.0, "a track younger than this is neither detoured round head-on nor "
+                                       "followed before both its route ends are seen")
 
     def validate(self) -> None:
-        require(self.group_gap_m > 0, "group_gap_m must be > 0")
-        require(self.along_min_m > 0, "along_min_m must be > 0")
-        require(0 <= self.along_max_angle_deg < 90, "along_max_angle_deg must be in [0, 90)")
         require(self.detour_act_within_s >= self.side_act_within_s, "detour_act_within_s must be >= side_act_within_s")
-        require(self.min_obstacle_speed_m_s >= 0, "min_obstacle_speed_m_s must be >= 0")
-        require(self.unknown_route_horizon_s > 0, "unknown_route_horizon_s must be > 0")
-        require(self.route_stale_m > 0, "route_stale_m must be > 0")
-        require(self.reverse_hypothesis_m >= 0, "reverse_hypothesis_m must be >= 0")
-        require(self.wall_turn_min_seen_s >= 0, "wall_turn_min_seen_s must be >= 0")
-        require(self.hidden_turn_seen_within_m >= 0, "hidden_turn_seen_within_m must be >= 0")
-        require(self.turnaround_s >= 0, "turnaround_s must be >= 0")
-        require(self.least_bad_move_penalty_m >= 0, "least_bad_move_penalty_m must be >= 0")
-        require(0 < self.sim_step_s <= 0.5, "sim_step_s must be in (0, 0.5]")
-        require(self.detour_margin_m >= 0, "detour_margin_m must be >= 0")
-        require(self.min_track_age_s >= 0, "min_track_age_s must be >= 0")
-        require(self.min_stationary_age_s >= 0, "min_stationary_age_s must be >= 0")
         require(self.wait_margin_m >= 0, "wait_margin_m must be >= 0")
         require(self.passage_margin_m >= 0, "passage_margin_m must be >= 0")
         require(self.stop_decel_m_s2 > 0, "stop_decel_m_s2 must be > 0")
         require(self.reaction_time_s >= 0, "reaction_time_s must be >= 0")
         require(self.start_accel_m_s2 > 0, "start_accel_m_s2 must be > 0")
-        require(self.detour_obstacle_block_m >= 0, "detour_obstacle_block_m must be >= 0")
-        require(self.corner_slowdown_s >= 0, "corner_slowdown_s must be >= 0")
+        require(self.reverse_hypothesis_m >= 0, "reverse_hypothesis_m must be >= 0")
+        require(self.detour_margin_m >= 0, "detour_margin_m must be >= 0")
         require(self.retreat_margin_m >= 0, "retreat_margin_m must be >= 0")
-        require(self.retreat_hold_s >= 0, "retreat_hold_s must be >= 0")
-        require(self.corner_pause_s >= 0, "corner_pause_s must be >= 0")
-        require(self.stand_horizon_s >= 0, "stand_horizon_s must be >= 0")
-        require(self.entry_hysteresis_m >= 0, "entry_hysteresis_m must be >= 0")
+        require(self.unknown_route_horizon_s > 0, "unknown_route_horizon_s must be > 0")
         require(self.detour_learn_s >= 0, "detour_learn_s must be >= 0")
 
     def band_m(self, clearance_m: float) -> float:

@@ -3,7 +3,7 @@
 Map frame (m), vehicle clock (s).  **DO_s** is the obstacle's predicted route: the learned
 reciprocating route ``(A, B)`` when known (Hypothesis 4: uniform reciprocating motion at
 V_DO, its cruise speed), else the straight segment from the obstacle to where its velocity
-takes it in ``unknown_route_horizon_s``; a slow track (below ``min_obstacle_speed_m_s``) is
+takes it in ``unknown_route_horizon_s``; a slow track (below ``MIN_OBSTACLE_SPEED_M_S``) is
 stationary.  Eq 4's folding of the travelled length onto the route is
 :func:`fold_route_position` (vectorised in :meth:`ObstacleMotion.positions`).
 
@@ -11,13 +11,12 @@ stationary.  Eq 4's folding of the travelled length onto the route is
 prediction rests on a guess, every hypothesis is tested and the most restrictive decision
 kept (and every hypothesis is a hazard of the joint tests): a route end that is a guess
 (``Track.route_seen``: the far end after one reversal, or a reversal made out of sight),
-while the track is coasting unseen, also as turning at the
-farthest centres actually seen; a route-less track that slowed to a stop after cruising,
-within ``turnaround_s``, as setting off again either way at its cruise speed (a reversal,
-not a parked obstacle); optionally (``reverse_hypothesis_m``) a route-less track near the
-rover as turning back now; a route-less track heading
-into the static map, once followed for ``wall_turn_min_seen_s``, as also turning back where
-the map stops it.  The tracker's lost routes become stand-in tracks
+while the track is coasting unseen, also as turning at the farthest centres actually seen;
+a route-less track that slowed to a stop after cruising, within ``TURNAROUND_S``, as
+setting off again either way at its cruise speed (a reversal, not a parked obstacle);
+optionally (``reverse_hypothesis_m``) a route-less track near the rover as turning back
+now; a route-less track heading into the static map, once followed for
+``WALL_TURN_MIN_SEEN_S``, as also turning back where the map stops it.  The tracker's lost routes become stand-in tracks
 (:func:`lost_route_tracks`).
 """
 
@@ -30,7 +29,16 @@ import numpy as np
 
 from ..tracker import Track
 from .geometry import XY
-from .params import ExecutiveParams
+from .params import MIN_OBSTACLE_SPEED_M_S, ExecutiveParams
+
+#: A track farther than this (m) from its learned route: the route is ignored.
+ROUTE_STALE_M = 1.0
+#: The wall-turn hypothesis only for a track followed this long (vehicle s): a fresh track's heading is a guess.
+WALL_TURN_MIN_SEEN_S = 1.0
+#: No lost-route stand-in this close (m) to the rover: the lidar would see the obstacle there.
+LOST_ROUTE_SEEN_WITHIN_M = 1.5
+#: A route-less track that slowed to a stop after cruising is turning, not stationary, for this long (s; 0: never).
+TURNAROUND_S = 3.0
 
 
 def fold_route_position(l_doc_m: float, l_do_m: float) -> tuple[float, bool]:
@@ -125,11 +133,11 @@ def motion_from_track(track: Track, params: ExecutiveParams) -> ObstacleMotion:
             u0 = float(np.dot(rel, ab) / length)
             perp = abs(float(ab[0] * rel[1] - ab[1] * rel[0])) / length
             vdo = max(speed, float(track.cruise_speed_m_s))
-            if perp <= params.route_stale_m and vdo >= params.min_obstacle_speed_m_s:
+            if perp <= ROUTE_STALE_M and vdo >= MIN_OBSTACLE_SPEED_M_S:
                 # at a reversal the speed dips: by the tracker's convention it heads to A then
-                forward = bool(np.dot(v, ab) > 0) if speed >= params.min_obstacle_speed_m_s else False
+                forward = bool(np.dot(v, ab) > 0) if speed >= MIN_OBSTACLE_SPEED_M_S else False
                 return ObstacleMotion("reciprocating", a, b, min(max(u0, 0.0), length), forward, vdo)
-    if speed >= params.min_obstacle_speed_m_s:
+    if speed >= MIN_OBSTACLE_SPEED_M_S:
         # its steady (cruise) speed, not the momentary fit, along the current heading
         vdo = max(speed, float(track.cruise_speed_m_s))
         u, reach = v / speed, linear_reach_m(track, params)
@@ -162,11 +170,11 @@ def wall_turn_track(track: Track, params: ExecutiveParams) -> Track | None:
     """``track`` on a reciprocating route that turns where the static map stops it
     (``free_travel_m`` ahead) and runs back as far as its linear prediction would have run
     on; None when it has a route, is not moving, has been followed for less than
-    ``wall_turn_min_seen_s`` or the map lets it run on past the prediction horizon (a
+    ``WALL_TURN_MIN_SEEN_S`` or the map lets it run on past the prediction horizon (a
     track first seen a scan or two ago has a heading fitted to a few returns)."""
     speed = float(track.speed_m_s)
-    if (track.route is not None or speed < params.min_obstacle_speed_m_s or not math.isfinite(track.free_travel_m)
-            or track.last_seen_s - track.first_seen_s < params.wall_turn_min_seen_s):
+    if (track.route is not None or speed < MIN_OBSTACLE_SPEED_M_S or not math.isfinite(track.free_travel_m)
+            or track.last_seen_s - track.first_seen_s < WALL_TURN_MIN_SEEN_S):
         return None
     reach_m = linear_reach_m(track, params)
     if track.free_travel_m >= reach_m:
@@ -182,8 +190,8 @@ def wall_turn_track(track: Track, params: ExecutiveParams) -> Track | None:
 def _guessed_motion_hypotheses(track: Track, params: ExecutiveParams, rover: XY | None = None) -> list[Track]:
     """The hypotheses for a prediction resting on a guess:
 
-    * A route-less track that slowed below ``min_obstacle_speed_m_s`` after cruising, within
-      ``turnaround_s`` of last moving: it is reversing (Hypothesis 4), so two tracks setting
+    * A route-less track that slowed below ``MIN_OBSTACLE_SPEED_M_S`` after cruising, within
+      ``TURNAROUND_S`` of last moving: it is reversing (Hypothesis 4), so two tracks setting
       off at its cruise speed one way and the other — not a stationary obstacle.
     * A route-less moving track within ``reverse_hypothesis_m`` of ``rover`` (off by
       default): itself, and turned back now.
@@ -193,16 +201,16 @@ def _guessed_motion_hypotheses(track: Track, params: ExecutiveParams, rover: XY 
       a guessed end past the real one is otherwise predicted away from the rover).
     * Otherwise the track alone."""
     speed, cruise = float(track.speed_m_s), float(track.cruise_speed_m_s)
-    if (track.route is None and params.turnaround_s > 0 and speed < params.min_obstacle_speed_m_s
-            and cruise >= params.min_obstacle_speed_m_s and speed > 1e-3
-            and track.last_seen_s - track.last_moving_s <= params.turnaround_s):
+    if (track.route is None and TURNAROUND_S > 0 and speed < MIN_OBSTACLE_SPEED_M_S
+            and cruise >= MIN_OBSTACLE_SPEED_M_S and speed > 1e-3
+            and track.last_seen_s - track.last_moving_s <= TURNAROUND_S):
         # it has been moving and has slowed to (nearly) nothing: a reversal (Hypothesis 4), not a
         # new static obstacle — it sets off again at its cruise speed, one way or the other
         ux, uy = track.vx_m_s / speed, track.vy_m_s / speed
         return [replace(track, vx_m_s=k * cruise * ux, vy_m_s=k * cruise * uy, speed_m_s=cruise) for k in (1.0, -1.0)]
     if (track.route is None and params.reverse_hypothesis_m > 0 and rover is not None
             and math.dist(rover, (track.x_m, track.y_m)) <= params.reverse_hypothesis_m
-            and track.speed_m_s >= params.min_obstacle_speed_m_s):
+            and track.speed_m_s >= MIN_OBSTACLE_SPEED_M_S):
         # no reversal seen yet (Hypothesis 4: it reciprocates): near the rover it may turn back now
         return [track, replace(track, vx_m_s=-track.vx_m_s, vy_m_s=-track.vy_m_s)]
     if track.route is None or track.route_seen is None or not track.coasting:
@@ -218,20 +226,20 @@ def lost_route_tracks(lost_routes, params: ExecutiveParams, rover: XY | None, no
     """Stand-ins for the obstacles of the tracker's lost routes (:class:`~.tracker.LostRoute`:
     the route of a dropped track, its obstacle somewhere on it, phase unknown): on each
     route, one every ``spacing_m`` from end to end, each heading either way at the route's
-    speed, both ends as turning points — none within ``hidden_turn_seen_within_m`` of
+    speed, both ends as turning points — none within ``LOST_ROUTE_SEEN_WITHIN_M`` of
     ``rover`` (the lidar sees that close: it would be a track).  The executive tests them
     like tracks, so the rover keeps out of the route's band until the route is forgotten."""
     out = []
     for lr in lost_routes:
         a, b = np.asarray(lr.a, dtype=float), np.asarray(lr.b, dtype=float)
         length = float(np.hypot(*(b - a)))
-        if length < 1e-6 or lr.speed_m_s < params.min_obstacle_speed_m_s:
+        if length < 1e-6 or lr.speed_m_s < MIN_OBSTACLE_SPEED_M_S:
             continue
         u = (b - a) / length
         n = max(1, int(math.ceil(length / spacing_m)))
         for f in np.linspace(0.0, length, n + 1):
             x, y = (float(v) for v in a + f * u)
-            if rover is not None and math.dist(rover, (x, y)) < params.hidden_turn_seen_within_m:
+            if rover is not None and math.dist(rover, (x, y)) < LOST_ROUTE_SEEN_WITHIN_M:
                 continue
             for k in (1.0, -1.0):
                 out.append(Track(lr.id, x, y, k * lr.speed_m_s * float(u[0]), k * lr.speed_m_s * float(u[1]),

@@ -5,7 +5,7 @@ track nor stand clear (:mod:`.joint`) backs out along its trail (rover first, th
 positions, m) to the first trail point ``retreat_margin_m`` outside every band, at
 ``retreat_speed_m_s`` after a lag (braking, setting off backwards), standing at the
 follower's sharp vertices to turn (:func:`corner_dwells`), then standing at its end for
-``retreat_hold_s``; the retreat is scored as the joint passage is (worst margin, m).
+``RETREAT_HOLD_S``; the retreat is scored as the joint passage is (worst margin, m).
 """
 
 from __future__ import annotations
@@ -17,7 +17,12 @@ import numpy as np
 
 from .geometry import XY, Polyline, band_mask
 from .hazard import Hazard, worst_margin
-from .params import CollisionModel
+from .params import SIM_STEP_S, CollisionModel
+
+#: Backing out along the trail, each sharp vertex costs this (s) on top of the turn.
+CORNER_SLOWDOWN_S = 0.5
+#: A retreat's end must stay clear this long (s) after the rover gets there.
+RETREAT_HOLD_S = 1.0
 
 
 def corner_dwells(poly: Polyline, params: CollisionModel) -> list[tuple[float, float]]:
@@ -31,7 +36,7 @@ def corner_dwells(poly: Polyline, params: CollisionModel) -> list[tuple[float, f
             continue
         turn = math.acos(max(-1.0, min(1.0, float(np.dot(a, b) / (la * lb)))))
         if turn > params.corner_angle_rad:
-            out.append((float(poly.cum[i]), turn / params.corner_yaw_rate_rad_s + params.corner_slowdown_s))
+            out.append((float(poly.cum[i]), turn / params.corner_yaw_rate_rad_s + CORNER_SLOWDOWN_S))
     return out
 
 
@@ -57,7 +62,7 @@ def plan_retreat(trail: Polyline | None, hazards: Sequence[Hazard], params: Coll
                  lag_s: float) -> tuple[tuple[XY, ...], float, int | None] | None:
     """Backing out along the trail already driven (``trail``: rover first, then older
     positions): to the first trail point ``retreat_margin_m`` outside every band, at
-    ``retreat_speed_m_s`` after ``lag_s``, then standing there ``retreat_hold_s``.
+    ``retreat_speed_m_s`` after ``lag_s``, then standing there ``RETREAT_HOLD_S``.
     Returns (waypoints rover-first, worst margin as :func:`.hazard.worst_margin`, its track) or
     None when the trail never leaves the bands."""
     p = params
@@ -80,7 +85,7 @@ def plan_retreat(trail: Polyline | None, hazards: Sequence[Hazard], params: Coll
     # the follower stops and turns at the trail's sharp vertices (a turn in place left one)
     dwells = [(sc, dw) for sc, dw in corner_dwells(trail, p) if 0 < sc < s_back]
     t_end = lag_s + s_back / v + sum(dw for _, dw in dwells)
-    ts = np.arange(0.0, t_end + p.retreat_hold_s + p.sim_step_s, p.sim_step_s)
+    ts = np.arange(0.0, t_end + RETREAT_HOLD_S + SIM_STEP_S, SIM_STEP_S)
     arc = np.clip(rover_arc_at(ts, v, lag_s, dwells), 0.0, s_back)
     rov = trail.point_at(arc)
     worst, who = worst_margin(rov, ts, hazards)

@@ -21,6 +21,9 @@ from .geometry import Polyline
 from .params import CollisionModel
 from .prediction import ObstacleMotion
 
+#: Each sharp vertex costs this (s) on top of the follower's turn in place.
+CORNER_PAUSE_S = 0.2
+
 
 Drive = tuple  # (t s from now, arc length m) knots of the rover's drive along a path
 
@@ -49,7 +52,7 @@ def follower_drive(corners: Sequence[tuple[float, float]], s_from: float, s_to: 
     ``u`` the distance since the start or the last sharp vertex, ``d`` the distance to the
     next sharp vertex or the end, ``a_f = follower_decel_m_s2``, at least ``min_speed_m_s``;
     each sharp vertex of ``corners`` (:func:`sharp_vertices`) turning by θ costs a turn in
-    place of ``max(0, θ - turn_in_place_rad) / corner_yaw_rate_rad_s + corner_pause_s``."""
+    place of ``max(0, θ - turn_in_place_rad) / corner_yaw_rate_rad_s + CORNER_PAUSE_S``."""
     length = abs(s_to - s_from)
     if length < 1e-6:
         return np.array([0.0]), np.array([s_from])
@@ -71,7 +74,7 @@ def follower_drive(corners: Sequence[tuple[float, float]], s_from: float, s_to: 
     t = np.concatenate([[0.0], np.cumsum(np.diff(u) / v_mid)])
     # turning in place at each sharp vertex
     for m, turn in marks:
-        dwell = max(0.0, turn - p.turn_in_place_rad) / p.corner_yaw_rate_rad_s + p.corner_pause_s
+        dwell = max(0.0, turn - p.turn_in_place_rad) / p.corner_yaw_rate_rad_s + CORNER_PAUSE_S
         t = np.where(u >= m - 1e-9, t + dwell, t)
         j = int(np.searchsorted(u, m - 1e-9))            # stand at the vertex during the turn
         if 0 < j < len(u):

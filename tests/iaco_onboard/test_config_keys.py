@@ -12,7 +12,7 @@ from iaco_onboard.vehicle import VehicleParams
 
 KEYS = config_keys(OnboardConfig)
 TABLES = sorted({k.name.split(".")[0] for k in KEYS})
-#: [executive] is being reworked on its own (issue 25); its keys get their meanings there.
+#: [executive] (issue 25: its own rework) is counted apart from the rest.
 EXECUTIVE = "executive"
 
 
@@ -27,7 +27,6 @@ def test_every_key_outside_the_executive_has_a_meaning():
     assert not missing
 
 
-@pytest.mark.xfail(strict=False, reason="[executive] keys get their meanings with the executive's rework (issue 25)")
 def test_every_executive_key_has_a_meaning():
     assert all(k.meaning for k in KEYS if k.name.startswith(EXECUTIVE + "."))
 
@@ -83,6 +82,5 @@ def test_few_keys_outside_the_executive():
     assert len(mine) <= 64, len(mine)
 
 
-@pytest.mark.xfail(strict=False, reason="the [executive] rework (issue 25) brings its count down")
 def test_at_most_80_keys_in_all():
     assert len(KEYS) <= 80, len(KEYS)

@@ -15,7 +15,7 @@ import pytest
 
 from iaco_onboard.collision.executive import CollisionExecutive
 from iaco_onboard.collision.geometry import Polyline
-from iaco_onboard.collision.params import ExecutiveParams
+from iaco_onboard.collision.params import SIM_STEP_S, ExecutiveParams
 from iaco_onboard.collision.prediction import ObstacleMotion
 from iaco_onboard.grid import OccupancyGrid, supercover_cells
 from iaco_onboard.safety import Action
@@ -74,7 +74,7 @@ def test_case2_wait_is_decided_before_the_clearance_band():
     p = ExecutiveParams(wait_margin_m=0.2, stop_decel_m_s2=1.5, reaction_time_s=0.15)
     band = 1.0 + p.wait_margin_m
     s_entry = 2 * SQ2 - band * SQ2            # from 191: band entry along the diagonal
-    d_act = p.stop_distance_m(1.0) + 1.0 * p.sim_step_s
+    d_act = p.stop_distance_m(1.0) + 1.0 * SIM_STEP_S
     for s in np.arange(0.0, s_entry - d_act - 0.05, 0.1):   # far from the band: continue
         rover = np.asarray(c(191)) + s / SQ2 * np.array([1.0, -1.0])
         ex = CollisionExecutive(p, planner)
@@ -85,7 +85,7 @@ def test_case2_wait_is_decided_before_the_clearance_band():
     rover = np.asarray(c(191)) + s / SQ2 * np.array([1.0, -1.0])
     d = CollisionExecutive(p, planner).step(0.0, *rover, path_from(191), G, [do_s1(4.0 - (2 * SQ2 - s), True)])
     assert d.action is Action.WAIT and d.case == 2 and d.wait_s == pytest.approx(1.0)
-    assert s + p.stop_distance_m(1.0) - 1.0 * p.sim_step_s <= s_entry   # it stops outside the band
+    assert s + p.stop_distance_m(1.0) - 1.0 * SIM_STEP_S <= s_entry   # it stops outside the band
 
 
 def test_case2_inside_the_band_the_rover_clears_it_instead_of_stopping():

@@ -13,7 +13,7 @@ from dataclasses import replace
 import numpy as np
 
 from iaco_onboard.collision.executive import CollisionExecutive
-from iaco_onboard.collision.params import ExecutiveParams
+from iaco_onboard.collision.detour import DETOUR_FAR_END_EXTEND_M
 from iaco_onboard.grid import OccupancyGrid
 from iaco_onboard.safety import Action
 from iaco_onboard.tracker import Track
@@ -43,7 +43,7 @@ def test_a_frontal_detour_on_the_paper_map_rejoins_beyond_the_routes_band():
     d = ex.step(0.0, *n(86), path, grid, [do_s2])
     assert (d.action, d.case) == (Action.DETOUR, 3), d.reason
     end = np.asarray(d.detour_xy[-1])
-    far_end = np.asarray(b) + ExecutiveParams().detour_far_end_extend_m * (np.asarray(b) - a) / math.dist(a, b)
+    far_end = np.asarray(b) + DETOUR_FAR_END_EXTEND_M * (np.asarray(b) - a) / math.dist(a, b)
     assert math.dist(end, far_end) >= 1.0 - 1e-9 and grid.cell_number(grid.xy_to_cell(*end)) != 233, d.detour_xy
 
 

@@ -11,19 +11,18 @@ import numpy as np
 import pytest
 
 from iaco_onboard.collision.geometry import Polyline, find_intersections, path_cells
-from iaco_onboard.collision.params import ExecutiveParams
 
 from paper_grid import G, SQ2, c, P1, path_from
 
 
 def test_intersection_definitions():
     poly = Polyline(np.array([c(212)] + path_from(212)))
-    side = find_intersections(G, poly, *P1, ExecutiveParams())
+    side = find_intersections(G, poly, *P1)
     assert [i.kind for i in side] == ["crossing"]
     assert G.cell_number(G.xy_to_cell(*side[0].c_xy[0])) == 233
     assert side[0].s_start_m == pytest.approx(SQ2)
     poly = Polyline(np.array([c(128)] + path_from(128)))
-    front = find_intersections(G, poly, c(170), c(233), ExecutiveParams())
+    front = find_intersections(G, poly, c(170), c(233))
     assert [i.kind for i in front] == ["along"]
     ends = [G.cell_number(G.xy_to_cell(*p)) for p in front[0].c_xy]
     assert ends == [170, 233]

@@ -16,8 +16,9 @@ from iaco_onboard.collision.executive import CollisionExecutive
 from iaco_onboard.collision.geometry import Polyline, joint_stretch
 from iaco_onboard.collision.hazard import hazards
 from iaco_onboard.collision.joint import joint_passage
-from iaco_onboard.collision.params import CollisionModel, ExecutiveParams
-from iaco_onboard.collision.retreat import corner_dwells, rover_arc_at
+from iaco_onboard.collision import joint
+from iaco_onboard.collision.params import SIM_STEP_S, CollisionModel, ExecutiveParams
+from iaco_onboard.collision.retreat import CORNER_SLOWDOWN_S, corner_dwells, rover_arc_at
 from iaco_onboard.collision.rover import drive_path
 from iaco_onboard.safety import Action
 
@@ -69,8 +70,8 @@ def test_joint_passage_considers_both_tracks_together():
     s_in, s_out = joint_stretch(poly, hz)
     assert s_in == 0.0 and s_out > 1.0 + 1.2     # one stretch through both bands
     drive = drive_path(poly, 0.0, 1.0, p)
-    alone = [joint_passage(poly, [h], s_in, s_out, drive, p.sim_step_s)[0] for h in hz]
-    both, who = joint_passage(poly, hz, s_in, s_out, drive, p.sim_step_s)
+    alone = [joint_passage(poly, [h], s_in, s_out, drive, SIM_STEP_S)[0] for h in hz]
+    both, who = joint_passage(poly, hz, s_in, s_out, drive, SIM_STEP_S)
     assert both == pytest.approx(min(alone)) and who == hz[int(np.argmin(alone))].track_id
     # before the bands (rover at 194, north-east): a joint collision means WAIT outside
     rover = c(194)
@@ -84,12 +85,12 @@ def test_corner_dwells_slow_the_rover_schedule():
     p = CollisionModel.of()
     dw = corner_dwells(poly, p)
     assert len(dw) == 1 and dw[0][0] == pytest.approx(1.0)
-    assert dw[0][1] == pytest.approx(math.pi / 4 / p.corner_yaw_rate_rad_s + p.corner_slowdown_s)
+    assert dw[0][1] == pytest.approx(math.pi / 4 / p.corner_yaw_rate_rad_s + CORNER_SLOWDOWN_S)
     s = rover_arc_at([0.5, 1.5, 1.0 + dw[0][1] + 0.5], 1.0, 0.0, dw)
     assert s == pytest.approx([0.5, 1.0, 1.5])
 
 
-def test_just_inside_a_band_a_rover_that_stays_clear_standing_waits_instead_of_backing_out():
+def test_just_inside_a_band_a_rover_that_stays_clear_standing_waits_instead_of_backing_out(monkeypatch):
     """Stopped 1.15 m from DO_S1's route (inside its 1.2 m band, outside the 1.0 m
     clearance), with DO_S1 2 m from the crossing: going on would meet it, but standing
     stays clear, so the rover waits there - no back-out / come-back cycle at the band edge."""
@@ -102,7 +103,8 @@ def test_just_inside_a_band_a_rover_that_stays_clear_standing_waits_instead_of_b
     assert d.action is Action.WAIT
     assert any("standing stays clear" in o[3] for o in d.others + ((d.track_id, "", 0, d.reason),))
     # without the stand option the joint test backs the rover out of the band
-    ex = CollisionExecutive(ExecutiveParams(stand_horizon_s=0.0))
+    monkeypatch.setattr(joint, "STAND_HORIZON_S", 0.0)
+    ex = CollisionExecutive()
     d = ex.step(0.0, *rover, path, G, [do_s1(2.0, True)], trail_xy=trail, measured_speed_m_s=0.0)
     assert d.action is Action.RETREAT
 

@@ -13,6 +13,7 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
+from iaco_onboard.collision import prediction
 from iaco_onboard.collision.executive import CollisionExecutive
 from iaco_onboard.collision.params import ExecutiveParams
 from iaco_onboard.collision.prediction import ObstacleMotion, fold_route_position
@@ -104,11 +105,11 @@ def test_the_shipped_config_does_not_follow_a_route_less_track_across_its_line()
     assert held.action is Action.WAIT and held.track_id == 1 and "233" in held.reason, held.reason
 
 
-def test_a_route_less_track_heading_into_a_wall_also_turns_back_there():
+def test_a_route_less_track_heading_into_a_wall_also_turns_back_there(monkeypatch):
     """The track of the test above, 0.5 m short of a wall (``free_travel_m``, the tracker's):
     it cannot run on, so it also reciprocates (Hypothesis 4) with its turn at the wall,
     back at 233 as the rover crosses there.  Open space ahead (more than its 5 s
-    prediction) or a track followed for less than ``wall_turn_min_seen_s`` leaves the
+    prediction) or a track followed for less than ``WALL_TURN_MIN_SEEN_S`` leaves the
     straight prediction alone."""
     from iaco_onboard.collision.prediction import track_hypotheses
     tr = replace(track(1, c(235), (1.0, 0.0)), free_travel_m=0.5)
@@ -119,7 +120,9 @@ def test_a_route_less_track_heading_into_a_wall_also_turns_back_there():
     assert track_hypotheses(replace(tr, vx_m_s=0.0, speed_m_s=0.0, cruise_speed_m_s=0.0), ExecutiveParams())[1:] == []
     fresh = replace(tr, first_seen_s=-0.5)                  # followed 0.5 s: its heading is a guess
     assert track_hypotheses(fresh, ExecutiveParams()) == [fresh]
-    assert len(track_hypotheses(fresh, ExecutiveParams(wall_turn_min_seen_s=0.5))) == 2
+    with monkeypatch.context() as m:
+        m.setattr(prediction, "WALL_TURN_MIN_SEEN_S", 0.5)
+        assert len(track_hypotheses(fresh, ExecutiveParams())) == 2
 
     def decide(params, tr=tr):
         return CollisionExecutive(params, planner).step(0.0, *c(191), path_from(191), G, [tr])
@@ -172,11 +175,11 @@ def test_a_lost_route_keeps_the_rover_out_of_its_band():
     assert CollisionExecutive(p, planner).step(0.0, *at, path_from(191), G, []).action is Action.CONTINUE
 
 
-def test_a_track_that_slowed_to_a_stop_after_cruising_is_turning_not_parked():
+def test_a_track_that_slowed_to_a_stop_after_cruising_is_turning_not_parked(monkeypatch):
     """No route learned yet; it cruised at 1 m/s and is at 0.05 m/s now, 0.5 s after it last
     moved: a reversal (Hypothesis 4), predicted setting off again either way at its cruise
     speed — not a stationary obstacle to detour around.  Slow for longer than
-    ``turnaround_s``, it is stationary."""
+    ``TURNAROUND_S``, it is stationary."""
     from iaco_onboard.collision.prediction import motion_from_track, track_hypotheses
     base = track(1, c(234), (0.05, 0.0))
     turning = Track(**{**base.__dict__, "cruise_speed_m_s": 1.0, "last_seen_s": 0.0, "last_moving_s": -0.5})
@@ -186,7 +189,9 @@ def test_a_track_that_slowed_to_a_stop_after_cruising_is_turning_not_parked():
     assert [(h.vx_m_s, h.speed_m_s) for h in hyps] == [(1.0, 1.0), (-1.0, 1.0)]
     assert {motion_from_track(h, p).kind for h in hyps} == {"linear"}
     assert track_hypotheses(parked, p) == [parked] and motion_from_track(parked, p).kind == "stationary"
-    assert track_hypotheses(turning, ExecutiveParams(turnaround_s=0.0)) == [turning]
+    with monkeypatch.context() as m:
+        m.setattr(prediction, "TURNAROUND_S", 0.0)                       # (0: never)
+        assert track_hypotheses(turning, p) == [turning]
     # on the rover's diagonal at 234, next to 233: parked, the rover detours around it;
     # turning, it is a moving conflict on row 11 and nothing to detour around
     d_parked = CollisionExecutive(p, planner).step(0.0, *c(191), path_from(191), G, [parked])

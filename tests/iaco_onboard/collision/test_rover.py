@@ -10,7 +10,7 @@ import pytest
 
 from iaco_onboard.collision.geometry import Polyline
 from iaco_onboard.collision.params import CollisionModel
-from iaco_onboard.collision.rover import drive_path, follower_drive, sharp_vertices
+from iaco_onboard.collision.rover import CORNER_PAUSE_S, drive_path, follower_drive, sharp_vertices
 
 from paper_grid import SQ2, c
 
@@ -42,5 +42,5 @@ def test_a_sharp_vertex_costs_a_turn_in_place():
     bent = Polyline(np.array([[0.0, 0.0], [2.0, 0.0], [2.0, 2.0]]))
     t_straight = drive_path(straight, 0.0, 1.0, p)[0][-1]
     t_bent = drive_path(bent, 0.0, 1.0, p)[0][-1]
-    dwell = (math.pi / 2 - p.turn_in_place_rad) / p.corner_yaw_rate_rad_s + p.corner_pause_s
+    dwell = (math.pi / 2 - p.turn_in_place_rad) / p.corner_yaw_rate_rad_s + CORNER_PAUSE_S
     assert t_bent - t_straight > dwell          # the turn plus braking into / out of the vertex
