@@ -18,5 +18,5 @@ from .params import MIN_OBSTACLE_SPEED_M_S, ExecutiveParams
 from .prediction import ObstacleMotion, lost_route_tracks, motion_from_track, track_hypotheses
 
 __all__ = ["BACK_OUT_OF_BAND", "DRIVE_OUT_OF_BAND", "CollisionExecutive", "Decision", "DetourPlanner",
-           "ExecutiveParams", "MIN_OBSTACLE_SPEED_M_S", "ObstacleMotion", "lost_route_tracks", "most_restrictive", "motion_from_track",
-           "track_hypotheses"]
+           "ExecutiveParams", "MIN_OBSTACLE_SPEED_M_S", "ObstacleMotion", "lost_route_tracks", "most_restrictive",
+           "motion_from_track", "track_hypotheses"]

@@ -251,10 +251,11 @@ def _follow_unlearned(sc: Scene, ob: Obstacle, s1: float, span: str, common: dic
     closing in from behind it) whose route has not been seen to turn at both ends may
     turn back at any moment, and then meets a rover following it along its route
     head-on, too close to back out of the band (an obstacle turning at a route end
-    just ahead of the rover).  The rover does not enter the band (clearance + ``wait_margin_m``) of the line it has
-    come along (behind it, up to ``UNLEARNED_ROUTE_BEHIND_M``) until both ends are seen or the
-    track is ``detour_learn_s`` old: a WAIT once within stopping distance of the band,
-    as a head-on detour waits to learn the route.  None when that does not apply
+    just ahead of the rover).  The rover does not enter the band (clearance +
+    ``wait_margin_m``) of the line it has come along (behind it, up to
+    ``UNLEARNED_ROUTE_BEHIND_M``) until both ends are seen or the track is ``detour_learn_s``
+    old: a WAIT once within stopping distance of the band, as a head-on detour waits to
+    learn the route.  None when that does not apply
     (learned, old, or the rover in that band already)."""
     p, poly, v_r, at = sc.params, sc.poly, sc.v_r, sc.at
     track, motion, do, clr = ob.track, ob.motion, ob.do_m, ob.clearance_m

@@ -2,12 +2,13 @@
 sub-goal mode"): a local path round the conflict area, rejoining the global path past it.
 
 The injected planner (``planner(grid, start_cell, goal_cell) -> PlanResult``) plans on a
-grid with the conflict area blocked: every cell whose centre is closer than ``(Dr + Do) / 2 + detour_margin_m`` to the obstacle's swept route
-segment — its end farther from the rover (the less certain one) pushed on by
-``DETOUR_FAR_END_EXTEND_M``, and the routes of the track's other motion hypotheses — or to
-the obstacle itself; when that seals the map only the obstacle, the C1..C2 cells and the
-route within ``DETOUR_OBSTACLE_BLOCK_M`` of the obstacle.  The sub-goal is the first free core
-path cell past C2 (or 2 / 4 m further on) that lies off the whole route's band.  It returns
+grid with the conflict area blocked: every cell whose centre is closer than
+``(Dr + Do) / 2 + detour_margin_m`` to the obstacle's swept route segment — its end farther
+from the rover (the less certain one) pushed on by ``DETOUR_FAR_END_EXTEND_M``, and the
+routes of the track's other motion hypotheses — or to the obstacle itself; when that seals
+the map only the obstacle, the C1..C2 cells and the route within
+``DETOUR_OBSTACLE_BLOCK_M`` of the obstacle.  The sub-goal is the first free core path cell
+past C2 (or 2 / 4 m further on) that lies off the whole route's band.  It returns
 the detour waypoints (m, map frame), the index of the remaining path where it rejoins, the
 sub-goal and the planning time (s, wall clock: reported, never decided on).
 

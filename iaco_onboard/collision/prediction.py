@@ -16,8 +16,8 @@ a route-less track that slowed to a stop after cruising, within ``TURNAROUND_S``
 setting off again either way at its cruise speed (a reversal, not a parked obstacle);
 optionally (``reverse_hypothesis_m``) a route-less track near the rover as turning back
 now; a route-less track heading into the static map, once followed for
-``WALL_TURN_MIN_SEEN_S``, as also turning back where the map stops it.  The tracker's lost routes become stand-in tracks
-(:func:`lost_route_tracks`).
+``WALL_TURN_MIN_SEEN_S``, as also turning back where the map stops it.  The tracker's lost
+routes become stand-in tracks (:func:`lost_route_tracks`).
 """
 
 from __future__ import annotations
@@ -37,7 +37,7 @@ ROUTE_STALE_M = 1.0
 WALL_TURN_MIN_SEEN_S = 1.0
 #: No lost-route stand-in this close (m) to the rover: the lidar would see the obstacle there.
 LOST_ROUTE_SEEN_WITHIN_M = 1.5
-#: A route-less track that slowed to a stop after cruising is turning, not stationary, for this long (s; 0: never).
+#: A route-less track that slowed to a stop after cruising is turning, not stationary, this long (s; 0: never).
 TURNAROUND_S = 3.0
 
 
@@ -156,9 +156,10 @@ def track_hypotheses(track: Track, params: ExecutiveParams, rover: XY | None = N
     """The motion hypotheses of one track (module docstring, "Motion hypotheses"): the
     executive evaluates each and keeps the most restrictive decision.  Those of
     :func:`_guessed_motion_hypotheses`, and a route-less moving track whose line runs into
-    the static map within its prediction horizon (``Track.free_travel_m``) also as reciprocating (Hypothesis 4) with its turn there, at
-    the wall: it cannot run on through it (an obstacle that just crossed the path and
-    turns back, unseen, at a wall corner meets a rover following behind it)."""
+    the static map within its prediction horizon (``Track.free_travel_m``) also as
+    reciprocating (Hypothesis 4) with its turn there, at the wall: it cannot run on through
+    it (an obstacle that just crossed the path and turns back, unseen, at a wall corner
+    meets a rover following behind it)."""
     hyps = _guessed_motion_hypotheses(track, params, rover)
     turned = wall_turn_track(track, params)
     if turned is not None:
