@@ -15,7 +15,7 @@ import pytest
 
 from iaco_onboard.collision.executive import CollisionExecutive
 from iaco_onboard.collision.geometry import Polyline
-from iaco_onboard.collision.params import ExecutiveParams
+from iaco_onboard.collision.params import SIM_STEP_S, ExecutiveParams
 from iaco_onboard.collision.prediction import ObstacleMotion
 from iaco_onboard.grid import OccupancyGrid, supercover_cells
 from iaco_onboard.safety import Action
@@ -60,13 +60,10 @@ def test_case2_window_test_is_more_conservative_than_the_instant():
     # the obstacle reaches 233 1.5 s after the rover: instant C_DOC = 1.5 > 1, but within
     # the rover's passage window it comes to 0.5 m of C
     tr = do_s1(4.0 - SQ2 - 1.5, True)
-    paper = CollisionExecutive(ExecutiveParams(window_test=False), planner)
-    d = paper.step(0.0, *c(212), path_from(212), G, [tr])
-    assert d.action is Action.CONTINUE and d.c_doc_m == pytest.approx(1.5)
-    ours = CollisionExecutive(ExecutiveParams(window_test=True), planner)
+    ours = CollisionExecutive(detour_planner=planner)
     d = ours.step(0.0, *c(212), path_from(212), G, [tr])
     # 212 is inside the route's clearance + wait_margin band, where the passage test decides
-    assert d.action is Action.WAIT and d.test == "passage"
+    assert d.action is Action.WAIT and d.test == "passage" and d.c_doc_m == pytest.approx(1.5)   # the instant C_DOC
     d = ours.step(0.0, *c(191), path_from(191), G, [do_s1(4.0 - 2 * SQ2 - 1.5, True)])  # same timing from 191
     assert d.action is Action.WAIT and d.test in ("window", "passage")
 
@@ -77,7 +74,7 @@ def test_case2_wait_is_decided_before_the_clearance_band():
     p = ExecutiveParams(wait_margin_m=0.2, stop_decel_m_s2=1.5, reaction_time_s=0.15)
     band = 1.0 + p.wait_margin_m
     s_entry = 2 * SQ2 - band * SQ2            # from 191: band entry along the diagonal
-    d_act = p.stop_distance_m(1.0) + 1.0 * p.sim_step_s
+    d_act = p.stop_distance_m(1.0) + 1.0 * SIM_STEP_S
     for s in np.arange(0.0, s_entry - d_act - 0.05, 0.1):   # far from the band: continue
         rover = np.asarray(c(191)) + s / SQ2 * np.array([1.0, -1.0])
         ex = CollisionExecutive(p, planner)
@@ -88,7 +85,7 @@ def test_case2_wait_is_decided_before_the_clearance_band():
     rover = np.asarray(c(191)) + s / SQ2 * np.array([1.0, -1.0])
     d = CollisionExecutive(p, planner).step(0.0, *rover, path_from(191), G, [do_s1(4.0 - (2 * SQ2 - s), True)])
     assert d.action is Action.WAIT and d.case == 2 and d.wait_s == pytest.approx(1.0)
-    assert s + p.stop_distance_m(1.0) - 1.0 * p.sim_step_s <= s_entry   # it stops outside the band
+    assert s + p.stop_distance_m(1.0) - 1.0 * SIM_STEP_S <= s_entry   # it stops outside the band
 
 
 def test_case2_inside_the_band_the_rover_clears_it_instead_of_stopping():
@@ -227,8 +224,6 @@ def test_a_track_ahead_on_an_unlearned_route_is_not_followed_onto_it():
     old = replace(ahead, first_seen_s=-ExecutiveParams().detour_learn_s - 1.0)
     d = CollisionExecutive(detour_planner=planner).step(0.0, *rover, path, G, [old])
     assert (d.action, d.test) == (Action.CONTINUE, "(b)")            # watched long enough: the paper's (b)
-    lax = CollisionExecutive(ExecutiveParams(follow_unlearned_route=True), detour_planner=planner)
-    assert lax.step(0.0, *rover, path, G, [ahead]).test == "(b)"
     on_row = CollisionExecutive(detour_planner=planner).step(0.0, *c(209), path[2:], G, [ahead])
     assert on_row.test != "follow"                                    # on its line already: keep following
 
