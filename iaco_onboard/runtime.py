@@ -757,7 +757,7 @@ class Runtime:
             if len(ahead):
                 trail = self.trail[::-1] if self.trail else None
                 lost_routes = self.tracker.lost_routes
-                lost = lost_route_tracks(lost_routes, self.executive.params, (self.pose.x_m, self.pose.y_m), t_s)
+                lost = lost_route_tracks(lost_routes, (self.pose.x_m, self.pose.y_m), t_s)
                 decision = self.executive.step(t_s, self.pose.x_m, self.pose.y_m, ahead, self.grid, tracks + lost,
                                                trail_xy=trail, measured_speed_m_s=self.speed_m_s)
                 gone = {lr.id: lr for lr in lost_routes} if lost else {}

@@ -247,7 +247,7 @@ def _guessed_motion_hypotheses(track: Track, params: ExecutiveParams, rover: XY 
     return [track, replace(track, route=(a, b))]
 
 
-def lost_route_tracks(lost_routes, params: ExecutiveParams, rover: XY | None, now_s: float,
+def lost_route_tracks(lost_routes, rover: XY | None, now_s: float,
                       spacing_m: float = 1.0) -> list[Track]:
     """Stand-ins for the obstacles of the tracker's lost routes (:class:`~.tracker.LostRoute`:
     the route of a dropped track, its obstacle somewhere on it, phase unknown): on each

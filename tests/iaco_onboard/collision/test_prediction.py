@@ -161,16 +161,16 @@ def test_a_lost_route_keeps_the_rover_out_of_its_band():
     from iaco_onboard.tracker import LostRoute
     lr = LostRoute(7, c(229), c(237), 1.0, 1.0, -3.0)
     p = ExecutiveParams()
-    far = lost_route_tracks([lr], p, None, 0.0)
+    far = lost_route_tracks([lr], None, 0.0)
     assert len(far) == 2 * 9 and {t.id for t in far} == {7}
     assert sorted({t.x_m for t in far}) == pytest.approx([8.5 + k for k in range(9)])
     assert all(t.route == (c(229), c(237)) and t.confirmed and t.coasting for t in far)
     assert {(t.vx_m_s, t.vy_m_s) for t in far} == {(1.0, 0.0), (-1.0, 0.0)}
-    near = lost_route_tracks([lr], p, c(212), 0.0)
+    near = lost_route_tracks([lr], c(212), 0.0)
     assert all(math.dist(c(212), (t.x_m, t.y_m)) >= 1.5 for t in near) and len(near) == 2 * 6
-    assert lost_route_tracks([replace(lr, speed_m_s=0.05)], p, None, 0.0) == []        # no motion to fear
+    assert lost_route_tracks([replace(lr, speed_m_s=0.05)], None, 0.0) == []        # no motion to fear
     at = (c(191)[0] + 0.35, c(191)[1] - 0.35)             # 0.5 m on from 191 towards 212
-    d = CollisionExecutive(p, planner).step(0.0, *at, path_from(191), G, lost_route_tracks([lr], p, at, 0.0))
+    d = CollisionExecutive(p, planner).step(0.0, *at, path_from(191), G, lost_route_tracks([lr], at, 0.0))
     assert d.action is Action.WAIT and d.track_id == 7 and "at cell 233" in d.reason and "before the route" in d.reason
     assert CollisionExecutive(p, planner).step(0.0, *at, path_from(191), G, []).action is Action.CONTINUE
 
