@@ -1,6 +1,6 @@
 """Tracker accuracy against the sim's ground truth, offline, on recorded HIL runs.
 
-Each run directory (from ``iaco-hil`` or ``bench/bench_campaign.py --rerun``) holds the
+Each run directory (``iaco-hil --out-dir``) holds the
 planner's ``planner.rrd`` (every scan as the tracker received it), the sim's ``sim.rrd``
 (every obstacle's true position) and ``report.json`` (which scenario it was).  The scans are
 fed to a fresh :class:`~iaco_onboard.tracker.ObstacleTracker` (as ``iaco-replay`` does, so a
@@ -13,7 +13,10 @@ nearest true obstacle at the scan's stamp:
   learned route, or straight on) 2 s and 4 s ahead against where the obstacle really was:
   mean error, and the share more than 1 m off — what the collision tests live on.
 
-    .venv/bin/python bench/bench_campaign.py --seeds 1003 1047 1190 --repeat 3 --rerun --out /tmp/runs
+    for s in 1003 1047 1190; do
+      .venv/bin/iaco-campaign scenario --family paper --seed $s --out /tmp/sc
+      .venv/bin/iaco-hil --scenario /tmp/sc/paper/campaign_$s.toml --out-dir /tmp/runs/run_$s
+    done
     .venv/bin/python bench/bench_tracker.py /tmp/runs/run_*
     .venv/bin/python bench/bench_tracker.py /tmp/runs/run_* --set min_diameter_m=0.7
 

@@ -10,7 +10,7 @@ Link strings::
 
     udp:127.0.0.1:14550  udpin:HOST:PORT  udpout:HOST:PORT  tcp:HOST:PORT  tcpin:HOST:PORT
     /dev/ttyUSB0,57600  (serial, as pymavlink's mavlink_connection takes them)  → MAVLink
-    can:virtual:NAME  can:socketcan:vcan0  can:remote:HOST:PORT                    → CAN
+    can:virtual:NAME  can:socketcan:vcan0  can:remote:HOST:PORT  can:udp:HOST:PORT  → CAN
 """
 
 from __future__ import annotations

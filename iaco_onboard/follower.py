@@ -26,7 +26,7 @@ arc length (m) along the path already covered, which the caller passes back each
 * **Goal.**  ``reached`` when within ``goal_tolerance_m`` of the last point with no corner
   left: the command is then zero.  Non-finite input → a zero command (mode ``"invalid"``),
   never NaN.
-* **Ackermann** (``steering="ackermann"``): never a turn in place.  The curvature is
+* **Ackermann** (the vehicle's ``steering="ackermann"``): never a turn in place.  The curvature is
   clipped to ``1 / min_turn_radius_m`` and the speed kept at least ``min_speed_m_s``
   while turning, so the yaw rate is always ``v * kappa`` with ``|kappa| <= 1 / R``.  When
   the lookahead point is behind the rover (``|alpha| > pi / 2``: a corner tighter than
@@ -38,7 +38,7 @@ arc length (m) along the path already covered, which the caller passes back each
   (:func:`iaco_onboard.grid.fillet_corners`).
 * **Reverse** (``reverse=True``, for backing out of a route's band along the trail already
   driven): the same pursuit for a rover facing ``yaw + pi``, the speed negated and
-  limited to ``max_reverse_speed_m_s`` (the yaw rate is unchanged: a rover reversing at
+  limited to the vehicle's ``max_reverse_speed_m_s`` (the yaw rate is unchanged: a rover reversing at
   -v with yaw rate w moves as one facing backwards at +v with w).
 """
 

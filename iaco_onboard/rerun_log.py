@@ -9,7 +9,7 @@ in the map frame (metres, x east, y north) and drawn north up (the ``planner`` r
 y for rerun's y-down 2-D views; the map images carry a transform that puts each cell under
 its metric box).  A default blueprint comes with the file (:func:`~iaco_onboard.rerun_writer.blueprint`).
 
-Entity paths (documented in the README; scripts read decisions back from ``planner/decisions``):
+Entity paths (summarised in the README; scripts read decisions back from ``planner/decisions``):
 
 ===================================  ======================================================
 ``planner/map/static``               occupancy image of the static map, placed in metres (static)

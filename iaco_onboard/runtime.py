@@ -22,8 +22,9 @@ Loop, per message:
   a WAIT outside the bands).
 * ``Velocity`` → the measured forward speed the executive's joint tests start from.
 * ``GoalRequest`` → validated against the map, answered, replanned from the current pose.
-* Timers: companion heartbeat at 1 Hz, setpoints at least at ``setpoint_rate_hz`` (zeros
-  when not driving), hold on a stale pose or a silent vehicle, engage retries.
+* Timers: companion heartbeat at ``HEARTBEAT_RATE_HZ``, setpoints at least at
+  ``setpoint_rate_hz`` (zeros when not driving), hold on a stale pose or a silent vehicle,
+  engage retries every ``ENGAGE_RETRY_S``.
 """
 
 from __future__ import annotations

@@ -320,7 +320,7 @@ class MavlinkCompanion(MavlinkLink):
         self._emit(mapping.vehicle_state_of(m, stamp))
 
     def _vehicle_time(self, time_boot_ms: int) -> int:
-        """Track the vehicle clock and whether it went back (:func:`~.link.clock_went_back`).
+        """Track the vehicle clock and whether it went back (:func:`~firmware_iface.link.clock_went_back`).
         Any message not far behind breaks a run; messages of one instant (ATTITUDE and
         LOCAL_POSITION_NED share ``time_boot_ms``) count once.  A run that comes after a
         peer timeout with nothing newer is a restart wherever the new clock starts."""

@@ -70,7 +70,7 @@ class CollisionExecutive:
 
     ``detour_planner(grid, start_cell, goal_cell) -> PlanResult`` plans Case 3 detours;
     None disables detours (frontal conflicts then WAIT).  ``vehicle`` and ``follower`` are
-    the one vehicle model and the follower's limits, read by reference (:class:`.params.
+    the one vehicle model and the follower's tuning, read by reference (:class:`.params.
     CollisionModel`; defaults: the paper's rover).  The detours' surroundings (optional, see
     :mod:`.detour`): ``detour_base_grid`` (the static map inflated by Dr/2 + a margin),
     ``detour_fine_grid`` (that map on finer cells), ``static_grid`` (the static map) and

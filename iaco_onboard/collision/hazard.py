@@ -63,6 +63,6 @@ def worst_margin(rover_xy: np.ndarray, ts: np.ndarray, hazards: Sequence[Hazard]
 
 
 def standing_margin(rover: XY, hazards: Sequence[Hazard], horizon_s: float, step_s: float) -> tuple[float, int | None]:
-    """Worst predicted margin (as :func:`joint_passage`) of a rover standing still."""
+    """Worst predicted margin (as :func:`.joint.joint_passage`) of a rover standing still."""
     ts = np.arange(0.0, horizon_s + step_s, step_s)
     return worst_margin(np.asarray(rover, dtype=float)[None, :], ts, hazards)

@@ -45,7 +45,7 @@ LEAST_BAD_MOVE_PENALTY_M = 0.2
 def joint_passage(poly: Polyline, hazards: Sequence[Hazard], s_in: float, s_out: float, drive: Drive,
                   step_s: float) -> tuple[float, int | None]:
     """Worst predicted margin (m: distance minus that track's clearance, negative = a
-    collision) over the rover's ``drive`` (:func:`drive_path`) from ``s_in`` to ``s_out``,
+    collision) over the rover's ``drive`` (:func:`.rover.drive_path`) from ``s_in`` to ``s_out``,
     every hazard at once, and the id of the track that sets it.  The rover is sampled from
     now (it is somewhere before the stretch) until its centre leaves ``s_out``."""
     if not hazards:

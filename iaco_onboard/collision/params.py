@@ -3,8 +3,9 @@
 Defaults suit the paper's setting (Li & Wang 2020, Section 3.2.1): Dr = Do = 1 m,
 V_R = V_DO = 1 m/s, 1 m cells.  The rover's own quantities are not keys of this table:
 :class:`CollisionModel` reads them by reference from the one vehicle model
-(:class:`iaco_onboard.vehicle.VehicleParams`: Dr, the floor of Do) and the follower's
-limits (:class:`iaco_onboard.follower.FollowerParams`: V_R, its ramps and turns).  The
+(:class:`iaco_onboard.vehicle.VehicleParams`: Dr, the floor of Do, V_R, the reverse speed,
+the ramp, the yaw rate) and the follower's tuning (:class:`iaco_onboard.follower.FollowerParams`:
+its least speed, the turn-in-place and corner angles).  The
 clearance ``(Dr + Do) / 2`` and the band ``clearance + wait_margin_m`` are formed here only
 (:meth:`CollisionModel.clearance_m`, :meth:`ExecutiveParams.band_m`).  The layer's fixed
 quantities are not keys: module constants, here (those several modules use) and in the
@@ -80,7 +81,7 @@ class ExecutiveParams:
 class CollisionModel:
     """What the collision layer reads: its own ``[executive]`` keys (``executive``) and, by
     reference, the one vehicle model (``vehicle``: Dr, Do's floor, speed and yaw-rate
-    limits) and the follower's limits (``follower``: the rover drives as the follower
+    limits) and the follower's tuning (``follower``: the rover drives as the follower
     drives it).  Nothing is copied: the rover's quantities below are read from those objects
     each time.  Any other attribute is the ``[executive]`` key of that name."""
 

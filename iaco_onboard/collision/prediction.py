@@ -249,7 +249,7 @@ def _guessed_motion_hypotheses(track: Track, params: ExecutiveParams, rover: XY 
 
 def lost_route_tracks(lost_routes, params: ExecutiveParams, rover: XY | None, now_s: float,
                       spacing_m: float = 1.0) -> list[Track]:
-    """Stand-ins for the obstacles of the tracker's lost routes (:class:`~.tracker.LostRoute`:
+    """Stand-ins for the obstacles of the tracker's lost routes (:class:`~iaco_onboard.tracker.LostRoute`:
     the route of a dropped track, its obstacle somewhere on it, phase unknown): on each
     route, one every ``spacing_m`` from end to end, each heading either way at the route's
     speed, both ends as turning points — none within ``LOST_ROUTE_SEEN_WITHIN_M`` of
