@@ -24,8 +24,9 @@ The check, on every setpoint:
   ``ACCEL_M_S2`` / ``YAW_ACCEL_RAD_S2``.  The *nominal* rollout holds the command about to
   be sent; the *candidates* hold one of 5 × 5 (speed, yaw rate) pairs — full and half
   reverse, stand, half and full speed; full and half yaw rate either way, straight — for
-  0.5 s, 1 s or ``horizon_s``, then brake; every rollout runs ``TAIL_S`` past the horizon
-  (a manoeuvre that only outruns an obstacle along its way for a while is not an escape).
+  ``HOLD_SHORT_S``, ``HOLD_LONG_S`` or ``horizon_s``, then brake; every rollout runs
+  ``TAIL_S`` past the horizon (a manoeuvre that only outruns an obstacle along its way for a
+  while is not an escape).
 * **Score.**  For a rollout, ``min over t of (margin(t) + DISCOUNT_M_S * t)`` plus half
   its mean margin capped at 0.3 m, with ``margin(t)`` the smallest distance of the rover's
   centre to a predicted obstacle centre minus that obstacle's clearance (negative: contact),

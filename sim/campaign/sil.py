@@ -17,7 +17,8 @@ report and event log, bit for bit; :func:`digest` hashes both.
 Wall-clock fields excluded from the digest (:data:`WALL_FIELDS_REPORT`,
 :data:`WALL_FIELDS_EVENTS`): the report's ``wall_time_s``, ``real_time_factor``,
 ``lockstep_wait_wall_s``, ``scenario_file`` (where the file lies) and ``link``; the event
-log's ``time_s`` (how long a plan took) and ``cpu_s`` (the summary's process CPU time).
+log's ``time_s`` and ``detour_time_s`` (how long a plan took) and ``cpu_s`` (the summary's
+process CPU time).
 
 The run ends when the sim is done (stopped at the goal for ``goal_hold_s``), when the
 runtime returns an outcome (it aborted, or reached and held), or at ``max_sim_s``.
