@@ -63,6 +63,7 @@ from typing import Sequence
 import numpy as np
 
 from .collision import MIN_OBSTACLE_SPEED_M_S, ExecutiveParams, motion_from_track
+from .collision.params import CollisionModel
 from .config import knob, require
 from .grid import OccupancyGrid, points_clearance_m
 from .safety import Action, SafetyMonitor
@@ -178,7 +179,7 @@ def rollout(x_m: float, y_m: float, yaw_rad: float, speed_m_s: float, yaw_rate_r
 class Evasion:
     """The evasion layer (module docstring); keeps whether it is evading between checks."""
 
-    def __init__(self, params: EvasionParams, vehicle: VehicleParams, executive_params: ExecutiveParams,
+    def __init__(self, params: EvasionParams, vehicle: VehicleParams, executive_params: "ExecutiveParams | CollisionModel",
                  safety: SafetyMonitor):
         """``vehicle``: the rover model (Dr, Do, limits), held by reference; a car-steered
         rover's candidates never turn in place and never tighter than its minimum radius."""

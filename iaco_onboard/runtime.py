@@ -375,7 +375,8 @@ class Runtime:
         self.executive = CollisionExecutive(config.executive, self._detour_planner, vehicle=config.vehicle,
                                             follower=config.follower)
         self.executive.detour_body_clearance_m = 0.5 * config.vehicle.rover_diameter_m + config.planning.smoothing_margin_m
-        self.evasion = Evasion(config.evasion, config.vehicle, config.executive, self.safety)
+        # the executive's model: one prediction cache for both (iaco_onboard.collision.prediction)
+        self.evasion = Evasion(config.evasion, config.vehicle, self.executive.params, self.safety)
         self.evasions = 0                       # evasion manoeuvres started
         roomy_m = 0.5 * config.vehicle.rover_diameter_m + DETOUR_CLEARANCE_MARGIN_M
         self.executive.detour_base_grid = inflate(static_grid, roomy_m)

@@ -1,5 +1,5 @@
 """The pure-core rule, exactly: the core (grid, planners, tracker, the collision layer,
-safety, health, follower, evasion) does no I/O and imports no process, link, device, sim, logging or
+safety, health, follower, evasion, the vehicle model, pose/scan sync) does no I/O and imports no process, link, device, sim, logging or
 plotting library.  The one exception is the numeric accelerator: numba, imported only by
 ``iaco_onboard.planners.colony_jit`` and only when a compiled solve runs (never at import),
 with the plain-numpy engine taking over when numba is missing."""
