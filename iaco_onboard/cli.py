@@ -27,8 +27,10 @@ import time
 from pathlib import Path
 
 from .config import ConfigError, config_keys, toml_value
-from .maps import MapFormatError, load_map
-from .runtime import SCAN_SOURCES, ExitCode, OnboardConfig, Runtime
+from .exitcodes import ExitCode
+
+# The planner's modules are imported where they are needed, not here: the supervisor (this
+# module's first user at every launch) starts its loop child before it loads them.
 
 REPO = Path(__file__).resolve().parent.parent
 DEFAULT_CONFIG = REPO / "configs" / "onboard.toml"
@@ -84,6 +86,8 @@ def build_parser() -> argparse.ArgumentParser:
 def print_config(path: Path | None, out=None) -> int:
     """``--print-config``: one line per accepted key, ``table.key = value  [unit]  meaning``,
     the values those of ``path`` when given (else the defaults)."""
+    from .runtime import OnboardConfig
+
     out = out or sys.stdout
     try:
         keys = config_keys(OnboardConfig.load(path) if path is not None else OnboardConfig)
@@ -119,6 +123,8 @@ def main(argv: list[str] | None = None) -> int:
 
         if not wait_for_go(args.loop_fd):       # the supervisor stopped before the start (it said why)
             return int(ExitCode.ABORTED)
+    from .maps import MapFormatError
+
     try:
         runtime = _setup(args)
     except (ConfigError, MapFormatError, ValueError) as exc:
@@ -169,6 +175,8 @@ def _warm_planner() -> None:
 def load_config(path: Path | None) -> OnboardConfig:
     """The planner config at ``path``, else ``configs/onboard.toml`` when the checkout has it,
     else the built-in defaults (raises ConfigError on a bad file)."""
+    from .runtime import OnboardConfig
+
     if path is not None or DEFAULT_CONFIG.exists():
         return OnboardConfig.load(path or DEFAULT_CONFIG)
     return OnboardConfig()
@@ -184,8 +192,12 @@ class _LinkFailure(RuntimeError):
 def _prepare(args) -> dict:
     """Everything checked before anything starts (ConfigError / MapFormatError / ValueError
     on bad input): config, map, rover, goal, link options, geodetic origin, scan source."""
-    from firmware_iface import VehicleLimits, backend_for
     from dataclasses import replace
+
+    from firmware_iface import VehicleLimits, backend_for
+
+    from .maps import load_map
+    from .runtime import SCAN_SOURCES
 
     config = load_config(args.config)
     goal_xy = None
@@ -293,6 +305,8 @@ def open_companion_link(args, prep: dict):
 
 
 def _setup(args) -> Runtime:
+    from .runtime import Runtime
+
     prep = _prepare(args)
     config, grid, goal_xy = prep["config"], prep["grid"], prep["goal_xy"]
     stopper = []

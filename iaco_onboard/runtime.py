@@ -49,6 +49,7 @@ from firmware_iface import (CommandAck, CommandKind, CompanionHeartbeat, Compani
                             RestartDetector)
 
 from .config import ConfigError, from_dict, knob, read_toml, require, table
+from .exitcodes import ExitCode
 from .evasion import Evasion, EvasionParams
 from .collision import CollisionExecutive, Decision, ExecutiveParams, lost_route_tracks
 from .follower import FollowerCommand, FollowerParams, PathFollower
@@ -261,15 +262,6 @@ class EventSink:
 
 
 # ---------------------------------------------------------------------- outcome
-class ExitCode(enum.IntEnum):
-    REACHED = 0
-    ABORTED = 1
-    BAD_INPUT = 2
-    NO_PATH = 3
-    LINK = 4
-    INTERRUPTED = 130
-
-
 @dataclass
 class Outcome:
     code: ExitCode

@@ -455,16 +455,18 @@ def run_supervised(args, argv: list[str]) -> int:
     """``iaco-onboard`` as a supervisor: check every input, open the link, start the loop
     child (the same arguments) and relay until it exits.  Bad input exits 2 before anything
     starts; a link that cannot be opened exits 4."""
-    from .cli import ConfigError, MapFormatError, _LinkFailure, _prepare, open_companion_link
-    from .runtime import ExitCode
+    from .exitcodes import ExitCode
 
     # the loop child starts first (its interpreter, imports and compiled planner load while
-    # this process checks the inputs); it waits for GO and is killed unheard on bad input
+    # this process loads its own and checks the inputs); it waits for GO and is killed
+    # unheard on bad input
     try:
         proc, sock = spawn_loop(argv)
     except OSError as exc:
         print(f"iaco-onboard: cannot start the planner loop: {exc}", file=sys.stderr)
         return int(ExitCode.ABORTED)
+    from .cli import ConfigError, _LinkFailure, _prepare, open_companion_link
+    from .maps import MapFormatError
 
     def kill_loop() -> None:
         proc.kill()
