@@ -90,22 +90,27 @@ def control_cycle(scenario_name: str, out_dir: Path) -> dict:
 
     link.send = send_timed
 
-    def timed(msg):
-        # a scan is used when a pose at or after its stamp has arrived (the runtime projects it
-        # from the pose at its stamp): its work runs inside that pose's handling, then the
-        # setpoint for that pose goes out. So a cycle is a pose handled with a scan used in it.
-        # (a detour planned counts as replanning even when the executive then waits instead)
-        n_used, n_plans, n_sent = len(rt.cycle_times_s), rt.executive.detour_plans, len(sent_at)
-        t0 = time.perf_counter()
-        orig(msg)
-        dt = time.perf_counter() - t0
-        if len(rt.cycle_times_s) > n_used:
-            latency = (sent_at[n_sent] - t0) if len(sent_at) > n_sent else dt
-            (replan_cycles if rt.executive.detour_plans > n_plans else cycles).append(latency)
-        else:
-            times[type(msg).__name__].append(dt)
+    def measured(call, kind):
+        def run(msg, *args, **kw):
+            # a scan is used when a pose at or after its stamp has arrived (the runtime places
+            # it by the pose at its stamp): in the handling of the scan (its pose came first)
+            # or of that pose (a batch's poses go to _on_pose directly), and the setpoint
+            # for the newest pose goes out then.  A cycle: such a call, from its start to its
+            # setpoint (or its end when none was due).  A detour planned counts as replanning
+            # even when the executive then waits instead.
+            n_used, n_plans, n_sent = len(rt.cycle_times_s), rt.executive.detour_plans, len(sent_at)
+            t0 = time.perf_counter()
+            call(msg, *args, **kw)
+            dt = time.perf_counter() - t0
+            if len(rt.cycle_times_s) > n_used:
+                latency = (sent_at[n_sent] - t0) if len(sent_at) > n_sent else dt
+                (replan_cycles if rt.executive.detour_plans > n_plans else cycles).append(latency)
+            else:
+                times[kind or type(msg).__name__].append(dt)
+        return run
 
-    rt.handle = timed
+    rt.handle = measured(rt.handle, None)
+    rt._on_pose = measured(rt._on_pose, "Pose")
     try:
         outcome = rt.run()
     finally:
