@@ -219,13 +219,14 @@ def cmd_report(args) -> int:
     if not src.exists():
         raise BadInput(f"{d}: no results.jsonl or results.partial.jsonl (not a campaign directory?)")
     rows = []
-    for i, line in enumerate(src.read_text().splitlines(), 1):
+    lines = src.read_text().splitlines()
+    for i, line in enumerate(lines, 1):
         if not line.strip():
             continue
         try:
             rows.append(json.loads(line))
         except json.JSONDecodeError:
-            if src is partial and i == len(src.read_text().splitlines()):
+            if src is partial and i == len(lines):
                 break                       # the line being written when the campaign stopped
             raise BadInput(f"{src}:{i}: not a JSON row") from None
     if not rows:
