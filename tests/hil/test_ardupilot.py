@@ -62,9 +62,10 @@ def _start(procs: Procs, relay_kw: dict | None = None, planner_extra=(), sim_ext
     return relay, planner, sim
 
 
-# ----------------------------------------------------------------------------- 1. rates
-def test_autopilot_grants_40_hz_the_planner_steps_down_and_drives_without_pose_pulses(procs):
-    relay, planner, sim = _start(procs)
+def _drive_to_goal(procs: Procs, **start_kw):
+    """Start both ends through a recording relay, let them run to the end and check the
+    goal was reached; the taps of both directions for the test to read."""
+    relay, planner, sim = _start(procs, **start_kw)
     try:
         to_sim, to_planner = Tap(relay, TO_SIM), Tap(relay, TO_PLANNER)
         wait_exit(planner, 120.0, sim)
@@ -72,6 +73,12 @@ def test_autopilot_grants_40_hz_the_planner_steps_down_and_drives_without_pose_p
     finally:
         relay.__exit__(None, None, None)
     assert_reached(planner, sim.read_report(), sim)
+    return to_sim, to_planner, planner, sim
+
+
+# ----------------------------------------------------------------------------- 1. rates
+def test_autopilot_grants_40_hz_the_planner_steps_down_and_drives_without_pose_pulses(procs):
+    to_sim, to_planner, planner, sim = _drive_to_goal(procs)
     # the autopilot said what ArduPilot says: 50 Hz DENIED with its STATUSTEXT, 40 Hz ACCEPTED
     acks = [m for _, m in to_planner.of("COMMAND_ACK", (1, 1)) if m.command == mav2.MAV_CMD_SET_MESSAGE_INTERVAL]
     asks = [m for _, m in to_sim.of("COMMAND_LONG", (1, 195)) if m.command == mav2.MAV_CMD_SET_MESSAGE_INTERVAL]
@@ -141,14 +148,8 @@ def _open_scenario(tmp_path: Path) -> Path:
 
 def test_scan_source_distance_sensor_drives_on_the_autopilots_eight_sectors(procs, tmp_path):
     scenario = _open_scenario(tmp_path)
-    relay, planner, sim = _start(procs, planner_extra=["--scan-source", "distance-sensor"], scenario=scenario)
-    try:
-        to_sim, to_planner = Tap(relay, TO_SIM), Tap(relay, TO_PLANNER)
-        wait_exit(planner, 120.0, sim)
-        wait_exit(sim, 30.0, planner)
-    finally:
-        relay.__exit__(None, None, None)
-    assert_reached(planner, sim.read_report(), sim)
+    to_sim, to_planner, planner, sim = _drive_to_goal(procs, planner_extra=["--scan-source", "distance-sensor"],
+                                                      scenario=scenario)
     ds = [m for _, m in to_planner.of("DISTANCE_SENSOR", (1, 1))]
     assert {m.orientation for m in ds} == set(range(8)) and {m.id for m in ds} == set(range(10, 18))
     events = planner.read_events()
