@@ -85,6 +85,8 @@ MEAN_CAP_M = 0.3
 #: Rollout time step (s), and how long past the horizon every rollout runs (braking, standing).
 STEP_S = 0.1
 TAIL_S = 1.0
+#: Up to this many commands, :func:`rollout` runs on plain floats.
+SCALAR_ROLLOUT_MAX = 4
 #: Candidates hold their command this long (s), then brake; a third set holds the whole horizon.
 HOLD_SHORT_S = 0.5
 HOLD_LONG_S = 1.0
@@ -152,6 +154,11 @@ def rollout(x_m: float, y_m: float, yaw_rad: float, speed_m_s: float, yaw_rate_r
     steps of ``ts``'s spacing; ``ts[0]`` is now)."""
     n = len(cmd_speed)
     dt = float(ts[1] - ts[0]) if len(ts) > 1 else 0.0
+    if n <= SCALAR_ROLLOUT_MAX:
+        return _rollout_scalar(float(x_m), float(y_m), float(yaw_rad), float(speed_m_s), float(yaw_rate_rad_s),
+                               np.asarray(cmd_speed, dtype=float).tolist(), np.asarray(cmd_yaw, dtype=float).tolist(),
+                               np.asarray(hold_s, dtype=float).tolist(), np.asarray(ts, dtype=float).tolist(), dt,
+                               accel_m_s2 * dt, yaw_accel_rad_s2 * dt)
     out = np.empty((n, len(ts), 2))
     x = np.full(n, float(x_m))
     y = np.full(n, float(y_m))
@@ -173,6 +180,29 @@ def rollout(x_m: float, y_m: float, yaw_rad: float, speed_m_s: float, yaw_rate_r
         y = y + vm * np.sin(th_mid) * dt
         th = th + wm * dt
         v, w = v_new, w_new
+    return out
+
+
+def _rollout_scalar(x0: float, y0: float, th0: float, v0: float, w0: float, cmd_speed: list, cmd_yaw: list,
+                    hold_s: list, ts: list, dt: float, dv: float, dw: float) -> np.ndarray:
+    """:func:`rollout` on plain floats, the same operations in the same order (so the same
+    numbers): for a few commands numpy's per-call overhead is most of the cost."""
+    out = np.empty((len(cmd_speed), len(ts), 2))
+    for j, (cv, cw, hold) in enumerate(zip(cmd_speed, cmd_yaw, hold_s)):
+        x, y, th, v, w = x0, y0, th0, v0, w0
+        row = []
+        for t in ts:
+            row.append((x, y))
+            on = t < hold
+            v_new = v + min(max((cv if on else 0.0) - v, -dv), dv)
+            w_new = w + min(max((cw if on else 0.0) - w, -dw), dw)
+            vm, wm = 0.5 * (v + v_new), 0.5 * (w + w_new)
+            th_mid = th + 0.5 * wm * dt
+            x = x + vm * math.cos(th_mid) * dt
+            y = y + vm * math.sin(th_mid) * dt
+            th = th + wm * dt
+            v, w = v_new, w_new
+        out[j] = row
     return out
 
 

@@ -118,6 +118,7 @@ class World:
         self._rover_pose: tuple[float, float, float] | None = None   # placed here, not yet in pybullet
         self._obstacles_dirty = False
         self._box_d: np.ndarray | None = None
+        self._box_out: np.ndarray | None = None
         self._centre_d: tuple | None = None
 
     def _cylinder(self, radius: float, height: float, rgba, gui: bool) -> int:
@@ -135,6 +136,7 @@ class World:
         self.rover_xy[:] = (x_m, y_m)
         self._rover_pose = (x_m, y_m, yaw_rad)
         self._box_d = None
+        self._box_out = None
         if self.gui:
             self.sync()
 
@@ -166,12 +168,18 @@ class World:
             self._box_d = np.abs(self.box_center - self.rover_xy) - self.box_half
         return self._box_d
 
+    def _box_outside_m(self) -> np.ndarray:
+        """Per static box: distance (m) from the rover centre to the box (0 inside)."""
+        if self._box_out is None:
+            self._box_out = np.hypot(*np.maximum(self._box_offsets(), 0.0).T)
+        return self._box_out
+
     def static_clearance_m(self) -> float:
         """Distance (m) from the rover's edge to the nearest static box (negative = overlap)."""
         if not len(self.box_center):
             return math.inf
         d = self._box_offsets()
-        out = np.hypot(*np.maximum(d, 0.0).T)
+        out = self._box_outside_m()
         inside = np.minimum(np.max(d, axis=1), 0.0)
         return float(np.min(out + inside)) - self.rover_radius_m
 
@@ -188,7 +196,7 @@ class World:
         out: list[Contact] = []
         cands: list[tuple[int, str, str]] = []
         if len(self.box_center):
-            dist = np.hypot(*np.maximum(self._box_offsets(), 0.0).T)
+            dist = self._box_outside_m()
             for k in np.nonzero(dist < self.rover_radius_m + CANDIDATE_MARGIN_M)[0]:
                 bid = int(self.box_ids[k])
                 cands.append((bid, self.box_names[bid], "static"))

@@ -50,7 +50,7 @@ def joint_passage(poly: Polyline, hazards: Sequence[Hazard], s_in: float, s_out:
     now (it is somewhere before the stretch) until its centre leaves ``s_out``."""
     if not hazards:
         return math.inf, None
-    ts, arc, _ = passage_samples(drive, s_in, s_out, step_s)
+    ts, arc = passage_samples(drive, s_in, s_out, step_s)
     if len(ts) == 0:
         return math.inf, None
     rov = poly.point_at(arc)

@@ -93,18 +93,16 @@ def drive_path(poly: Polyline, v0_m_s: float, v_r: float, params: CollisionModel
                           params.start_accel_m_s2)
 
 
-def passage_samples(drive: Drive, s_in: float, s_out: float,
-                     step_s: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """(times, arc lengths, speeds) of the rover's ``drive`` while its centre is in
+def passage_samples(drive: Drive, s_in: float, s_out: float, step_s: float) -> tuple[np.ndarray, np.ndarray]:
+    """(times, arc lengths) of the rover's ``drive`` while its centre is in
     ``[s_in, s_out]``, sampled every ``step_s`` from now (empty when it never is)."""
     tk, sk = drive
     j = int(np.searchsorted(sk, s_out - 1e-9, side="left"))
     t_hi = float(tk[min(j, len(tk) - 1)]) + step_s
     ts = np.arange(0.0, t_hi + step_s, step_s)
     arc = np.interp(ts, tk, sk)
-    speed = np.gradient(arc, ts) if len(ts) > 1 else np.zeros(len(ts))
     keep = (arc >= s_in - 1e-9) & (arc <= s_out + 1e-9)
-    return ts[keep], arc[keep], speed[keep]
+    return ts[keep], arc[keep]
 
 
 def passage_min_distance(poly: Polyline, motion: ObstacleMotion, s_in: float, s_out: float,
@@ -112,7 +110,7 @@ def passage_min_distance(poly: Polyline, motion: ObstacleMotion, s_in: float, s_
     """Closest predicted approach (m) of the obstacle to the rover while the rover's
     centre is in ``[s_in, s_out]``, the rover driving the path as ``drive`` (from
     :func:`drive_path`: as the follower drives it, from its speed now)."""
-    ts, arc, _ = passage_samples(drive, s_in, s_out, step_s)
+    ts, arc = passage_samples(drive, s_in, s_out, step_s)
     if len(ts) == 0:
         return math.inf
     return float(np.min(np.hypot(*(poly.point_at(arc) - motion.positions(ts)).T)))
