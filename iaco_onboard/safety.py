@@ -196,11 +196,12 @@ class SafetyMonitor:
         if not all(math.isfinite(v) for v in (rover_x_m, rover_y_m, rover_yaw_rad, speed_m_s, yaw_rate_rad_s)):
             return SafetyResult(Action.STOP, "non-finite pose or command: stop", "invalid")
         pts = np.asarray(points_xy, dtype=float).reshape(-1, 2)
-        ok = np.all(np.isfinite(pts), axis=1)
+        ok = np.isfinite(pts).all(axis=1)
         static = np.zeros(len(pts), dtype=bool) if static_mask is None else np.asarray(static_mask, dtype=bool).reshape(-1)
         if static.shape[0] != pts.shape[0]:
             raise ValueError(f"static_mask has {static.shape[0]} entries for {pts.shape[0]} points")
-        pts, static = pts[ok], static[ok]
+        if not ok.all():
+            pts, static = pts[ok], static[ok]
         stop_d = self.stop_distance_m(speed_m_s)
         if len(pts) == 0:
             return SafetyResult(Action.CONTINUE, "no returns", stop_distance_m=stop_d)
@@ -210,6 +211,11 @@ class SafetyMonitor:
         # only when clearly inside it, because a Dr = 1 cell rover legitimately grazes walls
         # (its edge touches them in one-cell corridors) and range noise puts returns at r - noise
         r_body = 0.5 * self.vehicle.rover_diameter_m
+        if float(dist.min()) > max(r_body + p.contact_margin_m, stop_d):
+            # nothing near enough for either rule (the common case): the answers below, directly
+            if abs(speed_m_s) < MOVING_SPEED_M_S:
+                return SafetyResult(Action.CONTINUE, "not translating", stop_distance_m=stop_d)
+            return SafetyResult(Action.CONTINUE, "clear", stop_distance_m=stop_d)
         contact = np.where(static, dist <= r_body - STATIC_CONTACT_SLACK_M, dist <= r_body + p.contact_margin_m)
         c, s = math.cos(rover_yaw_rad), math.sin(rover_yaw_rad)
         if np.any(contact) and abs(speed_m_s) >= MOVING_SPEED_M_S:

@@ -190,3 +190,22 @@ def test_the_vehicle_model_reaches_the_layer_by_reference():
     assert ev.candidates[:, 0].min() == pytest.approx(-cfg.vehicle.max_reverse_speed_m_s)
     assert ev.candidates[:, 0].max() == pytest.approx(cfg.vehicle.max_speed_m_s)
     assert ev.candidates[:, 1].max() == pytest.approx(cfg.vehicle.max_yaw_rate_rad_s)
+
+
+def test_rollout_on_floats_gives_the_numpy_numbers(monkeypatch):
+    """The plain-float path for a few commands is an optimisation: bit-identical results."""
+    import iaco_onboard.evasion as ev
+
+    rng = np.random.default_rng(7)
+    ts = np.arange(0.0, 3.05, 0.1)
+    for _ in range(200):
+        x, y, yaw, v, w = rng.uniform(-3.0, 3.0, 5).tolist()
+        n = int(rng.integers(1, ev.SCALAR_ROLLOUT_MAX + 1))
+        cmd_v, cmd_w = rng.uniform(-1.0, 1.0, n), rng.uniform(-1.5, 1.5, n)
+        hold = rng.choice([0.0, 0.5, 1.0, math.inf], n)
+        floats = rollout(x, y, yaw, v, w, cmd_v, cmd_w, hold, ts, ACCEL_M_S2, YAW_ACCEL_RAD_S2)
+        monkeypatch.setattr(ev, "SCALAR_ROLLOUT_MAX", 0)
+        arrays = rollout(x, y, yaw, v, w, cmd_v, cmd_w, hold, ts, ACCEL_M_S2, YAW_ACCEL_RAD_S2)
+        monkeypatch.undo()
+        assert floats.shape == arrays.shape == (n, len(ts), 2)
+        assert np.array_equal(floats, arrays)

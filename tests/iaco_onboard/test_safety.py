@@ -93,3 +93,16 @@ def test_backing_away_from_a_contact_is_allowed_but_not_into_one():
     assert M.check(0.0, 0.0, 0.0, -0.3, 0.0, touching, np.array([False])).action is Action.CONTINUE  # away
     behind = np.array([[0.5, 0.0], [-0.8, 0.0]])          # ...unless something is behind
     assert M.check(0.0, 0.0, 0.0, -0.5, 0.0, behind, np.array([False, False])).action is Action.STOP
+
+
+def test_far_returns_take_the_short_path_with_the_same_verdicts():
+    """Returns beyond both rules' reach: CONTINUE with the reason the full rules give."""
+    mon = SafetyMonitor()
+    far = np.array([[5.0, 0.0], [0.0, -6.0]])
+    moving = mon.check(0.0, 0.0, 0.0, 0.5, 0.0, far)
+    assert (moving.action, moving.reason) == (Action.CONTINUE, "clear")
+    standing = mon.check(0.0, 0.0, 0.0, 0.0, 0.0, far)
+    assert (standing.action, standing.reason) == (Action.CONTINUE, "not translating")
+    # one return just inside the stop distance ahead still stops
+    near = np.array([[mon.stop_distance_m(0.5) - 0.01, 0.0], [0.0, -6.0]])
+    assert mon.check(0.0, 0.0, 0.0, 0.5, 0.0, near).action is Action.STOP
