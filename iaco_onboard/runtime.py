@@ -51,7 +51,7 @@ from firmware_iface import (CommandAck, CommandKind, CompanionHeartbeat, Compani
 from .config import ConfigError, from_dict, knob, read_toml, require, table
 from .exitcodes import ExitCode
 from .evasion import Evasion, EvasionParams
-from .collision import CollisionExecutive, Decision, ExecutiveParams, lost_route_tracks
+from .collision import CollisionExecutive, Decision, ExecutiveParams
 from .follower import FollowerCommand, FollowerParams, PathFollower
 from .health import MotionHealth, PoseHealth, ScanHealth, scan_layout
 from .grid import (MoveRule, OccupancyGrid, fillet_corners, inflate, point_segment_distance, pull_taut,
@@ -751,10 +751,10 @@ class Runtime:
             if len(ahead):
                 trail = self.trail[::-1] if self.trail else None
                 lost_routes = self.tracker.lost_routes
-                lost = lost_route_tracks(lost_routes, (self.pose.x_m, self.pose.y_m), t_s)
-                decision = self.executive.step(t_s, self.pose.x_m, self.pose.y_m, ahead, self.grid, tracks + lost,
-                                               trail_xy=trail, measured_speed_m_s=self.speed_m_s)
-                gone = {lr.id: lr for lr in lost_routes} if lost else {}
+                decision = self.executive.step(t_s, self.pose.x_m, self.pose.y_m, ahead, self.grid, tracks,
+                                               trail_xy=trail, measured_speed_m_s=self.speed_m_s,
+                                               lost_routes=lost_routes)
+                gone = {lr.id: lr for lr in lost_routes}
                 if decision.track_id in gone and all(t.id != decision.track_id for t in tracks):
                     lr = gone[decision.track_id]
                     decision = replace(decision, reason=f"{decision.reason} [track {lr.id} was dropped at "

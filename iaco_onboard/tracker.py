@@ -96,7 +96,7 @@ Pipeline per scan (:meth:`ObstacleTracker.update`):
    that is dropped stays, as a :class:`LostRoute`, its guessed ends pushed on through free
    space by ``lost_route_extend_m``, until a confirmed track is seen on it, all of it is seen
    empty in one scan, or ``lost_route_s`` passes; the executive keeps the rover out of its
-   band (:func:`iaco_onboard.collision.prediction.lost_route_tracks`).
+   band (:func:`iaco_onboard.collision.prediction.lost_route_hypotheses`).
 """
 
 from __future__ import annotations
@@ -268,7 +268,7 @@ class LostRoute:
     while the obstacle comes back late).  Kept until a confirmed track is seen
     on it, every point of it is seen empty in one scan, or ``lost_route_s`` passes; the
     executive treats it as an obstacle anywhere on it, either way
-    (:func:`iaco_onboard.collision.prediction.lost_route_tracks`).  Map frame (m), vehicle clock (s)."""
+    (:func:`iaco_onboard.collision.prediction.lost_route_hypotheses`).  Map frame (m), vehicle clock (s)."""
 
     id: int
     a: XY

@@ -1,7 +1,7 @@
 """The collision layer (Li & Wang 2020, Section 3.2), pure core: numpy + stdlib.
 
 The paper's dynamic-environment strategy for a rover (diameter Dr, speed V_R) among
-obstacles (Do, V_DO) moving on routes: predict each obstacle (:mod:`.prediction`), intersect
+obstacles (Do, V_DO) moving on routes: predict each obstacle as motion hypotheses (:mod:`.prediction`), intersect
 the rover's remaining path R_s with its route DO_s (:mod:`.geometry`), and decide by the
 paper's cases (:mod:`.cases`: Case 1 no intersection, Case 2 a crossing and Eqs 2–5, Case 3
 a stretch and tests (a)–(c)) — waiting T_RW (Eq 5) or detouring on a local sub-goal path
@@ -15,8 +15,9 @@ vehicle clock (time comes in as an argument).  The parameters: :mod:`.params`.
 from .decision import BACK_OUT_OF_BAND, DRIVE_OUT_OF_BAND, Decision, most_restrictive
 from .executive import CollisionExecutive, DetourPlanner
 from .params import MIN_OBSTACLE_SPEED_M_S, ExecutiveParams
-from .prediction import ObstacleMotion, lost_route_tracks, motion_from_track, track_hypotheses
+from .prediction import Hypothesis, ObstacleMotion, lost_route_hypotheses, motion_from_track, track_hypotheses
 
 __all__ = ["BACK_OUT_OF_BAND", "DRIVE_OUT_OF_BAND", "CollisionExecutive", "Decision", "DetourPlanner",
-           "ExecutiveParams", "MIN_OBSTACLE_SPEED_M_S", "ObstacleMotion", "lost_route_tracks", "most_restrictive",
+           "ExecutiveParams", "Hypothesis", "MIN_OBSTACLE_SPEED_M_S", "ObstacleMotion", "lost_route_hypotheses",
+           "most_restrictive",
            "motion_from_track", "track_hypotheses"]

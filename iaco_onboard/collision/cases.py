@@ -1,6 +1,6 @@
-"""The paper's collision cases (Li & Wang 2020, Section 3.2.2) for one track.
+"""The paper's collision cases (Li & Wang 2020, Section 3.2.2) for one motion hypothesis.
 
-Per track (per motion hypothesis, :mod:`.prediction`), against the path (:class:`.scene.Scene`):
+Per motion hypothesis of a track (:class:`.prediction.Hypothesis`), against the path (:class:`.scene.Scene`):
 
 * **Case 1** no shared cell of R_s and DO_s (:func:`.geometry.find_intersections`) → CONTINUE.
 * **Case 2** only crossings → each gets the side-collision test (:func:`side_collision`):
@@ -49,11 +49,10 @@ from typing import Callable
 import numpy as np
 
 from ..safety import Action
-from ..tracker import Track
 from .decision import Decision, most_restrictive
 from .geometry import XY, Intersection, band_interval, find_intersections, in_band
 from .params import MIN_TRACK_AGE_S, SIM_STEP_S
-from .prediction import ObstacleMotion, motion_from_track
+from .prediction import Hypothesis, ObstacleMotion
 from .rover import passage_min_distance
 from .scene import Scene
 
@@ -71,11 +70,11 @@ def eq5_wait_s(rover_diameter_m: float, v_r: float, do_m: float, obstacle_speed_
 
 @dataclass(frozen=True)
 class Obstacle:
-    """One track (one motion hypothesis) as the per-track tests see it: its predicted
-    motion, Do (m), the clearance ``(Dr + Do) / 2`` (m) and the swept routes of the track's
-    other hypotheses (a detour keeps off them too)."""
+    """One motion hypothesis as the per-track tests see it: the hypothesis, its motion,
+    Do (m), the clearance ``(Dr + Do) / 2`` (m) and the swept routes of the track's other
+    hypotheses (a detour keeps off them too)."""
 
-    track: Track
+    hyp: Hypothesis
     motion: ObstacleMotion
     do_m: float
     clearance_m: float
@@ -87,35 +86,36 @@ class Obstacle:
 DetourFn = Callable[[Scene, Obstacle, float, tuple], tuple]
 
 
-def evaluate_track(sc: Scene, track: Track, detour: DetourFn, siblings: tuple = ()) -> Decision:
-    """One track (one motion hypothesis) against the path: the clearance STOP, then Case 1,
-    2 or 3 (module docstring); ``siblings`` the swept routes of the track's other
-    hypotheses, which a detour keeps off too."""
+def evaluate_hypothesis(sc: Scene, hyp: Hypothesis, detour: DetourFn, siblings: tuple = ()) -> Decision:
+    """One motion hypothesis against the path: the clearance STOP, then Case 1, 2 or 3
+    (module docstring); ``siblings`` the swept routes of the track's other hypotheses,
+    which a detour keeps off too."""
     p, now, rover, poly, rs, grid = sc.params, sc.now_s, sc.rover, sc.poly, sc.path_cells, sc.grid
-    do = p.obstacle_diameter_m(track.diameter_m)
+    tid = hyp.track_id
+    do = p.obstacle_diameter_m(hyp.diameter_m)
     clr = p.clearance_m(do)
     at = sc.at
     # already too close, ahead of us: STOP (re-evaluated every scan)
-    off = np.array([track.x_m - rover[0], track.y_m - rover[1]])
+    off = np.array([hyp.xy[0] - rover[0], hyp.xy[1] - rover[1]])
     d_now = float(np.hypot(*off))
     tan0 = poly.tangent_at(0.0)[0]
     if d_now <= clr and float(np.dot(off, tan0)) > 0:
-        return Decision(Action.STOP, 0, f"track {track.id} is {d_now:.2f} m ahead, inside the {clr:.2f} m "
-                        f"clearance: stop at {at}", now, track.id, t_rc_s=0.0, test="clearance")
-    if track.last_seen_s - track.first_seen_s < MIN_TRACK_AGE_S:
-        return Decision(Action.CONTINUE, 0, f"track {track.id} is too new to predict: continue, re-checked "
-                        "every scan", now, track.id, test="young")
-    motion = motion_from_track(track, p)
-    ob = Obstacle(track, motion, do, clr, siblings)
-    if motion.kind == "stationary" and track.last_seen_s - track.first_seen_s < MIN_STATIONARY_AGE_S:
-        return Decision(Action.CONTINUE, 0, f"track {track.id} looks stationary but is too new to tell: continue, "
-                        "re-checked every scan", now, track.id, test="young")
+        return Decision(Action.STOP, 0, f"track {tid} is {d_now:.2f} m ahead, inside the {clr:.2f} m "
+                        f"clearance: stop at {at}", now, tid, t_rc_s=0.0, test="clearance")
+    if hyp.followed_s < MIN_TRACK_AGE_S:
+        return Decision(Action.CONTINUE, 0, f"track {tid} is too new to predict: continue, re-checked "
+                        "every scan", now, tid, test="young")
+    motion = hyp.motion
+    ob = Obstacle(hyp, motion, do, clr, siblings)
+    if motion.kind == "stationary" and hyp.followed_s < MIN_STATIONARY_AGE_S:
+        return Decision(Action.CONTINUE, 0, f"track {tid} looks stationary but is too new to tell: continue, "
+                        "re-checked every scan", now, tid, test="young")
     if motion.kind == "stationary":
         return stationary_obstacle(sc, ob, detour)
     inters = find_intersections(grid, poly, motion.a, motion.b, rs)
     if not inters:
-        return Decision(Action.CONTINUE, 1, f"no intersection with track {track.id}'s {motion.kind} route: continue",
-                        now, track.id, test="none")
+        return Decision(Action.CONTINUE, 1, f"no intersection with track {tid}'s {motion.kind} route: continue",
+                        now, tid, test="none")
     case = 3 if any(i.kind == "along" for i in inters) else 2
     ds = []
     for it in inters:
@@ -130,7 +130,7 @@ def side_collision(sc: Scene, ob: Obstacle, it: Intersection) -> Decision:
     """Case 2 at crossing ``it``: Eqs 2–4 at T_RC, the window and passage tests, Eq 5 wait
     before the band."""
     p, now, poly, grid, v_r, at = sc.params, sc.now_s, sc.poly, sc.grid, sc.v_r, sc.at
-    track, motion, do, clr = ob.track, ob.motion, ob.do_m, ob.clearance_m
+    hyp, motion, do, clr = ob.hyp, ob.motion, ob.do_m, ob.clearance_m
     c = np.asarray(it.c_xy[0])
     c_cell = grid.xy_to_cell(*c)
     c_num = (grid.cell_number(c_cell),) if grid.in_bounds(c_cell) else ()
@@ -160,25 +160,25 @@ def side_collision(sc: Scene, ob: Obstacle, it: Intersection) -> Decision:
     elif not hit and pass_hit:
         hit, test = True, "passage"
     cells = tuple(grid.cell_number(x) for x in it.cells if grid.in_bounds(x))
-    common = dict(stamp_s=now, track_id=track.id, conflict_cells=c_num, intersection_cells=cells,
+    common = dict(stamp_s=now, track_id=hyp.track_id, conflict_cells=c_num, intersection_cells=cells,
                   intersection_xy=(tuple(map(float, c)),), l_rc_m=l_rc, t_rc_s=t_rc,
                   t_obstacle_s=t_obs if math.isfinite(t_obs) else None, l_doc_m=l_doc, c_doc_m=c_doc, test=test)
     cname = f"cell {c_num[0]}" if c_num else "C"
     if not hit:
         if inside:
-            return Decision(Action.CONTINUE, 2, f"inside track {track.id}'s {band:.2f} m band at {cname}: "
+            return Decision(Action.CONTINUE, 2, f"inside track {hyp.track_id}'s {band:.2f} m band at {cname}: "
                             "the passage clears it, continue (never stop in the band)", **common)
-        return Decision(Action.CONTINUE, 2, f"no side collision with track {track.id} at {cname}: C_DOC "
+        return Decision(Action.CONTINUE, 2, f"no side collision with track {hyp.track_id} at {cname}: C_DOC "
                         f"{c_doc:.2f} m > {clr:.2f} m: continue", **common)
     # act while the rover can still stop outside the band (clearance + margin from the route)
     d_act = p.stop_distance_m(v_r) + v_r * SIM_STEP_S
     if s_in > d_act and t_rc > p.side_act_within_s:
-        return Decision(Action.CONTINUE, 2, f"side collision with track {track.id} predicted at {cname} in "
+        return Decision(Action.CONTINUE, 2, f"side collision with track {hyp.track_id} predicted at {cname} in "
                         f"{t_rc:.1f} s ({test} test): continue, re-checked every scan "
                         f"({s_in:.2f} m to the {band:.2f} m band)", **common)
     t_rw = eq5_wait_s(p.rover_diameter_m, v_r, do, motion.speed_m_s)
     where = f"{s_in:.2f} m before the route's {band:.2f} m band" if s_in > 0 else "inside the route's band"
-    return Decision(Action.WAIT, 2, f"side collision with track {track.id} at {cname} ({test} test, C_DOC "
+    return Decision(Action.WAIT, 2, f"side collision with track {hyp.track_id} at {cname} ({test} test, C_DOC "
                     f"{c_doc:.2f} m, clearance {clr:.2f} m): wait {t_rw:.1f} s at {at}, {where}",
                     wait_s=t_rw, **common)
 
@@ -186,7 +186,7 @@ def frontal_collision(sc: Scene, ob: Obstacle, it: Intersection, detour: DetourF
     """Case 3 on stretch ``it``: sample both motions over the rover's passage of C1..C2,
     tests (a)–(c)."""
     p, now, poly, grid, v_r, at = sc.params, sc.now_s, sc.poly, sc.grid, sc.v_r, sc.at
-    track, motion, do, clr = ob.track, ob.motion, ob.do_m, ob.clearance_m
+    hyp, motion, do, clr = ob.hyp, ob.motion, ob.do_m, ob.clearance_m
     s1, s2 = it.s_start_m, it.s_end_m
     t_in = max(0.0, (s1 - clr) / v_r)
     t_out = (s2 + clr) / v_r
@@ -200,7 +200,7 @@ def frontal_collision(sc: Scene, ob: Obstacle, it: Intersection, detour: DetourF
     t2 = s2 / v_r
     c2 = np.asarray(it.c_xy[1])
     t_obs_c2 = motion.time_to_u(it.u_end_m)
-    common = dict(stamp_s=now, track_id=track.id, conflict_cells=nums, intersection_cells=cells,
+    common = dict(stamp_s=now, track_id=hyp.track_id, conflict_cells=nums, intersection_cells=cells,
                   intersection_xy=it.c_xy, l_rc_m=s1,
                   t_obstacle_s=t_obs_c2 if math.isfinite(t_obs_c2) else None)
     span = f"cells {nums[0]}..{nums[-1]}" if nums else "C1..C2"
@@ -215,7 +215,7 @@ def frontal_collision(sc: Scene, ob: Obstacle, it: Intersection, detour: DetourF
             learn = _follow_unlearned(sc, ob, s1, span, common)
             if learn is not None:
                 return learn
-        return Decision(Action.CONTINUE, 3, f"no frontal collision with track {track.id} on {span}: {test} {why}: continue",
+        return Decision(Action.CONTINUE, 3, f"no frontal collision with track {hyp.track_id} on {span}: {test} {why}: continue",
                         t_rc_s=t2, c_doc_m=float(d.min()) if len(d) else None, test=test, **common)
     k = int(hits[0])
     t_meet = float(ts[k])
@@ -228,22 +228,22 @@ def frontal_collision(sc: Scene, ob: Obstacle, it: Intersection, detour: DetourF
         if learn is not None:
             return learn
         if t_meet > p.side_act_within_s:
-            return Decision(Action.CONTINUE, 3, f"track {track.id} ahead on {span} moving the same way, closing in "
+            return Decision(Action.CONTINUE, 3, f"track {hyp.track_id} ahead on {span} moving the same way, closing in "
                             f"{t_meet:.1f} s: continue, re-checked every scan", test="same-direction", **common)
-        return Decision(Action.WAIT, 3, f"track {track.id} ahead on {span} moving the same way: wait "
+        return Decision(Action.WAIT, 3, f"track {hyp.track_id} ahead on {span} moving the same way: wait "
                         f"{t_rw:.1f} s at {at} to keep the clearance", wait_s=t_rw, test="same-direction", **common)
     if t_meet > p.detour_act_within_s:
-        return Decision(Action.CONTINUE, 3, f"frontal collision with track {track.id} predicted on {span} in "
+        return Decision(Action.CONTINUE, 3, f"frontal collision with track {hyp.track_id} predicted on {span} in "
                         f"{t_meet:.1f} s: continue, re-checked every scan", test="(c)", **common)
-    if (len(track.turning_points) < 2 and t_meet > p.side_act_within_s
-            and track.last_seen_s - track.first_seen_s < p.detour_learn_s):
+    if (hyp.turning_points < 2 and t_meet > p.side_act_within_s
+            and hyp.followed_s < p.detour_learn_s):
         # beyond the paper: a detour around a route seen to turn at one end only would
         # rejoin the path where the unseen rest of the route may lie: wait (the rover
         # is still far from the meeting) until both ends are seen, or detour_learn_s
-        return Decision(Action.WAIT, 3, f"frontal collision with track {track.id} on {span} in {t_meet:.1f} s: "
+        return Decision(Action.WAIT, 3, f"frontal collision with track {hyp.track_id} on {span} in {t_meet:.1f} s: "
                         f"its route is not seen end to end yet: wait {t_rw:.1f} s at {at} before planning a "
                         "detour", wait_s=t_rw, test="(c)", **common)
-    return detour_or_wait(sc, ob, detour, s2, t_rw, f"frontal collision with track {track.id} on {span} in "
+    return detour_or_wait(sc, ob, detour, s2, t_rw, f"frontal collision with track {hyp.track_id} on {span} in "
                           f"{t_meet:.1f} s", 3, "(c)", common, block_cells=it.cells)
 
 def _follow_unlearned(sc: Scene, ob: Obstacle, s1: float, span: str, common: dict) -> Decision | None:
@@ -258,9 +258,9 @@ def _follow_unlearned(sc: Scene, ob: Obstacle, s1: float, span: str, common: dic
     learn the route.  None when that does not apply
     (learned, old, or the rover in that band already)."""
     p, poly, v_r, at = sc.params, sc.poly, sc.v_r, sc.at
-    track, motion, do, clr = ob.track, ob.motion, ob.do_m, ob.clearance_m
-    if (len(track.turning_points) >= 2
-            or track.last_seen_s - track.first_seen_s >= p.detour_learn_s or motion.speed_m_s <= 0):
+    hyp, motion, do, clr = ob.hyp, ob.motion, ob.do_m, ob.clearance_m
+    if (hyp.turning_points >= 2
+            or hyp.followed_s >= p.detour_learn_s or motion.speed_m_s <= 0):
         return None
     here = np.asarray(motion.positions(0.0)[0])
     u = np.asarray(motion.velocities(0.0)[0]) / motion.speed_m_s
@@ -273,31 +273,31 @@ def _follow_unlearned(sc: Scene, ob: Obstacle, s1: float, span: str, common: dic
     t_rw = eq5_wait_s(p.rover_diameter_m, v_r, do, motion.speed_m_s)
     d_act = p.stop_distance_m(v_r) + v_r * SIM_STEP_S
     if s_band > d_act:
-        return Decision(Action.CONTINUE, 3, f"track {track.id} ahead on {span} moving the same way, its route not "
+        return Decision(Action.CONTINUE, 3, f"track {hyp.track_id} ahead on {span} moving the same way, its route not "
                         f"seen end to end: continue, re-checked every scan ({s_band:.2f} m to the band of "
                         "its line)", test="follow", **common)
-    return Decision(Action.WAIT, 3, f"track {track.id} ahead on {span} moving the same way: its route is not seen "
+    return Decision(Action.WAIT, 3, f"track {hyp.track_id} ahead on {span} moving the same way: its route is not seen "
                     f"end to end yet (it may turn back on the path): wait {t_rw:.1f} s at {at}, {s_band:.2f} m "
                     "before the band of its line", wait_s=t_rw, test="follow", **common)
 
 def stationary_obstacle(sc: Scene, ob: Obstacle, detour: DetourFn) -> Decision:
     """Beyond the paper: a parked obstacle near the path is a new static obstacle."""
     p, now, poly, grid, v_r = sc.params, sc.now_s, sc.poly, sc.grid, sc.v_r
-    track, motion, clr = ob.track, ob.motion, ob.clearance_m
+    hyp, motion, clr = ob.hyp, ob.motion, ob.clearance_m
     s, dist = poly.project(motion.a)
     if dist > clr:
-        return Decision(Action.CONTINUE, 1, f"stationary track {track.id} is {dist:.2f} m from the path: continue",
-                        now, track.id, test="stationary")
+        return Decision(Action.CONTINUE, 1, f"stationary track {hyp.track_id} is {dist:.2f} m from the path: continue",
+                        now, hyp.track_id, test="stationary")
     t = s / v_r
     cell = grid.xy_to_cell(*motion.a)
     nums = (grid.cell_number(cell),) if grid.in_bounds(cell) else ()
-    common = dict(stamp_s=now, track_id=track.id, conflict_cells=nums, intersection_cells=nums,
+    common = dict(stamp_s=now, track_id=hyp.track_id, conflict_cells=nums, intersection_cells=nums,
                   intersection_xy=(motion.a,), l_rc_m=s, t_rc_s=t, c_doc_m=dist)
     if t > p.detour_act_within_s:
-        return Decision(Action.CONTINUE, 0, f"stationary track {track.id} on the path in {t:.1f} s: continue, "
+        return Decision(Action.CONTINUE, 0, f"stationary track {hyp.track_id} on the path in {t:.1f} s: continue, "
                         "re-checked every scan", test="stationary", **common)
     t_rw = p.rover_diameter_m / v_r
-    return detour_or_wait(sc, ob, detour, s, t_rw, f"stationary track {track.id} blocks the path {dist:.2f} m "
+    return detour_or_wait(sc, ob, detour, s, t_rw, f"stationary track {hyp.track_id} blocks the path {dist:.2f} m "
                           "from it", 0, "stationary", common)
 
 def detour_or_wait(sc: Scene, ob: Obstacle, detour: DetourFn, s_end: float, t_rw: float, what: str, case: int,

@@ -1,13 +1,15 @@
 """The collision executive: one decision per scan from the per-track cases and the joint test.
 
-Called on every scan with the rover's remaining path and the tracker's tracks, it returns
+Called on every scan with the rover's remaining path, the tracker's tracks and its lost
+routes, it returns
 one :class:`.decision.Decision` (CONTINUE, WAIT, DETOUR, RETREAT or STOP) with the paper's
 quantities (Li & Wang 2020, Section 3.2.2).  Map frame (m), vehicle clock (s): time comes
 in as ``now_s``.
 
 * Every confirmed track's motion hypotheses (:mod:`.prediction`) each get the paper's cases
   (:mod:`.cases`); per track the most restrictive hypothesis wins
-  (:func:`.decision.worst_hypothesis`).
+  (:func:`.decision.worst_hypothesis`).  Each hypothesis of a lost route (an obstacle at an
+  unknown phase of it) is judged on its own.
 * The joint passage test (:mod:`.joint`) judges the rover's passage of every band at
   once.  Inside a band it decides between going on and backing out (no per-track WAIT
   keeps the rover standing there); elsewhere the per-track tests win ties.
@@ -35,7 +37,7 @@ from ..grid import Cell, OccupancyGrid
 from ..planners.base import PlanResult
 from ..safety import Action
 from ..tracker import Track
-from .cases import evaluate_track
+from .cases import evaluate_hypothesis
 from .decision import BACK_OUT_OF_BAND, DRIVE_OUT_OF_BAND, Decision, most_restrictive, overrule, worst_hypothesis
 from .detour import Detours
 from .geometry import PathCellCache, Polyline
@@ -44,7 +46,7 @@ from .joint import joint_decision
 from ..follower import FollowerParams
 from ..vehicle import VehicleParams
 from .params import CollisionModel, ExecutiveParams
-from .prediction import motion_from_track, track_hypotheses
+from .prediction import lost_route_hypotheses, track_hypotheses
 from .scene import Scene
 
 #: ``planner(grid, start_cell, goal_cell) -> PlanResult``; e.g.
@@ -101,12 +103,13 @@ class CollisionExecutive:
 
     def step(self, now_s: float, rover_x_m: float, rover_y_m: float, path_xy, grid: OccupancyGrid,
              tracks: Sequence[Track], rover_speed_m_s: float | None = None, trail_xy=None,
-             measured_speed_m_s: float | None = None) -> Decision:
+             measured_speed_m_s: float | None = None, lost_routes: Sequence = ()) -> Decision:
         """Decide for this scan.  ``path_xy``: (n, 2) remaining waypoints ahead of the rover
         (map frame, m), ``grid``: the planning grid (static map inflated by the rover
         radius), ``tracks``: the tracker's output (unconfirmed ones are ignored),
         ``rover_speed_m_s``: V_R, the speed the rover will drive at (default the params'
         cruise speed V_R; never the measured speed, which is 0 while waiting),
+        ``lost_routes``: the tracker's :class:`~iaco_onboard.tracker.LostRoute` list,
         ``trail_xy``: (m, 2) the path already driven, the rover's position first and then
         older ones (None: no retreat possible), ``measured_speed_m_s``: the rover's
         current forward speed (None: unknown; the joint tests then assume the worst of
@@ -119,22 +122,26 @@ class CollisionExecutive:
         pts = np.asarray(path_xy, dtype=float).reshape(-1, 2)
         poly = Polyline(np.vstack([np.asarray(rover)[None, :], pts]))
         confirmed = [t for t in tracks if t.confirmed]
+        lost = lost_route_hypotheses(lost_routes, rover, p)
         sc = Scene(now_s, rover, poly, self._path_cells.cells(grid, poly), pts, grid, v_r, p)
-        evals = []
+        evals, every = [], []
         for t in confirmed:
             hyps = track_hypotheses(t, p, rover)
+            every += hyps
             # a detour planned for one hypothesis keeps off the routes of the others too
-            siblings = tuple(motion_from_track(h, p).swept_segment() for h in hyps
-                             if h.route is not None) if len(hyps) > 1 else ()
-            evals.append(worst_hypothesis([evaluate_track(sc, h, self.detours.plan, siblings) for h in hyps]))
+            siblings = tuple(h.motion.swept_segment() for h in hyps if h.on_route) if len(hyps) > 1 else ()
+            evals.append(worst_hypothesis([evaluate_hypothesis(sc, h, self.detours.plan, siblings) for h in hyps]))
+        for h in lost:
+            evals.append(evaluate_hypothesis(sc, h, self.detours.plan))
+        every += lost
         retreat = joint = hz = None
-        if confirmed:
+        if confirmed or lost:
             trail = None
             if trail_xy is not None:
                 tp = np.asarray(trail_xy, dtype=float).reshape(-1, 2)
                 if len(tp) >= 2:
                     trail = Polyline(np.vstack([np.asarray(rover)[None, :], tp]))
-            hz = hazards(confirmed, p, rover)
+            hz = hazards(every, p)
             joint, retreat = joint_decision(sc, hz, trail, measured_speed_m_s)
         if evals:
             best = most_restrictive(evals)
@@ -152,13 +159,15 @@ class CollisionExecutive:
                     best = joint
                 evals.append(joint)
             if best.action is Action.STOP and best.test == "clearance":
-                tr = next((t for t in confirmed if t.id == best.track_id), None)
-                closing = tr is not None and (rover[0] - tr.x_m) * tr.vx_m_s + (rover[1] - tr.y_m) * tr.vy_m_s > 0
+                tr = next(((t.x_m, t.y_m, t.vx_m_s, t.vy_m_s) for t in confirmed if t.id == best.track_id), None)
+                if tr is None:
+                    tr = next(((*h.xy, *h.velocity_m_s) for h in lost if h.track_id == best.track_id), None)
+                closing = tr is not None and (rover[0] - tr[0]) * tr[2] + (rover[1] - tr[1]) * tr[3] > 0
                 if closing and retreat is not None:
                     # it is closing in on a rover standing in a band: back out instead of stopping
                     best = overrule(retreat, best, BACK_OUT_OF_BAND)
                 elif (closing and joint is not None and joint.l_rc_m == 0.0 and joint.action is Action.CONTINUE
-                      and tr.id in {h.track_id for h in hz}):
+                      and best.track_id in {h.track_id for h in hz}):
                     # ...or drive on when the joint test (this track among its hazards) says that
                     # beats standing: a stop in the band lets it run into the rover
                     best = overrule(joint, best, DRIVE_OUT_OF_BAND)

@@ -1,7 +1,7 @@
-"""Hazards: the confirmed moving tracks as the joint tests see them, and margins to them.
+"""Hazards: the moving motion hypotheses as the joint tests see them, and margins to them.
 
-One :class:`Hazard` per motion hypothesis (:func:`.prediction.track_hypotheses`) of every
-confirmed track followed for at least ``MIN_TRACK_AGE_S`` that is not stationary: its
+One :class:`Hazard` per motion hypothesis (:class:`.prediction.Hypothesis`) of every
+confirmed track or lost route, followed for at least ``MIN_TRACK_AGE_S``, that is not stationary: its
 predicted motion, the paper's clearance ``(Dr + Do) / 2``, its band half-width
 (:meth:`ExecutiveParams.band_m`) and its Eq 5 wait T_RW.  A *margin* is a predicted
 distance (m) minus that track's clearance: negative is a collision.
@@ -15,11 +15,10 @@ from typing import Sequence
 
 import numpy as np
 
-from ..tracker import Track
 from .cases import eq5_wait_s
 from .geometry import XY
 from .params import MIN_TRACK_AGE_S, CollisionModel
-from .prediction import ObstacleMotion, motion_from_track, track_hypotheses
+from .prediction import Hypothesis, ObstacleMotion
 
 
 @dataclass(frozen=True)
@@ -34,19 +33,19 @@ class Hazard:
     t_rw_s: float
 
 
-def hazards(tracks: Sequence[Track], p: CollisionModel, rover: XY | None = None) -> list[Hazard]:
-    """The confirmed moving tracks old enough to predict, one hazard per motion hypothesis."""
+def hazards(hypotheses: Sequence[Hypothesis], p: CollisionModel) -> list[Hazard]:
+    """One hazard per moving motion hypothesis followed long enough to predict."""
     out = []
-    for t in (h for tr in tracks for h in track_hypotheses(tr, p, rover)):
-        if t.last_seen_s - t.first_seen_s < MIN_TRACK_AGE_S:
+    for h in hypotheses:
+        if h.followed_s < MIN_TRACK_AGE_S:
             continue
-        m = motion_from_track(t, p)
+        m = h.motion
         if m.kind == "stationary":
             continue
-        do = p.obstacle_diameter_m(t.diameter_m)
+        do = p.obstacle_diameter_m(h.diameter_m)
         clr = p.clearance_m(do)
         t_rw = eq5_wait_s(p.rover_diameter_m, p.rover_speed_m_s, do, m.speed_m_s)
-        out.append(Hazard(t.id, m, clr, p.band_m(clr), t_rw))
+        out.append(Hazard(h.track_id, m, clr, p.band_m(clr), t_rw))
     return out
 
 

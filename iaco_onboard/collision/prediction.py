@@ -17,7 +17,12 @@ setting off again either way at its cruise speed (a reversal, not a parked obsta
 optionally (``reverse_hypothesis_m``) a route-less track near the rover as turning back
 now; a route-less track heading into the static map, once followed for
 ``WALL_TURN_MIN_SEEN_S``, as also turning back where the map stops it.  The tracker's lost
-routes become stand-in tracks (:func:`lost_route_tracks`).
+routes (a dropped track's route, its obstacle somewhere on it) become hypotheses too
+(:func:`lost_route_hypotheses`).
+
+Every hypothesis is a :class:`Hypothesis`: which obstacle, which kind of guess, where it is,
+how long its evidence has been followed and its :class:`ObstacleMotion`.  The per-track
+tests (:mod:`.cases`) and the joint tests (:mod:`.hazard`) read hypotheses and nothing else.
 """
 
 from __future__ import annotations
@@ -146,26 +151,30 @@ def motion_from_track(track: Track, params: ExecutiveParams) -> ObstacleMotion:
 
 
 def _motion_from_track(track: Track, params: ExecutiveParams) -> ObstacleMotion:
-    pos = (float(track.x_m), float(track.y_m))
-    speed = float(track.speed_m_s)
-    v = np.array([track.vx_m_s, track.vy_m_s], dtype=float)
-    if track.route is not None:
-        a, b = (tuple(map(float, track.route[0])), tuple(map(float, track.route[1])))
+    return _motion((float(track.x_m), float(track.y_m)), np.array([track.vx_m_s, track.vy_m_s], dtype=float),
+                   float(track.speed_m_s), float(track.cruise_speed_m_s), track.route, params)
+
+
+def _motion(pos: XY, v: np.ndarray, speed: float, cruise: float, route, params: ExecutiveParams) -> ObstacleMotion:
+    """DO_s of an obstacle at ``pos`` moving at ``v`` (|v| = ``speed``, steady speed
+    ``cruise``) with a reciprocating ``route`` (A, B) or None (module docstring)."""
+    if route is not None:
+        a, b = (tuple(map(float, route[0])), tuple(map(float, route[1])))
         ab = np.subtract(b, a)
         length = float(np.hypot(*ab))
         if length > 1e-6:
             rel = np.subtract(pos, a)
             u0 = float(np.dot(rel, ab) / length)
             perp = abs(float(ab[0] * rel[1] - ab[1] * rel[0])) / length
-            vdo = max(speed, float(track.cruise_speed_m_s))
+            vdo = max(speed, cruise)
             if perp <= ROUTE_STALE_M and vdo >= MIN_OBSTACLE_SPEED_M_S:
                 # at a reversal the speed dips: by the tracker's convention it heads to A then
                 forward = bool(np.dot(v, ab) > 0) if speed >= MIN_OBSTACLE_SPEED_M_S else False
                 return ObstacleMotion("reciprocating", a, b, min(max(u0, 0.0), length), forward, vdo)
     if speed >= MIN_OBSTACLE_SPEED_M_S:
         # its steady (cruise) speed, not the momentary fit, along the current heading
-        vdo = max(speed, float(track.cruise_speed_m_s))
-        u, reach = v / speed, linear_reach_m(track, params)
+        vdo = max(speed, cruise)
+        u, reach = v / speed, vdo * params.unknown_route_horizon_s
         end = (pos[0] + u[0] * reach, pos[1] + u[1] * reach)
         return ObstacleMotion("linear", pos, end, 0.0, True, vdo)
     return ObstacleMotion("stationary", pos, pos, 0.0, True, 0.0)
@@ -177,7 +186,48 @@ def linear_reach_m(track: Track, params: ExecutiveParams) -> float:
     return max(float(track.speed_m_s), float(track.cruise_speed_m_s)) * params.unknown_route_horizon_s
 
 
-def track_hypotheses(track: Track, params: ExecutiveParams, rover: XY | None = None) -> list[Track]:
+#: The kinds of :class:`Hypothesis` (module docstring, "Motion hypotheses").
+HYPOTHESIS_KINDS = ("observed", "seen_route", "turnaround", "turned_back", "wall_turn", "lost_route")
+
+
+@dataclass(frozen=True)
+class Hypothesis:
+    """One way one obstacle may move: ``kind`` (:data:`HYPOTHESIS_KINDS`; ``"observed"``
+    is the tracker's own prediction), the obstacle's track id, where it is now (map m),
+    its velocity under this hypothesis (m/s), its measured diameter (m), how long the
+    evidence has been followed (s; inf for a lost route, which was followed until it was
+    dropped), the number of turning points seen, whether the motion rests on a route
+    (learned or guessed: a detour for a sibling hypothesis keeps off it) and the motion."""
+
+    track_id: int
+    kind: str
+    xy: XY
+    velocity_m_s: XY
+    diameter_m: float
+    followed_s: float
+    turning_points: int
+    on_route: bool
+    motion: ObstacleMotion
+
+
+def _hypothesis(track: Track, kind: str, params: ExecutiveParams, *, v=None, speed: float | None = None,
+                route="track") -> Hypothesis:
+    """``track`` under one hypothesis: its velocity ``v`` and ``speed`` (default its own)
+    and its ``route`` (default its own; None: route-less)."""
+    route = track.route if route == "track" else route
+    if v is None and speed is None and route is track.route:
+        motion = motion_from_track(track, params)
+        v = (float(track.vx_m_s), float(track.vy_m_s))
+    else:
+        v = (float(track.vx_m_s), float(track.vy_m_s)) if v is None else (float(v[0]), float(v[1]))
+        speed = float(track.speed_m_s) if speed is None else float(speed)
+        motion = _motion((float(track.x_m), float(track.y_m)), np.array(v, dtype=float), speed,
+                         float(track.cruise_speed_m_s), route, params)
+    return Hypothesis(track.id, kind, (float(track.x_m), float(track.y_m)), v, float(track.diameter_m),
+                      track.last_seen_s - track.first_seen_s, len(track.turning_points), route is not None, motion)
+
+
+def track_hypotheses(track: Track, params: ExecutiveParams, rover: XY | None = None) -> list[Hypothesis]:
     """The motion hypotheses of one track (module docstring, "Motion hypotheses"): the
     executive evaluates each and keeps the most restrictive decision.  Those of
     :func:`_guessed_motion_hypotheses`, and a route-less moving track whose line runs into
@@ -186,13 +236,13 @@ def track_hypotheses(track: Track, params: ExecutiveParams, rover: XY | None = N
     it (an obstacle that just crossed the path and turns back, unseen, at a wall corner
     meets a rover following behind it)."""
     hyps = _guessed_motion_hypotheses(track, params, rover)
-    turned = wall_turn_track(track, params)
+    turned = wall_turn_hypothesis(track, params)
     if turned is not None:
         hyps.append(turned)
     return hyps
 
 
-def wall_turn_track(track: Track, params: ExecutiveParams) -> Track | None:
+def wall_turn_hypothesis(track: Track, params: ExecutiveParams) -> Hypothesis | None:
     """``track`` on a reciprocating route that turns where the static map stops it
     (``free_travel_m`` ahead) and runs back as far as its linear prediction would have run
     on; None when it has a route, is not moving, has been followed for less than
@@ -210,22 +260,22 @@ def wall_turn_track(track: Track, params: ExecutiveParams) -> Track | None:
     wall = (track.x_m + ux * ahead, track.y_m + uy * ahead)
     far = (track.x_m - ux * back, track.y_m - uy * back)
     # B is the turn it is heading to (the tracker's convention: from B it runs to A)
-    return replace(track, route=(far, wall), route_seen=None)
+    return _hypothesis(track, "wall_turn", params, route=(far, wall))
 
 
-def _guessed_motion_hypotheses(track: Track, params: ExecutiveParams, rover: XY | None = None) -> list[Track]:
+def _guessed_motion_hypotheses(track: Track, params: ExecutiveParams, rover: XY | None = None) -> list[Hypothesis]:
     """The hypotheses for a prediction resting on a guess:
 
     * A route-less track that slowed below ``MIN_OBSTACLE_SPEED_M_S`` after cruising, within
-      ``TURNAROUND_S`` of last moving: it is reversing (Hypothesis 4), so two tracks setting
-      off at its cruise speed one way and the other — not a stationary obstacle.
+      ``TURNAROUND_S`` of last moving: it is reversing (Hypothesis 4), so two hypotheses
+      setting off at its cruise speed one way and the other — not a stationary obstacle.
     * A route-less moving track within ``reverse_hypothesis_m`` of ``rover`` (off by
-      default): itself, and turned back now.
+      default): as observed, and turned back now.
     * A track whose route has a guessed end (``Track.route_seen``) while it is coasting
-      (unseen): itself, and on the route as seen, turning at the
+      (unseen): as observed, and on the route as seen, turning at the
       farthest centres observed.  The two bound where it can be (a track coasting towards
       a guessed end past the real one is otherwise predicted away from the rover).
-    * Otherwise the track alone."""
+    * Otherwise the track as observed."""
     speed, cruise = float(track.speed_m_s), float(track.cruise_speed_m_s)
     if (track.route is None and TURNAROUND_S > 0 and speed < MIN_OBSTACLE_SPEED_M_S
             and cruise >= MIN_OBSTACLE_SPEED_M_S and speed > 1e-3
@@ -233,28 +283,30 @@ def _guessed_motion_hypotheses(track: Track, params: ExecutiveParams, rover: XY 
         # it has been moving and has slowed to (nearly) nothing: a reversal (Hypothesis 4), not a
         # new static obstacle — it sets off again at its cruise speed, one way or the other
         ux, uy = track.vx_m_s / speed, track.vy_m_s / speed
-        return [replace(track, vx_m_s=k * cruise * ux, vy_m_s=k * cruise * uy, speed_m_s=cruise) for k in (1.0, -1.0)]
+        return [_hypothesis(track, "turnaround", params, v=(k * cruise * ux, k * cruise * uy), speed=cruise)
+                for k in (1.0, -1.0)]
     if (track.route is None and params.reverse_hypothesis_m > 0 and rover is not None
             and math.dist(rover, (track.x_m, track.y_m)) <= params.reverse_hypothesis_m
             and track.speed_m_s >= MIN_OBSTACLE_SPEED_M_S):
         # no reversal seen yet (Hypothesis 4: it reciprocates): near the rover it may turn back now
-        return [track, replace(track, vx_m_s=-track.vx_m_s, vy_m_s=-track.vy_m_s)]
+        return [_hypothesis(track, "observed", params),
+                _hypothesis(track, "turned_back", params, v=(-track.vx_m_s, -track.vy_m_s))]
     if track.route is None or track.route_seen is None or not track.coasting:
-        return [track]
+        return [_hypothesis(track, "observed", params)]
     a, b = (tuple(map(float, e)) for e in track.route_seen)
     if math.dist(a, b) < 0.5:
-        return [track]
-    return [track, replace(track, route=(a, b))]
+        return [_hypothesis(track, "observed", params)]
+    return [_hypothesis(track, "observed", params), _hypothesis(track, "seen_route", params, route=(a, b))]
 
 
-def lost_route_tracks(lost_routes, rover: XY | None, now_s: float,
-                      spacing_m: float = 1.0) -> list[Track]:
-    """Stand-ins for the obstacles of the tracker's lost routes (:class:`~iaco_onboard.tracker.LostRoute`:
+def lost_route_hypotheses(lost_routes, rover: XY | None, params: ExecutiveParams,
+                          spacing_m: float = 1.0) -> list[Hypothesis]:
+    """Hypotheses for the obstacles of the tracker's lost routes (:class:`~iaco_onboard.tracker.LostRoute`:
     the route of a dropped track, its obstacle somewhere on it, phase unknown): on each
     route, one every ``spacing_m`` from end to end, each heading either way at the route's
     speed, both ends as turning points — none within ``LOST_ROUTE_SEEN_WITHIN_M`` of
-    ``rover`` (the lidar sees that close: it would be a track).  The executive tests them
-    like tracks, so the rover keeps out of the route's band until the route is forgotten."""
+    ``rover`` (the lidar sees that close: it would be a track).  The executive tests each on
+    its own, so the rover keeps out of the route's band until the route is forgotten."""
     out = []
     for lr in lost_routes:
         a, b = np.asarray(lr.a, dtype=float), np.asarray(lr.b, dtype=float)
@@ -268,8 +320,9 @@ def lost_route_tracks(lost_routes, rover: XY | None, now_s: float,
             if rover is not None and math.dist(rover, (x, y)) < LOST_ROUTE_SEEN_WITHIN_M:
                 continue
             for k in (1.0, -1.0):
-                out.append(Track(lr.id, x, y, k * lr.speed_m_s * float(u[0]), k * lr.speed_m_s * float(u[1]),
-                                 lr.diameter_m, lr.speed_m_s, now_s, 1000, (lr.a, lr.b), True,
-                                 first_seen_s=lr.lost_s - 60.0, cruise_speed_m_s=lr.speed_m_s,
-                                 turning_points=(lr.a, lr.b), coasting=True, last_moving_s=now_s))
+                v = (k * lr.speed_m_s * float(u[0]), k * lr.speed_m_s * float(u[1]))
+                speed = float(lr.speed_m_s)
+                motion = _motion((x, y), np.array(v, dtype=float), speed, speed, (lr.a, lr.b), params)
+                out.append(Hypothesis(lr.id, "lost_route", (x, y), v, float(lr.diameter_m), math.inf, 2, True,
+                                      motion))
     return out

@@ -15,6 +15,7 @@ import pytest
 from iaco_onboard.collision.executive import CollisionExecutive
 from iaco_onboard.collision.geometry import Polyline, joint_stretch
 from iaco_onboard.collision.hazard import hazards
+from iaco_onboard.collision.prediction import track_hypotheses
 from iaco_onboard.collision.joint import joint_passage
 from iaco_onboard.collision import joint
 from iaco_onboard.collision.params import SIM_STEP_S, CollisionModel, ExecutiveParams
@@ -66,7 +67,7 @@ def test_joint_passage_considers_both_tracks_together():
     s2 = track(2, c(170), (1 / SQ2, -1 / SQ2), (c(170), c(233)))
     p = CollisionModel.of()
     poly = Polyline(np.array([rover] + path))
-    hz = hazards([s1, s2], p)
+    hz = hazards([h for t in (s1, s2) for h in track_hypotheses(t, p)], p)
     s_in, s_out = joint_stretch(poly, hz)
     assert s_in == 0.0 and s_out > 1.0 + 1.2     # one stretch through both bands
     drive = drive_path(poly, 0.0, 1.0, p)

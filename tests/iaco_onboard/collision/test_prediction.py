@@ -16,7 +16,7 @@ import pytest
 from iaco_onboard.collision import prediction
 from iaco_onboard.collision.executive import CollisionExecutive
 from iaco_onboard.collision.params import ExecutiveParams
-from iaco_onboard.collision.prediction import ObstacleMotion, fold_route_position
+from iaco_onboard.collision.prediction import ObstacleMotion, fold_route_position, motion_from_track
 from iaco_onboard.safety import Action
 from iaco_onboard.tracker import Track
 
@@ -48,9 +48,10 @@ def test_a_track_coasting_towards_a_guessed_route_end_may_also_turn_where_it_was
     guessed = Track(**{**base.__dict__, "turning_points": (c(237),), "route_seen": (c(231), c(237)), "coasting": True})
     in_view = Track(**{**guessed.__dict__, "coasting": False})
     on = ExecutiveParams()
-    assert len(track_hypotheses(guessed, on)) == 2
-    assert track_hypotheses(guessed, on)[1].route == (c(231), c(237))
-    assert track_hypotheses(in_view, on) == [in_view]
+    hyps = track_hypotheses(guessed, on)
+    assert [h.kind for h in hyps] == ["observed", "seen_route"]
+    assert (hyps[1].motion.a, hyps[1].motion.b) == (c(231), c(237))
+    assert [h.kind for h in track_hypotheses(in_view, on)] == ["observed"]
 
     def decide(params, tr):
         return CollisionExecutive(params, planner).step(0.0, *c(191), path_from(191), G, [tr])
@@ -71,7 +72,8 @@ def test_a_near_track_on_no_learned_route_may_turn_back_now_with_reverse_hypothe
     tr = track(1, c(235), (1.0, 0.0))
     near = ExecutiveParams(reverse_hypothesis_m=5.0)
     hyps = track_hypotheses(tr, near, c(191))
-    assert len(hyps) == 2 and (hyps[1].vx_m_s, hyps[1].vy_m_s) == (-1.0, 0.0)
+    assert [h.kind for h in hyps] == ["observed", "turned_back"] and hyps[1].velocity_m_s == (-1.0, 0.0)
+    assert hyps[1].motion.b[0] < hyps[1].motion.a[0]                  # running back -x
     assert len(track_hypotheses(tr, ExecutiveParams(reverse_hypothesis_m=4.0), c(191))) == 1  # 4.47 m away
     assert len(track_hypotheses(tr, ExecutiveParams(), c(191))) == 1
 
@@ -114,12 +116,14 @@ def test_a_route_less_track_heading_into_a_wall_also_turns_back_there(monkeypatc
     from iaco_onboard.collision.prediction import track_hypotheses
     tr = replace(track(1, c(235), (1.0, 0.0)), free_travel_m=0.5)
     (straight, turned) = track_hypotheses(tr, ExecutiveParams())
-    assert straight == tr and np.allclose(turned.route, ((14.5 - 4.5, 8.5), (15.0, 8.5)))   # 5 m of travel: 0.5 on, 4.5 back
+    assert straight.kind == "observed" and straight.motion == motion_from_track(tr, ExecutiveParams())
+    assert turned.kind == "wall_turn" and turned.on_route and turned.motion.kind == "reciprocating"
+    assert np.allclose((turned.motion.a, turned.motion.b), ((14.5 - 4.5, 8.5), (15.0, 8.5)))   # 5 m: 0.5 on, 4.5 back
     open_space = replace(tr, free_travel_m=5.5)
-    assert track_hypotheses(open_space, ExecutiveParams()) == [open_space]
+    assert [h.kind for h in track_hypotheses(open_space, ExecutiveParams())] == ["observed"]
     assert track_hypotheses(replace(tr, vx_m_s=0.0, speed_m_s=0.0, cruise_speed_m_s=0.0), ExecutiveParams())[1:] == []
     fresh = replace(tr, first_seen_s=-0.5)                  # followed 0.5 s: its heading is a guess
-    assert track_hypotheses(fresh, ExecutiveParams()) == [fresh]
+    assert [h.kind for h in track_hypotheses(fresh, ExecutiveParams())] == ["observed"]
     with monkeypatch.context() as m:
         m.setattr(prediction, "WALL_TURN_MIN_SEEN_S", 0.5)
         assert len(track_hypotheses(fresh, ExecutiveParams())) == 2
@@ -142,7 +146,7 @@ def test_a_coasting_track_on_no_learned_route_keeps_its_straight_prediction():
     base = track(1, (19.5, c(234)[1]), (1.0, 0.0))
     coasting = Track(**{**base.__dict__, "coasting": True})
     p = ExecutiveParams()
-    assert track_hypotheses(coasting, p, c(212)) == [coasting]
+    assert [h.kind for h in track_hypotheses(coasting, p, c(212))] == ["observed"]
 
     def decide(params):
         return CollisionExecutive(params, planner).step(6.0, *c(212), path_from(212), G, [coasting])
@@ -157,20 +161,22 @@ def test_a_lost_route_keeps_the_rover_out_of_its_band():
     unknown): stand-ins every metre along it, each heading either way, none within 1.5 m of
     the rover.  The rover past 191, about to cross row 11 at 233, waits before the band; with
     no lost route it drives on."""
-    from iaco_onboard.collision.prediction import lost_route_tracks
+    from iaco_onboard.collision.prediction import lost_route_hypotheses
     from iaco_onboard.tracker import LostRoute
     lr = LostRoute(7, c(229), c(237), 1.0, 1.0, -3.0)
     p = ExecutiveParams()
-    far = lost_route_tracks([lr], None, 0.0)
-    assert len(far) == 2 * 9 and {t.id for t in far} == {7}
-    assert sorted({t.x_m for t in far}) == pytest.approx([8.5 + k for k in range(9)])
-    assert all(t.route == (c(229), c(237)) and t.confirmed and t.coasting for t in far)
-    assert {(t.vx_m_s, t.vy_m_s) for t in far} == {(1.0, 0.0), (-1.0, 0.0)}
-    near = lost_route_tracks([lr], c(212), 0.0)
-    assert all(math.dist(c(212), (t.x_m, t.y_m)) >= 1.5 for t in near) and len(near) == 2 * 6
-    assert lost_route_tracks([replace(lr, speed_m_s=0.05)], None, 0.0) == []        # no motion to fear
+    far = lost_route_hypotheses([lr], None, p)
+    assert len(far) == 2 * 9 and {h.track_id for h in far} == {7} and {h.kind for h in far} == {"lost_route"}
+    assert sorted({h.xy[0] for h in far}) == pytest.approx([8.5 + k for k in range(9)])
+    assert all((h.motion.kind, h.motion.a, h.motion.b) == ("reciprocating", c(229), c(237)) for h in far)
+    assert all(h.on_route and h.turning_points == 2 and h.followed_s == math.inf for h in far)
+    assert {h.velocity_m_s for h in far} == {(1.0, 0.0), (-1.0, 0.0)}
+    assert {h.motion.forward for h in far[:2]} == {True, False}
+    near = lost_route_hypotheses([lr], c(212), p)
+    assert all(math.dist(c(212), h.xy) >= 1.5 for h in near) and len(near) == 2 * 6
+    assert lost_route_hypotheses([replace(lr, speed_m_s=0.05)], None, p) == []        # no motion to fear
     at = (c(191)[0] + 0.35, c(191)[1] - 0.35)             # 0.5 m on from 191 towards 212
-    d = CollisionExecutive(p, planner).step(0.0, *at, path_from(191), G, lost_route_tracks([lr], at, 0.0))
+    d = CollisionExecutive(p, planner).step(0.0, *at, path_from(191), G, [], lost_routes=[lr])
     assert d.action is Action.WAIT and d.track_id == 7 and "at cell 233" in d.reason and "before the route" in d.reason
     assert CollisionExecutive(p, planner).step(0.0, *at, path_from(191), G, []).action is Action.CONTINUE
 
@@ -186,12 +192,15 @@ def test_a_track_that_slowed_to_a_stop_after_cruising_is_turning_not_parked(monk
     parked = Track(**{**turning.__dict__, "last_moving_s": -10.0})
     p = ExecutiveParams()
     hyps = track_hypotheses(turning, p)
-    assert [(h.vx_m_s, h.speed_m_s) for h in hyps] == [(1.0, 1.0), (-1.0, 1.0)]
-    assert {motion_from_track(h, p).kind for h in hyps} == {"linear"}
-    assert track_hypotheses(parked, p) == [parked] and motion_from_track(parked, p).kind == "stationary"
+    assert [(h.kind, h.velocity_m_s, h.motion.speed_m_s) for h in hyps] == [("turnaround", (1.0, 0.0), 1.0),
+                                                                            ("turnaround", (-1.0, 0.0), 1.0)]
+    assert {h.motion.kind for h in hyps} == {"linear"}
+    assert hyps[0].motion.b[0] > hyps[0].motion.a[0] > hyps[1].motion.b[0]     # setting off either way
+    (only,) = track_hypotheses(parked, p)
+    assert only.kind == "observed" and only.motion.kind == "stationary" == motion_from_track(parked, p).kind
     with monkeypatch.context() as m:
         m.setattr(prediction, "TURNAROUND_S", 0.0)                       # (0: never)
-        assert track_hypotheses(turning, p) == [turning]
+        assert [h.kind for h in track_hypotheses(turning, p)] == ["observed"]
     # on the rover's diagonal at 234, next to 233: parked, the rover detours around it;
     # turning, it is a moving conflict on row 11 and nothing to detour around
     d_parked = CollisionExecutive(p, planner).step(0.0, *c(191), path_from(191), G, [parked])
