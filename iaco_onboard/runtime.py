@@ -14,8 +14,9 @@ Loop, per message:
   stamped with the pose's vehicle time (the sim's lockstep guard keys on that echo).
 * ``ObstacleScan`` → projected from the pose at its stamp (interpolated; it waits briefly
   for late poses, else is dropped: ``SCAN_POSE_*``) → tracker → collision executive (Cases
-  1/2/3 and the joint passage test) → WAIT / DETOUR / RETREAT / STOP.  The runtime keeps the **trail**, the last
-  ``TRAIL_M`` metres driven (a point every 0.1 m), for the executive's retreat: a RETREAT
+  1/2/3 and the joint passage test) → WAIT / DETOUR / RETREAT / STOP.  The runtime keeps the
+  **trail** (:class:`iaco_onboard.mission.Trail`), the last ``TRAIL_M`` metres driven, for
+  the executive's retreat: a RETREAT
   is a committed manoeuvre — the follower drives the trail backwards (at the vehicle's
   ``max_reverse_speed_m_s``, the safety layer watching behind), then the rover follows
   the trail forward again onto the remaining path and the executive re-decides (usually
@@ -53,9 +54,9 @@ from .exitcodes import ExitCode
 from .evasion import Evasion, EvasionParams
 from .collision import CollisionExecutive, Decision, ExecutiveParams
 from .follower import FollowerCommand, FollowerParams, PathFollower
+from .mission import PathShaper, Trail, remaining_path, resume_path
 from .health import MotionHealth, PoseHealth, ScanHealth, scan_layout
-from .grid import (MoveRule, OccupancyGrid, fillet_corners, inflate, point_segment_distance, pull_taut,
-                   segment_clearance_m, shorten_with_clearance)
+from .grid import MoveRule, OccupancyGrid, inflate, point_segment_distance
 from .planners import astar, iaco
 from .planners.base import PlanResult, PlanStatus, Termination
 from .rerun_log import NullRecorder, json_default
@@ -269,22 +270,6 @@ class Outcome:
 
 
 # ---------------------------------------------------------------------- runtime
-def remaining_path(path_xy: np.ndarray, progress_m: float) -> np.ndarray:
-    """The waypoints ahead of arc length ``progress_m`` on a polyline (first row is the
-    point at ``progress_m`` itself)."""
-    pts = np.asarray(path_xy, dtype=float).reshape(-1, 2)
-    if len(pts) < 2:
-        return pts.copy()
-    seg = np.hypot(*np.diff(pts, axis=0).T)
-    cum = np.concatenate([[0.0], np.cumsum(seg)])
-    s = min(max(progress_m, 0.0), cum[-1])
-    i = int(np.searchsorted(cum, s, side="right")) - 1
-    i = min(i, len(seg) - 1)
-    frac = 0.0 if seg[i] == 0 else (s - cum[i]) / seg[i]
-    here = pts[i] + frac * (pts[i + 1] - pts[i])
-    return np.vstack([here[None, :], pts[i + 1:]])
-
-
 class State(str, enum.Enum):
     WAIT_VEHICLE = "wait_vehicle"
     WAIT_POSE = "wait_pose"
@@ -297,8 +282,6 @@ class State(str, enum.Enum):
     REACHED = "reached"
 
 
-TRAIL_M = 6.0          # the trail kept for retreats (m)
-TRAIL_STEP_M = 0.1
 RESUME_CONFIRM_S = 0.3  # a hold ends once nothing forbade motion for this long (vehicle s, poses flowing)
 RESTART_STREAM_SPAN_S = 0.03  # after a silence, a restart's behind poses must keep coming this long (wall s):
                               # a link flushing its backlog delivers it at once; a vehicle at 50 Hz spans 0.04 s by its 3rd
@@ -362,11 +345,12 @@ class Runtime:
         self.recorder = recorder or NullRecorder()
         self.events = EventSink(events_path, self.recorder, link)
         self.follower = PathFollower(config.follower, config.vehicle)
+        self.shaper = PathShaper(self.static_grid, self.grid, self.rule, config.planning, config.vehicle)
         self.tracker = ObstacleTracker(static_grid, config.tracker)
         self.safety = SafetyMonitor(config.safety, config.vehicle)
         self.executive = CollisionExecutive(config.executive, self._detour_planner, vehicle=config.vehicle,
                                             follower=config.follower)
-        self.executive.detour_body_clearance_m = 0.5 * config.vehicle.rover_diameter_m + config.planning.smoothing_margin_m
+        self.executive.detour_body_clearance_m = self.shaper.body_clearance_m
         # the executive's model: one prediction cache for both (iaco_onboard.collision.prediction)
         self.evasion = Evasion(config.evasion, config.vehicle, self.executive.params, self.safety)
         self.evasions = 0                       # evasion manoeuvres started
@@ -391,9 +375,7 @@ class Runtime:
         self.active_path: np.ndarray | None = None
         self.progress_m = 0.0
         self.decision: Decision | None = None
-        self.trail: list[tuple[float, float]] = []      # positions driven, oldest first
-        # (resume path, [(arc length on it (m), trail point)]): see _extend_trail
-        self._trail_replay: tuple[np.ndarray, list] | None = None
+        self.trail = Trail()                            # positions driven, for retreats
         self.speed_m_s: float | None = None             # measured forward speed
         self.retreat_path: np.ndarray | None = None     # rover-first waypoints being backed along
         self.retreat_progress_m = 0.0
@@ -667,32 +649,14 @@ class Runtime:
         self.sync.clear()
         self.executive.reset()
         self.decision = None
-        self.trail, self._trail_replay = [], None
+        self.trail.restart()
         self._end_retreat(None)
         self.global_path = self.active_path = None
         self.motion_health.reset()
         self._stall = None
 
     def _extend_trail(self, x_m: float, y_m: float) -> None:
-        """Add the rover's position to the trail every TRAIL_STEP_M.  Driving forward again
-        over a stretch it backed out along, the trail gets that stretch's own points back,
-        not the positions driven: backing along a trail and following it forward each leave
-        a few cm of tracking error, and re-recording them made the trail (and the rover with
-        it) creep sideways on every back-out / wait cycle - into a wall, in one campaign run."""
-        replay = self._trail_replay
-        if replay is not None and self.active_path is not replay[0]:
-            replay = self._trail_replay = None       # replanned, detoured: the stretch is gone
-        if replay is not None:
-            points = replay[1]
-            while points and self.progress_m + 1e-9 >= points[0][0]:
-                self.trail.append(points.pop(0)[1])
-            if points:
-                return
-            self._trail_replay = None
-        if not self.trail or math.hypot(x_m - self.trail[-1][0], y_m - self.trail[-1][1]) >= TRAIL_STEP_M:
-            self.trail.append((x_m, y_m))
-        if len(self.trail) > int(TRAIL_M / TRAIL_STEP_M) + 1:
-            del self.trail[:len(self.trail) - int(TRAIL_M / TRAIL_STEP_M) - 1]
+        self.trail.extend(x_m, y_m, self.progress_m, self.active_path)
 
     @property
     def dropped_scans(self) -> int:
@@ -749,7 +713,7 @@ class Runtime:
         if self.active_path is not None and self.state in (State.DRIVING, State.WAITING, State.HOLDING):
             ahead = remaining_path(self.active_path, self.progress_m)[1:]
             if len(ahead):
-                trail = self.trail[::-1] if self.trail else None
+                trail = self.trail.newest_first()
                 lost_routes = self.tracker.lost_routes
                 decision = self.executive.step(t_s, self.pose.x_m, self.pose.y_m, ahead, self.grid, tracks,
                                                trail_xy=trail, measured_speed_m_s=self.speed_m_s,
@@ -781,22 +745,8 @@ class Runtime:
             self.retreat_path = back
             self.retreat_progress_m = 0.0
             # forward again afterwards: the trail backed along, then the path from where we were
-            self.resume_path = np.vstack([back[::-1], here[1:]]) if len(here) > 1 else back[::-1].copy()
-            # the trail loses what is backed along
-            length = float(np.sum(np.hypot(*np.diff(back, axis=0).T)))
-            kept, acc = [], 0.0
-            rev = self.trail[::-1]
-            prev = (self.pose.x_m, self.pose.y_m)
-            for q in rev:
-                acc += math.hypot(q[0] - prev[0], q[1] - prev[1])
-                prev = q
-                if acc > length + 1e-6:
-                    kept.append(q)
-            self.trail = kept[::-1] + [tuple(map(float, back[-1]))]
-            fwd = back[::-1]
-            arc = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(fwd, axis=0).T))])
-            self._trail_replay = (self.resume_path, [(float(a), (float(q[0]), float(q[1])))
-                                                     for a, q in zip(arc[1:], fwd[1:])])
+            self.resume_path = resume_path(back, here)
+            self.trail.back_along(back, (self.pose.x_m, self.pose.y_m), self.resume_path)
             self.state = State.RETREATING
             self.recorder.log_plan(self.t_s, "plan/retreat", d.retreat_xy)
             self.events.emit("decision", self.t_s, d.text, Severity.WARNING, fields=d.as_dict())
@@ -807,8 +757,8 @@ class Runtime:
             rejoin = d.rejoin_index if d.rejoin_index is not None else len(ahead)
             tail = ahead[rejoin:]
             if len(tail):
-                tail = np.vstack([self._junction(d.detour_xy[-1], tail[0]), tail])
-            new_path = self._drivable(np.vstack([np.asarray([[self.pose.x_m, self.pose.y_m]]),
+                tail = np.vstack([self.shaper.junction(d.detour_xy[-1], tail[0]), tail])
+            new_path = self.shaper.drivable(np.vstack([np.asarray([[self.pose.x_m, self.pose.y_m]]),
                                                  np.asarray(d.detour_xy, dtype=float), tail]))
             self.active_path = new_path
             self.progress_m = 0.0
@@ -904,7 +854,7 @@ class Runtime:
             self.events.emit("event", self.t_s, f"no progress for {stuck_s:.0f} s; no way round the routes of "
                              f"tracks {ids} ({why}): waiting on")
             return
-        new_path = self._waypoints(result, self.goal_xy, smooth=False)   # shortcuts could cut a band
+        new_path = self.shaper.waypoints(result, (self.pose.x_m, self.pose.y_m), self.goal_xy, smooth=False)   # shortcuts could cut a band
         if self.state is State.RETREATING:
             self._end_retreat(None)
         self.active_path = new_path
@@ -1034,7 +984,7 @@ class Runtime:
         result, used, grid = None, "", self.grid
         options = []
         for label, g in (("roomy", self.executive.detour_base_grid), ("inflated", self.grid)):
-            start = self._nearest_free(here, g)
+            start = self.shaper.nearest_free(here, g)
             if g.is_free(start) and g.is_free(goal_cell):
                 exact = astar.plan(g, start, goal_cell, self.rule)
                 if exact.ok:
@@ -1051,7 +1001,7 @@ class Runtime:
                 result = exact
             break
         if result is None:
-            start = self._nearest_free(here, self.grid)
+            start = self.shaper.nearest_free(here, self.grid)
             result = astar.plan(self.grid, start, goal_cell, self.rule)
         if result.status is PlanStatus.TIMEOUT and result.path:
             log.warning("global plan hit its %.1f s budget; using the best path so far", p.global_time_budget_s)
@@ -1061,87 +1011,6 @@ class Runtime:
                          start_cell=list(start), goal_cell=list(goal_cell), time_s=result.time_s, map=used,
                          planner=result.planner)
         return result
-
-    def _nearest_free(self, cell, grid: OccupancyGrid | None = None):
-        """The rover may sit in the inflated margin (e.g. after a detour); plan from the
-        nearest free cell (within 2 cells)."""
-        grid = self.grid if grid is None else grid
-        if grid.is_free(cell):
-            return cell
-        best = None
-        for r in range(cell[0] - 2, cell[0] + 3):
-            for c in range(cell[1] - 2, cell[1] + 3):
-                if grid.is_free((r, c)):
-                    d = (r - cell[0]) ** 2 + (c - cell[1]) ** 2
-                    if best is None or d < best[0]:
-                        best = (d, (r, c))
-        return best[1] if best else cell
-
-    @property
-    def _body_clearance_m(self) -> float:
-        """How far (m) a shortened path segment keeps the rover's centre off the static map:
-        Dr/2 + ``smoothing_margin_m``."""
-        return 0.5 * self.cfg.vehicle.rover_diameter_m + self.cfg.planning.smoothing_margin_m
-
-    def _junction(self, a_xy, b_xy) -> np.ndarray:
-        """Waypoints (k, 2) to insert between a detour's sub-goal ``a_xy`` and the path waypoint
-        ``b_xy`` where it rejoins, so that the join keeps the global path's body clearance
-        (Dr/2 + ``smoothing_margin_m``) off the static map: none when the straight join does.
-        The sub-goal is a path *cell* near the path's line, not on it, so the straight join is a
-        new segment nobody checked (such a join can graze a wall)."""
-        clearance = self._body_clearance_m
-        if segment_clearance_m(self.static_grid, a_xy, b_xy, search_m=clearance + 0.5) >= clearance:
-            return np.zeros((0, 2))
-        # a sub-goal on half cells may lie in a map cell the planning grid blocks: from the
-        # nearest free one
-        ca, cb = (self._nearest_free(self.grid.xy_to_cell(*q)) for q in (a_xy, b_xy))
-        if not (self.grid.is_free(ca) and self.grid.is_free(cb)):
-            return np.zeros((0, 2))
-        result = astar.plan(self.grid, ca, cb, self.rule)
-        if not result.ok:
-            return np.zeros((0, 2))
-        # through the cell centres, the two ends' own included: a sub-goal off its cell's
-        # centre (a detour on half cells) next to the waypoint's cell has no cell between
-        # them, and a straight join between them can graze a wall's corner
-        pts = np.vstack([[a_xy], self.grid.cells_center_xy(np.asarray(result.path)), [b_xy]])
-        search = clearance + 0.5
-        taut = pull_taut(pts, lambda p, q: segment_clearance_m(self.static_grid, p, q, search_m=search) >= clearance)
-        return taut[1:-1].reshape(-1, 2)
-
-    def _waypoints(self, result: PlanResult, goal: tuple[float, float], smooth: bool | None = None) -> np.ndarray:
-        """Map-frame waypoints from a cell path: shortened (``smooth``, default the config's)
-        where a round body keeps ``body_clearance_m`` off the *static* map (a point robot's
-        line of sight is not enough), raw cell steps elsewhere; first the rover's own
-        position, last the goal.  The rover's cell centre stays in when the rover is off it
-        and the straight lead-in to the next waypoint would come closer to the static map than
-        the lead-in through the centre (a replan from where the rover stopped: campaign seed
-        1047 cut a wall's corner from 0.33 m beside its cell centre, 4 of 4 runs)."""
-        cells = list(result.path)
-        if (self.cfg.planning.smooth if smooth is None else smooth) and len(cells) > 2:
-            cells = shorten_with_clearance(self.static_grid, cells, self._body_clearance_m)
-        xy = self.grid.cells_center_xy(np.asarray(cells))
-        rover = np.array([self.pose.x_m, self.pose.y_m])
-        if len(xy) < 2:
-            return np.array([rover, goal], dtype=float)
-        ahead = np.vstack([xy[1:-1], [goal]])
-        search = self._body_clearance_m + self.grid.resolution_m
-        direct = segment_clearance_m(self.static_grid, rover, ahead[0], search_m=search)
-        if direct < self._body_clearance_m and math.dist(rover, xy[0]) > 1e-6:
-            via = min(segment_clearance_m(self.static_grid, rover, xy[0], search_m=search),
-                      segment_clearance_m(self.static_grid, xy[0], ahead[0], search_m=search))
-            if via > direct:
-                return self._drivable(np.vstack([[rover], [xy[0]], ahead]))
-        return self._drivable(np.vstack([[rover], ahead]))
-
-    def _drivable(self, path_xy: np.ndarray) -> np.ndarray:
-        """The path as this rover can drive it: as it is for a skid-steered rover; for an
-        Ackermann rover with its corners filleted to at least ``min_turn_radius_m`` where
-        the body clearance off the static map allows (:func:`fillet_corners`)."""
-        if not self.follower.ackermann:
-            return path_xy
-        search = self._body_clearance_m + self.grid.resolution_m
-        return fillet_corners(path_xy, self.cfg.vehicle.min_turn_radius_m, lambda a, b: segment_clearance_m(
-            self.static_grid, a, b, search_m=search) >= self._body_clearance_m - 1e-9)
 
     def _budget(self, budget_s: float) -> Termination:
         """A planning time budget on the runtime's own clock: an in-process loop on a
@@ -1174,7 +1043,7 @@ class Runtime:
             self.events.emit("event", self.t_s, msg, Severity.WARNING)
             return None
         self.goal_xy = goal
-        self.global_path = self._waypoints(result, goal)
+        self.global_path = self.shaper.waypoints(result, (self.pose.x_m, self.pose.y_m), goal)
         self.active_path = self.global_path
         self.progress_m = 0.0
         self._stuck_best = None
@@ -1440,7 +1309,7 @@ class Runtime:
     def _rejoin(self, pose: Pose) -> None:
         """After an evasion, a way from where the rover is back onto the path it was
         following (the path's point it had got to), keeping the path's body clearance off
-        the static map (:meth:`_junction`): pure pursuit from off the path cuts straight
+        the static map (:meth:`.mission.PathShaper.junction`): pure pursuit from off the path cuts straight
         across to it, which can graze wall corners.  A back-out
         under way is cancelled first, and the trail (what a later back-out drives along)
         starts again from here."""
@@ -1451,14 +1320,14 @@ class Runtime:
             self._end_retreat(None)
         # the trail starts again here: backing along an evasion's tight arcs, pure pursuit
         # cuts inside them, into wall corners
-        self.trail, self._trail_replay = [(pose.x_m, pose.y_m)], None
+        self.trail.restart((pose.x_m, pose.y_m))
         if self.active_path is None:
             return
         here = remaining_path(self.active_path, self.progress_m)
         at = np.array([pose.x_m, pose.y_m])
         if float(np.hypot(*(here[0] - at))) < REJOIN_OFF_PATH_M:
             return
-        new = self._drivable(np.vstack([at[None, :], self._junction(at, here[0]), here]))
+        new = self.shaper.drivable(np.vstack([at[None, :], self.shaper.junction(at, here[0]), here]))
         self.active_path, self.progress_m = new, 0.0
         self._stuck_best = None
         self.recorder.log_plan(self.t_s, "plan/active", new)

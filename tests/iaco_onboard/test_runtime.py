@@ -308,12 +308,12 @@ def test_a_detour_rejoining_the_path_keeps_the_paths_body_clearance(tmp_path):
         rt = Runtime(link, config(), static, (0.5, 0.5), events_path=tmp_path / "events.jsonl")
         a, b = (6.5, 2.5), (2.5, 3.5)
         assert segment_clearance_m(static, a, b) < 0.4
-        inserted = rt._junction(a, b)
+        inserted = rt.shaper.junction(a, b)
         assert len(inserted) >= 1
         pts = np.vstack([[a], inserted, [b]])
         need = 0.4 + rt.cfg.planning.smoothing_margin_m
         assert min(segment_clearance_m(static, p, q) for p, q in zip(pts[:-1], pts[1:])) >= need - 1e-9
-        assert len(rt._junction(a, (2.5, 2.5))) == 0          # clear already: the straight join stays
+        assert len(rt.shaper.junction(a, (2.5, 2.5))) == 0          # clear already: the straight join stays
     finally:
         link.close()
 
@@ -345,13 +345,13 @@ def test_a_replan_from_off_its_cell_centre_keeps_the_lead_in_off_the_walls(tmp_p
         assert plan.ok and plan.path[1] == (2, 2)
         rt.pose = Pose(1, 2.83, 2.5, -math.pi / 2)
         assert segment_clearance_m(static, (2.83, 2.5), (2.5, 1.5)) < 0.4
-        pts = rt._waypoints(plan, (2.5, 0.5), smooth=False)
+        pts = rt.shaper.waypoints(plan, (rt.pose.x_m, rt.pose.y_m), (2.5, 0.5), smooth=False)
         assert tuple(pts[0]) == (2.83, 2.5) and tuple(pts[1]) == (2.5, 2.5), pts
         assert min(segment_clearance_m(static, p, q) for p, q in zip(pts[:-1], pts[1:])) >= 0.4
         rt.pose = Pose(1, 2.5, 2.5, -math.pi / 2)                        # at the centre: no extra point
-        assert len(rt._waypoints(plan, (2.5, 0.5), smooth=False)) == len(plan.path)
+        assert len(rt.shaper.waypoints(plan, (rt.pose.x_m, rt.pose.y_m), (2.5, 0.5), smooth=False)) == len(plan.path)
         rt.pose = Pose(1, 2.3, 2.5, -math.pi / 2)                        # off it, away from the wall
-        pts = rt._waypoints(plan, (2.5, 0.5), smooth=False)
+        pts = rt.shaper.waypoints(plan, (rt.pose.x_m, rt.pose.y_m), (2.5, 0.5), smooth=False)
         assert len(pts) == len(plan.path) and tuple(pts[0]) == (2.3, 2.5)
     finally:
         link.close()
@@ -426,7 +426,7 @@ def test_driving_forward_over_a_backed_out_stretch_gives_the_trail_its_own_point
     try:
         rt = Runtime(link, config(), grid(), (8.5, 6.5), events_path=tmp_path / "events.jsonl")
         rt.handle(Pose(1_000_000, 1.0, 1.5, 0.0))
-        rt.trail = [(0.5 + 0.1 * i, 1.5) for i in range(11)]          # driven east to x = 1.5
+        rt.trail.points = [(0.5 + 0.1 * i, 1.5) for i in range(11)]   # driven east to x = 1.5
         rt.pose = Pose(1_010_000, 1.5, 1.5, 0.0)
         rt.active_path = np.array([[1.5, 1.5], [6.5, 1.5]])
         rt.progress_m = 0.0
@@ -434,16 +434,16 @@ def test_driving_forward_over_a_backed_out_stretch_gives_the_trail_its_own_point
         back = tuple((1.5 - 0.1 * i, 1.5) for i in range(6))           # back out 0.5 m to x = 1.0
         d = Decision(Action.RETREAT, 2, "test back-out", 1.01, retreat_xy=back)
         rt._apply_decision(d, rt.active_path)
-        assert rt.state.value == "retreating" and rt.trail[-1] == pytest.approx((1.0, 1.5))
+        assert rt.state.value == "retreating" and rt.trail.points[-1] == pytest.approx((1.0, 1.5))
         rt._end_retreat("backed out")
         assert rt.active_path[0] == pytest.approx((1.0, 1.5))         # the resume path: the stretch again
         # forward again 4 cm to the side of the stretch (tracking error), then on beyond it
         for k, x in enumerate(np.arange(1.0, 2.05, 0.05)):
             rt.progress_m = x - 1.0
             rt._extend_trail(float(x), 1.54)
-        again = [q for q in rt.trail if 1.0 < q[0] <= 1.5 + 1e-9]
+        again = [q for q in rt.trail.points if 1.0 < q[0] <= 1.5 + 1e-9]
         assert again and all(q[1] == pytest.approx(1.5) for q in again), again
-        beyond = [q for q in rt.trail if q[0] > 1.55]
+        beyond = [q for q in rt.trail.points if q[0] > 1.55]
         assert beyond and all(q[1] == pytest.approx(1.54) for q in beyond), beyond
     finally:
         link.close()
@@ -572,7 +572,7 @@ def test_a_join_from_a_sub_goal_off_its_cell_centre_keeps_the_body_clearance(tmp
         a, b = (9.75, 1.75), (8.5, 1.5)
         need = 0.4 + rt.cfg.planning.smoothing_margin_m
         assert segment_clearance_m(static, a, b) < need
-        inserted = rt._junction(a, b)
+        inserted = rt.shaper.junction(a, b)
         assert len(inserted) >= 1
         pts = np.vstack([[a], inserted, [b]])
         assert min(segment_clearance_m(static, p, q) for p, q in zip(pts[:-1], pts[1:])) >= need - 1e-9
@@ -751,16 +751,16 @@ def test_after_an_evasion_the_way_back_onto_the_path_keeps_off_the_walls(tmp_pat
         rt = Runtime(link, config(), grid(), None, events_path=tmp_path / "events.jsonl")
         path = np.array([[1.5, 2.5], [8.5, 2.5]])
         rt.active_path, rt.progress_m = path.copy(), 5.0          # reached (6.5, 2.5)
-        rt.trail = [(1.5, 2.5), (3.0, 4.0), (3.5, 5.0)]           # ... and an evasion's arc
+        rt.trail.points = [(1.5, 2.5), (3.0, 4.0), (3.5, 5.0)]    # ... and an evasion's arc
         pose = Pose(1_000_000, 3.6, 5.4, 0.0)                     # up and left of the 2 x 2 block
         assert segment_clearance_m(rt.static_grid, (3.6, 5.4), (6.5, 2.5)) == 0.0   # straight: through it
         rt._rejoin(pose)
         new = rt.active_path
         assert tuple(new[0]) == (3.6, 5.4) and tuple(new[-1]) == (8.5, 2.5) and rt.progress_m == 0.0
-        assert rt.trail == [(3.6, 5.4)]                           # a back-out never drives the arc
+        assert rt.trail.points == [(3.6, 5.4)]                    # a back-out never drives the arc
         assert len(new) > 3
         for a, b in zip(new[:-1], new[1:]):
-            assert segment_clearance_m(rt.static_grid, a, b) >= rt._body_clearance_m - 1e-9, (a, b)
+            assert segment_clearance_m(rt.static_grid, a, b) >= rt.shaper.body_clearance_m - 1e-9, (a, b)
         rt.active_path, rt.progress_m = path.copy(), 5.0
         rt._rejoin(Pose(1_100_000, 6.5, 2.5 + 0.5 * REJOIN_OFF_PATH_M, 0.0))
         assert np.array_equal(rt.active_path, path) and rt.progress_m == 5.0

@@ -1,0 +1,62 @@
+"""Mission geometry and memory (iaco_onboard.mission): the path ahead, the trail, the resume path."""
+
+import math
+
+import numpy as np
+import pytest
+
+from iaco_onboard.mission import TRAIL_M, TRAIL_STEP_M, Trail, remaining_path, resume_path
+
+
+def test_remaining_path_starts_at_the_progress_point():
+    path = np.array([[0.0, 0.0], [2.0, 0.0], [2.0, 3.0]])
+    ahead = remaining_path(path, 2.5)
+    assert ahead.tolist() == [[2.0, 0.5], [2.0, 3.0]]
+    assert remaining_path(path, -1.0).tolist() == path.tolist()             # clamped at the start
+    assert remaining_path(path, 99.0).tolist() == [[2.0, 3.0], [2.0, 3.0]]  # ...and at the end
+
+
+def test_the_trail_keeps_a_point_every_step_and_only_its_last_metres():
+    trail = Trail()
+    assert trail.newest_first() is None
+    for k in range(200):                                   # 10 m east in 5 cm steps
+        trail.extend(0.05 * k, 0.0, 0.05 * k, None)
+    pts = trail.points
+    gaps = np.hypot(*np.diff(np.asarray(pts), axis=0).T)
+    assert np.all(gaps >= TRAIL_STEP_M - 1e-9) and np.all(gaps <= TRAIL_STEP_M + 0.05 + 1e-9)
+    assert len(pts) == int(TRAIL_M / TRAIL_STEP_M) + 1 and 9.95 - pts[-1][0] < TRAIL_STEP_M + 1e-9
+    assert trail.newest_first()[0] == pts[-1]
+
+
+def test_backing_along_the_trail_removes_that_stretch_and_replays_its_points_forward():
+    trail = Trail()
+    trail.points = [(0.1 * i, 0.0) for i in range(11)]     # driven east to x = 1.0
+    back = np.array([(1.0 - 0.1 * i, 0.0) for i in range(4)])   # back 0.3 m to x = 0.7
+    ahead = np.array([[1.0, 0.0], [3.0, 0.0]])
+    resume = resume_path(back, ahead)
+    assert resume.tolist() == [[0.7, 0.0], [0.8, 0.0], [0.9, 0.0], [1.0, 0.0], [3.0, 0.0]]
+    trail.back_along(back, (1.0, 0.0), resume)
+    assert trail.points[-1] == pytest.approx((0.7, 0.0)) and max(q[0] for q in trail.points) <= 0.7 + 1e-9
+    # forward along the resume path 3 cm off to the side: the stretch's own points come back
+    for k in range(1, 21):
+        x = 0.7 + 0.05 * k
+        trail.extend(x, 0.03, x - 0.7, resume)
+    replayed = [q for q in trail.points if 0.7 < q[0] <= 1.0 + 1e-9]
+    assert replayed and all(q[1] == 0.0 for q in replayed)
+    past = [q for q in trail.points if q[0] > 1.05]
+    assert past and all(q[1] == 0.03 for q in past)
+
+
+def test_a_new_path_ends_the_replay_and_restart_forgets_the_trail():
+    trail = Trail()
+    trail.points = [(0.1 * i, 0.0) for i in range(11)]
+    back = np.array([(1.0, 0.0), (0.8, 0.0)])
+    resume = resume_path(back, np.array([[1.0, 0.0]]))
+    assert resume.tolist() == [[0.8, 0.0], [1.0, 0.0]]      # nothing ahead: the stretch alone
+    trail.back_along(back, (1.0, 0.0), resume)
+    trail.extend(0.85, 0.5, 0.05, np.array([[0.8, 0.0], [0.8, 5.0]]))   # another path: positions again
+    assert trail.points[-1] == (0.85, 0.5)
+    trail.restart((2.0, 2.0))
+    assert trail.points == [(2.0, 2.0)] and not math.isnan(trail.points[0][0])
+    trail.restart()
+    assert trail.newest_first() is None
