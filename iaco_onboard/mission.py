@@ -15,6 +15,8 @@ compute is here:
   its clearance off the static map), joins between a detour's sub-goal and the path that
   keep that clearance, and corners filleted for a car-steered rover.
 * :func:`resume_path`: after a back-out, the way forward again.
+* The livelock breaker's parts: :class:`ProgressWatch` (no progress for a while) and
+  :func:`plan_round_routes` (A* with the bands of the known routes blocked).
 """
 
 from __future__ import annotations
@@ -23,8 +25,8 @@ import math
 
 import numpy as np
 
-from .grid import (MoveRule, OccupancyGrid, fillet_corners, pull_taut, segment_clearance_m,
-                   shorten_with_clearance)
+from .grid import (MoveRule, OccupancyGrid, fillet_corners, point_segment_distance, pull_taut,
+                   segment_clearance_m, shorten_with_clearance)
 from .planners import astar
 from .planners.base import PlanResult
 from .vehicle import VehicleParams
@@ -214,3 +216,76 @@ class PathShaper:
         search = self.body_clearance_m + self.grid.resolution_m
         return fillet_corners(path_xy, self.vehicle.min_turn_radius_m, lambda a, b: segment_clearance_m(
             self.static_grid, a, b, search_m=search) >= self.body_clearance_m - 1e-9)
+
+
+#: Progress for the stuck replan: the path left to drive got this much (m) shorter.
+STUCK_PROGRESS_M = 0.5
+#: A stuck replan keeps the centre the executive's band + this (m) off each known route (or,
+#: when that finds no way, (Dr + Do)/2 + this).
+STUCK_ROUTE_MARGIN_M = 0.2
+
+
+class ProgressWatch:
+    """The livelock timer: how long (vehicle s) the path left to drive has not got
+    ``STUCK_PROGRESS_M`` shorter.  Waits and back-outs leave it as long as it was (a
+    retreat's resume path is the trail back plus the path from where it began)."""
+
+    def __init__(self) -> None:
+        self._best: tuple[float, float] | None = None   # (path left m, vehicle s): the last progress
+
+    def reset(self) -> None:
+        """A new path: progress is measured on it from now on."""
+        self._best = None
+
+    def stalled_s(self, left_m: float, now_s: float, period_s: float) -> float | None:
+        """With ``left_m`` to drive at ``now_s``: the time without progress once it reaches
+        ``period_s`` (and the timer restarts, so the next answer comes a period later),
+        else None."""
+        if self._best is None or left_m < self._best[0] - STUCK_PROGRESS_M:
+            self._best = (left_m, now_s)
+            return None
+        since_s = self._best[1]
+        if now_s - since_s < period_s:
+            return None
+        self._best = (left_m, now_s)
+        return now_s - since_s
+
+
+def route_band(grid: OccupancyGrid, routes, reach_m) -> np.ndarray:
+    """Cells of ``grid`` whose centre is within ``reach_m(diameter_m)`` + ``STUCK_ROUTE_MARGIN_M``
+    of any of ``routes`` ((A, B, obstacle diameter m) each)."""
+    centres = grid.all_cells_center_xy()
+    band = np.zeros(grid.shape, dtype=bool)
+    for a, b, diameter_m in routes:
+        band |= (point_segment_distance(centres, a, b) < reach_m(diameter_m) + STUCK_ROUTE_MARGIN_M).reshape(grid.shape)
+    return band
+
+
+def plan_round_routes(grid: OccupancyGrid, roomy_grid: OccupancyGrid | None, rule: MoveRule, here, goal,
+                      bands) -> tuple[PlanResult | None, str]:
+    """A* from cell ``here`` to ``goal`` with the first of ``bands`` (blocked-cell masks,
+    widest first) that leaves a way blocked, on the roomy grid first, then the planning
+    grid; the rover's own cell and neighbours stay as the map has them (it waits at a
+    band's edge).  Returns (the plan, or None / a failed one; why not)."""
+    result, why = None, "the rover is off the planning grid"
+    for band in bands:
+        if band[goal]:
+            why = "the goal is on one"
+            continue
+        if not grid.is_free(here):
+            break
+        for base in (roomy_grid, grid):
+            if base is None or base.shape != grid.shape:
+                continue
+            blocked = base.occupied | band
+            r0, c0 = here
+            near = (slice(max(r0 - 1, 0), r0 + 2), slice(max(c0 - 1, 0), c0 + 2))
+            blocked[near] = base.occupied[near]
+            blocked[here] = False
+            result = astar.plan(OccupancyGrid(blocked, base.resolution_m, base.origin_xy_m), here, goal, rule)
+            if result.ok:
+                break
+        why = result.status.value if result is not None else why
+        if result is not None and result.ok:
+            break
+    return result, why

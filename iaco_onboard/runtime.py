@@ -32,7 +32,6 @@ from __future__ import annotations
 
 import collections
 import enum
-import functools
 import json
 import logging
 import math
@@ -49,14 +48,14 @@ from firmware_iface import (CommandAck, CommandKind, CompanionHeartbeat, Compani
                             TelemetryRate, VehicleCommand, VehicleMode, VehicleState, Velocity, VelocitySetpoint,
                             RestartDetector)
 
-from .config import ConfigError, from_dict, knob, read_toml, require, table
+from .config import from_dict, knob, read_toml, require, table
 from .exitcodes import ExitCode
 from .evasion import Evasion, EvasionParams
 from .collision import CollisionExecutive, Decision, ExecutiveParams
 from .follower import FollowerCommand, FollowerParams, PathFollower
-from .mission import PathShaper, Trail, remaining_path, resume_path
+from .mission import PathShaper, ProgressWatch, Trail, plan_round_routes, remaining_path, resume_path, route_band
 from .health import MotionHealth, PoseHealth, ScanHealth, scan_layout
-from .grid import MoveRule, OccupancyGrid, inflate, point_segment_distance
+from .grid import MoveRule, OccupancyGrid, inflate
 from .planners import astar, iaco
 from .planners.base import PlanResult, PlanStatus, Termination
 from .rerun_log import NullRecorder, json_default
@@ -166,11 +165,6 @@ class LidarParams:
 DETOUR_CLEARANCE_MARGIN_M = 0.1
 #: ...the global plan keeps the roomy map's path only when it is at most this much (fraction) longer.
 ROOMY_MAX_EXTRA = 0.03
-#: Progress for the stuck replan: the path left to drive got this much (m) shorter.
-STUCK_PROGRESS_M = 0.5
-#: A stuck replan keeps the centre the executive's band + this (m) off each known route (or,
-#: when that finds no way, (Dr + Do)/2 + this).
-STUCK_ROUTE_MARGIN_M = 0.2
 #: The ``[planning.iaco]`` keys: the paper's Step 1 parameters and the engine; the rest of
 #: :class:`~iaco_onboard.planners.iaco.IacoParams` stays at its defaults onboard.
 ONBOARD_IACO_KEYS = ("ants", "iterations", "alpha", "beta", "q", "c", "rho_min", "engine")
@@ -402,7 +396,7 @@ class Runtime:
         self._last_engage_wall = -math.inf
         self._reached_wall: float | None = None
         self._reached_t_s = 0.0
-        self._stuck_best: tuple[float, float] | None = None   # (path left m, vehicle s): the last progress
+        self.stuck = ProgressWatch()
         self._last_decision_key: tuple | None = None
         self._started_wall = clock()
         self.cycle_times_s: list[float] = []
@@ -762,7 +756,7 @@ class Runtime:
                                                  np.asarray(d.detour_xy, dtype=float), tail]))
             self.active_path = new_path
             self.progress_m = 0.0
-            self._stuck_best = None      # a detour is a new path: progress is measured on it
+            self.stuck.reset()           # a detour is a new path: progress is measured on it
             self.recorder.log_plan(self.t_s, "plan/detour", d.detour_xy)
             self.recorder.log_plan(self.t_s, "plan/active", new_path)
             if d.detour_time_s is not None:
@@ -794,62 +788,24 @@ class Runtime:
         p = self.cfg.planning
         if not p.stuck_replan_s:
             return
-        left = self._path_left_m()
-        if self._stuck_best is None or left < self._stuck_best[0] - STUCK_PROGRESS_M:
-            self._stuck_best = (left, self.t_s)
+        stuck_s = self.stuck.stalled_s(self._path_left_m(), self.t_s, p.stuck_replan_s)
+        if stuck_s is None:
             return
-        since_s = self._stuck_best[1]
-        if self.t_s - since_s < p.stuck_replan_s:
-            return
-        self._stuck_best = (left, self.t_s)       # try again only after another stuck period
         routed = [t for t in tracks if t.confirmed and t.route is not None]
         if not routed or self.goal_xy is None:
             return
-        centres = self.grid.all_cells_center_xy()
         dr, ex = self.cfg.vehicle.rover_diameter_m, self.executive.params
-
-        def blocked_band(executive_band: bool) -> np.ndarray:
-            # the executive's own band first (its Do floor and wait margin: a path one cell off
-            # a route's end is still in it, and a rover replanned there waited again), then
-            # the tighter (Dr + Do)/2 with the track's own Do
-            band = np.zeros(self.grid.shape, dtype=bool)
-            for t in routed:
-                a, b = (tuple(map(float, e)) for e in t.route)
-                if executive_band:
-                    reach = 0.5 * (dr + max(t.diameter_m, ex.min_obstacle_diameter_m)) + ex.wait_margin_m
-                else:
-                    reach = 0.5 * (dr + t.diameter_m)
-                band |= (point_segment_distance(centres, a, b) < reach + STUCK_ROUTE_MARGIN_M).reshape(self.grid.shape)
-            return band
-
+        routes = [(*(tuple(map(float, e)) for e in t.route), t.diameter_m) for t in routed]
+        # the executive's own band first (its Do floor and wait margin: a path one cell off a
+        # route's end is still in it, and a rover replanned there waited again), then the
+        # tighter (Dr + Do)/2 with the track's own Do
+        bands = (route_band(self.grid, routes, lambda do: 0.5 * (dr + max(do, ex.min_obstacle_diameter_m))
+                            + ex.wait_margin_m),
+                 route_band(self.grid, routes, lambda do: 0.5 * (dr + do)))
         here = self.grid.xy_to_cell(self.pose.x_m, self.pose.y_m)
         goal = self.grid.xy_to_cell(*self.goal_xy)
         ids = ", ".join(str(t.id) for t in routed)
-        stuck_s = self.t_s - since_s
-        result, why = None, "the rover is off the planning grid"
-        for band in (blocked_band(wide) for wide in (True, False)):
-            if band[goal]:
-                why = "the goal is on one"
-                continue
-            if not self.grid.is_free(here):
-                break
-            # the roomy map first (Dr/2 + a margin off walls), as the global plan does
-            for base in (self.executive.detour_base_grid, self.grid):
-                if base is None or base.shape != self.grid.shape:
-                    continue
-                blocked = base.occupied | band
-                # the rover waits at a band's edge: its own cell and neighbours may be in one
-                # (the executive still checks the new path against every track)
-                r0, c0 = here
-                near = (slice(max(r0 - 1, 0), r0 + 2), slice(max(c0 - 1, 0), c0 + 2))
-                blocked[near] = base.occupied[near]
-                blocked[here] = False
-                result = astar.plan(OccupancyGrid(blocked, base.resolution_m, base.origin_xy_m), here, goal, self.rule)
-                if result.ok:
-                    break
-            why = result.status.value if result is not None else why
-            if result is not None and result.ok:
-                break
+        result, why = plan_round_routes(self.grid, self.executive.detour_base_grid, self.rule, here, goal, bands)
         if result is None or not result.ok:
             self.events.emit("event", self.t_s, f"no progress for {stuck_s:.0f} s; no way round the routes of "
                              f"tracks {ids} ({why}): waiting on")
@@ -862,7 +818,7 @@ class Runtime:
         self.decision = None
         self.executive.reset()
         self.state = State.DRIVING
-        self._stuck_best = None
+        self.stuck.reset()
         self.recorder.log_plan(self.t_s, "plan/active", new_path)
         self.events.emit("plan", self.t_s, f"no progress for {stuck_s:.0f} s: replanned round the routes of "
                          f"tracks {ids} ({len(result.path)} cells, {result.length:.1f} cells long)", Severity.WARNING,
@@ -981,7 +937,7 @@ class Runtime:
         goal_cell = self.grid.xy_to_cell(*goal)
         params = replace(p.iaco, smooth=False)
         here = self.grid.xy_to_cell(self.pose.x_m, self.pose.y_m)
-        result, used, grid = None, "", self.grid
+        result, used = None, ""
         options = []
         for label, g in (("roomy", self.executive.detour_base_grid), ("inflated", self.grid)):
             start = self.shaper.nearest_free(here, g)
@@ -994,7 +950,7 @@ class Runtime:
         for label, g, start, exact in options[:1]:
             result = iaco.plan(g, start, goal_cell, self.rule, params, rng=self.rng,
                                termination=self._budget(p.global_time_budget_s))
-            used, grid = label, g
+            used = label
             if not result.path:
                 self.events.emit("event", self.t_s, f"IACO found no path within its budget ({result.message}); "
                                  f"using the exact planner's", Severity.WARNING)
@@ -1046,7 +1002,7 @@ class Runtime:
         self.global_path = self.shaper.waypoints(result, (self.pose.x_m, self.pose.y_m), goal)
         self.active_path = self.global_path
         self.progress_m = 0.0
-        self._stuck_best = None
+        self.stuck.reset()
         self.executive.reset()
         self._reached_wall = None
         self.recorder.log_plan(self.t_s, "plan/global", self.global_path, result)
@@ -1329,7 +1285,7 @@ class Runtime:
             return
         new = self.shaper.drivable(np.vstack([at[None, :], self.shaper.junction(at, here[0]), here]))
         self.active_path, self.progress_m = new, 0.0
-        self._stuck_best = None
+        self.stuck.reset()
         self.recorder.log_plan(self.t_s, "plan/active", new)
 
     def _evade(self, pose: Pose, speed: float, yaw_rate: float, scan) -> tuple[float, float]:

@@ -60,3 +60,32 @@ def test_a_new_path_ends_the_replay_and_restart_forgets_the_trail():
     assert trail.points == [(2.0, 2.0)] and not math.isnan(trail.points[0][0])
     trail.restart()
     assert trail.newest_first() is None
+
+
+def test_the_progress_watch_answers_once_per_period_without_progress():
+    from iaco_onboard.mission import STUCK_PROGRESS_M, ProgressWatch
+    watch = ProgressWatch()
+    assert watch.stalled_s(10.0, 0.0, 5.0) is None                 # starts the timer
+    assert watch.stalled_s(10.0 - 0.5 * STUCK_PROGRESS_M, 4.9, 5.0) is None
+    assert watch.stalled_s(10.0, 5.0, 5.0) == 5.0                    # 5 s without enough progress
+    assert watch.stalled_s(10.0, 9.0, 5.0) is None                   # the timer restarted at 5 s
+    assert watch.stalled_s(10.0 - 2 * STUCK_PROGRESS_M, 9.5, 5.0) is None   # progress: restarts too
+    assert watch.stalled_s(9.0, 14.4, 5.0) is None and watch.stalled_s(9.0, 14.5, 5.0) == 5.0
+    watch.reset()
+    assert watch.stalled_s(9.0, 100.0, 5.0) is None
+
+
+def test_plan_round_routes_keeps_off_the_first_band_that_leaves_a_way():
+    from iaco_onboard.grid import OccupancyGrid, point_segment_distance
+    from iaco_onboard.mission import STUCK_ROUTE_MARGIN_M, plan_round_routes, route_band
+    grid = OccupancyGrid(np.zeros((7, 9), dtype=bool), 1.0)
+    route = ((2.0, 3.5), (6.0, 3.5))                               # across the middle row
+    wide = route_band(grid, [(*route, 0.6)], lambda do: 5.0)          # covers everything: no way
+    narrow = route_band(grid, [(*route, 0.6)], lambda do: 0.5 * (0.8 + do))
+    assert wide.all() and not narrow.all()
+    result, why = plan_round_routes(grid, None, "strict", (1, 4), (5, 4), (wide, narrow))
+    assert result.ok, why
+    centres = grid.cells_center_xy(np.asarray(result.path))
+    assert point_segment_distance(centres, *route).min() >= 0.7 + STUCK_ROUTE_MARGIN_M - 1e-9
+    result, why = plan_round_routes(grid, None, "strict", (1, 4), (5, 4), (wide,))
+    assert why == "the goal is on one"

@@ -19,7 +19,8 @@ import pytest
 from firmware_iface import (CommandAck, CommandKind, GoalRequest, GoalResponse, GoalSource, ObstacleScan, Pose, StatusText,
                             VehicleCommand, VehicleMode, VehicleState, VelocitySetpoint, open_link)
 from iaco_onboard.grid import OccupancyGrid
-from iaco_onboard.runtime import REACHED_HOLD_S, STUCK_ROUTE_MARGIN_M, ExitCode, OnboardConfig, Runtime
+from iaco_onboard.mission import STUCK_ROUTE_MARGIN_M
+from iaco_onboard.runtime import REACHED_HOLD_S, ExitCode, OnboardConfig, Runtime
 from sim.autopilot import open_vehicle_link
 
 MAP = """
@@ -492,7 +493,7 @@ def test_no_progress_for_stuck_replan_s_replans_round_the_tracks_routes(tmp_path
         rt.goal_xy, rt.active_path, rt.progress_m, rt.state = (3.5, 1.5), direct, 0.0, State.WAITING
         hold(stuck_s, [track(False)])
         assert rt.active_path is direct                                  # unconfirmed: no replan
-        rt._stuck_best = None
+        rt.stuck.reset()
         hold(stuck_s - 1.0, [track(True)], t0=100.0)
         assert rt.active_path is direct                                  # not stuck long enough yet
         hold(1.5, [track(True)], t0=100.0 + stuck_s - 1.0)
@@ -510,7 +511,8 @@ def test_no_progress_for_stuck_replan_s_replans_round_the_tracks_routes(tmp_path
         plans = [r for r in rt.events.records if r.get("kind") == "plan"]
         assert plans and "replanned round the routes of tracks 7" in plans[-1]["reason"]
         # a goal 1 m off the route lies in that band: the replan falls back to (Dr + Do)/2
-        rt.goal_xy, rt.active_path, rt.state, rt._stuck_best = (3.5, 2.5), direct, State.WAITING, None
+        rt.goal_xy, rt.active_path, rt.state = (3.5, 2.5), direct, State.WAITING
+        rt.stuck.reset()
         hold(stuck_s + 0.5, [track(True)], t0=300.0)
         assert rt.active_path is not direct and tuple(rt.active_path[-1]) == (3.5, 2.5)
         tight = 0.5 * (0.8 + 0.6) + margin
