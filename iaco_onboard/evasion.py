@@ -171,22 +171,31 @@ def rollout(x_m: float, y_m: float, yaw_rad: float, speed_m_s: float, yaw_rate_r
     w_ts = np.where(on, np.asarray(cmd_yaw)[None, :], 0.0)
     for k in range(len(ts)):
         out[:, k, 0], out[:, k, 1] = x, y
-        # slew limits: min(max(.)) is np.clip without its per-call overhead
-        v_new = v + np.minimum(np.maximum(v_ts[k] - v, -dv), dv)
-        w_new = w + np.minimum(np.maximum(w_ts[k] - w, -dw), dw)
-        vm, wm = 0.5 * (v + v_new), 0.5 * (w + w_new)
-        th_mid = th + 0.5 * wm * dt
-        x = x + vm * np.cos(th_mid) * dt
-        y = y + vm * np.sin(th_mid) * dt
-        th = th + wm * dt
-        v, w = v_new, w_new
+        x, y, th, v, w = _step(x, y, th, v, w, v_ts[k], w_ts[k], dt, dv, dw, _ARRAY_OPS)
     return out
+
+
+#: (minimum, maximum, cos, sin) for :func:`_step` on arrays and on plain floats; the same
+#: IEEE operations either way (min(max(.)) is np.clip without its per-call overhead).
+_ARRAY_OPS = (np.minimum, np.maximum, np.cos, np.sin)
+_FLOAT_OPS = (min, max, math.cos, math.sin)
+
+
+def _step(x, y, th, v, w, v_cmd, w_cmd, dt: float, dv: float, dw: float, ops):
+    """One Euler step of the rollouts' unicycle: speed and yaw rate slew toward the
+    command by at most ``dv`` / ``dw``, the pose moves on the midpoint speeds."""
+    mn, mx, cos, sin = ops
+    v_new = v + mn(mx(v_cmd - v, -dv), dv)
+    w_new = w + mn(mx(w_cmd - w, -dw), dw)
+    vm, wm = 0.5 * (v + v_new), 0.5 * (w + w_new)
+    th_mid = th + 0.5 * wm * dt
+    return x + vm * cos(th_mid) * dt, y + vm * sin(th_mid) * dt, th + wm * dt, v_new, w_new
 
 
 def _rollout_scalar(x0: float, y0: float, th0: float, v0: float, w0: float, cmd_speed: list, cmd_yaw: list,
                     hold_s: list, ts: list, dt: float, dv: float, dw: float) -> np.ndarray:
-    """:func:`rollout` on plain floats, the same operations in the same order (so the same
-    numbers): for a few commands numpy's per-call overhead is most of the cost."""
+    """:func:`rollout` on plain floats (the same :func:`_step`, so the same numbers): for a
+    few commands numpy's per-call overhead is most of the cost."""
     out = np.empty((len(cmd_speed), len(ts), 2))
     for j, (cv, cw, hold) in enumerate(zip(cmd_speed, cmd_yaw, hold_s)):
         x, y, th, v, w = x0, y0, th0, v0, w0
@@ -194,14 +203,7 @@ def _rollout_scalar(x0: float, y0: float, th0: float, v0: float, w0: float, cmd_
         for t in ts:
             row.append((x, y))
             on = t < hold
-            v_new = v + min(max((cv if on else 0.0) - v, -dv), dv)
-            w_new = w + min(max((cw if on else 0.0) - w, -dw), dw)
-            vm, wm = 0.5 * (v + v_new), 0.5 * (w + w_new)
-            th_mid = th + 0.5 * wm * dt
-            x = x + vm * math.cos(th_mid) * dt
-            y = y + vm * math.sin(th_mid) * dt
-            th = th + wm * dt
-            v, w = v_new, w_new
+            x, y, th, v, w = _step(x, y, th, v, w, cv if on else 0.0, cw if on else 0.0, dt, dv, dw, _FLOAT_OPS)
         out[j] = row
     return out
 
