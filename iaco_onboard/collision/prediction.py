@@ -174,7 +174,7 @@ def _motion(pos: XY, v: np.ndarray, speed: float, cruise: float, route, params: 
     if speed >= MIN_OBSTACLE_SPEED_M_S:
         # its steady (cruise) speed, not the momentary fit, along the current heading
         vdo = max(speed, cruise)
-        u, reach = v / speed, vdo * params.unknown_route_horizon_s
+        u, reach = v / speed, _reach_m(vdo, params)
         end = (pos[0] + u[0] * reach, pos[1] + u[1] * reach)
         return ObstacleMotion("linear", pos, end, 0.0, True, vdo)
     return ObstacleMotion("stationary", pos, pos, 0.0, True, 0.0)
@@ -183,7 +183,11 @@ def _motion(pos: XY, v: np.ndarray, speed: float, cruise: float, route, params: 
 def linear_reach_m(track: Track, params: ExecutiveParams) -> float:
     """How far (m) the straight-line prediction of a route-less track runs: its cruise
     speed (not the momentary fit) for ``unknown_route_horizon_s``."""
-    return max(float(track.speed_m_s), float(track.cruise_speed_m_s)) * params.unknown_route_horizon_s
+    return _reach_m(max(float(track.speed_m_s), float(track.cruise_speed_m_s)), params)
+
+
+def _reach_m(vdo_m_s: float, params: ExecutiveParams) -> float:
+    return vdo_m_s * params.unknown_route_horizon_s
 
 
 #: The kinds of :class:`Hypothesis` (module docstring, "Motion hypotheses").
@@ -210,11 +214,15 @@ class Hypothesis:
     motion: ObstacleMotion
 
 
+#: ``_hypothesis(route=...)`` default: the track's own route.
+_OWN_ROUTE = object()
+
+
 def _hypothesis(track: Track, kind: str, params: ExecutiveParams, *, v=None, speed: float | None = None,
-                route="track") -> Hypothesis:
+                route=_OWN_ROUTE) -> Hypothesis:
     """``track`` under one hypothesis: its velocity ``v`` and ``speed`` (default its own)
     and its ``route`` (default its own; None: route-less)."""
-    route = track.route if route == "track" else route
+    route = track.route if route is _OWN_ROUTE else route
     if v is None and speed is None and route is track.route:
         motion = motion_from_track(track, params)
         v = (float(track.vx_m_s), float(track.vy_m_s))
