@@ -16,7 +16,7 @@ compute is here:
   keep that clearance, and corners filleted for a car-steered rover.
 * :func:`resume_path`: after a back-out, the way forward again.
 * The livelock breaker's parts: :class:`ProgressWatch` (no progress for a while) and
-  :func:`plan_round_routes` (A* with the bands of the known routes blocked).
+  :func:`plan_round_routes` (A* with the bands of the known routes blocked, :func:`route_bands`).
 """
 
 from __future__ import annotations
@@ -251,14 +251,17 @@ class ProgressWatch:
         return now_s - since_s
 
 
-def route_band(grid: OccupancyGrid, routes, reach_m) -> np.ndarray:
-    """Cells of ``grid`` whose centre is within ``reach_m(diameter_m)`` + ``STUCK_ROUTE_MARGIN_M``
-    of any of ``routes`` ((A, B, obstacle diameter m) each)."""
+def route_bands(grid: OccupancyGrid, routes, reaches) -> list[np.ndarray]:
+    """Per function of ``reaches``: the cells of ``grid`` whose centre is within
+    ``reach(diameter_m)`` + ``STUCK_ROUTE_MARGIN_M`` of any of ``routes`` ((A, B, obstacle
+    diameter m) each)."""
     centres = grid.all_cells_center_xy()
-    band = np.zeros(grid.shape, dtype=bool)
+    bands = [np.zeros(grid.shape, dtype=bool) for _ in reaches]
     for a, b, diameter_m in routes:
-        band |= (point_segment_distance(centres, a, b) < reach_m(diameter_m) + STUCK_ROUTE_MARGIN_M).reshape(grid.shape)
-    return band
+        d = point_segment_distance(centres, a, b).reshape(grid.shape)
+        for band, reach_m in zip(bands, reaches):
+            band |= d < reach_m(diameter_m) + STUCK_ROUTE_MARGIN_M
+    return bands
 
 
 def plan_round_routes(grid: OccupancyGrid, roomy_grid: OccupancyGrid | None, rule: MoveRule, here, goal,

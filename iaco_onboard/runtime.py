@@ -53,7 +53,7 @@ from .exitcodes import ExitCode
 from .evasion import Evasion, EvasionParams
 from .collision import CollisionExecutive, Decision, ExecutiveParams
 from .follower import FollowerCommand, FollowerParams, PathFollower
-from .mission import PathShaper, ProgressWatch, Trail, plan_round_routes, remaining_path, resume_path, route_band
+from .mission import PathShaper, ProgressWatch, Trail, plan_round_routes, remaining_path, resume_path, route_bands
 from .health import MotionHealth, PoseHealth, ScanHealth, scan_layout
 from .grid import MoveRule, OccupancyGrid, inflate
 from .planners import astar, iaco
@@ -606,7 +606,7 @@ class Runtime:
         self.pose = msg
         self.sync.add_pose(msg)
         if self.state is not State.RETREATING:
-            self._extend_trail(msg.x_m, msg.y_m)
+            self.trail.extend(msg.x_m, msg.y_m, self.progress_m, self.active_path)
         stall = self.motion_health.update(msg.stamp_us / 1e6, *self._last_cmd, msg.x_m, msg.y_m, msg.yaw_rad)
         if stall:
             self._stall = (stall, msg.stamp_us / 1e6)
@@ -648,9 +648,6 @@ class Runtime:
         self.global_path = self.active_path = None
         self.motion_health.reset()
         self._stall = None
-
-    def _extend_trail(self, x_m: float, y_m: float) -> None:
-        self.trail.extend(x_m, y_m, self.progress_m, self.active_path)
 
     @property
     def dropped_scans(self) -> int:
@@ -799,9 +796,9 @@ class Runtime:
         # the executive's own band first (its Do floor and wait margin: a path one cell off a
         # route's end is still in it, and a rover replanned there waited again), then the
         # tighter (Dr + Do)/2 with the track's own Do
-        bands = (route_band(self.grid, routes, lambda do: 0.5 * (dr + max(do, ex.min_obstacle_diameter_m))
-                            + ex.wait_margin_m),
-                 route_band(self.grid, routes, lambda do: 0.5 * (dr + do)))
+        bands = route_bands(self.grid, routes, (lambda do: 0.5 * (dr + max(do, ex.min_obstacle_diameter_m))
+                                                + ex.wait_margin_m,
+                                                lambda do: 0.5 * (dr + do)))
         here = self.grid.xy_to_cell(self.pose.x_m, self.pose.y_m)
         goal = self.grid.xy_to_cell(*self.goal_xy)
         ids = ", ".join(str(t.id) for t in routed)

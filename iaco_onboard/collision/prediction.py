@@ -28,7 +28,7 @@ tests (:mod:`.cases`) and the joint tests (:mod:`.hazard`) read hypotheses and n
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 
 import numpy as np
 

@@ -441,7 +441,7 @@ def test_driving_forward_over_a_backed_out_stretch_gives_the_trail_its_own_point
         # forward again 4 cm to the side of the stretch (tracking error), then on beyond it
         for k, x in enumerate(np.arange(1.0, 2.05, 0.05)):
             rt.progress_m = x - 1.0
-            rt._extend_trail(float(x), 1.54)
+            rt.trail.extend(float(x), 1.54, rt.progress_m, rt.active_path)
         again = [q for q in rt.trail.points if 1.0 < q[0] <= 1.5 + 1e-9]
         assert again and all(q[1] == pytest.approx(1.5) for q in again), again
         beyond = [q for q in rt.trail.points if q[0] > 1.55]
