@@ -10,7 +10,10 @@ Lockstep (for ``speed = inf`` and high factors): the planner echoes, in
 ``VelocitySetpoint.stamp_us``, the vehicle stamp of the pose it computed from.  Sim time
 may lead the newest setpoint stamp by at most ``max_setpoint_lead_s``; beyond that the sim
 waits for the planner.  If no setpoint arrives for ``lockstep_grace_wall_s`` of *wall*
-time, sim time proceeds alone (so a dead planner still leads to the failsafe in sim time).
+time, sim time proceeds alone, paced at real time (so a dead planner still leads to the
+failsafe in sim time), until the planner's echo catches up again.  Real time, not ``speed``:
+a planner that missed an echo (the lossy link dropped the poses it would have answered)
+must not find the vehicle seconds further on, sent there by stale setpoints.
 A setpoint stamped ahead of the sim clock is no echo (it answers a pose of a previous run
 of the sim) and does not count.  Unstamped links (newest setpoint has ``stamp_us == 0``)
 and the time before the first echo arrives: no lockstep is possible, so the sim paces by
@@ -114,6 +117,7 @@ class Simulation:
         self.last_sp_wall: float = -math.inf
         self.lockstep_wait_wall_s = 0.0    # wall time spent waiting for the planner
         self.lockstep_grace_runs = 0       # times sim time went on alone after the grace expired
+        self._on_grace = False             # the last step went on alone: pace it at real time
         self.send_errors = 0
         self.last_scan = None
         self.trail: list[tuple[float, float, float]] = []
@@ -234,10 +238,13 @@ class Simulation:
         return bool(self.newest_sp_stamp_us)
 
     def pace_factor(self) -> float:
-        return self.speed if self._stamped() else min(self.speed, UNSTAMPED_MAX_FACTOR)
+        if not self._stamped():
+            return min(self.speed, UNSTAMPED_MAX_FACTOR)
+        return min(self.speed, 1.0) if self._on_grace else self.speed
 
     def may_step(self) -> bool:
         """Lockstep guard: False while sim time would lead the planner too far."""
+        self._on_grace = False
         if not self._stamped():
             return True
         lead = (self.t_s + self.dt) - self.newest_sp_stamp_us * 1e-6
@@ -245,6 +252,7 @@ class Simulation:
             return True
         if time.monotonic() - self.last_sp_wall > self.scenario.world.lockstep_grace_wall_s:
             self.lockstep_grace_runs += 1
+            self._on_grace = True
             return True
         return False
 

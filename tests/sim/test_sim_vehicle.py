@@ -143,7 +143,7 @@ def test_failsafe_stop_and_resume_in_sim(tmp_path, driver_factory):
 
 def test_lockstep_guard(tmp_path, driver_factory):
     path = write_scenario(tmp_path, open_map(20), "start_cell = 211\nstart_yaw_rad = 0.0\nlockstep_grace_wall_s = 1.0\n")
-    d = driver_factory(path)
+    d = driver_factory(path, speed=math.inf)
     d.arm_guided()
     d.run(0.05, lambda t, p: (0.0, 0.0))
     d.sim.poll()
@@ -162,6 +162,10 @@ def test_lockstep_guard(tmp_path, driver_factory):
     time.sleep(1.05)
     assert d.sim.may_step()           # planner silent for the grace time: proceed alone
     assert d.sim.lockstep_grace_runs == 1 and d.sim.report("test")["lockstep_grace_runs"] == 1
+    assert d.sim.pace_factor() == 1.0  # ... at real time, not as fast as it goes
+    d.clink.send(VelocitySetpoint(d.sim.stamp_us, 0.0, 0.0))   # the planner's echo catches up
+    d.sim.poll(0.1)
+    assert d.sim.may_step() and d.sim.pace_factor() == math.inf
     # unstamped links pace at <= 10x
     d.clink.send(VelocitySetpoint(0, 0.0, 0.0))
     d.sim.poll()
