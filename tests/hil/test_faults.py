@@ -260,8 +260,7 @@ def test_lossy_link_drops_duplicates_reorders_and_delays_yet_reaches_goal(procs)
     phantoms = [e["reason"] for e in events if e.get("kind") == "decision" and "track" in e.get("reason", "")]
     assert phantoms == [], f"decisions about obstacles that are not there: {phantoms[:5]}"
     summary = [e for e in events if e.get("kind") == "summary"][-1]
-    # (at the 40 Hz stock Rover grants, this link loses more scans than at 50 Hz: ~0.6 of the used
-    # count were dropped against ~0.3; docs/design/ardupilot.md)
+    # (at the 40 Hz stock Rover grants about 0.2-0.3 of the used count are dropped; docs/design/ardupilot.md)
     assert summary["scans_used"] > 150 and summary["scans_dropped"] < summary["scans_used"], summary
 
 
