@@ -86,7 +86,7 @@ def build_parser() -> argparse.ArgumentParser:
 def print_config(path: Path | None, out=None) -> int:
     """``--print-config``: one line per accepted key, ``table.key = value  [unit]  meaning``,
     the values those of ``path`` when given (else the defaults)."""
-    from .runtime import OnboardConfig
+    from .onboard_config import OnboardConfig
 
     out = out or sys.stdout
     try:
@@ -175,7 +175,7 @@ def _warm_planner() -> None:
 def load_config(path: Path | None) -> OnboardConfig:
     """The planner config at ``path``, else ``configs/onboard.toml`` when the checkout has it,
     else the built-in defaults (raises ConfigError on a bad file)."""
-    from .runtime import OnboardConfig
+    from .onboard_config import OnboardConfig
 
     if path is not None or DEFAULT_CONFIG.exists():
         return OnboardConfig.load(path or DEFAULT_CONFIG)
@@ -197,7 +197,7 @@ def _prepare(args) -> dict:
     from firmware_iface import VehicleLimits, backend_for
 
     from .maps import load_map
-    from .runtime import SCAN_SOURCES
+    from .onboard_config import SCAN_SOURCES
 
     config = load_config(args.config)
     goal_xy = None

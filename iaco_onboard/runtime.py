@@ -32,12 +32,11 @@ from __future__ import annotations
 
 import collections
 import enum
-import json
 import logging
 import math
 import threading
 import time
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Callable
 
@@ -48,29 +47,27 @@ from firmware_iface import (CommandAck, CommandKind, CompanionHeartbeat, Compani
                             TelemetryRate, VehicleCommand, VehicleMode, VehicleState, Velocity, VelocitySetpoint,
                             RestartDetector)
 
-from .config import from_dict, knob, read_toml, require, table
 from .exitcodes import ExitCode
-from .evasion import Evasion, EvasionParams
-from .collision import CollisionExecutive, Decision, ExecutiveParams
-from .follower import FollowerCommand, FollowerParams, PathFollower
+from .evasion import Evasion
+from .collision import CollisionExecutive, Decision
+from .follower import FollowerCommand, PathFollower
 from .mission import PathShaper, ProgressWatch, Trail, plan_round_routes, remaining_path, resume_path, route_bands
 from .health import MotionHealth, PoseHealth, ScanHealth, scan_layout
 from .grid import MoveRule, OccupancyGrid, inflate
 from .planners import astar, iaco
 from .planners.base import PlanResult, PlanStatus, Termination
-from .rerun_log import NullRecorder, json_default
-from .safety import Action, ActionRequest, SafetyMonitor, SafetyParams, SafetyResult, arbitrate
+from .rerun_log import NullRecorder
+from .safety import Action, ActionRequest, SafetyMonitor, SafetyResult, arbitrate
 from .sync import SCAN_POSE_MAX_GAP_US, PoseScanSync
-from .tracker import TRACKER_KEYS, ObstacleTracker, TrackerParams
-from .vehicle import VehicleParams
+from .tracker import ObstacleTracker
+from .events import EventSink
+from .onboard_config import OnboardConfig
 
 log = logging.getLogger("iaco_onboard")
 
 #: After an evasion the rover rejoins its path through a checked junction when it is farther
 #: than this (m) from the point of the path it had reached.
 REJOIN_OFF_PATH_M = 0.2
-#: Scan sources (``[link].scan_source``, ``--scan-source``).
-SCAN_SOURCES = ("link", "distance-sensor")
 #: A stream granted at f Hz goes stale after RATE_TIMEOUT_PERIODS / f s (never below the
 #: configured timeout); a stream granted nothing comes at the vehicle's default rate,
 #: VEHICLE_DEFAULT_RATE_HZ (ArduPilot's SRn_ rates: 1 Hz).
@@ -97,163 +94,10 @@ HEARTBEAT_RATE_HZ = 1.0
 ENGAGE_RETRY_S = 1.0
 
 
-# ----------------------------------------------------------------------- config
-@dataclass(frozen=True)
-class LinkParams:
-    """Link health rules (wall-clock seconds) and streaming rates."""
-
-    pose_timeout_s: float = knob(0.5, "wall clock: hold when no pose came for this long (longer at a low granted rate)")
-    vehicle_timeout_s: float = knob(3.0, "wall clock: hold when no vehicle heartbeat came for this long")
-    setpoint_rate_hz: float = knob(20.0, "setpoints stream at least this often (zeros when not driving; >= 10)")
-    wait_vehicle_s: float = knob(30.0, "exit when no vehicle appears within this")
-    abort_after_lost_s: float = knob(0.0, "exit when the vehicle has been silent this long (0 = never)")
-    pose_rate_hz: float = knob(50.0, "pose rate asked of the vehicle (LOCAL_POSITION_NED + ATTITUDE)")
-    distance_sensor_rate_hz: float = knob(10.0, 'DISTANCE_SENSOR rate asked with scan_source = "distance-sensor"')
-    scan_source: str = knob("link", '"link" (OBSTACLE_DISTANCE) | "distance-sensor" | a serial lidar (ld06:/dev/ttyUSB0)')
-    loop_timeout_s: float = knob(0.3, "wall clock: the supervisor stops the rover when the loop is silent this long")
-
-    def validate(self) -> None:
-        require(self.pose_timeout_s > 0, "pose_timeout_s must be > 0")
-        require(self.vehicle_timeout_s > 0, "vehicle_timeout_s must be > 0")
-        require(self.setpoint_rate_hz >= 10, "setpoint_rate_hz must be >= 10 (vehicles fail safe below that)")
-        require(self.wait_vehicle_s > 0, "wait_vehicle_s must be > 0")
-        require(self.abort_after_lost_s >= 0, "abort_after_lost_s must be >= 0")
-        require(self.pose_rate_hz > 0, "pose_rate_hz must be > 0")
-        require(self.distance_sensor_rate_hz > 0, "distance_sensor_rate_hz must be > 0")
-        require(self.scan_source in SCAN_SOURCES or is_lidar_spec(self.scan_source),
-                f"scan_source must be one of {SCAN_SOURCES} or a serial lidar (rplidar:/dev/ttyUSB0[,baud], "
-                f"ld06:/dev/ttyUSB0, ld19:…), got {self.scan_source!r}")
-        require(self.loop_timeout_s > 0, "loop_timeout_s must be > 0")
-
-    def telemetry_rates_hz(self) -> dict:
-        """The rates to ask a MAVLink vehicle for (stream name -> Hz)."""
-        rates = {"LOCAL_POSITION_NED": self.pose_rate_hz, "ATTITUDE": self.pose_rate_hz, "SYS_STATUS": 1.0}
-        if self.scan_source == "distance-sensor":
-            rates["DISTANCE_SENSOR"] = self.distance_sensor_rate_hz
-        return rates
-
-
-def is_lidar_spec(text: str) -> bool:
-    """Whether ``text`` names a serial lidar on the companion (``rplidar:…``, ``ld06:…``)."""
-    from .perception.lidar import parse_scan_source
-    try:
-        parse_scan_source(text)
-    except ValueError:
-        return False
-    return True
-
-
-@dataclass(frozen=True)
-class LidarParams:
-    """A serial lidar on the companion (``[link] scan_source = "ld06:/dev/ttyUSB0"``): how it
-    sits on the body (x forward, y left, m; its zero direction CCW from forward, rad) and the
-    ranges it is trusted in (m)."""
-
-    mount_x_m: float = knob(0.0, "the lidar's position forward of the rover centre")
-    mount_y_m: float = knob(0.0, "the lidar's position left of the rover centre")
-    mount_yaw_rad: float = knob(0.0, "the lidar's zero direction, CCW from the rover's forward")
-    min_range_m: float = knob(0.15, "returns nearer than this are not trusted")
-    max_range_m: float = knob(12.0, "returns farther than this are not trusted")
-
-    def validate(self) -> None:
-        require(0 <= self.min_range_m < self.max_range_m, "need 0 <= min_range_m < max_range_m")
-        require(all(math.isfinite(v) for v in (self.mount_x_m, self.mount_y_m, self.mount_yaw_rad)),
-                "the lidar's mount must be finite")
-
-
 #: Detours (and the global plan) first try the map inflated by Dr/2 + this (m): the roomy map.
 DETOUR_CLEARANCE_MARGIN_M = 0.1
 #: ...the global plan keeps the roomy map's path only when it is at most this much (fraction) longer.
 ROOMY_MAX_EXTRA = 0.03
-#: The ``[planning.iaco]`` keys: the paper's Step 1 parameters and the engine; the rest of
-#: :class:`~iaco_onboard.planners.iaco.IacoParams` stays at its defaults onboard.
-ONBOARD_IACO_KEYS = ("ants", "iterations", "alpha", "beta", "q", "c", "rho_min", "engine")
-
-
-@dataclass(frozen=True)
-class PlanningParams:
-    """Global and detour planning (``[planning]``, ``[planning.iaco]``)."""
-
-    rule: str = knob("strict", "move rule on the inflated map: cornercut | nosqueeze | strict | 4conn")
-    smooth: bool = knob(True, "line-of-sight shortening of the IACO path")
-    seed: int = knob(1, "seed of the planner's random generator (runs repeat exactly)")
-    global_time_budget_s: float = knob(2.0, "wall-time budget of a global plan")
-    detour_time_budget_s: float = knob(0.05, "wall-time budget of a detour plan")
-    detour_ants: int = knob(20, "ants of a detour plan")
-    detour_iterations: int = knob(30, "iterations of a detour plan")
-    goal_tolerance_m: float = knob(0.3, "the goal is reached within this")
-    smoothing_margin_m: float = knob(0.1, "shortened segments keep Dr/2 + this off obstacles")
-    detour_subdivision: int = knob(2, "detours plan in cells this many times smaller than the map's (1..4)")
-    stuck_replan_s: float = knob(30.0, "no progress this long (vehicle s): replan round the tracks' routes (0 = never)")
-    iaco: iaco.IacoParams = table(iaco.IacoParams, ONBOARD_IACO_KEYS)
-
-    def validate(self) -> None:
-        MoveRule.parse(self.rule)
-        require(self.global_time_budget_s > 0, "global_time_budget_s must be > 0")
-        require(self.detour_time_budget_s > 0, "detour_time_budget_s must be > 0")
-        require(self.detour_ants >= 1 and self.detour_iterations >= 1, "detour_ants and detour_iterations must be >= 1")
-        require(self.goal_tolerance_m > 0, "goal_tolerance_m must be > 0")
-        require(self.smoothing_margin_m >= 0, "smoothing_margin_m must be >= 0")
-        require(self.detour_subdivision in (1, 2, 3, 4), "detour_subdivision must be 1, 2, 3 or 4")
-        require(self.stuck_replan_s >= 0, "stuck_replan_s must be >= 0")
-
-
-@dataclass(frozen=True)
-class OnboardConfig:
-    """Everything ``configs/onboard.toml`` may say (tables of the same names)."""
-
-    vehicle: VehicleParams = field(default_factory=VehicleParams)
-    link: LinkParams = field(default_factory=LinkParams)
-    planning: PlanningParams = field(default_factory=PlanningParams)
-    follower: FollowerParams = field(default_factory=FollowerParams)
-    tracker: TrackerParams = table(TrackerParams, TRACKER_KEYS)
-    executive: ExecutiveParams = field(default_factory=ExecutiveParams)
-    safety: SafetyParams = field(default_factory=SafetyParams)
-    evasion: EvasionParams = field(default_factory=EvasionParams)
-    lidar: LidarParams = field(default_factory=LidarParams)
-
-    @classmethod
-    def load(cls, path: "str | Path") -> "OnboardConfig":
-        return from_dict(cls, read_toml(path), str(path))
-
-    def with_rover(self, rover_diameter_m: float) -> "OnboardConfig":
-        """This config for a rover of diameter Dr (e.g. a scenario's).  Every layer reads
-        the one vehicle model by reference: nothing else changes."""
-        return replace(self, vehicle=replace(self.vehicle, rover_diameter_m=rover_diameter_m))
-
-
-# ----------------------------------------------------------------------- events
-class EventSink:
-    """Decisions and events: Python logging, a JSON-lines file, rerun and STATUSTEXT."""
-
-    def __init__(self, path: "str | Path | None", recorder, link: Link | None):
-        self._fh = open(path, "a", buffering=1) if path else None
-        self.recorder = recorder
-        self.link = link
-        self.records: list[dict] = []
-
-    def emit(self, kind: str, t_s: float, reason: str, severity: Severity = Severity.INFO,
-             send_text: bool = True, fields: dict | None = None, **data) -> dict:
-        """Record one event; ``fields`` (e.g. a decision's as_dict()) and ``data`` are
-        merged in, but ``kind``, ``t_s`` and ``reason`` always come from the arguments."""
-        rec = {**(fields or {}), **data, "kind": kind, "t_s": round(float(t_s), 4), "reason": reason}
-        self.records.append(rec)
-        level = logging.WARNING if severity <= Severity.WARNING else logging.INFO
-        log.log(level, "[t=%.2f] %s: %s", t_s, kind, reason)
-        if self._fh:
-            self._fh.write(json.dumps(rec, default=json_default) + "\n")
-        self.recorder.log_decision(t_s, rec, level="WARN" if severity <= Severity.WARNING else "INFO")
-        if send_text and self.link is not None:
-            try:
-                self.link.send(StatusText(max(0, int(t_s * 1e6)), severity, reason[:StatusText.MAX_CHARS]))
-            except Exception as exc:  # a failing link must not stop the planner's bookkeeping
-                log.debug("status text not sent: %s", exc)
-        return rec
-
-    def close(self) -> None:
-        if self._fh:
-            self._fh.close()
-            self._fh = None
 
 
 # ---------------------------------------------------------------------- outcome

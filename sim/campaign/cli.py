@@ -53,7 +53,7 @@ def _config(path: Path | None, flag: str) -> tuple[str | None, str]:
     if not path.is_file():
         raise BadInput(f"{flag} {path}: file not found")
     from iaco_onboard.config import ConfigError
-    from iaco_onboard.runtime import OnboardConfig
+    from iaco_onboard.onboard_config import OnboardConfig
 
     try:
         OnboardConfig.load(path)

@@ -7,7 +7,7 @@ import pytest
 
 from iaco_onboard import cli
 from iaco_onboard.config import ConfigError, config_keys, toml_value, unit_of
-from iaco_onboard.runtime import OnboardConfig
+from iaco_onboard.onboard_config import OnboardConfig
 from iaco_onboard.vehicle import VehicleParams
 
 KEYS = config_keys(OnboardConfig)

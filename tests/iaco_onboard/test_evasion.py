@@ -9,7 +9,7 @@ from iaco_onboard.config import ConfigError
 from iaco_onboard.collision import ExecutiveParams
 from iaco_onboard.evasion import ACCEL_M_S2, YAW_ACCEL_RAD_S2, Evasion, EvasionParams, rollout
 from iaco_onboard.grid import OccupancyGrid, points_clearance_m
-from iaco_onboard.runtime import OnboardConfig
+from iaco_onboard.onboard_config import OnboardConfig
 from iaco_onboard.safety import SafetyMonitor
 from iaco_onboard.tracker import Track
 

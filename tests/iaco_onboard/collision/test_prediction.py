@@ -94,7 +94,7 @@ def test_the_shipped_config_does_not_follow_a_route_less_track_across_its_line()
     back now (``reverse_hypothesis_m``), which brings it back to 233 with the rover."""
     from pathlib import Path
 
-    from iaco_onboard.runtime import OnboardConfig
+    from iaco_onboard.onboard_config import OnboardConfig
     shipped = OnboardConfig.load(Path(__file__).parents[3] / "configs" / "onboard.toml").executive
     column = [c(n) for n in (233, 253, 273, 293)]
     tr = track(1, (c(233)[0] + 1.0, c(233)[1]), (1.0, 0.0))
