@@ -218,6 +218,36 @@ def paired(rows_a: list[dict], rows_b: list[dict]) -> list[PairedOutcome]:
     return out
 
 
+@dataclass
+class PairedTime:
+    n: int                      # seeds both arms reached (feasible)
+    b_faster: int
+    a_faster: int
+    ties: int                   # equal to within TIME_TIE_S
+    median_diff_s: float | None  # median of B - A (s)
+    median_ratio: float | None  # median of B / A
+    test: McNemar               # exact two-sided sign test: b = A faster, c = B faster
+
+
+#: Times to goal (s) closer than this are a tie in the paired time test (the sim steps 0.01 s).
+TIME_TIE_S = 1e-6
+
+
+def paired_time(rows_a: list[dict], rows_b: list[dict]) -> PairedTime:
+    """Time to goal on the seeds both arms reached: how often each arm was faster and the
+    exact sign test on those seeds (ties left out), with the median paired difference."""
+    key = lambda r: (r["family"], r["seed"])  # noqa: E731
+    A, B = {key(r): r for r in rows_a}, {key(r): r for r in rows_b}
+    both = [(A[k]["time_to_goal_s"], B[k]["time_to_goal_s"]) for k in sorted(set(A) & set(B))
+            if A[k]["feasible"] and A[k]["reached"] and B[k]["reached"]
+            and A[k].get("time_to_goal_s") is not None and B[k].get("time_to_goal_s") is not None]
+    diffs = [b - a for a, b in both]
+    b_faster = sum(1 for d in diffs if d < -TIME_TIE_S)
+    a_faster = sum(1 for d in diffs if d > TIME_TIE_S)
+    return PairedTime(len(both), b_faster, a_faster, len(diffs) - b_faster - a_faster, quantile(diffs, 0.5),
+                      quantile([b / a for a, b in both if a > 0], 0.5), mcnemar_exact(a_faster, b_faster))
+
+
 def ab_report(rows_a: list[dict], rows_b: list[dict], header: str, config_a: str, config_b: str,
               wall_s: float, out: Path) -> str:
     res = paired(rows_a, rows_b)
@@ -230,6 +260,11 @@ def ab_report(rows_a: list[dict], rows_b: list[dict], header: str, config_a: str
         d = (r.b - r.a) / r.n if r.n else float("nan")
         lines.append(f"| {r.name} | {r.a}/{r.n} | {r.b}/{r.n} | {100 * d:+.2f} points | {r.test.discordant} "
                      f"({r.test.b} / {r.test.c}) | {r.test.p_value:.4g} |")
+    pt = paired_time(rows_a, rows_b)
+    if pt.n:
+        lines += ["", f"Time to goal on the {pt.n} seeds both arms reached: B faster on {pt.b_faster}, A faster on "
+                  f"{pt.a_faster}, ties {pt.ties}; median B - A {pt.median_diff_s:+.2f} s, median B / A "
+                  f"{pt.median_ratio:.3f}; exact sign test p = {pt.test.p_value:.4g}."]
     lines += ["", "Project rule: a behavioural parameter or rule is adopted only when an A/B on >= 2,000 paired "
               "seeds shows it at p < 0.05, written up under docs/experiments/.", ""]
     if n < 2000:

@@ -71,6 +71,8 @@ def test_ab_reports_mcnemar_on_paired_seeds(tmp_path, capsys):
     text = (out / "report.md").read_text()
     assert "exact McNemar p" in text and "discordant" in text and "2,000 paired seeds" in text
     assert "| 0 (0 / 0) | 1 |" in text
+    if any(r["reached"] for r in rows):
+        assert "B faster on 0, A faster on 0" in text and "sign test p = 1." in text
 
 
 @pytest.mark.parametrize("argv, what", [

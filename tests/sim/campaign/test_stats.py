@@ -60,3 +60,20 @@ def test_quantile_matches_linear_interpolation():
     assert quantile([3, 1, 2, 4], 0.5) == 2.5
     assert quantile([1, 2, 3, 4, 5, 6, 7, 8, 9, 10], 0.9) == pytest.approx(9.1)
     assert quantile([], 0.5) is None
+
+
+def test_paired_time_counts_the_faster_arm_on_seeds_both_reached_and_signs_tests_them():
+    from sim.campaign.report import paired_time
+
+    def row(seed, t, reached=True, feasible=True):
+        return {"family": "paper", "seed": seed, "feasible": feasible, "reached": reached, "time_to_goal_s": t}
+    a = [row(1, 30.0), row(2, 40.0), row(3, 20.0), row(4, 25.0), row(5, 10.0, reached=False), row(6, 50.0)]
+    b = [row(1, 28.0), row(2, 36.0), row(3, 20.0), row(4, 26.0), row(5, 9.0), row(7, 1.0)]
+    pt = paired_time(a, b)
+    assert (pt.n, pt.b_faster, pt.a_faster, pt.ties) == (4, 2, 1, 1)   # seed 5: A did not reach; 6, 7 unpaired
+    assert pt.median_diff_s == pytest.approx(-1.0)                     # diffs -2, -4, 0, +1
+    assert pt.median_ratio == pytest.approx(0.5 * (28 / 30 + 1.0))
+    assert pt.test.p_value == pytest.approx(mcnemar_exact(1, 2).p_value) and pt.test.p_value == 1.0
+    # twelve seeds all faster in B: p = 2 / 2**12
+    many = paired_time([row(s, 30.0) for s in range(12)], [row(s, 29.0) for s in range(12)])
+    assert many.b_faster == 12 and many.test.p_value == pytest.approx(2 / 2 ** 12)
