@@ -11,7 +11,9 @@ arc length (m) along the path already covered, which the caller passes back each
 * **Corners.**  Vertices turning by more than ``corner_angle_rad`` are driven *to*: the
   lookahead point is not allowed past them and the speed ramps down for them as for the
   goal; once within ``CORNER_TOLERANCE_M`` the corner is released (progress jumps to it).
-  Gentler vertices are cut smoothly by pure pursuit.  The defaults make every raw-cell
+  Gentler vertices are cut smoothly by pure pursuit (the runtime's paths come with their
+  corners already rounded where the clearance allows, :meth:`~iaco_onboard.mission.PathShaper.drivable`,
+  so corners driven *to* are the ones next to walls).  The defaults make every raw-cell
   step (45 or 90 degrees) a corner with a 5 cm release and turn in place beyond 0.6 rad:
   a Dr = 1 m rover in 1 m cells has no margin along walls, and cutting a 45-degree
   vertex with a 0.6 m lookahead strays ~0.12 m (a kinematic model with the sim's limits

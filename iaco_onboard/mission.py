@@ -13,7 +13,8 @@ compute is here:
   back, not the positions driven.
 * :class:`PathShaper`: waypoints from a cell path (shortened where the round body keeps
   its clearance off the static map), joins between a detour's sub-goal and the path that
-  keep that clearance, and corners filleted for a car-steered rover.
+  keep that clearance, and corners filleted where that clearance allows (a car's to its
+  turning radius, a skid rover's to the arc it drives at V_R within its yaw-rate limit).
 * :func:`resume_path`: after a back-out, the way forward again.
 * The livelock breaker's parts: :class:`ProgressWatch` (no progress for a while) and
   :func:`plan_round_routes` (A* with the bands of the known routes blocked, :func:`route_bands`).
@@ -208,14 +209,22 @@ class PathShaper:
         return self.drivable(np.vstack([[rover], ahead]))
 
     def drivable(self, path_xy: np.ndarray) -> np.ndarray:
-        """The path as this rover can drive it: as it is for a skid-steered rover; for an
-        Ackermann rover with its corners filleted to at least ``min_turn_radius_m`` where
-        the body clearance off the static map allows (:func:`fillet_corners`)."""
-        if not self.ackermann:
-            return path_xy
+        """The path as this rover drives it: each corner filleted where the body clearance
+        off the static map allows (:func:`fillet_corners`), to at least ``min_turn_radius_m``
+        for an Ackermann rover and to :attr:`cruise_turn_radius_m` for a skid-steered one
+        (which drives that arc at V_R instead of stopping to turn in place; the A/B that
+        adopted it: docs/experiments/2026-12-21-round-corners.md).  A corner no fillet fits
+        stays: a car backs round it, a skid rover stops and turns in place."""
+        radius_m = self.vehicle.min_turn_radius_m if self.ackermann else self.cruise_turn_radius_m
         search = self.body_clearance_m + self.grid.resolution_m
-        return fillet_corners(path_xy, self.vehicle.min_turn_radius_m, lambda a, b: segment_clearance_m(
+        return fillet_corners(path_xy, radius_m, lambda a, b: segment_clearance_m(
             self.static_grid, a, b, search_m=search) >= self.body_clearance_m - 1e-9)
+
+    @property
+    def cruise_turn_radius_m(self) -> float:
+        """The tightest arc (m) a skid-steered rover drives at its top speed within its
+        yaw-rate limit: V_R / max yaw rate."""
+        return self.vehicle.max_speed_m_s / self.vehicle.max_yaw_rate_rad_s
 
 
 #: Progress for the stuck replan: the path left to drive got this much (m) shorter.

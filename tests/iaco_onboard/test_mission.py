@@ -89,3 +89,35 @@ def test_plan_round_routes_keeps_off_the_first_band_that_leaves_a_way():
     assert point_segment_distance(centres, *route).min() >= 0.7 + STUCK_ROUTE_MARGIN_M - 1e-9
     result, why = plan_round_routes(grid, None, "strict", (1, 4), (5, 4), (wide,))
     assert why == "the goal is on one"
+
+
+def test_a_skid_rovers_corners_become_arcs_it_drives_at_speed_except_next_to_a_wall():
+    from iaco_onboard.follower import FollowerParams
+    from iaco_onboard.grid import MoveRule, OccupancyGrid, segment_clearance_m
+    from iaco_onboard.mission import PathShaper
+    from iaco_onboard.onboard_config import PlanningParams
+    from iaco_onboard.vehicle import VehicleParams
+    occ = np.zeros((10, 10), dtype=bool)
+    occ[5:10, 6:10] = True                                # a block: x 6..10, y 0..5
+    static = OccupancyGrid(occ, 1.0)
+    vehicle = VehicleParams(rover_diameter_m=0.8)         # body clearance 0.5 m
+    shaper = PathShaper(static, static, MoveRule.parse("strict"), PlanningParams(), vehicle)
+    assert shaper.cruise_turn_radius_m == pytest.approx(vehicle.max_speed_m_s / vehicle.max_yaw_rate_rad_s)
+    corner_angle = FollowerParams().corner_angle_rad
+
+    def sharp(pts):
+        seg = np.diff(pts, axis=0)
+        turns = [math.acos(np.clip(np.dot(a, b) / (np.hypot(*a) * np.hypot(*b)), -1, 1)) for a, b in zip(seg, seg[1:])]
+        return [i + 1 for i, t in enumerate(turns) if t > corner_angle]
+
+    # in the open: a right angle becomes an arc of no sharper vertex, keeping the clearance
+    open_l = np.array([[1.5, 1.5], [1.5, 5.5], [5.5, 5.5]])
+    arc = shaper.drivable(open_l)
+    assert len(arc) > 3 and sharp(arc) == [] and tuple(arc[0]) == (1.5, 1.5) and tuple(arc[-1]) == (5.5, 5.5)
+    assert min(segment_clearance_m(static, p, q) for p, q in zip(arc[:-1], arc[1:])) >= shaper.body_clearance_m
+    # round the block's corner at 0.5 m, the block inside the turn: an arc would cut into
+    # the clearance, so the corner stays (the follower stops there and turns in place)
+    tight = np.array([[5.5, 1.5], [5.5, 5.5], [9.5, 5.5]])
+    assert min(segment_clearance_m(static, p, q) for p, q in zip(tight[:-1], tight[1:])) >= 0.5 - 1e-9
+    kept = shaper.drivable(tight)
+    assert kept.tolist() == tight.tolist()

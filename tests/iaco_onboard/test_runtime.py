@@ -353,7 +353,7 @@ def test_a_replan_from_off_its_cell_centre_keeps_the_lead_in_off_the_walls(tmp_p
         assert len(rt.shaper.waypoints(plan, (rt.pose.x_m, rt.pose.y_m), (2.5, 0.5), smooth=False)) == len(plan.path)
         rt.pose = Pose(1, 2.3, 2.5, -math.pi / 2)                        # off it, away from the wall
         pts = rt.shaper.waypoints(plan, (rt.pose.x_m, rt.pose.y_m), (2.5, 0.5), smooth=False)
-        assert len(pts) == len(plan.path) and tuple(pts[0]) == (2.3, 2.5)
+        assert tuple(pts[0]) == (2.3, 2.5) and (2.5, 2.5) not in map(tuple, pts), pts   # (its one corner rounded)
     finally:
         link.close()
 
