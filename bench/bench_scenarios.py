@@ -10,6 +10,11 @@ as ``./iaco run`` does).
 
     .venv/bin/python bench/bench_scenarios.py --scenarios paper_side paper_frontal paper_combined --seeds 4
     .venv/bin/python bench/bench_scenarios.py --steering skid ackermann --links can --seeds 3
+    .venv/bin/python bench/bench_scenarios.py --links sil --seeds 1
+
+``--links sil`` runs sim and planner in one process on one clock (:func:`sim.campaign.sil.run_sil`):
+the same scenario and seed give the same figures on any machine, where a HIL run's depend on
+how loaded the machine is.
 
 ``--steering`` adds the rover's steering model as an axis (the sim's rover and the planner's
 vehicle model alike); the table then also counts the holds a run had.
@@ -30,19 +35,36 @@ sys.path.insert(0, str(REPO))
 
 from sim.hil import run_hil  # noqa: E402
 
+
+class _SilRun:
+    """One in-process run with the accessors of a HIL run."""
+
+    def __init__(self, scenario: Path, seed: int, max_sim_s: float):
+        from sim.campaign.sil import run_sil
+        self._res = run_sil(scenario, seed=seed, max_sim_s=max_sim_s)
+        self.wall_s = self._res.wall_s
+
+    def report(self) -> dict:
+        return self._res.report
+
+    def events(self) -> list[dict]:
+        return self._res.events
+
 SCEN = REPO / "configs" / "scenarios"
 
 
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--scenarios", nargs="+", default=["paper_side", "paper_frontal", "paper_combined"])
-    ap.add_argument("--links", nargs="+", default=["udp", "can"])
+    ap.add_argument("--links", nargs="+", default=["udp", "can"], choices=("udp", "can", "sil"))
     ap.add_argument("--seeds", type=int, default=3)
     ap.add_argument("--timeout-s", type=float, default=150.0)
     ap.add_argument("--rerun", action="store_true", help="record planner.rrd and sim.rrd (as ./iaco run does)")
     ap.add_argument("--steering", nargs="+", default=[None], choices=("skid", "ackermann"),
                     help="steering models to run (default: each side's config)")
     args = ap.parse_args()
+    if "sil" in args.links and args.steering != [None]:
+        ap.error("--links sil runs each side's configured steering; --steering needs a HIL link")
     out = Path(tempfile.mkdtemp(prefix="bench-scen-"))
     os.environ.setdefault("XDG_CONFIG_HOME", str(out / "xdg-config"))
     os.environ.setdefault("XDG_DATA_HOME", str(out / "xdg-data"))
@@ -53,8 +75,11 @@ def main() -> int:
     runs = [(scen, link, steer, seed) for scen in args.scenarios for link in args.links
             for steer in args.steering for seed in range(1, args.seeds + 1)]
     for scen, link, steer, seed in runs:
-        run = run_hil(SCEN / f"{scen}.toml", link, out / f"{scen}-{link}-{steer}-{seed}", seed=seed,
-                      timeout_s=args.timeout_s, rerun=args.rerun, steering=steer)
+        if link == "sil":
+            run = _SilRun(SCEN / f"{scen}.toml", seed, args.timeout_s)
+        else:
+            run = run_hil(SCEN / f"{scen}.toml", link, out / f"{scen}-{link}-{steer}-{seed}", seed=seed,
+                          timeout_s=args.timeout_s, rerun=args.rerun, steering=steer)
         rep = run.report()
         cols = rep.get("collisions", [])
         static = sum(1 for c in cols if c.get("kind") == "static")
