@@ -1,0 +1,66 @@
+"""Pair two ``iaco-campaign run`` results files by (family, seed) and print, per family, the
+paired comparison an ``iaco-campaign ab`` would give on those seeds: goal rate, runs with
+contact and with a moving contact, the exact McNemar test on the discordant seeds, and time to
+goal (which arm was faster, the median ratio B / A, the exact sign test).
+
+Use it to measure a change against an earlier campaign's rows without running arm A again
+(the earlier rows must come from code whose runs are identical to today's arm A: same digests).
+
+    .venv/bin/python bench/pair_campaigns.py A/results.jsonl B/results.jsonl
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import statistics
+import sys
+from pathlib import Path
+
+REPO = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(REPO))
+
+from sim.campaign.report import paired, paired_time  # noqa: E402
+
+
+def _rows(path: Path) -> list[dict]:
+    return [json.loads(line) for line in path.read_text().splitlines() if line.strip()]
+
+
+def _median_ratio(rows: list[dict]) -> str:
+    ratios = [r["time_ratio"] for r in rows if r["feasible"] and r["reached"] and r.get("time_ratio")]
+    return f"{statistics.median(ratios):.2f}" if ratios else "-"
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("a", type=Path, help="arm A: results.jsonl")
+    ap.add_argument("b", type=Path, help="arm B: results.jsonl")
+    args = ap.parse_args()
+    key = lambda r: (r["family"], r["seed"])  # noqa: E731
+    B = {key(r): r for r in _rows(args.b)}
+    A = {key(r): r for r in _rows(args.a) if key(r) in B}
+    if not A:
+        print("no (family, seed) in both files", file=sys.stderr)
+        return 2
+    print("| family | paired seeds | goal rate A → B | contact runs A → B (only A / only B, p) | "
+          "moving-contact runs A → B (only A / only B, p) | time: B faster / A faster, median B / A (sign p) | "
+          "median time ratio A → B |")
+    print("|---|---|---|---|---|---|---|")
+    for fam in sorted({k[0] for k in A}):
+        keys = sorted(k for k in A if k[0] == fam)
+        a, b = [A[k] for k in keys], [B[k] for k in keys]
+        res = {p.name: p for p in paired(a, b)}
+        pt = paired_time(a, b)
+        feas = [k for k in keys if A[k]["feasible"]]
+        goal = f"{sum(A[k]['reached'] for k in feas)}/{len(feas)} → {sum(B[k]['reached'] for k in feas)}/{len(feas)}"
+        ct, mv = res["any contact"], res["moving contact"]
+        time = (f"{pt.b_faster} / {pt.a_faster}, {pt.median_ratio:.3f} ({pt.test.p_value:.2g})" if pt.n else "-")
+        print(f"| {fam} | {len(keys)} | {goal} | {ct.a} → {ct.b} ({ct.test.b} / {ct.test.c}, {ct.test.p_value:.3g}) | "
+              f"{mv.a} → {mv.b} ({mv.test.b} / {mv.test.c}, {mv.test.p_value:.3g}) | {time} | "
+              f"{_median_ratio(a)} → {_median_ratio(b)} |")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
