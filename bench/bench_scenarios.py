@@ -50,6 +50,7 @@ class _SilRun:
     def events(self) -> list[dict]:
         return self._res.events
 
+
 SCEN = REPO / "configs" / "scenarios"
 
 

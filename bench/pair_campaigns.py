@@ -20,7 +20,7 @@ from pathlib import Path
 REPO = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(REPO))
 
-from sim.campaign.report import paired, paired_time  # noqa: E402
+from sim.campaign.report import pair_rows, paired, paired_time  # noqa: E402
 
 
 def _rows(path: Path) -> list[dict]:
@@ -37,26 +37,25 @@ def main() -> int:
     ap.add_argument("a", type=Path, help="arm A: results.jsonl")
     ap.add_argument("b", type=Path, help="arm B: results.jsonl")
     args = ap.parse_args()
-    key = lambda r: (r["family"], r["seed"])  # noqa: E731
-    B = {key(r): r for r in _rows(args.b)}
-    A = {key(r): r for r in _rows(args.a) if key(r) in B}
-    if not A:
+    pairs = pair_rows(_rows(args.a), _rows(args.b))
+    if not pairs:
         print("no (family, seed) in both files", file=sys.stderr)
         return 2
     print("| family | paired seeds | goal rate A → B | contact runs A → B (only A / only B, p) | "
           "moving-contact runs A → B (only A / only B, p) | time: B faster / A faster, median B / A (sign p) | "
           "median time ratio A → B |")
     print("|---|---|---|---|---|---|---|")
-    for fam in sorted({k[0] for k in A}):
-        keys = sorted(k for k in A if k[0] == fam)
-        a, b = [A[k] for k in keys], [B[k] for k in keys]
+    for fam in sorted({ra["family"] for ra, _ in pairs}):
+        a = [ra for ra, _ in pairs if ra["family"] == fam]
+        b = [rb for ra, rb in pairs if ra["family"] == fam]
         res = {p.name: p for p in paired(a, b)}
         pt = paired_time(a, b)
-        feas = [k for k in keys if A[k]["feasible"]]
-        goal = f"{sum(A[k]['reached'] for k in feas)}/{len(feas)} → {sum(B[k]['reached'] for k in feas)}/{len(feas)}"
+        feas = [(ra, rb) for ra, rb in zip(a, b) if ra["feasible"]]
+        goal = (f"{sum(ra['reached'] for ra, _ in feas)}/{len(feas)} → "
+                f"{sum(rb['reached'] for _, rb in feas)}/{len(feas)}")
         ct, mv = res["any contact"], res["moving contact"]
         time = (f"{pt.b_faster} / {pt.a_faster}, {pt.median_ratio:.3f} ({pt.test.p_value:.2g})" if pt.n else "-")
-        print(f"| {fam} | {len(keys)} | {goal} | {ct.a} → {ct.b} ({ct.test.b} / {ct.test.c}, {ct.test.p_value:.3g}) | "
+        print(f"| {fam} | {len(a)} | {goal} | {ct.a} → {ct.b} ({ct.test.b} / {ct.test.c}, {ct.test.p_value:.3g}) | "
               f"{mv.a} → {mv.b} ({mv.test.b} / {mv.test.c}, {mv.test.p_value:.3g}) | {time} | "
               f"{_median_ratio(a)} → {_median_ratio(b)} |")
     return 0

@@ -13,6 +13,7 @@ from .rerun_log import json_default
 
 log = logging.getLogger("iaco_onboard")
 
+
 class EventSink:
     """Decisions and events: Python logging, a JSON-lines file, rerun and STATUSTEXT."""
 

@@ -198,23 +198,28 @@ class PairedOutcome:
     test: McNemar
 
 
+def pair_rows(rows_a: list[dict], rows_b: list[dict]) -> list[tuple[dict, dict]]:
+    """The (arm A row, arm B row) of each (family, seed) both arms ran, in that order."""
+    key = lambda r: (r["family"], r["seed"])  # noqa: E731
+    A, B = {key(r): r for r in rows_a}, {key(r): r for r in rows_b}
+    return [(A[k], B[k]) for k in sorted(set(A) & set(B))]
+
+
 def paired(rows_a: list[dict], rows_b: list[dict]) -> list[PairedOutcome]:
     """Per outcome (failure, contact, not reached among feasible): counts per arm and the
     exact McNemar test on the discordant seeds."""
-    key = lambda r: (r["family"], r["seed"])  # noqa: E731
-    A, B = {key(r): r for r in rows_a}, {key(r): r for r in rows_b}
-    common = sorted(set(A) & set(B))
+    pairs = pair_rows(rows_a, rows_b)
     events = {"failure (feasible and not reached, or any contact)": lambda r: (r["feasible"] and not r["reached"]) or r["contacts"] > 0,
               "any contact": lambda r: r["contacts"] > 0,
               "moving contact": lambda r: r["contacts_moving"] > 0,
               "not reached (feasible seeds)": lambda r: r["feasible"] and not r["reached"]}
     out = []
     for name, ev in events.items():
-        ea = [bool(ev(A[k])) for k in common]
-        eb = [bool(ev(B[k])) for k in common]
+        ea = [bool(ev(a)) for a, _ in pairs]
+        eb = [bool(ev(b)) for _, b in pairs]
         only_a = sum(1 for x, y in zip(ea, eb) if x and not y)
         only_b = sum(1 for x, y in zip(ea, eb) if y and not x)
-        out.append(PairedOutcome(name, sum(ea), sum(eb), len(common), mcnemar_exact(only_a, only_b)))
+        out.append(PairedOutcome(name, sum(ea), sum(eb), len(pairs), mcnemar_exact(only_a, only_b)))
     return out
 
 
@@ -236,11 +241,9 @@ TIME_TIE_S = 1e-6
 def paired_time(rows_a: list[dict], rows_b: list[dict]) -> PairedTime:
     """Time to goal on the seeds both arms reached: how often each arm was faster and the
     exact sign test on those seeds (ties left out), with the median paired difference."""
-    key = lambda r: (r["family"], r["seed"])  # noqa: E731
-    A, B = {key(r): r for r in rows_a}, {key(r): r for r in rows_b}
-    both = [(A[k]["time_to_goal_s"], B[k]["time_to_goal_s"]) for k in sorted(set(A) & set(B))
-            if A[k]["feasible"] and A[k]["reached"] and B[k]["reached"]
-            and A[k].get("time_to_goal_s") is not None and B[k].get("time_to_goal_s") is not None]
+    both = [(a["time_to_goal_s"], b["time_to_goal_s"]) for a, b in pair_rows(rows_a, rows_b)
+            if a["feasible"] and a["reached"] and b["reached"]
+            and a.get("time_to_goal_s") is not None and b.get("time_to_goal_s") is not None]
     diffs = [b - a for a, b in both]
     b_faster = sum(1 for d in diffs if d < -TIME_TIE_S)
     a_faster = sum(1 for d in diffs if d > TIME_TIE_S)
