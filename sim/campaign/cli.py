@@ -241,7 +241,7 @@ def cmd_report(args) -> int:
         a = [r for r in rows if r.get("arm") == "A"]
         b = [r for r in rows if r.get("arm") == "B"]
         text = ab_report(a, b, f"iaco-campaign ab: {', '.join(fams)}{stopped}", a[0].get("config", "A") if a else "A",
-                         b[0].get("config", "B") if b else "B", wall, d)
+                         b[0].get("config", "B") if b else "B", wall, d, wall_is_sum=True)
         print(text.split("## Arm A")[0].rstrip())
     else:
         note = (f"mode {rows[0].get('mode')}, wall = the sum of the runs' own wall times, seeds {seeds[0]}..{seeds[-1]} "

@@ -252,11 +252,16 @@ def paired_time(rows_a: list[dict], rows_b: list[dict]) -> PairedTime:
 
 
 def ab_report(rows_a: list[dict], rows_b: list[dict], header: str, config_a: str, config_b: str,
-              wall_s: float, out: Path) -> str:
+              wall_s: float, out: Path, wall_is_sum: bool = False) -> str:
+    """``wall_s``: the campaign's elapsed wall time, or (``wall_is_sum``, a report written
+    again from stored rows) the sum of the runs' own wall times, which parallel workers
+    overlap."""
     res = paired(rows_a, rows_b)
     n = res[0].n if res else 0
+    wall = (f"the runs' own wall times sum to {wall_s:.0f} s (elapsed time not stored)" if wall_is_sum
+            else f"in {wall_s:.0f} s wall")
     lines = [f"# {header}", "", f"arm A: `{config_a}`  ", f"arm B: `{config_b}`  ",
-             f"{n} paired seeds, {len(rows_a) + len(rows_b)} runs in {wall_s:.0f} s wall.", "",
+             f"{n} paired seeds, {len(rows_a) + len(rows_b)} runs; {wall}.", "",
              "| outcome | A | B | difference B - A | discordant seeds (only A / only B) | exact McNemar p |",
              "|---|---|---|---|---|---|"]
     for r in res:

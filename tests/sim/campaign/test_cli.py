@@ -73,6 +73,9 @@ def test_ab_reports_mcnemar_on_paired_seeds(tmp_path, capsys):
     assert "| 0 (0 / 0) | 1 |" in text
     if any(r["reached"] for r in rows):
         assert "B faster on 0, A faster on 0" in text and "sign test p = 1." in text
+    assert "s wall." in text                   # the campaign's elapsed time ...
+    assert main(["report", str(out)]) == 0
+    assert "own wall times sum to" in (out / "report.md").read_text()   # ... not known again from the rows
 
 
 @pytest.mark.parametrize("argv, what", [
