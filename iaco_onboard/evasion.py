@@ -15,12 +15,17 @@ within the vehicle's acceleration limits).
 
 The check, on every setpoint:
 
-* **Obstacles.**  Each confirmed track seen within ``MAX_TRACK_AGE_S`` gives two predicted
-  motions: straight on at its measured velocity, and the executive's route model
-  (:func:`~iaco_onboard.collision.prediction.motion_from_track`, a reciprocating route folds at its
-  ends).  Both start at the track's scan stamp.  Its clearance is the paper's
-  ``(Dr + Do) / 2`` with ``Do`` at least the vehicle config's obstacle diameter.
-* **Rollouts.**  The rover is a unicycle: speed and yaw rate move toward the command at
+* **Obstacles.**  Each confirmed track seen within ``MAX_TRACK_AGE_S`` is predicted by its
+  motion hypotheses, the executive's own
+  (:func:`~iaco_onboard.collision.prediction.track_hypotheses`: a learned reciprocating route
+  folds at its ends; a route-less track runs straight on at its cruise speed, and a track
+  that slowed after cruising, or heads into a wall, also turns back), and, unless both
+  ends of its route are turns seen, straight on at its measured velocity (a guessed end
+  may be too short).  All start at the track's scan stamp.  Its clearance is the paper's ``(Dr + Do) / 2`` with ``Do`` at least
+  the vehicle config's obstacle diameter.  The tracker's lost routes are not evaded: their
+  obstacle is out of view, and the executive keeps the rover out of their bands.
+* **Rollouts.**  The rover is a unicycle: from its measured speed and yaw rate (the
+  vehicle's Velocity), speed and yaw rate move toward the command at
   ``ACCEL_M_S2`` / ``YAW_ACCEL_RAD_S2``.  The *nominal* rollout holds the command about to
   be sent; the *candidates* hold one of 5 × 5 (speed, yaw rate) pairs — full and half
   reverse, stand, half and full speed; full and half yaw rate either way, straight — for
@@ -62,7 +67,7 @@ from typing import Sequence
 
 import numpy as np
 
-from .collision import MIN_OBSTACLE_SPEED_M_S, ExecutiveParams, motion_from_track
+from .collision import MIN_OBSTACLE_SPEED_M_S, ExecutiveParams, track_hypotheses
 from .collision.params import CollisionModel
 from .config import knob, require
 from .grid import OccupancyGrid, points_clearance_m
@@ -239,23 +244,21 @@ class Evasion:
         self.active = False
         self._last_choice = None
 
-    def _obstacles(self, tracks: Sequence[Track], tracks_stamp_s: float, now_s: float):
-        """Predictions over ``self.ts`` from now: likely centres (n_hyp, n_t, 2) with their
-        clearances and track ids, and per moving track its sweep (position now, unit
-        heading, speed)."""
+    def _obstacles(self, tracks: Sequence[Track], tracks_stamp_s: float, now_s: float, rover_xy=None):
+        """Predictions over ``self.ts`` from now: likely centres (n_hyp, n_t, 2), one per
+        motion hypothesis of each track, with their clearances and track ids, and per moving
+        track its sweep (position now, unit heading, speed)."""
         lag = max(0.0, now_s - tracks_stamp_s)
         pos, clr, ids, sweeps = [], [], [], []
-        for tr in tracks:
-            if not tr.confirmed or now_s - tr.last_seen_s > MAX_TRACK_AGE_S:
-                continue
-            c = 0.5 * (self.vehicle.rover_diameter_m + max(float(tr.diameter_m), self.vehicle.obstacle_diameter_m))
-            t = self.ts + lag
-            pos.append(np.column_stack([tr.x_m + tr.vx_m_s * t, tr.y_m + tr.vy_m_s * t]))
-            clr.append(c)
-            ids.append(tr.id)
-            m = motion_from_track(tr, self.executive_params)
-            if m.kind == "reciprocating":
-                pos.append(m.positions(t))
+        t = self.ts + lag
+        for tr, c in self._live(tracks, now_s):
+            if tr.route is None or tr.route_seen is not None:
+                # no turn seen ahead of it (no route, or an end that is a guess): it may run on
+                pos.append(np.column_stack([tr.x_m + tr.vx_m_s * t, tr.y_m + tr.vy_m_s * t]))
+                clr.append(c)
+                ids.append(tr.id)
+            for h in track_hypotheses(tr, self.executive_params, rover_xy):
+                pos.append(h.motion.positions(t))
                 clr.append(c)
                 ids.append(tr.id)
             speed = math.hypot(tr.vx_m_s, tr.vy_m_s)
@@ -265,6 +268,20 @@ class Evasion:
                                (tr.vx_m_s / speed, tr.vy_m_s / speed), vdo, c, tr.id))
         obs = np.stack(pos) if pos else np.zeros((0, len(self.ts), 2))
         return obs, np.asarray(clr, dtype=float), ids, sweeps
+
+    def _live(self, tracks: Sequence[Track], now_s: float):
+        """(track, clearance m) of each confirmed track seen within ``MAX_TRACK_AGE_S``."""
+        for tr in tracks:
+            if tr.confirmed and now_s - tr.last_seen_s <= MAX_TRACK_AGE_S:
+                yield tr, 0.5 * (self.vehicle.rover_diameter_m
+                                 + max(float(tr.diameter_m), self.vehicle.obstacle_diameter_m))
+
+    def _measured_centres(self, tracks: Sequence[Track], tracks_stamp_s: float, now_s: float):
+        """Where each live track is now by its measured velocity (n, 2), and its clearance (n,)."""
+        lag = max(0.0, now_s - tracks_stamp_s)
+        live = list(self._live(tracks, now_s))
+        xy = np.array([(tr.x_m + tr.vx_m_s * lag, tr.y_m + tr.vy_m_s * lag) for tr, _ in live], dtype=float)
+        return xy.reshape(-1, 2), np.array([c for _, c in live], dtype=float)
 
     def _margins(self, paths: np.ndarray, obs: np.ndarray, clr: np.ndarray) -> np.ndarray:
         """(n_paths, n_t) smallest centre distance minus clearance over the likely predictions."""
@@ -320,7 +337,7 @@ class Evasion:
         vals = (x, y, yaw, speed_m_s, yaw_rate_rad_s, cmd_speed_m_s, cmd_yaw_rate_rad_s)
         if not all(math.isfinite(v) for v in vals):
             return passive("non-finite pose or command")
-        obs, clr, ids, sweeps = self._obstacles(tracks, tracks_stamp_s, now_s)
+        obs, clr, ids, sweeps = self._obstacles(tracks, tracks_stamp_s, now_s, (x, y))
         if len(ids) == 0:
             return passive("no track to evade")
         ts = self.ts
@@ -360,7 +377,8 @@ class Evasion:
         paths = rollout(x, y, yaw, speed_m_s, yaw_rate_rad_s, cand[:, 0], cand[:, 1], cand[:, 2], ts,
                         ACCEL_M_S2, YAW_ACCEL_RAD_S2)
         score = self._score(self._robust_margins(paths, obs, clr, sweeps))
-        ok = self._feasible(paths, cand, x, y, yaw, obs, clr, grid, points_xy, static_mask)
+        ok = self._feasible(paths, cand, x, y, yaw, self._measured_centres(tracks, tracks_stamp_s, now_s), grid,
+                            points_xy, static_mask)
         if not ok.any():
             return passive(f"no feasible evasion (current command: margin {nominal_worst:.2f} m)",
                            nominal_score, tid, contact_in)
@@ -380,7 +398,8 @@ class Evasion:
                   f"{w:+.2f} rad/s (score {score[k]:.2f} m)")
         return EvasionResult(True, s, w, nominal_score, float(score[k]), tid, contact_in, reason, started=not was)
 
-    def _feasible(self, paths, cand, x, y, yaw, obs, clr, grid, points_xy, static_mask) -> np.ndarray:
+    def _feasible(self, paths, cand, x, y, yaw, measured, grid, points_xy, static_mask) -> np.ndarray:
+        centres, centre_clr = measured
         radius = 0.5 * self.vehicle.rover_diameter_m
         need = radius + STATIC_MARGIN_M
         search = need + 0.5
@@ -392,9 +411,11 @@ class Evasion:
             pts = np.asarray(points_xy, dtype=float).reshape(-1, 2)
             st = np.zeros(len(pts), bool) if static_mask is None else np.asarray(static_mask, bool).reshape(-1)
             pts = pts[~st]
-            if len(pts) and len(clr):
-                d = np.hypot(*(pts[:, None, :] - obs[None, :, 0, :]).transpose(2, 0, 1))
-                near_track = (d <= (clr - radius)[None, :] + TRACK_POINT_SLACK_M).any(axis=1)
+            if len(pts) and len(centre_clr):
+                # a track's own returns lie round where it was measured (a route hypothesis
+                # starts from its projection onto the route)
+                d = np.hypot(*(pts[:, None, :] - centres[None, :, :]).transpose(2, 0, 1))
+                near_track = (d <= (centre_clr - radius)[None, :] + TRACK_POINT_SLACK_M).any(axis=1)
                 pts = pts[~near_track]
             unexplained = pts
         if len(unexplained):

@@ -21,7 +21,8 @@ Loop, per message:
   ``max_reverse_speed_m_s``, the safety layer watching behind), then the rover follows
   the trail forward again onto the remaining path and the executive re-decides (usually
   a WAIT outside the bands).
-* ``Velocity`` → the measured forward speed the executive's joint tests start from.
+* ``Velocity`` → the measured forward speed the executive's joint tests start from, and
+  the speed and yaw rate the evasion layer's rollouts start from.
 * ``GoalRequest`` → validated against the map, answered, replanned from the current pose.
 * Timers: companion heartbeat at ``HEARTBEAT_RATE_HZ``, setpoints at least at
   ``setpoint_rate_hz`` (zeros when not driving), hold on a stale pose or a silent vehicle,
@@ -215,6 +216,7 @@ class Runtime:
         self.decision: Decision | None = None
         self.trail = Trail()                            # positions driven, for retreats
         self.speed_m_s: float | None = None             # measured forward speed
+        self.yaw_rate_rad_s: float | None = None        # measured yaw rate (CCW)
         self.retreat_path: np.ndarray | None = None     # rover-first waypoints being backed along
         self.retreat_progress_m = 0.0
         self.resume_path: np.ndarray | None = None      # what to follow once backed out
@@ -402,6 +404,7 @@ class Runtime:
         elif isinstance(msg, Velocity):
             if self.pose is not None:
                 self.speed_m_s = msg.vx_m_s * math.cos(self.pose.yaw_rad) + msg.vy_m_s * math.sin(self.pose.yaw_rad)
+                self.yaw_rate_rad_s = msg.yaw_rate_rad_s
 
     def _on_vehicle(self, msg: VehicleState, now: float) -> None:
         was = self.vehicle
@@ -1133,8 +1136,10 @@ class Runtime:
         """The evasion layer over the command about to be sent (:mod:`iaco_onboard.evasion`):
         the command itself, or the manoeuvre that keeps the rover clear of a track about to
         run into it.  Starting and ending an evasion are events."""
+        # the rollouts start from the rover's measured motion (the last command only before any is measured)
         v_meas = self.speed_m_s if self.speed_m_s is not None and math.isfinite(self.speed_m_s) else self._last_cmd[0]
-        res = self.evasion.check((pose.x_m, pose.y_m, pose.yaw_rad), v_meas, self._last_cmd[1], speed, yaw_rate,
+        w_meas = self.yaw_rate_rad_s if self.yaw_rate_rad_s is not None else self._last_cmd[1]
+        res = self.evasion.check((pose.x_m, pose.y_m, pose.yaw_rad), v_meas, w_meas, speed, yaw_rate,
                                  self.t_s, self._tracks, self._last_scan_stamp_us / 1e6, self.static_grid,
                                  scan.points_xy, scan.static)
         if res.started:

@@ -209,3 +209,26 @@ def test_rollout_on_floats_gives_the_numpy_numbers(monkeypatch):
         monkeypatch.undo()
         assert floats.shape == arrays.shape == (n, len(ts), 2)
         assert np.array_equal(floats, arrays)
+
+
+def test_an_obstacle_on_its_learned_route_is_predicted_to_turn_at_the_route_end():
+    """The layer predicts a track by the executive's hypotheses: on a learned reciprocating
+    route the obstacle folds back at the route's end (Hypothesis 4), 1.5 m short of the
+    standing rover, so nothing is evaded; the same track without a route runs straight on
+    into the rover and is."""
+    ev = evasion()
+    on_route = track(6.0, 8.3, 0.0, -0.8, route=((6.0, 11.0), (6.0, 7.5)))
+    res = check(ev, [on_route])
+    assert not res.active and (res.speed_m_s, res.yaw_rate_rad_s) == (0.0, 0.0), res.reason
+    straight = track(6.0, 8.3, 0.0, -0.8)
+    res = check(evasion(), [straight])
+    assert res.active and res.track_id == 1 and res.contact_in_s < 2.0
+
+
+def test_past_a_guessed_route_end_the_obstacle_may_run_on():
+    """The same track, but its route's near end is the tracker's guess (``route_seen``): it
+    may run on past it, so its straight line still counts and the rover evades."""
+    guessed = track(6.0, 8.3, 0.0, -0.8, route=((6.0, 11.0), (6.0, 7.5)))
+    guessed = Track(**{**guessed.__dict__, "route_seen": ((6.0, 11.0), (6.0, 8.3))})
+    res = check(evasion(), [guessed])
+    assert res.active and res.track_id == 1 and res.contact_in_s < 2.0

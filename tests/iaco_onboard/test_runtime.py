@@ -727,13 +727,38 @@ def test_a_track_about_to_run_into_the_standing_rover_is_evaded_and_the_events_s
         assert started is not None, "no evasion"
         t0, event, sp = started
         gap = obstacle_y(t0) - rover[1]
-        assert 0.9 < gap < 0.9 + 0.8 * 2.0           # before contact, within the 2 s horizon
+        # before contact, within the 2 s horizon (+0.1 s: the track's cruise speed, not the fit that dips)
+        assert 0.9 < gap < 0.9 + 0.8 * (2.0 + 0.1)
         assert event["track_id"] is not None and f"track {event['track_id']}" in event["reason"]
         assert sp is not None and (sp.speed_m_s, sp.yaw_rate_rad_s) == (event["speed_m_s"], event["yaw_rate_rad_s"])
         assert (sp.speed_m_s, sp.yaw_rate_rad_s) != (0.0, 0.0)
         assert ended is not None and ended[0] > 4.2, "the evasion never ended after the obstacle turned away"
         assert ended[1] is not None and (ended[1].speed_m_s, ended[1].yaw_rate_rad_s) == (0.0, 0.0)
         assert rt.evasions >= 1
+    finally:
+        vehicle.close()
+        link.close()
+
+
+def test_evasion_rollouts_start_from_the_measured_yaw_rate_not_the_last_command(tmp_path):
+    """The evasion layer's rollouts start from the rover's motion as the vehicle reports it
+    (Velocity: forward speed and yaw rate).  Starting them from the last setpoint instead
+    made an evasion's own turn command look like the rover's state a pose later: the
+    nominal rollout curved clear, the evasion ended, and the next pose started it again."""
+    from firmware_iface import Velocity
+    name = f"can:virtual:yawrate-{uuid.uuid4().hex[:8]}"
+    link, vehicle = open_link(name, "companion"), open_link(name, "vehicle")
+    try:
+        rt = Runtime(link, config(), grid(), None, events_path=tmp_path / "events.jsonl")
+        seen = []
+        rt.evasion.check = lambda pose, v, w, *rest, **kw: seen.append((v, w)) or rt.evasion.__class__.check(
+            rt.evasion, pose, v, w, *rest, **kw)
+        rt.handle(Pose(1_000_000, 2.0, 1.5, 0.0))
+        rt.handle(ObstacleScan(1_000_000, 0.0, 2 * math.pi / 72, (10.0,) * 72, 0.1, 10.0))
+        rt._last_cmd = (0.5, 1.5)                      # an evasion's turn was the last setpoint
+        rt.handle(Velocity(1_000_000, 0.4, 0.0, 0.2))  # the rover has only begun to turn
+        rt._evade(rt.pose, 0.5, 0.0, rt.tracker.last_scan)
+        assert seen[-1] == pytest.approx((0.4, 0.2))
     finally:
         vehicle.close()
         link.close()
