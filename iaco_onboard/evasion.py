@@ -21,9 +21,10 @@ The check, on every setpoint:
   folds at its ends; a route-less track runs straight on at its cruise speed, and a track
   that slowed after cruising, or heads into a wall, also turns back), and, unless both
   ends of its route are turns seen, straight on at its measured velocity (a guessed end
-  may be too short).  All start at the track's scan stamp.  Its clearance is the paper's ``(Dr + Do) / 2`` with ``Do`` at least
-  the vehicle config's obstacle diameter.  The tracker's lost routes are not evaded: their
-  obstacle is out of view, and the executive keeps the rover out of their bands.
+  may be too short).  All start at the track's scan stamp.  Its clearance is the paper's
+  ``(Dr + Do) / 2`` with ``Do`` at least the vehicle config's obstacle diameter.  The
+  tracker's lost routes are not evaded: their obstacle is out of view, and the executive
+  keeps the rover out of their bands.
 * **Rollouts.**  The rover is a unicycle: from its measured speed and yaw rate (the
   vehicle's Velocity), speed and yaw rate move toward the command at
   ``ACCEL_M_S2`` / ``YAW_ACCEL_RAD_S2``.  The *nominal* rollout holds the command about to
