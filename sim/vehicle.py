@@ -26,11 +26,17 @@ ArduPilot Rover as it is (each behaviour from its source):
   DISTANCE_SENSOR proximity sectors are the wire-side ArduPilot emulator's
   (:mod:`sim.autopilot.ardupilot`).
 
-Valid setpoint: vehicle active (armed + GUIDED), values finite, and its ``stamp_us``
-either 0 (an unstamped link) or within [now - setpoint_timeout_s (the scenario's), now + 1 s] of the
-vehicle clock (older = stale, computed from a pose too old to act on; newer = a clock from
-another boot).  Failsafe: active, a setpoint was accepted since activation, and none valid
-for ``setpoint_timeout_s`` of sim time -> command (0, 0) (the rover model decelerates at
+Valid setpoint: vehicle active (armed + GUIDED) and values finite.  The ``agilex`` profile
+also checks its ``stamp_us``: either 0 (an unstamped link) or within [now - setpoint_timeout_s
+(the scenario's), now + 1 s] of the vehicle clock (older = stale, computed from a pose too old
+to act on; newer = a clock from another boot).  The ``ardupilot`` profile does not: stock Rover
+never reads ``time_boot_ms`` of SET_POSITION_TARGET_LOCAL_NED
+(``GCS_MAVLINK_Rover::handle_set_position_target_local_ned``, ``Rover/GCS_MAVLink_Rover.cpp``),
+so a stale setpoint acts until the 3 s GUIDED timeout; keeping setpoints fresh is the
+companion's job (its safety gate holds on a stale pose).
+
+Failsafe: active, a setpoint was accepted since activation, and none valid for the
+profile's timeout (3 s or the scenario's) of sim time -> command (0, 0) (the rover model decelerates at
 its accel limit), record an event, STATUSTEXT WARNING.  Only a fresh valid setpoint ends
 it (STATUSTEXT INFO).
 
@@ -86,7 +92,8 @@ class VehicleModel:
         self.profile = profile
         # ArduPilot's timeout is fixed in its source; the AgileX base's is the scenario's
         self.timeout_s = ARDUPILOT_GUIDED_TIMEOUT_S if profile == "ardupilot" else float(setpoint_timeout_s)
-        self.stale_s = float(setpoint_timeout_s)   # a setpoint stamped older than this is stale (both profiles)
+        # agilex only: a setpoint stamped older than this is stale (stock Rover reads no stamp)
+        self.stale_s = float(setpoint_timeout_s) if profile == "agilex" else math.inf
         self.mode = VehicleMode.HOLD if profile == "ardupilot" else VehicleMode.STANDBY
         self.armed = False
         self.failsafe = False
@@ -147,7 +154,7 @@ class VehicleModel:
         if not self.active:
             why = "not armed" if not self.armed else f"mode {self.mode.value}, not GUIDED"
             return self._reject(why, t_s)
-        if sp.stamp_us:
+        if sp.stamp_us and self.profile == "agilex":
             age = t_s - sp.stamp_us * 1e-6
             if age > self.stale_s:
                 return self._reject(f"stale stamp ({age:.2f} s old)", t_s)

@@ -40,15 +40,28 @@ def test_ardupilot_needs_arm_and_guided():
     assert any(isinstance(m, StatusText) and "ignored" in m.text for m in vm.outbox)
 
 
-def test_stale_and_future_setpoints_are_rejected():
-    vm = VehicleModel("ardupilot", 0.5)
-    vm.handle(VehicleCommand(CommandKind.ARM), 0.0)
+def test_agilex_rejects_stale_and_future_setpoints():
+    vm = VehicleModel("agilex", 0.5)
     vm.handle(VehicleCommand(CommandKind.SET_MODE, mode=VehicleMode.GUIDED), 0.0)
     vm.handle(sp(1.0), 2.0)            # computed from a pose 1 s old
     vm.handle(sp(9.0), 2.0)            # from another clock
     assert vm.counters.setpoints_accepted == 0 and vm.counters.setpoints_rejected == 2
+    assert set(vm.counters.reject_reasons) == {"stale stamp (1.00 s old)", "stamp 7.00 s in the future"}
     vm.handle(VelocitySetpoint(0, 0.4, 0.0), 2.0)  # unstamped link: accepted
     assert vm.command(2.0) == (0.4, 0.0)
+
+
+def test_ardupilot_reads_no_setpoint_stamp():
+    """Stock Rover never reads time_boot_ms of SET_POSITION_TARGET_LOCAL_NED
+    (Rover/GCS_MAVLink_Rover.cpp): a stale or future stamp acts like a fresh one."""
+    vm = VehicleModel("ardupilot", 0.5)
+    vm.handle(VehicleCommand(CommandKind.ARM), 0.0)
+    vm.handle(VehicleCommand(CommandKind.SET_MODE, mode=VehicleMode.GUIDED), 0.0)
+    vm.handle(sp(1.0, 0.3), 2.0)
+    assert vm.command(2.0) == (0.3, 0.0)
+    vm.handle(sp(9.0, 0.6), 2.1)
+    assert vm.command(2.1) == (0.6, 0.0)
+    assert vm.counters.setpoints_accepted == 2 and vm.counters.setpoints_rejected == 0
 
 
 def test_agilex_standby_until_guided():
