@@ -215,8 +215,9 @@ class Runtime:
         self.progress_m = 0.0
         self.decision: Decision | None = None
         self.trail = Trail()                            # positions driven, for retreats
-        self.speed_m_s: float | None = None             # measured forward speed
+        self.speed_m_s: float | None = None             # measured forward speed (None: none fresh)
         self.yaw_rate_rad_s: float | None = None        # measured yaw rate (CCW)
+        self._velocity_stamp_us = -1                    # vehicle stamp of the Velocity they came from
         self.retreat_path: np.ndarray | None = None     # rover-first waypoints being backed along
         self.retreat_progress_m = 0.0
         self.resume_path: np.ndarray | None = None      # what to follow once backed out
@@ -402,9 +403,25 @@ class Runtime:
         elif isinstance(msg, StatusText):
             log.info("vehicle: %s", msg.text)
         elif isinstance(msg, Velocity):
-            if self.pose is not None:
-                self.speed_m_s = msg.vx_m_s * math.cos(self.pose.yaw_rad) + msg.vy_m_s * math.sin(self.pose.yaw_rad)
-                self.yaw_rate_rad_s = msg.yaw_rate_rad_s
+            self._on_velocity(msg)
+
+    def _on_velocity(self, msg: Velocity) -> None:
+        """The rover's measured motion, from a Velocity no older than the newest one used and
+        within the pose timeout of the newest pose (a straggler from before a vehicle restart
+        or a pose jump is neither)."""
+        if self.pose is None or msg.stamp_us <= self._velocity_stamp_us \
+                or abs(msg.stamp_us - self.pose.stamp_us) > self.pose_timeout_s * 1e6:
+            return
+        self._velocity_stamp_us = msg.stamp_us
+        self.speed_m_s = msg.vx_m_s * math.cos(self.pose.yaw_rad) + msg.vy_m_s * math.sin(self.pose.yaw_rad)
+        self.yaw_rate_rad_s = msg.yaw_rate_rad_s
+
+    def measured_motion(self) -> tuple[float | None, float | None]:
+        """(forward speed m/s, yaw rate rad/s) as last measured, or (None, None) when no
+        Velocity came within the pose timeout of the newest pose."""
+        if self.speed_m_s is None or self.t_s - self._velocity_stamp_us / 1e6 > self.pose_timeout_s:
+            return None, None
+        return self.speed_m_s, self.yaw_rate_rad_s
 
     def _on_vehicle(self, msg: VehicleState, now: float) -> None:
         was = self.vehicle
@@ -495,6 +512,8 @@ class Runtime:
         self.global_path = self.active_path = None
         self.motion_health.reset()
         self._stall = None
+        self.speed_m_s = self.yaw_rate_rad_s = None      # measured on the old poses
+        self._velocity_stamp_us = -1
 
     @property
     def dropped_scans(self) -> int:
@@ -554,7 +573,7 @@ class Runtime:
                 trail = self.trail.newest_first()
                 lost_routes = self.tracker.lost_routes
                 decision = self.executive.step(t_s, self.pose.x_m, self.pose.y_m, ahead, self.grid, tracks,
-                                               trail_xy=trail, measured_speed_m_s=self.speed_m_s,
+                                               trail_xy=trail, measured_speed_m_s=self.measured_motion()[0],
                                                lost_routes=lost_routes)
                 gone = {lr.id: lr for lr in lost_routes}
                 if decision.track_id in gone and all(t.id != decision.track_id for t in tracks):
@@ -1137,8 +1156,9 @@ class Runtime:
         the command itself, or the manoeuvre that keeps the rover clear of a track about to
         run into it.  Starting and ending an evasion are events."""
         # the rollouts start from the rover's measured motion (the last command only before any is measured)
-        v_meas = self.speed_m_s if self.speed_m_s is not None and math.isfinite(self.speed_m_s) else self._last_cmd[0]
-        w_meas = self.yaw_rate_rad_s if self.yaw_rate_rad_s is not None else self._last_cmd[1]
+        v_meas, w_meas = self.measured_motion()
+        if v_meas is None:
+            v_meas, w_meas = self._last_cmd
         res = self.evasion.check((pose.x_m, pose.y_m, pose.yaw_rad), v_meas, w_meas, speed, yaw_rate,
                                  self.t_s, self._tracks, self._last_scan_stamp_us / 1e6, self.static_grid,
                                  scan.points_xy, scan.static)

@@ -764,6 +764,34 @@ def test_evasion_rollouts_start_from_the_measured_yaw_rate_not_the_last_command(
         link.close()
 
 
+def test_measured_motion_ages_out_and_is_void_after_a_vehicle_restart(tmp_path):
+    """The measured speed and yaw rate hold only within the pose timeout of the newest pose,
+    and what was measured on a clock the vehicle left behind (a restart) is void; stragglers
+    stamped by the old clock, and reordered Velocity messages, are not taken."""
+    from firmware_iface import Velocity
+    link = open_link(f"can:virtual:motion-{uuid.uuid4().hex[:8]}", "companion")
+    try:
+        rt = Runtime(link, config(), grid(), None, events_path=tmp_path / "events.jsonl")
+        assert rt.measured_motion() == (None, None)
+        rt.handle(Pose(50_000_000, 2.0, 1.5, 0.0))
+        rt.handle(Velocity(50_000_000, 0.4, 0.0, 0.2))
+        assert rt.measured_motion() == pytest.approx((0.4, 0.2))
+        rt.handle(Velocity(49_990_000, 0.9, 0.0, 0.9))          # reordered: older than the one used
+        assert rt.measured_motion() == pytest.approx((0.4, 0.2))
+        late = 50_000_000 + int(2e6 * rt.pose_timeout_s)
+        rt.handle(Pose(late, 2.0, 1.5, 0.0))                    # poses go on, no Velocity with them
+        assert rt.measured_motion() == (None, None)
+        rt.handle(Velocity(late, 0.3, 0.0, -0.1))
+        assert rt.measured_motion() == pytest.approx((0.3, -0.1))
+        rt._void_world()                                        # what a restart or a pose jump does
+        assert rt.measured_motion() == (None, None)
+        rt.pose = Pose(1_000_000, 2.0, 1.5, 0.0)                # the new clock (the restart detector is tested apart)
+        rt.handle(Velocity(late + 20_000, 0.8, 0.0, 0.5))       # a straggler of the old clock
+        assert rt.measured_motion() == (None, None)
+    finally:
+        link.close()
+
+
 def test_after_an_evasion_the_way_back_onto_the_path_keeps_off_the_walls(tmp_path):
     """An evasion leaves the rover off its path; pure pursuit would cut straight back to it
     (campaign seed 1190 grazed a wall corner so).  The rejoin goes from where the rover is
