@@ -215,7 +215,7 @@ class Runtime:
         self.progress_m = 0.0
         self.decision: Decision | None = None
         self.trail = Trail()                            # positions driven, for retreats
-        self.speed_m_s: float | None = None             # measured forward speed (None: none fresh)
+        self.speed_m_s: float | None = None             # measured forward speed (read: measured_motion())
         self.yaw_rate_rad_s: float | None = None        # measured yaw rate (CCW)
         self._velocity_stamp_us = -1                    # vehicle stamp of the Velocity they came from
         self.retreat_path: np.ndarray | None = None     # rover-first waypoints being backed along

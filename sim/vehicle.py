@@ -36,9 +36,9 @@ so a stale setpoint acts until the 3 s GUIDED timeout; keeping setpoints fresh i
 companion's job (its safety gate holds on a stale pose).
 
 Failsafe: active, a setpoint was accepted since activation, and none valid for the
-profile's timeout (3 s or the scenario's) of sim time -> command (0, 0) (the rover model decelerates at
-its accel limit), record an event, STATUSTEXT WARNING.  Only a fresh valid setpoint ends
-it (STATUSTEXT INFO).
+profile's timeout (3 s or the scenario's) of sim time -> command (0, 0) (the rover model
+decelerates at its accel limit), record an event, STATUSTEXT WARNING.  Only a fresh valid
+setpoint ends it (STATUSTEXT INFO).
 
 All times are sim-clock seconds passed in by the caller; replies accumulate in
 :attr:`VehicleModel.outbox` for the caller to send.
@@ -92,8 +92,7 @@ class VehicleModel:
         self.profile = profile
         # ArduPilot's timeout is fixed in its source; the AgileX base's is the scenario's
         self.timeout_s = ARDUPILOT_GUIDED_TIMEOUT_S if profile == "ardupilot" else float(setpoint_timeout_s)
-        # agilex only: a setpoint stamped older than this is stale (stock Rover reads no stamp)
-        self.stale_s = float(setpoint_timeout_s) if profile == "agilex" else math.inf
+        self.stale_s = float(setpoint_timeout_s)   # agilex: a setpoint stamped older than this is stale
         self.mode = VehicleMode.HOLD if profile == "ardupilot" else VehicleMode.STANDBY
         self.armed = False
         self.failsafe = False
