@@ -504,7 +504,10 @@ def fillet_corners(xy: np.ndarray, radius_m: float, clear: Callable[[np.ndarray,
     whose chords, and the straight pieces joining them, are all ``clear(a, b)``.  Arc
     radius never drops below ``radius_m``, so the path's curvature is at most 1 / radius_m
     wherever a fillet was placed; a vertex no fillet fits is kept as it is (the follower
-    drives such a corner with a reverse manoeuvre).  The first and last points are kept."""
+    drives such a corner with a reverse manoeuvre).  A vertex that turns by at most
+    ``FILLET_STEP_RAD`` (one step of an arc) is kept too: filleting a filleted path again
+    changes nothing, where it had doubled its arcs' points each time (a run with many detours
+    re-fillets the path ahead on every one).  The first and last points are kept."""
     pts = np.asarray(xy, dtype=float).reshape(-1, 2)
     if len(pts) < 3 or not radius_m > 0:
         return pts.copy()
@@ -518,8 +521,8 @@ def fillet_corners(xy: np.ndarray, radius_m: float, clear: Callable[[np.ndarray,
             continue
         u, w = u / lu, w / lw
         turn = math.acos(max(-1.0, min(1.0, float(np.dot(u, w)))))
-        if turn < 1e-3:
-            out.append(b)
+        if turn <= FILLET_STEP_RAD + 1e-9:
+            out.append(b)      # a step of an arc already (a path filleted again must not grow)
             continue
         room_in = lu if i == 1 else min(lu, 0.5 * float(seg_len[i - 1]))
         room_out = lw if i == len(pts) - 2 else 0.5 * lw

@@ -142,6 +142,13 @@ class PathShaper:
         Dr/2 + ``smoothing_margin_m``."""
         return 0.5 * self.vehicle.rover_diameter_m + self.planning.smoothing_margin_m
 
+    @property
+    def loop_free_length_m(self) -> float:
+        """The longest path (m) that visits no cell of the planning grid twice: a step of at
+        most a diagonal per free cell.  A path ahead longer than this runs in loops."""
+        res = self.grid.resolution_m
+        return float(np.count_nonzero(~self.grid.occupied)) * res * math.sqrt(2.0) + 2.0 * res
+
     def nearest_free(self, cell, grid: OccupancyGrid | None = None):
         """The rover may sit in the inflated margin (e.g. after a detour); plan from the
         nearest free cell (within 2 cells)."""

@@ -617,6 +617,17 @@ class Runtime:
                 tail = np.vstack([self.shaper.junction(d.detour_xy[-1], tail[0]), tail])
             new_path = self.shaper.drivable(np.vstack([np.asarray([[self.pose.x_m, self.pose.y_m]]),
                                                  np.asarray(d.detour_xy, dtype=float), tail]))
+            length_m = float(np.sum(np.hypot(*np.diff(new_path, axis=0).T)))
+            if length_m > self.shaper.loop_free_length_m:
+                # detours that keep rejoining each other's loops: the path ahead would only grow
+                self.decision = replace(d, action=Action.STOP, detour_xy=(), rejoin_index=None, reason=(
+                    f"{d.reason}; refused: the path ahead would be {length_m:.0f} m, longer than any "
+                    f"loop-free path on this map ({self.shaper.loop_free_length_m:.0f} m): stop"))
+                if key != self._last_decision_key:
+                    self.events.emit("decision", self.t_s, self.decision.text, Severity.WARNING,
+                                     fields=self.decision.as_dict())
+                self._last_decision_key = key
+                return
             self.active_path = new_path
             self.progress_m = 0.0
             self.stuck.reset()           # a detour is a new path: progress is measured on it

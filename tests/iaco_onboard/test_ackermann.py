@@ -141,6 +141,19 @@ def test_fillets_bound_the_curvature_keep_the_clearance_and_leave_what_does_not_
     assert np.array_equal(fillet_corners(path, R_MIN, lambda a, b: False), path)
 
 
+def test_a_filleted_path_filleted_again_is_the_same_path():
+    """The runtime fillets the path ahead again on every detour: its arcs' points must not
+    multiply (they had doubled each time; a run with a dozen detours never finished its
+    next fillet)."""
+    path = np.array([[0.0, 0.0], [5.0, 0.0], [5.0, 5.0], [10.0, 5.0], [12.0, 7.0]])
+    once = fillet_corners(path, R_MIN, lambda a, b: True)
+    assert len(once) > len(path)
+    again = once
+    for _ in range(10):
+        again = fillet_corners(again, R_MIN, lambda a, b: True)
+    assert np.array_equal(again, once)
+
+
 def test_a_filleted_right_angle_is_driven_without_a_reverse_leg_and_within_reach_of_the_path():
     f = PathFollower(FollowerParams(), CAR)
     path = fillet_corners(np.array([[0.0, 0.0], [5.0, 0.0], [5.0, 5.0]]), R_MIN, lambda a, b: True)
