@@ -450,6 +450,35 @@ def test_driving_forward_over_a_backed_out_stretch_gives_the_trail_its_own_point
         link.close()
 
 
+def test_a_detour_that_would_leave_the_path_ahead_in_loops_is_refused_and_the_rover_stops(tmp_path):
+    """Detours that rejoin each other's loops only make the path ahead longer (campaign
+    paper 46592: two tracks, a detour for each on alternate scans, the path ahead grew to
+    2 km and the run never ended).  A detour whose path ahead is longer than any loop-free
+    path on the map is refused: the path stays and the rover stops; a short one is taken."""
+    from iaco_onboard.collision import Decision
+    from iaco_onboard.safety import Action
+    link = open_link(f"can:virtual:loops-{uuid.uuid4().hex[:8]}", "companion")
+    try:
+        rt = Runtime(link, config(), grid(), (8.5, 6.5), events_path=tmp_path / "events.jsonl")
+        rt.handle(Pose(1_000_000, 1.5, 1.5, 0.0))
+        rt.pose = Pose(1_010_000, 1.5, 1.5, 0.0)
+        path = np.array([[1.5, 1.5], [6.5, 1.5], [8.5, 6.5]])
+        rt.active_path, rt.progress_m = path, 0.0
+        bound = rt.shaper.loop_free_length_m
+        laps = int(bound // 10.0) + 2                            # laps of a 3 x 3 m square: longer than the bound
+        loops = tuple(q for _ in range(laps) for q in ((2.5, 2.5), (2.5, 5.5), (5.5, 5.5), (5.5, 2.5)))
+        d = Decision(Action.DETOUR, 3, "test detour", 1.01, detour_xy=loops, rejoin_index=1)
+        rt._apply_decision(d, path[1:])
+        assert rt.active_path is path and rt.decision.action is Action.STOP
+        assert "refused" in rt.decision.reason and rt.decision.detour_xy == ()
+        ok = Decision(Action.DETOUR, 3, "test detour", 1.02, detour_xy=((2.5, 2.5), (5.5, 2.5)), rejoin_index=1)
+        rt._apply_decision(ok, path[1:])
+        assert rt.active_path is not path and rt.decision is ok
+        assert float(np.sum(np.hypot(*np.diff(rt.active_path, axis=0).T))) < bound
+    finally:
+        link.close()
+
+
 STUCK_MAP = """
 ..........
 ..........
