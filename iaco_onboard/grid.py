@@ -243,12 +243,17 @@ def step_allowed(grid: OccupancyGrid, a: Cell, b: Cell, rule: "MoveRule | str") 
     return True
 
 
+def polyline_length(points) -> float:
+    """Length of a polyline (k, 2), in the points' own unit (0 for fewer than two points)."""
+    p = np.asarray(points, dtype=float).reshape(-1, 2)
+    if len(p) < 2:
+        return 0.0
+    return float(np.sum(np.hypot(np.diff(p[:, 0]), np.diff(p[:, 1]))))
+
+
 def path_length_cells(path: Sequence[Cell]) -> float:
     """Length of a cell path in cells (Euclidean between consecutive centres)."""
-    if len(path) < 2:
-        return 0.0
-    p = np.asarray(path, dtype=float)
-    return float(np.sum(np.hypot(np.diff(p[:, 0]), np.diff(p[:, 1]))))
+    return polyline_length(path)
 
 
 def validate_path(grid: OccupancyGrid, path: Sequence[Cell], rule: "MoveRule | str") -> str | None:

@@ -26,7 +26,7 @@ import math
 
 import numpy as np
 
-from .grid import (MoveRule, OccupancyGrid, fillet_corners, point_segment_distance, pull_taut,
+from .grid import (MoveRule, OccupancyGrid, fillet_corners, point_segment_distance, polyline_length, pull_taut,
                    segment_clearance_m, shorten_with_clearance)
 from .planners import astar
 from .planners.base import PlanResult
@@ -105,7 +105,7 @@ class Trail:
         loses what is backed along and ends where the back-out does; driving ``resume``
         (:func:`resume_path`) forward afterwards replays the stretch's points."""
         back = np.asarray(back_xy, dtype=float)
-        length = float(np.sum(np.hypot(*np.diff(back, axis=0).T)))
+        length = polyline_length(back)
         kept, acc = [], 0.0
         prev = rover_xy
         for q in self.points[::-1]:

@@ -54,7 +54,7 @@ from .collision import CollisionExecutive, Decision
 from .follower import FollowerCommand, PathFollower
 from .mission import PathShaper, ProgressWatch, Trail, plan_round_routes, remaining_path, resume_path, route_bands
 from .health import MotionHealth, PoseHealth, ScanHealth, scan_layout
-from .grid import MoveRule, OccupancyGrid, inflate
+from .grid import MoveRule, OccupancyGrid, inflate, polyline_length
 from .planners import astar, iaco
 from .planners.base import PlanResult, PlanStatus, Termination
 from .rerun_log import NullRecorder
@@ -617,12 +617,12 @@ class Runtime:
                 tail = np.vstack([self.shaper.junction(d.detour_xy[-1], tail[0]), tail])
             new_path = self.shaper.drivable(np.vstack([np.asarray([[self.pose.x_m, self.pose.y_m]]),
                                                  np.asarray(d.detour_xy, dtype=float), tail]))
-            length_m = float(np.sum(np.hypot(*np.diff(new_path, axis=0).T)))
-            if length_m > self.shaper.loop_free_length_m:
+            length_m, bound_m = polyline_length(new_path), self.shaper.loop_free_length_m
+            if length_m > bound_m:
                 # detours that keep rejoining each other's loops: the path ahead would only grow
                 self.decision = replace(d, action=Action.STOP, detour_xy=(), rejoin_index=None, reason=(
                     f"{d.reason}; refused: the path ahead would be {length_m:.0f} m, longer than any "
-                    f"loop-free path on this map ({self.shaper.loop_free_length_m:.0f} m): stop"))
+                    f"loop-free path on this map ({bound_m:.0f} m): stop"))
                 if key != self._last_decision_key:
                     self.events.emit("decision", self.t_s, self.decision.text, Severity.WARNING,
                                      fields=self.decision.as_dict())
@@ -646,8 +646,7 @@ class Runtime:
         self._last_decision_key = key
 
     def _path_left_m(self) -> float:
-        seg = np.diff(np.asarray(self.active_path, dtype=float), axis=0)
-        return float(np.sum(np.hypot(seg[:, 0], seg[:, 1]))) - self.progress_m
+        return polyline_length(self.active_path) - self.progress_m
 
     def _check_stuck(self, tracks) -> None:
         """Livelock breaker.  Waits and back-outs leave the path left to drive as long as it
