@@ -50,7 +50,7 @@ from firmware_iface import (CommandAck, CommandKind, CompanionHeartbeat, Compani
 
 from .exitcodes import ExitCode
 from .evasion import Evasion
-from .collision import CollisionExecutive, Decision
+from .collision import CollisionExecutive, Decision, route_segments, scan_hypotheses
 from .follower import FollowerCommand, PathFollower
 from .mission import PathShaper, ProgressWatch, Trail, plan_round_routes, remaining_path, resume_path, route_bands
 from .health import MotionHealth, PoseHealth, ScanHealth, scan_layout
@@ -583,7 +583,7 @@ class Runtime:
                 self._apply_decision(decision, ahead)
         t4 = time.perf_counter()
         if self.active_path is not None and self.state is not State.REACHED:
-            self._check_stuck(tracks)
+            self._check_stuck(tracks, self.tracker.lost_routes)
         t5 = time.perf_counter()
         self.cycle_times_s.append(t5 - t0)
         stages = self.stage_times_s
@@ -648,40 +648,43 @@ class Runtime:
     def _path_left_m(self) -> float:
         return polyline_length(self.active_path) - self.progress_m
 
-    def _check_stuck(self, tracks) -> None:
+    def _check_stuck(self, tracks, lost_routes=()) -> None:
         """Livelock breaker.  Waits and back-outs leave the path left to drive as long as it
         was (a retreat's resume path is the trail back plus the path from where it began), so
         when it has not got ``STUCK_PROGRESS_M`` shorter for ``stuck_replan_s`` of vehicle time,
         the rover is replanned (A*) from where it stands on the planning grid with the band of
-        every confirmed track's known route blocked: centre within the executive's band
-        (clearance with its Do floor, plus ``wait_margin_m``) + ``STUCK_ROUTE_MARGIN_M`` of the
-        route, or, when that leaves no way, within (Dr + Do)/2 + ``STUCK_ROUTE_MARGIN_M``.  Seen on paper_combined: waiting at a gap
-        between two reciprocating obstacles whose joint passage never opened, for minutes,
-        while a way round both routes was free.  No such path: the timer restarts."""
+        every route the scan's hypotheses rest on blocked (``prediction.scan_hypotheses``: the
+        confirmed tracks' learned and guessed routes, and ``lost_routes``): centre within the
+        executive's band (clearance with its Do floor, plus ``wait_margin_m``) +
+        ``STUCK_ROUTE_MARGIN_M`` of the route, or, when that leaves no way, within (Dr + Do)/2
+        + ``STUCK_ROUTE_MARGIN_M``.  Seen on paper_combined: waiting at a gap between two
+        reciprocating obstacles whose joint passage never opened, for minutes, while a way
+        round both routes was free.  No such path: the timer restarts."""
         p = self.cfg.planning
         if not p.stuck_replan_s:
             return
         stuck_s = self.stuck.stalled_s(self._path_left_m(), self.t_s, p.stuck_replan_s)
-        if stuck_s is None:
+        if stuck_s is None or self.goal_xy is None:
             return
-        routed = [t for t in tracks if t.confirmed and t.route is not None]
-        if not routed or self.goal_xy is None:
+        ex = self.executive.params
+        per_track, lost = scan_hypotheses(tracks, lost_routes, (self.pose.x_m, self.pose.y_m), ex)
+        hyps = [h for _, hs in per_track for h in hs] + lost
+        routes = route_segments(hyps)
+        if not routes:
             return
-        dr, ex = self.cfg.vehicle.rover_diameter_m, self.executive.params
-        routes = [(*(tuple(map(float, e)) for e in t.route), t.diameter_m) for t in routed]
         # the executive's own band first (its Do floor and wait margin: a path one cell off a
         # route's end is still in it, and a rover replanned there waited again), then the
         # tighter (Dr + Do)/2 with the track's own Do
-        bands = route_bands(self.grid, routes, (lambda do: 0.5 * (dr + max(do, ex.min_obstacle_diameter_m))
-                                                + ex.wait_margin_m,
-                                                lambda do: 0.5 * (dr + do)))
+        bands = route_bands(self.grid, routes, (lambda do: ex.band_m(ex.clearance_m(ex.obstacle_diameter_m(do))),
+                                                ex.clearance_m))
+        ids = sorted({h.track_id for h in hyps if h.route is not None})
         here = self.grid.xy_to_cell(self.pose.x_m, self.pose.y_m)
         goal = self.grid.xy_to_cell(*self.goal_xy)
-        ids = ", ".join(str(t.id) for t in routed)
+        names = ", ".join(map(str, ids))
         result, why = plan_round_routes(self.grid, self.executive.detour_base_grid, self.rule, here, goal, bands)
         if result is None or not result.ok:
             self.events.emit("event", self.t_s, f"no progress for {stuck_s:.0f} s; no way round the routes of "
-                             f"tracks {ids} ({why}): waiting on")
+                             f"tracks {names} ({why}): waiting on")
             return
         new_path = self.shaper.waypoints(result, (self.pose.x_m, self.pose.y_m), self.goal_xy, smooth=False)   # shortcuts could cut a band
         if self.state is State.RETREATING:
@@ -694,8 +697,8 @@ class Runtime:
         self.stuck.reset()
         self.recorder.log_plan(self.t_s, "plan/active", new_path)
         self.events.emit("plan", self.t_s, f"no progress for {stuck_s:.0f} s: replanned round the routes of "
-                         f"tracks {ids} ({len(result.path)} cells, {result.length:.1f} cells long)", Severity.WARNING,
-                         stuck_s=round(stuck_s, 1), track_ids=[t.id for t in routed])
+                         f"tracks {names} ({len(result.path)} cells, {result.length:.1f} cells long)", Severity.WARNING,
+                         stuck_s=round(stuck_s, 1), track_ids=ids)
 
     def _end_retreat(self, reason: str | None) -> None:
         """Back on the path after a retreat (``reason``: logged), or cancelled (None)."""

@@ -46,7 +46,7 @@ from .joint import joint_decision
 from ..follower import FollowerParams
 from ..vehicle import VehicleParams
 from .params import CollisionModel, ExecutiveParams
-from .prediction import lost_route_hypotheses, track_hypotheses
+from .prediction import scan_hypotheses
 from .scene import Scene
 
 #: ``planner(grid, start_cell, goal_cell) -> PlanResult``; e.g.
@@ -121,12 +121,11 @@ class CollisionExecutive:
         rover = (float(rover_x_m), float(rover_y_m))
         pts = np.asarray(path_xy, dtype=float).reshape(-1, 2)
         poly = Polyline(np.vstack([np.asarray(rover)[None, :], pts]))
-        confirmed = [t for t in tracks if t.confirmed]
-        lost = lost_route_hypotheses(lost_routes, rover, p)
+        per_track, lost = scan_hypotheses(tracks, lost_routes, rover, p)
+        confirmed = [t for t, _ in per_track]
         sc = Scene(now_s, rover, poly, self._path_cells.cells(grid, poly), pts, grid, v_r, p)
         evals, every = [], []
-        for t in confirmed:
-            hyps = track_hypotheses(t, p, rover)
+        for _, hyps in per_track:
             every += hyps
             # a detour planned for one hypothesis keeps off the routes of the others too
             siblings = tuple(h.motion.swept_segment() for h in hyps if h.on_route) if len(hyps) > 1 else ()

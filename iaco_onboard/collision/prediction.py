@@ -213,6 +213,12 @@ class Hypothesis:
     on_route: bool
     motion: ObstacleMotion
 
+    @property
+    def route(self) -> tuple[XY, XY] | None:
+        """The segment (A, B) the obstacle reciprocates on under this hypothesis; None when
+        it is predicted off any route (straight on, or standing: a stale route is not one)."""
+        return (self.motion.a, self.motion.b) if self.motion.kind == "reciprocating" else None
+
 
 #: ``_hypothesis(route=...)`` default: the track's own route.
 _OWN_ROUTE = object()
@@ -305,6 +311,30 @@ def _guessed_motion_hypotheses(track: Track, params: ExecutiveParams, rover: XY 
     if math.dist(a, b) < 0.5:
         return [_hypothesis(track, "observed", params)]
     return [_hypothesis(track, "observed", params), _hypothesis(track, "seen_route", params, route=(a, b))]
+
+
+def scan_hypotheses(tracks, lost_routes, rover: XY, params: ExecutiveParams
+                    ) -> tuple[list[tuple[Track, list[Hypothesis]]], list[Hypothesis]]:
+    """One scan's hypotheses, the one prediction that the executive judges and the stuck
+    replan keeps off: every confirmed track (unconfirmed ones are ignored) with its
+    :func:`track_hypotheses`, in the tracker's order, and the hypotheses of ``lost_routes``
+    (:func:`lost_route_hypotheses`).  ``rover``: the rover's position (map m)."""
+    per_track = [(t, track_hypotheses(t, params, rover)) for t in tracks if t.confirmed]
+    return per_track, lost_route_hypotheses(lost_routes, rover, params)
+
+
+def route_segments(hypotheses) -> list[tuple[XY, XY, float]]:
+    """The routes the obstacles of ``hypotheses`` reciprocate on, once each: (A, B, the
+    obstacle's measured diameter m) of every hypothesis with a :attr:`Hypothesis.route`
+    (learned, guessed or lost)."""
+    out = []
+    for h in hypotheses:
+        if h.route is not None:
+            a, b = h.route
+            seg = ((float(a[0]), float(a[1])), (float(b[0]), float(b[1])), float(h.diameter_m))
+            if seg not in out:
+                out.append(seg)
+    return out
 
 
 def lost_route_hypotheses(lost_routes, rover: XY | None, params: ExecutiveParams,

@@ -496,7 +496,7 @@ def test_no_progress_for_stuck_replan_s_replans_round_the_tracks_routes(tmp_path
     """The livelock breaker on its own: a rover held before a gap that a track's route runs
     across (waits and back-outs leave the path left to drive as it was) is replanned round
     the route's band once stuck_replan_s of vehicle time have passed without progress, not
-    earlier, and not for an unconfirmed track."""
+    earlier, and not for an unconfirmed track; a lost route's band is kept off as a track's."""
     from iaco_onboard.runtime import State
     from iaco_onboard.tracker import Track
 
@@ -546,6 +546,20 @@ def test_no_progress_for_stuck_replan_s_replans_round_the_tracks_routes(tmp_path
         assert rt.active_path is not direct and tuple(rt.active_path[-1]) == (3.5, 2.5)
         tight = 0.5 * (0.8 + 0.6) + margin
         assert point_segment_distance(rt.active_path[1:-1], *route).min() >= tight - 1e-9
+        # the route of a dropped track (a lost route: its obstacle somewhere on it) is kept off too
+        from iaco_onboard.tracker import LostRoute
+        rt.goal_xy, rt.active_path, rt.state = (3.5, 1.5), direct, State.WAITING
+        rt.stuck.reset()
+        hold(stuck_s + 0.5, [], t0=500.0)
+        assert rt.active_path is direct                                  # nothing known: no replan
+        rt.stuck.reset()
+        for k in range(int(round((stuck_s + 0.5) / 0.1)) + 1):
+            rt.t_s = 600.0 + 0.1 * k
+            rt._check_stuck([], [LostRoute(9, *route, 1.0, 0.6, 590.0)])
+        lost = rt.active_path
+        assert lost is not direct and point_segment_distance(lost[1:-1], *route).min() >= wide - 1e-9, lost
+        plans = [r for r in rt.events.records if r.get("kind") == "plan"]
+        assert "replanned round the routes of tracks 9" in plans[-1]["reason"]
     finally:
         link.close()
 

@@ -20,7 +20,7 @@ from iaco_onboard.collision.prediction import ObstacleMotion, fold_route_positio
 from iaco_onboard.safety import Action
 from iaco_onboard.tracker import Track
 
-from paper_grid import G, c, planner, track, path_from
+from paper_grid import P1, G, c, planner, track, path_from
 
 
 def test_eq4_folding_hand_worked():
@@ -207,3 +207,23 @@ def test_a_track_that_slowed_to_a_stop_after_cruising_is_turning_not_parked(monk
     assert d_parked.action is Action.DETOUR and d_parked.test == "stationary"
     d_turning = CollisionExecutive(p, planner).step(0.0, *c(191), path_from(191), G, [turning])
     assert d_turning.test != "stationary" and d_turning.case in (2, 3)
+
+
+def test_one_scans_hypotheses_and_the_routes_they_rest_on():
+    """``scan_hypotheses``: the confirmed tracks' hypotheses (an unconfirmed one is ignored)
+    and the lost routes'; ``route_segments``: each route an obstacle reciprocates on, once —
+    a learned route, a lost route (many stand-ins, one segment), not a route-less track's
+    line and not a route the track has left (stale: it is predicted straight on)."""
+    from iaco_onboard.collision.prediction import ROUTE_STALE_M, route_segments, scan_hypotheses
+    from iaco_onboard.tracker import LostRoute
+    p = ExecutiveParams()
+    on = track(1, c(233), (1.0, 0.0), route=P1)
+    off = track(2, (c(233)[0], c(233)[1] - ROUTE_STALE_M - 0.5), (1.0, 0.0), route=P1)
+    free = track(3, c(128), (0.0, 1.0))
+    hidden = track(4, c(296), (1.0, 0.0), route=P1, confirmed=False)
+    lr = LostRoute(5, c(128), c(317), 1.0, 0.8, -3.0)
+    per_track, lost = scan_hypotheses([on, off, free, hidden], [lr], c(212), p)
+    assert [t.id for t, _ in per_track] == [1, 2, 3] and {h.track_id for h in lost} == {5} and len(lost) > 2
+    hyps = [h for _, hs in per_track for h in hs] + lost
+    assert [h.route is not None for _, hs in per_track for h in hs] == [True, False, False]
+    assert route_segments(hyps) == [(c(229), c(237), 1.0), (c(128), c(317), 0.8)]
