@@ -116,7 +116,7 @@ def joint_decision(sc: Scene, hazards: Sequence[Hazard], trail: Polyline | None,
     # better (a margin of a few tenths is within a route end's error)
     if fwd > p.passage_margin_m + (ENTRY_HYSTERESIS_M if nearly_standing else 0.0):
         return going_on, None
-    lag_back = p.reaction_time_s + v_now / p.stop_decel_m_s2 + p.retreat_speed_m_s / (2.0 * a)
+    lag_back = p.reaction_time_s + v_now / p.stop_decel_m_s2     # braking; the drive back sets off from 0
     horizon = max(3.0, lag_now + s_out / v_r)
     stay, swho = standing_margin(rover, hazards, horizon, SIM_STEP_S)
     if STAND_HORIZON_S > 0 and nearly_standing:

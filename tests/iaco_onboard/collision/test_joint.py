@@ -19,7 +19,8 @@ from iaco_onboard.collision.prediction import track_hypotheses
 from iaco_onboard.collision.joint import joint_passage
 from iaco_onboard.collision import joint
 from iaco_onboard.collision.params import SIM_STEP_S, CollisionModel, ExecutiveParams
-from iaco_onboard.collision.retreat import CORNER_SLOWDOWN_S, corner_dwells, rover_arc_at
+from iaco_onboard.collision.retreat import retreat_drive
+from iaco_onboard.collision.rover import CORNER_PAUSE_S
 from iaco_onboard.collision.rover import drive_path
 from iaco_onboard.safety import Action
 
@@ -81,14 +82,23 @@ def test_joint_passage_considers_both_tracks_together():
     assert s_in > 0.3
 
 
-def test_corner_dwells_slow_the_rover_schedule():
-    poly = Polyline(np.array([c(213), c(233), c(254)]))   # south, then south-east: a 45-degree vertex
+def test_a_retreat_is_driven_as_the_follower_drives_a_path():
+    """Backing out along a trail with a sharp vertex (south 2 m, then east 2 m): standing
+    through the braking lag, then from standstill at most the retreat speed, ramping into
+    the vertex, standing there for the turn in place, and stopping at the end."""
+    poly = Polyline(np.array([c(212), c(252), c(254)]))   # south 2 m, then east 2 m: a right angle
     p = CollisionModel.of()
-    dw = corner_dwells(poly, p)
-    assert len(dw) == 1 and dw[0][0] == pytest.approx(1.0)
-    assert dw[0][1] == pytest.approx(math.pi / 4 / p.corner_yaw_rate_rad_s + CORNER_SLOWDOWN_S)
-    s = rover_arc_at([0.5, 1.5, 1.0 + dw[0][1] + 0.5], 1.0, 0.0, dw)
-    assert s == pytest.approx([0.5, 1.0, 1.5])
+    v = p.retreat_speed_m_s
+    t, s = retreat_drive(poly, 4.0, p, 0.4)
+    assert s[0] == 0.0 and np.interp(0.39, t, s) == 0.0 and s[-1] == pytest.approx(4.0)
+    speeds = np.diff(s) / np.maximum(np.diff(t), 1e-12)
+    assert speeds.max() <= v + 1e-6
+    standing = [(float(s[i]), float(t[i + 1] - t[i])) for i in range(len(s) - 1) if s[i + 1] == s[i]]
+    turn = max(0.0, math.pi / 2 - p.turn_in_place_rad) / p.corner_yaw_rate_rad_s + CORNER_PAUSE_S
+    assert [(at, dt) for at, dt in standing if at > 0] == [(pytest.approx(2.0, abs=0.02), pytest.approx(turn))]
+    # slower than a constant retreat speed by the ramps and the turn, no more than a ramp each way per leg
+    ramps = 2 * 2 * v / (2 * min(p.start_accel_m_s2, p.follower_decel_m_s2))
+    assert 0.4 + 4.0 / v + turn < t[-1] <= 0.4 + 4.0 / v + turn + ramps + 0.3
 
 
 def test_just_inside_a_band_a_rover_that_stays_clear_standing_waits_instead_of_backing_out(monkeypatch):
