@@ -16,8 +16,8 @@ compute is here:
   keep that clearance, and corners filleted where that clearance allows (a car's to its
   turning radius, a skid rover's to the arc it drives at V_R within its yaw-rate limit).
 * :func:`resume_path`: after a back-out, the way forward again.
-* The livelock breaker's parts: :class:`ProgressWatch` (no progress for a while) and
-  :func:`plan_round_routes` (A* with the bands of the known routes blocked, :func:`route_bands`).
+* The livelock breaker's clock: :class:`ProgressWatch` (no progress for a while); its plan
+  round the known routes is :func:`iaco_onboard.plans.plan_round_routes`.
 """
 
 from __future__ import annotations
@@ -26,7 +26,7 @@ import math
 
 import numpy as np
 
-from .grid import (MoveRule, OccupancyGrid, fillet_corners, point_segment_distance, polyline_length, pull_taut,
+from .grid import (MoveRule, OccupancyGrid, fillet_corners, polyline_length, pull_taut,
                    segment_clearance_m, shorten_with_clearance)
 from .planners import astar
 from .planners.base import PlanResult
@@ -236,10 +236,6 @@ class PathShaper:
 
 #: Progress for the stuck replan: the path left to drive got this much (m) shorter.
 STUCK_PROGRESS_M = 0.5
-#: A stuck replan keeps the centre the executive's band + this (m) off each known route (or,
-#: when that finds no way, (Dr + Do)/2 + this).
-STUCK_ROUTE_MARGIN_M = 0.2
-
 
 class ProgressWatch:
     """The livelock timer: how long (vehicle s) the path left to drive has not got
@@ -265,46 +261,3 @@ class ProgressWatch:
             return None
         self._best = (left_m, now_s)
         return now_s - since_s
-
-
-def route_bands(grid: OccupancyGrid, routes, reaches) -> list[np.ndarray]:
-    """Per function of ``reaches``: the cells of ``grid`` whose centre is within
-    ``reach(diameter_m)`` + ``STUCK_ROUTE_MARGIN_M`` of any of ``routes`` ((A, B, obstacle
-    diameter m) each)."""
-    centres = grid.all_cells_center_xy()
-    bands = [np.zeros(grid.shape, dtype=bool) for _ in reaches]
-    for a, b, diameter_m in routes:
-        d = point_segment_distance(centres, a, b).reshape(grid.shape)
-        for band, reach_m in zip(bands, reaches):
-            band |= d < reach_m(diameter_m) + STUCK_ROUTE_MARGIN_M
-    return bands
-
-
-def plan_round_routes(grid: OccupancyGrid, roomy_grid: OccupancyGrid | None, rule: MoveRule, here, goal,
-                      bands) -> tuple[PlanResult | None, str]:
-    """A* from cell ``here`` to ``goal`` with the first of ``bands`` (blocked-cell masks,
-    widest first) that leaves a way blocked, on the roomy grid first, then the planning
-    grid; the rover's own cell and neighbours stay as the map has them (it waits at a
-    band's edge).  Returns (the plan, or None / a failed one; why not)."""
-    result, why = None, "the rover is off the planning grid"
-    for band in bands:
-        if band[goal]:
-            why = "the goal is on one"
-            continue
-        if not grid.is_free(here):
-            break
-        for base in (roomy_grid, grid):
-            if base is None or base.shape != grid.shape:
-                continue
-            blocked = base.occupied | band
-            r0, c0 = here
-            near = (slice(max(r0 - 1, 0), r0 + 2), slice(max(c0 - 1, 0), c0 + 2))
-            blocked[near] = base.occupied[near]
-            blocked[here] = False
-            result = astar.plan(OccupancyGrid(blocked, base.resolution_m, base.origin_xy_m), here, goal, rule)
-            if result.ok:
-                break
-        why = result.status.value if result is not None else why
-        if result is not None and result.ok:
-            break
-    return result, why

@@ -52,11 +52,11 @@ from .exitcodes import ExitCode
 from .evasion import Evasion
 from .collision import CollisionExecutive, Decision, route_segments, scan_hypotheses
 from .follower import FollowerCommand, PathFollower
-from .mission import PathShaper, ProgressWatch, Trail, plan_round_routes, remaining_path, resume_path, route_bands
+from .mission import PathShaper, ProgressWatch, Trail, remaining_path, resume_path
 from .health import MotionHealth, PoseHealth, ScanHealth, scan_layout
 from .grid import MoveRule, OccupancyGrid, inflate, polyline_length
-from .planners import astar, iaco
-from .planners.base import PlanResult, PlanStatus, Termination
+from .planners.base import PlanResult, PlanStatus
+from .plans import MissionPlanner, plan_round_routes, route_bands
 from .rerun_log import NullRecorder
 from .safety import Action, ActionRequest, SafetyMonitor, SafetyResult, arbitrate
 from .sync import SCAN_POSE_MAX_GAP_US, PoseScanSync
@@ -93,12 +93,6 @@ STAGE_SAMPLES = 100_000
 #: GUIDED / arm commands of ``engage`` are retried.
 HEARTBEAT_RATE_HZ = 1.0
 ENGAGE_RETRY_S = 1.0
-
-
-#: Detours (and the global plan) first try the map inflated by Dr/2 + this (m): the roomy map.
-DETOUR_CLEARANCE_MARGIN_M = 0.1
-#: ...the global plan keeps the roomy map's path only when it is at most this much (fraction) longer.
-ROOMY_MAX_EXTRA = 0.03
 
 
 # ---------------------------------------------------------------------- outcome
@@ -187,18 +181,19 @@ class Runtime:
         self.shaper = PathShaper(self.static_grid, self.grid, self.rule, config.planning, config.vehicle)
         self.tracker = ObstacleTracker(static_grid, config.tracker)
         self.safety = SafetyMonitor(config.safety, config.vehicle)
-        self.executive = CollisionExecutive(config.executive, self._detour_planner, vehicle=config.vehicle,
+        self.plans = MissionPlanner(static_grid, self.grid, self.rule, config.planning, config.vehicle, self.shaper,
+                                    np.random.default_rng(config.planning.seed), clock)
+        self.executive = CollisionExecutive(config.executive, self.plans.plan_detour, vehicle=config.vehicle,
                                             follower=config.follower)
         self.executive.detour_body_clearance_m = self.shaper.body_clearance_m
         # the executive's model: one prediction cache for both (iaco_onboard.collision.prediction)
         self.evasion = Evasion(config.evasion, config.vehicle, self.executive.params, self.safety)
         self.evasions = 0                       # evasion manoeuvres started
-        roomy_m = 0.5 * config.vehicle.rover_diameter_m + DETOUR_CLEARANCE_MARGIN_M
-        self.executive.detour_base_grid = inflate(static_grid, roomy_m)
+        self.executive.detour_base_grid = self.plans.roomy_grid
         if config.planning.detour_subdivision > 1:
-            self.executive.detour_fine_grid = inflate(static_grid.subdivided(config.planning.detour_subdivision), roomy_m)
+            self.executive.detour_fine_grid = inflate(static_grid.subdivided(config.planning.detour_subdivision),
+                                                      self.plans.roomy_m)
             self.executive.static_grid = static_grid
-        self.rng = np.random.default_rng(config.planning.seed)
         self._stop = threading.Event()
         self._stop_reason = ""
         # link-derived state
@@ -681,7 +676,7 @@ class Runtime:
         here = self.grid.xy_to_cell(self.pose.x_m, self.pose.y_m)
         goal = self.grid.xy_to_cell(*self.goal_xy)
         names = ", ".join(map(str, ids))
-        result, why = plan_round_routes(self.grid, self.executive.detour_base_grid, self.rule, here, goal, bands)
+        result, why = plan_round_routes(self.grid, self.plans.roomy_grid, self.rule, here, goal, bands)
         if result is None or not result.ok:
             self.events.emit("event", self.t_s, f"no progress for {stuck_s:.0f} s; no way round the routes of "
                              f"tracks {names} ({why}): waiting on")
@@ -716,7 +711,7 @@ class Runtime:
             self.state = State.DRIVING
 
     def _on_goal_request(self, msg: GoalRequest) -> None:
-        ok, reason = self._check_goal((msg.x_m, msg.y_m))
+        ok, reason = self.plans.check_goal((msg.x_m, msg.y_m))
         self.link.send(GoalResponse(msg.request_id, ok, reason))
         if ok:
             self.events.emit("event", self.t_s, f"goal ({msg.x_m:.2f}, {msg.y_m:.2f}) from {msg.source.value} accepted")
@@ -791,76 +786,23 @@ class Runtime:
         if expect is not None:
             expect(seconds)
 
-    def _check_goal(self, xy: tuple[float, float]) -> tuple[bool, str]:
-        cell = self.grid.xy_to_cell(*xy)
-        at = f"({xy[0]:.2f}, {xy[1]:.2f})"
-        if not self.static_grid.in_bounds(cell):
-            return False, f"goal {at} outside the map"
-        if self.static_grid.occupied[cell]:
-            return False, f"goal {at} in an obstacle (cell {self.grid.cell_number(cell)})"
-        if self.grid.occupied[cell]:
-            return False, f"goal {at} too close to an obstacle for a {self.cfg.vehicle.rover_diameter_m} m rover"
-        return True, ""
-
-    # ------------------------------------------------------------------ plan
     def _plan_global(self, goal: tuple[float, float]) -> PlanResult:
-        """IACO on the static map inflated by Dr/2 (Section 6, Step 2).  A roomier map
-        (Dr/2 + ``DETOUR_CLEARANCE_MARGIN_M``) is tried first, so the rover keeps off walls
-        where the map allows; the exact planner settles reachability, and when IACO's ants
-        find nothing within the budget on a reachable map, the A* path is used (and said)."""
+        """The global plan from the pose (:meth:`.plans.MissionPlanner.plan_global`), said."""
         assert self.pose is not None
-        p = self.cfg.planning
-        goal_cell = self.grid.xy_to_cell(*goal)
-        params = replace(p.iaco, smooth=False)
-        here = self.grid.xy_to_cell(self.pose.x_m, self.pose.y_m)
-        result, used = None, ""
-        options = []
-        for label, g in (("roomy", self.executive.detour_base_grid), ("inflated", self.grid)):
-            start = self.shaper.nearest_free(here, g)
-            if g.is_free(start) and g.is_free(goal_cell):
-                exact = astar.plan(g, start, goal_cell, self.rule)
-                if exact.ok:
-                    options.append((label, g, start, exact))
-        if len(options) == 2 and options[0][3].length > (1 + ROOMY_MAX_EXTRA) * options[1][3].length:
-            options = options[1:]  # keeping off walls would cost too much length: take the tight map
-        for label, g, start, exact in options[:1]:
-            result = iaco.plan(g, start, goal_cell, self.rule, params, rng=self.rng,
-                               termination=self._budget(p.global_time_budget_s))
-            used = label
-            if not result.path:
-                self.events.emit("event", self.t_s, f"IACO found no path within its budget ({result.message}); "
-                                 f"using the exact planner's", Severity.WARNING)
-                result = exact
-            break
-        if result is None:
-            start = self.shaper.nearest_free(here, self.grid)
-            result = astar.plan(self.grid, start, goal_cell, self.rule)
+        plan = self.plans.plan_global((self.pose.x_m, self.pose.y_m), goal)
+        result = plan.result
+        if plan.fell_back is not None:
+            self.events.emit("event", self.t_s, f"IACO found no path within its budget ({plan.fell_back}); "
+                             f"using the exact planner's", Severity.WARNING)
         if result.status is PlanStatus.TIMEOUT and result.path:
-            log.warning("global plan hit its %.1f s budget; using the best path so far", p.global_time_budget_s)
-        self.events.emit("plan", self.t_s, f"global plan {result.status.value} ({result.planner}, {used or 'no'} map): "
-                         f"{result.length:.2f} cells ({result.iterations} iterations)",
+            log.warning("global plan hit its %.1f s budget; using the best path so far",
+                        self.cfg.planning.global_time_budget_s)
+        self.events.emit("plan", self.t_s, f"global plan {result.status.value} ({result.planner}, "
+                         f"{plan.map_label or 'no'} map): {result.length:.2f} cells ({result.iterations} iterations)",
                          send_text=True, status=result.status.value, length_cells=result.length,
-                         start_cell=list(start), goal_cell=list(goal_cell), time_s=result.time_s, map=used,
-                         planner=result.planner)
+                         start_cell=list(plan.start), goal_cell=list(plan.goal), time_s=result.time_s,
+                         map=plan.map_label, planner=result.planner)
         return result
-
-    def _budget(self, budget_s: float) -> Termination:
-        """A planning time budget on the runtime's own clock: an in-process loop on a
-        simulated clock (which stands still while the planner runs) gets the iteration
-        budget only, and with it a seed-deterministic plan."""
-        return Termination(budget_s=budget_s, clock=self.clock)
-
-    def _detour_planner(self, grid: OccupancyGrid, start, goal) -> PlanResult:
-        p = self.cfg.planning
-        params = replace(p.iaco, ants=p.detour_ants, iterations=p.detour_iterations, smooth=False)
-        # the exact planner first settles whether a detour exists (a few ms): IACO would spend
-        # its whole budget finding none, for every sub-goal and hypothesis tried in one scan
-        exact = astar.plan(grid, start, goal, self.rule)
-        if not exact.ok:
-            return exact
-        result = iaco.plan(grid, start, goal, self.rule, params, rng=self.rng,
-                           termination=self._budget(p.detour_time_budget_s))
-        return result if result.ok and result.path else exact   # IACO out of budget: the exact path
 
     def _start_goal(self, goal: tuple[float, float], request_id: int | None) -> Outcome | None:
         # the loop blocks while it plans, and a vehicle keeps its last setpoint until its own

@@ -77,7 +77,7 @@ def test_the_progress_watch_answers_once_per_period_without_progress():
 
 def test_plan_round_routes_keeps_off_the_first_band_that_leaves_a_way():
     from iaco_onboard.grid import OccupancyGrid, point_segment_distance
-    from iaco_onboard.mission import STUCK_ROUTE_MARGIN_M, plan_round_routes, route_bands
+    from iaco_onboard.plans import STUCK_ROUTE_MARGIN_M, plan_round_routes, route_bands
     grid = OccupancyGrid(np.zeros((7, 9), dtype=bool), 1.0)
     route = ((2.0, 3.5), (6.0, 3.5))                               # across the middle row
     wide, narrow = route_bands(grid, [(*route, 0.6)], (lambda do: 5.0,                # covers everything: no way

@@ -1,5 +1,5 @@
 """The pure-core rule, exactly: the core (grid, planners, tracker, the collision layer,
-safety, health, follower, evasion, the vehicle model, pose/scan sync, mission geometry) does no I/O and imports no process, link, device, sim, logging or
+safety, health, follower, evasion, the vehicle model, pose/scan sync, mission geometry and plans) does no I/O and imports no process, link, device, sim, logging or
 plotting library.  The one exception is the numeric accelerator: numba, imported only by
 ``iaco_onboard.planners.colony_jit`` and only when a compiled solve runs (never at import),
 with the plain-numpy engine taking over when numba is missing."""
@@ -12,7 +12,7 @@ from pathlib import Path
 
 REPO = Path(__file__).resolve().parents[2]
 PKG = REPO / "iaco_onboard"
-CORE = ["grid.py", "vehicle.py", "sync.py", "mission.py", "tracker.py", "safety.py", "health.py", "follower.py", "evasion.py",
+CORE = ["grid.py", "vehicle.py", "sync.py", "mission.py", "plans.py", "tracker.py", "safety.py", "health.py", "follower.py", "evasion.py",
         *(f"collision/{p.name}" for p in sorted((PKG / "collision").glob("*.py"))),
         *(f"planners/{p.name}" for p in sorted((PKG / "planners").glob("*.py")))]
 #: never imported by a core module (third-party: links, sim, logging/plotting, YAML).
@@ -32,7 +32,7 @@ IMPORT_CORE = (
     + "".join(f"import iaco_onboard.collision.{p.stem}\n" for p in sorted((PKG / "collision").glob("*.py"))
               if p.stem != "__init__") +
     "import iaco_onboard.follower, iaco_onboard.evasion, iaco_onboard.health, iaco_onboard.config\n"
-    "import iaco_onboard.vehicle, iaco_onboard.sync, iaco_onboard.mission\n")
+    "import iaco_onboard.vehicle, iaco_onboard.sync, iaco_onboard.mission, iaco_onboard.plans\n")
 PLAN = ("import numpy as np\n"
         "from iaco_onboard.grid import OccupancyGrid\n"
         "from iaco_onboard.planners import iaco\n"

@@ -19,7 +19,7 @@ import pytest
 from firmware_iface import (CommandAck, CommandKind, GoalRequest, GoalResponse, GoalSource, ObstacleScan, Pose, StatusText,
                             VehicleCommand, VehicleMode, VehicleState, VelocitySetpoint, open_link)
 from iaco_onboard.grid import OccupancyGrid
-from iaco_onboard.mission import STUCK_ROUTE_MARGIN_M
+from iaco_onboard.plans import STUCK_ROUTE_MARGIN_M
 from iaco_onboard.runtime import REACHED_HOLD_S, ExitCode, OnboardConfig, Runtime
 from sim.autopilot import open_vehicle_link
 
@@ -560,44 +560,6 @@ def test_no_progress_for_stuck_replan_s_replans_round_the_tracks_routes(tmp_path
         assert lost is not direct and point_segment_distance(lost[1:-1], *route).min() >= wide - 1e-9, lost
         plans = [r for r in rt.events.records if r.get("kind") == "plan"]
         assert "replanned round the routes of tracks 9" in plans[-1]["reason"]
-    finally:
-        link.close()
-
-
-DETOUR_MAP = """
-..........
-..........
-.########.
-..........
-####.#####
-..........
-"""
-
-
-def test_the_detour_planner_asks_the_exact_planner_first_and_never_returns_an_unfinished_path(tmp_path, monkeypatch):
-    """Detours: A* settles whether a path exists (IACO would burn its whole budget finding
-    none, for every sub-goal and hypothesis of a scan); a path IACO leaves unfinished when its
-    budget runs out (status timeout) is replaced by A*'s, so a detour that exists is taken."""
-    from iaco_onboard.planners import iaco
-    from iaco_onboard.planners.base import PlanStatus
-    rows = DETOUR_MAP.strip().splitlines()
-    static = OccupancyGrid(np.array([[ch == "#" for ch in r] for r in rows]), 1.0)
-    link = open_link(f"can:virtual:detour-{uuid.uuid4().hex[:8]}", "companion")
-    try:
-        rt = Runtime(link, config(), static, (0.5, 0.5), events_path=tmp_path / "events.jsonl")
-        calls = []
-        real = iaco.plan
-        monkeypatch.setattr(iaco, "plan", lambda *a, **k: calls.append(a[1:3]) or real(*a, **k))
-        closed = static.with_occupied(static.occupied | (np.arange(10) == 4)[None, :] & (np.arange(6) == 4)[:, None])
-        none = rt._detour_planner(closed, (0, 0), (5, 9))
-        assert not none.ok and calls == []                       # no path: IACO never ran
-        starved = replace(rt.cfg, planning=replace(rt.cfg.planning, detour_time_budget_s=1e-6))
-        rt.cfg = starved
-        r = rt._detour_planner(static, (0, 0), (5, 9))
-        assert len(calls) == 1
-        assert r.ok and r.path[0] == (0, 0) and r.path[-1] == (5, 9), (r.status, r.message)
-        assert real(static, (0, 0), (5, 9), rt.rule, replace(rt.cfg.planning.iaco, time_budget_s=1e-6),
-                    rng=np.random.default_rng(1)).status is PlanStatus.TIMEOUT   # what it replaced
     finally:
         link.close()
 

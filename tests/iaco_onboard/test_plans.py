@@ -1,0 +1,82 @@
+"""The mission's plans (iaco_onboard.plans): goal checks, the global plan, the detour planner."""
+
+from __future__ import annotations
+
+import time
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from iaco_onboard.grid import MoveRule, OccupancyGrid, inflate
+from iaco_onboard.mission import PathShaper
+from iaco_onboard.onboard_config import OnboardConfig
+from iaco_onboard.planners import iaco
+from iaco_onboard.planners.base import PlanStatus
+from iaco_onboard.plans import DETOUR_CLEARANCE_MARGIN_M, MissionPlanner
+
+DETOUR_MAP = """
+..........
+..........
+.########.
+..........
+####.#####
+..........
+"""
+
+
+def planner_on(rows: str, seed: int = 1, rover_diameter_m: float = 0.8, **planning) -> MissionPlanner:
+    cfg = OnboardConfig().with_rover(rover_diameter_m)
+    plan = replace(cfg.planning, iaco=replace(cfg.planning.iaco, iterations=30), **planning)
+    static = OccupancyGrid(np.array([[ch == "#" for ch in r] for r in rows.strip().splitlines()]), 1.0)
+    grid = inflate(static, 0.5 * rover_diameter_m)
+    rule = MoveRule.parse(plan.rule)
+    shaper = PathShaper(static, grid, rule, plan, cfg.vehicle)
+    return MissionPlanner(static, grid, rule, plan, cfg.vehicle, shaper, np.random.default_rng(seed), time.monotonic)
+
+
+def test_the_detour_planner_asks_the_exact_planner_first_and_never_returns_an_unfinished_path(monkeypatch):
+    """Detours: A* settles whether a path exists (IACO would burn its whole budget finding
+    none, for every sub-goal and hypothesis of a scan); a path IACO leaves unfinished when its
+    budget runs out (status timeout) is replaced by A*'s, so a detour that exists is taken."""
+    plans = planner_on(DETOUR_MAP)
+    static = plans.static_grid
+    calls = []
+    real = iaco.plan
+    monkeypatch.setattr(iaco, "plan", lambda *a, **k: calls.append(a[1:3]) or real(*a, **k))
+    closed = static.with_occupied(static.occupied | (np.arange(10) == 4)[None, :] & (np.arange(6) == 4)[:, None])
+    none = plans.plan_detour(closed, (0, 0), (5, 9))
+    assert not none.ok and calls == []                       # no path: IACO never ran
+    plans.planning = replace(plans.planning, detour_time_budget_s=1e-6)
+    r = plans.plan_detour(static, (0, 0), (5, 9))
+    assert len(calls) == 1
+    assert r.ok and r.path[0] == (0, 0) and r.path[-1] == (5, 9), (r.status, r.message)
+    assert real(static, (0, 0), (5, 9), plans.rule, replace(plans.planning.iaco, time_budget_s=1e-6),
+                rng=np.random.default_rng(1)).status is PlanStatus.TIMEOUT   # what it replaced
+
+
+def test_goals_off_the_map_in_an_obstacle_or_too_tight_for_the_body_are_refused_with_a_reason():
+    plans = planner_on(DETOUR_MAP, rover_diameter_m=1.2)
+    assert plans.check_goal((0.5, 5.5)) == (True, "")
+    assert plans.check_goal((12.0, 0.5)) == (False, "goal (12.00, 0.50) outside the map")
+    ok, why = plans.check_goal((2.5, 3.5))
+    assert not ok and why.startswith("goal (2.50, 3.50) in an obstacle (cell ")
+    ok, why = plans.check_goal((0.5, 3.5))                  # free, but 0.5 m from a wall cell
+    assert not ok and why == "goal (0.50, 3.50) too close to an obstacle for a 1.2 m rover"
+    assert planner_on(DETOUR_MAP).check_goal((0.5, 3.5)) == (True, "")     # room for a 0.8 m rover
+
+
+def test_the_global_plan_keeps_off_walls_where_that_costs_little_and_is_seed_deterministic():
+    """An open room with a pillar: the roomy map (Dr/2 + DETOUR_CLEARANCE_MARGIN_M) costs
+    almost nothing extra, so the plan runs on it; two planners with one seed plan the same
+    path, and one with no way to the goal says so on no map."""
+    room = "\n".join(["............"] * 4 + [".....##....."] * 2 + ["............"] * 4)
+    a, b = planner_on(room, seed=5), planner_on(room, seed=5)
+    pa, pb = a.plan_global((0.5, 0.5), (11.5, 9.5)), b.plan_global((0.5, 0.5), (11.5, 9.5))
+    assert pa.map_label == "roomy" and pa.result.ok and pa.fell_back is None
+    assert pa.result.path == pb.result.path and pa.start == pa.result.path[0] and pa.goal == pa.result.path[-1]
+    assert a.roomy_m == pytest.approx(0.4 + DETOUR_CLEARANCE_MARGIN_M)
+    assert not a.roomy_grid.occupied[tuple(pa.result.path[1])]
+    walled = planner_on("....#....\n....#....\n....#....")
+    none = walled.plan_global((0.5, 0.5), (8.5, 0.5))
+    assert not none.result.ok and none.map_label == ""
