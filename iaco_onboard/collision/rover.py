@@ -6,8 +6,10 @@ motion can be judged clear when it is not.  Every passage test (the per-track Ca
 passage, the joint test) samples the rover on :func:`drive_path`: from its speed now up to
 V_R at ``start_accel_m_s2``, ramping down into each sharp vertex (turning by more than
 ``corner_angle_rad``) at ``follower_decel_m_s2``, turning there in place, speeding up
-again, stopping at the path's end.  The paper's own tests (Eqs 2–4, Case 3 (a)–(c)) keep
-its uniform motion.  Times s from now, arc lengths m from the rover.
+again, stopping at the path's end.  A retreat along the trail is driven on the same model
+(:func:`.retreat.retreat_drive`: from standstill at up to the retreat speed).  The paper's
+own tests (Eqs 2–4, Case 3 (a)–(c)) keep its uniform motion.  Times s from now, arc lengths
+m from the rover.
 """
 
 from __future__ import annotations
