@@ -30,7 +30,6 @@ from .grid import Cell, MoveRule, OccupancyGrid, inflate, point_segment_distance
 from .mission import PathShaper
 from .planners import astar, iaco
 from .planners.base import PlanResult, Termination
-from .vehicle import VehicleParams
 
 #: Detours (and the global plan) first try the map inflated by Dr/2 + this (m): the roomy map.
 DETOUR_CLEARANCE_MARGIN_M = 0.1
@@ -56,24 +55,18 @@ class GlobalPlan:
 
 
 class MissionPlanner:
-    """The mission's planners on one static map.  ``planning`` (the ``[planning]`` table) and
-    ``vehicle`` are held by reference; ``rng`` is the one generator of every IACO run,
-    ``clock() -> s`` the wall clock the time budgets run on."""
+    """The mission's planners for the rover ``shaper`` shapes paths for: its static map,
+    planning grid, move rule, ``[planning]`` table and vehicle model, held by reference.
+    ``rng`` is the one generator of every IACO run, ``clock() -> s`` the wall clock the time
+    budgets run on."""
 
-    def __init__(self, static_grid: OccupancyGrid, grid: OccupancyGrid, rule: MoveRule, planning,
-                 vehicle: VehicleParams, shaper: PathShaper, rng: np.random.Generator,
-                 clock: Callable[[], float]):
-        self.static_grid = static_grid
-        self.grid = grid
-        self.rule = rule
-        self.planning = planning
-        self.vehicle = vehicle
+    def __init__(self, shaper: PathShaper, rng: np.random.Generator, clock: Callable[[], float]):
         self.shaper = shaper
         self.rng = rng
         self.clock = clock
         #: Dr/2 + DETOUR_CLEARANCE_MARGIN_M (m), and the static map inflated by it
-        self.roomy_m = 0.5 * vehicle.rover_diameter_m + DETOUR_CLEARANCE_MARGIN_M
-        self.roomy_grid = inflate(static_grid, self.roomy_m)
+        self.roomy_m = 0.5 * shaper.vehicle.rover_diameter_m + DETOUR_CLEARANCE_MARGIN_M
+        self.roomy_grid = inflate(shaper.static_grid, self.roomy_m)
 
     def budget(self, budget_s: float) -> Termination:
         """A wall-time budget on :attr:`clock` (module docstring)."""
@@ -81,35 +74,36 @@ class MissionPlanner:
 
     def check_goal(self, xy: tuple[float, float]) -> tuple[bool, str]:
         """(True, "") for a goal the rover can stand at, else (False, one line naming why)."""
-        cell = self.grid.xy_to_cell(*xy)
+        static, grid = self.shaper.static_grid, self.shaper.grid
+        cell = grid.xy_to_cell(*xy)
         at = f"({xy[0]:.2f}, {xy[1]:.2f})"
-        if not self.static_grid.in_bounds(cell):
+        if not static.in_bounds(cell):
             return False, f"goal {at} outside the map"
-        if self.static_grid.occupied[cell]:
-            return False, f"goal {at} in an obstacle (cell {self.grid.cell_number(cell)})"
-        if self.grid.occupied[cell]:
-            return False, f"goal {at} too close to an obstacle for a {self.vehicle.rover_diameter_m} m rover"
+        if static.occupied[cell]:
+            return False, f"goal {at} in an obstacle (cell {grid.cell_number(cell)})"
+        if grid.occupied[cell]:
+            return False, f"goal {at} too close to an obstacle for a {self.shaper.vehicle.rover_diameter_m} m rover"
         return True, ""
 
     def plan_global(self, rover_xy: tuple[float, float], goal_xy: tuple[float, float]) -> GlobalPlan:
         """The global plan from ``rover_xy`` to ``goal_xy`` (module docstring)."""
-        p = self.planning
-        goal = self.grid.xy_to_cell(*goal_xy)
-        here = self.grid.xy_to_cell(*rover_xy)
+        p, grid, rule = self.shaper.planning, self.shaper.grid, self.shaper.rule
+        goal = grid.xy_to_cell(*goal_xy)
+        here = grid.xy_to_cell(*rover_xy)
         options = []
-        for label, g in (("roomy", self.roomy_grid), ("inflated", self.grid)):
+        for label, g in (("roomy", self.roomy_grid), ("inflated", grid)):
             start = self.shaper.nearest_free(here, g)
             if g.is_free(start) and g.is_free(goal):
-                exact = astar.plan(g, start, goal, self.rule)
+                exact = astar.plan(g, start, goal, rule)
                 if exact.ok:
                     options.append((label, g, start, exact))
         if len(options) == 2 and options[0][3].length > (1 + ROOMY_MAX_EXTRA) * options[1][3].length:
             options = options[1:]  # keeping off walls would cost too much length: take the tight map
         if not options:
-            start = self.shaper.nearest_free(here, self.grid)
-            return GlobalPlan(astar.plan(self.grid, start, goal, self.rule), "", start, goal)
+            start = self.shaper.nearest_free(here, grid)
+            return GlobalPlan(astar.plan(grid, start, goal, rule), "", start, goal)
         label, g, start, exact = options[0]
-        result = iaco.plan(g, start, goal, self.rule, replace(p.iaco, smooth=False), rng=self.rng,
+        result = iaco.plan(g, start, goal, rule, replace(p.iaco, smooth=False), rng=self.rng,
                            termination=self.budget(p.global_time_budget_s))
         if not result.path:
             return GlobalPlan(exact, label, start, goal, fell_back=result.message)
@@ -118,12 +112,12 @@ class MissionPlanner:
     def plan_detour(self, grid: OccupancyGrid, start: Cell, goal: Cell) -> PlanResult:
         """A detour's path on ``grid`` from ``start`` to the sub-goal ``goal`` (module
         docstring); the executive's :data:`~iaco_onboard.collision.executive.DetourPlanner`."""
-        p = self.planning
-        exact = astar.plan(grid, start, goal, self.rule)
+        p, rule = self.shaper.planning, self.shaper.rule
+        exact = astar.plan(grid, start, goal, rule)
         if not exact.ok:
             return exact
         params = replace(p.iaco, ants=p.detour_ants, iterations=p.detour_iterations, smooth=False)
-        result = iaco.plan(grid, start, goal, self.rule, params, rng=self.rng,
+        result = iaco.plan(grid, start, goal, rule, params, rng=self.rng,
                            termination=self.budget(p.detour_time_budget_s))
         return result if result.ok and result.path else exact   # IACO out of budget: the exact path
 

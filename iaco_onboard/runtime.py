@@ -181,8 +181,7 @@ class Runtime:
         self.shaper = PathShaper(self.static_grid, self.grid, self.rule, config.planning, config.vehicle)
         self.tracker = ObstacleTracker(static_grid, config.tracker)
         self.safety = SafetyMonitor(config.safety, config.vehicle)
-        self.plans = MissionPlanner(static_grid, self.grid, self.rule, config.planning, config.vehicle, self.shaper,
-                                    np.random.default_rng(config.planning.seed), clock)
+        self.plans = MissionPlanner(self.shaper, np.random.default_rng(config.planning.seed), clock)
         self.executive = CollisionExecutive(config.executive, self.plans.plan_detour, vehicle=config.vehicle,
                                             follower=config.follower)
         self.executive.detour_body_clearance_m = self.shaper.body_clearance_m

@@ -32,7 +32,7 @@ def planner_on(rows: str, seed: int = 1, rover_diameter_m: float = 0.8, **planni
     grid = inflate(static, 0.5 * rover_diameter_m)
     rule = MoveRule.parse(plan.rule)
     shaper = PathShaper(static, grid, rule, plan, cfg.vehicle)
-    return MissionPlanner(static, grid, rule, plan, cfg.vehicle, shaper, np.random.default_rng(seed), time.monotonic)
+    return MissionPlanner(shaper, np.random.default_rng(seed), time.monotonic)
 
 
 def test_the_detour_planner_asks_the_exact_planner_first_and_never_returns_an_unfinished_path(monkeypatch):
@@ -40,18 +40,18 @@ def test_the_detour_planner_asks_the_exact_planner_first_and_never_returns_an_un
     none, for every sub-goal and hypothesis of a scan); a path IACO leaves unfinished when its
     budget runs out (status timeout) is replaced by A*'s, so a detour that exists is taken."""
     plans = planner_on(DETOUR_MAP)
-    static = plans.static_grid
+    static = plans.shaper.static_grid
     calls = []
     real = iaco.plan
     monkeypatch.setattr(iaco, "plan", lambda *a, **k: calls.append(a[1:3]) or real(*a, **k))
     closed = static.with_occupied(static.occupied | (np.arange(10) == 4)[None, :] & (np.arange(6) == 4)[:, None])
     none = plans.plan_detour(closed, (0, 0), (5, 9))
     assert not none.ok and calls == []                       # no path: IACO never ran
-    plans.planning = replace(plans.planning, detour_time_budget_s=1e-6)
+    plans.shaper.planning = replace(plans.shaper.planning, detour_time_budget_s=1e-6)
     r = plans.plan_detour(static, (0, 0), (5, 9))
     assert len(calls) == 1
     assert r.ok and r.path[0] == (0, 0) and r.path[-1] == (5, 9), (r.status, r.message)
-    assert real(static, (0, 0), (5, 9), plans.rule, replace(plans.planning.iaco, time_budget_s=1e-6),
+    assert real(static, (0, 0), (5, 9), plans.shaper.rule, replace(plans.shaper.planning.iaco, time_budget_s=1e-6),
                 rng=np.random.default_rng(1)).status is PlanStatus.TIMEOUT   # what it replaced
 
 
