@@ -32,7 +32,8 @@ Entity paths (summarised in the README; scripts read decisions back from ``plann
                                      projected from (``pose_m_rad`` = x, y, yaw): input of ``iaco-replay``;
                                      scan entities also carry a ``scan`` sequence timeline (the order of use)
 ``planner/tracks/<id>``              tracked obstacles (circle; label says ``coasting`` while predicted unseen),
-                                     ``planner/tracks/<id>/route`` predicted route; cleared when the track is dropped
+                                     ``planner/tracks/<id>/route`` predicted route (its straight route, or the
+                                     cycle it is predicted round); cleared when the track is dropped
 ``planner/tracks/log``               each dropped track and why (unseen too long, or seen absent), once one is
 ``planner/decisions``                every decision and event as a text log entry (JSON payload)
 ``recording/dropped``                only if the writer fell behind and calls were dropped: how many (WARN, last entry)
@@ -233,9 +234,9 @@ class RerunRecorder:
             self._track_rows.setdefault(tr.id, []).append(
                 (float(t_s), float(tr.x_m), float(tr.y_m), float(tr.diameter_m) / 2,
                  f"track {tr.id} {tr.speed_m_s:.2f} m/s{state}"))
-            route = None if tr.route is None else tuple(map(tuple, tr.route))
-            if route is not None and self._routes.get(tr.id) != route:   # logged when it changes
-                self._routes[tr.id] = route
+            route, key = _drawn_route(tr)
+            if route is not None and self._routes.get(tr.id) != key:   # logged when it changes
+                self._routes[tr.id] = key
                 self._route_rows.setdefault(tr.id, []).append((float(t_s), route))
         for tid, why in dropped:
             self._flush_track(tid)      # its rows before its clear
@@ -354,6 +355,19 @@ def _send_scans(rr, rec, columns) -> None:
     for name, pts in (("scan/points", points), ("scan/unexplained", unexplained)):
         cols = rr.Points2D.columns(positions=np.concatenate(pts)).partition([len(p) for p in pts])
         rec.send_columns(_p(name), indexes=times, columns=cols)
+
+
+def _drawn_route(tr) -> tuple[tuple | None, tuple | None]:
+    """The route drawn for a track and what decides when it is drawn again: its straight
+    route (A, B), else the cycle it is predicted round (its corners to 0.25 m: the cycle's
+    ends move with the obstacle every scan)."""
+    if tr.route is not None:
+        route = tuple(map(tuple, tr.route))
+        return route, route
+    cycle = tuple(map(tuple, getattr(tr, "cycle", ()) or ()))
+    if len(cycle) < 3:
+        return None, None
+    return cycle, tuple((round(x * 4) / 4, round(y * 4) / 4) for x, y in cycle[1:-1])
 
 
 def _send_track(rr, rec, tid: int, rows, routes) -> None:

@@ -108,6 +108,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .config import knob, require
+from .cycle import find_cycle
 from .grid import OccupancyGrid, point_segment_distance
 
 XY = tuple[float, float]
@@ -226,7 +227,10 @@ class Track:
     was seen at ``min_speed_m_s`` or more (-inf: never).  ``free_travel_m``: how far (m) the
     centre can still go along the velocity before the *static* map stops it (the un-inflated
     grid, the body's leading point half a cell ahead; inf when not computed): a route-less
-    obstacle cannot run on past that, it turns or stops there."""
+    obstacle cannot run on past that, it turns or stops there.  ``cycle``: the closed path
+    (vertices, first = last = its last centre) it went round since it was last where it is
+    now, heading the same way, taking ``cycle_period_s`` (:func:`iaco_onboard.cycle.find_cycle`;
+    () when it has not come back); as of its last sighting."""
 
     id: int
     x_m: float
@@ -246,6 +250,8 @@ class Track:
     route_seen: tuple[XY, XY] | None = None
     last_moving_s: float = -math.inf
     free_travel_m: float = math.inf
+    cycle: tuple[XY, ...] = ()
+    cycle_period_s: float = 0.0
 
     def predicted_segment(self, horizon_s: float) -> tuple[XY, XY]:
         """Straight-line prediction: from now to ``horizon_s`` ahead at constant velocity."""
@@ -386,6 +392,8 @@ class _TrackState:
     turning: list = field(default_factory=list)
     free_stop: float = math.inf                       # constant-velocity travel the map allows
     absent: int = 0                                   # scans running its prediction was in view and empty
+    cycle: tuple = ()                                 # Track.cycle
+    cycle_period_s: float = 0.0                       # Track.cycle_period_s
     _diameter_memo: tuple | None = None
 
     def diameter(self, default_m: float) -> float:
@@ -757,6 +765,8 @@ class ObstacleTracker:
                 tr.speeds.popleft()
             tr.cruise = float(np.percentile(np.asarray(tr.speeds), 100 * p.cruise_speed_quantile))
         self._route(tr, (o.x_m, o.y_m), speed, len(h))
+        found = find_cycle(np.asarray(tr.centres, dtype=float)) if tr.hits >= p.confirm_hits else None
+        tr.cycle, tr.cycle_period_s = found if found is not None else ((), 0.0)
 
     def _route(self, tr: _TrackState, pos: XY, speed: float, n_hist: int) -> None:
         """Axis, turning points and route from the whole centre history (module docstring)."""
@@ -773,6 +783,11 @@ class ObstacleTracker:
             axis = _principal(rel)
             minor = float(np.std(rel @ np.array([-axis[1], axis[0]])))
             tr.axis = axis if minor <= p.max_axis_scatter_m else None
+            if tr.axis is None:
+                # not a straight mover: no reciprocating route on its principal axis (Hypothesis 4)
+                tr.route = tr.route_seen = None
+                tr.turning = []
+                return
         elif speed >= p.min_speed_m_s:
             axis = np.array([tr.vx, tr.vy]) / speed
         else:
@@ -972,7 +987,7 @@ class ObstacleTracker:
         return Track(tr.id, x, y, vx, vy, d, math.hypot(vx, vy), tr.last_seen_s, tr.hits,
                      tr.route, tr.hits >= p.confirm_hits, tr.first_seen_s, tr.cruise,
                      tuple((float(a), float(b)) for a, b in tr.turning), coasting, tr.route_seen,
-                     tr.last_moving_s, free)
+                     tr.last_moving_s, free, tr.cycle, tr.cycle_period_s)
 
 
 def _disc_seen_empty(centre: np.ndarray, radius: float, rover: np.ndarray, yaw: float, ang: np.ndarray,

@@ -112,7 +112,8 @@ def evaluate_hypothesis(sc: Scene, hyp: Hypothesis, detour: DetourFn, siblings: 
                         "re-checked every scan", now, tid, test="young")
     if motion.kind == "stationary":
         return stationary_obstacle(sc, ob, detour)
-    inters = find_intersections(grid, poly, motion.a, motion.b, rs)
+    inters = sorted((it for a, b, u0 in motion.legs() for it in find_intersections(grid, poly, a, b, rs, u0)),
+                    key=lambda it: it.s_start_m)
     if not inters:
         return Decision(Action.CONTINUE, 1, f"no intersection with track {tid}'s {motion.kind} route: continue",
                         now, tid, test="none")
@@ -149,7 +150,7 @@ def side_collision(sc: Scene, ob: Obstacle, it: Intersection) -> Decision:
         if dmin <= clr:
             hit, test = True, "window"
     band = p.band_m(clr)
-    s_in, s_out = band_interval(poly, motion.a, motion.b, band, l_rc)
+    s_in, s_out = band_interval(poly, *(it.route_leg or (motion.a, motion.b)), band, l_rc)
     pass_hit = any(passage_min_distance(poly, motion, s_in, s_out, sc.drive(v0), SIM_STEP_S)
                    <= clr + p.passage_margin_m for v0 in (v_r, 0.0))   # on at V_R, or from standstill
     inside = s_in <= 0.0

@@ -137,8 +137,9 @@ class Detours:
         if not grid.is_free(start):
             return None, f"the rover's cell {start} is not free in the static grid"
         here = np.asarray(motion.positions(0.0)[0])
-        a, b = motion.swept_segment()
-        swept = list(supercover_cells(grid.xy_to_cell(*a), grid.xy_to_cell(*b)))
+        legs = motion.swept_segments()
+        swept = list(dict.fromkeys(c for a, b in legs for c in supercover_cells(grid.xy_to_cell(*a),
+                                                                               grid.xy_to_cell(*b))))
         full = [grid.xy_to_cell(*here)] + swept
         near = [grid.xy_to_cell(*here)] + list(block_cells) + \
             [c for c in swept if math.dist(grid.cell_center_xy(c), here) <= DETOUR_OBSTACLE_BLOCK_M]
@@ -156,21 +157,21 @@ class Detours:
         reach = clr + p.detour_margin_m - 1e-9
         # the route's end farther from the rover is the less certain one (seen at long range,
         # or the sensor's range limit taken for a turn): blocked a little beyond it
-        seg_a, seg_b = _far_end_extended(a, b, rover, DETOUR_FAR_END_EXTEND_M)
+        # (a circuit has no far end: it is seen come back round)
+        route = legs if motion.kind == "circuit" else [_far_end_extended(*legs[0], rover, DETOUR_FAR_END_EXTEND_M)]
         siblings = [_far_end_extended(sa, sb, rover, DETOUR_FAR_END_EXTEND_M) for sa, sb in ob.siblings
-                    if math.dist(sa, a) > 1e-6 or math.dist(sb, b) > 1e-6]
+                    if (sa, sb) not in legs]
         # what the rover's centre keeps ``reach`` off, as segments (a point is one of length 0):
         # the whole route (full: its far end extended, the other hypotheses' routes too) and
         # the obstacle; or (near) the obstacle, the conflict stretch's cells and the route
         # within DETOUR_OBSTACLE_BLOCK_M of it
         hx = (float(here[0]), float(here[1]))
-        keep_full = [(seg_a, seg_b), (hx, hx)] + siblings
+        keep_full = list(route) + [(hx, hx)] + siblings
         keep_near = [(hx, hx)] + [(q, q) for q in (tuple(map(float, grid.cell_center_xy(c))) for c in block_cells)]
-        u_here = float(np.dot(here - np.asarray(a), np.asarray(motion._dir())))
-        lo = max(0.0, u_here - DETOUR_OBSTACLE_BLOCK_M)
-        hi = min(motion.length_m, u_here + DETOUR_OBSTACLE_BLOCK_M)
-        if hi > lo:
-            keep_near.append(tuple(tuple(map(float, np.asarray(a) + u * motion._dir())) for u in (lo, hi)))
+        u_here = motion.u0_m if motion.kind == "circuit" else \
+            float(np.dot(here - np.asarray(motion.a), np.asarray(motion._dir())))
+        near_route = motion.route_points(u_here - DETOUR_OBSTACLE_BLOCK_M, u_here + DETOUR_OBSTACLE_BLOCK_M)
+        keep_near += list(zip(near_route[:-1], near_route[1:]))
         geometry: dict[int, tuple] = {}
         for base, cells in attempts:
             if id(base) not in geometry:

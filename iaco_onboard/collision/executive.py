@@ -128,7 +128,8 @@ class CollisionExecutive:
         for _, hyps in per_track:
             every += hyps
             # a detour planned for one hypothesis keeps off the routes of the others too
-            siblings = tuple(h.motion.swept_segment() for h in hyps if h.on_route) if len(hyps) > 1 else ()
+            siblings = tuple(seg for h in hyps if h.on_route for seg in h.motion.swept_segments()) \
+                if len(hyps) > 1 else ()
             evals.append(worst_hypothesis([evaluate_hypothesis(sc, h, self.detours.plan, siblings) for h in hyps]))
         for h in lost:
             evals.append(evaluate_hypothesis(sc, h, self.detours.plan))

@@ -203,6 +203,7 @@ class Intersection:
     u_end_m: float
     c_xy: tuple[XY, ...]        # (C,) or (C1, C2)
     angle_deg: float
+    route_leg: tuple[XY, XY] | None = None     # the route segment it lies on
 
 
 def _segment_intersection(p, q, a, b) -> tuple[float, float] | None:
@@ -223,8 +224,9 @@ def _segment_intersection(p, q, a, b) -> tuple[float, float] | None:
 
 
 def find_intersections(grid: OccupancyGrid, poly: Polyline, a: XY, b: XY,
-                       rs: list | None = None) -> list[Intersection]:
-    """Group R_s ∩ DO_s into intersection points / stretches (module docstring)."""
+                       rs: list | None = None, u_offset_m: float = 0.0) -> list[Intersection]:
+    """Group R_s ∩ DO_s into intersection points / stretches (module docstring) of the
+    route segment a→b; ``u_offset_m`` is added to every ``u`` (a leg of a longer route)."""
     rs = path_cells(grid, poly) if rs is None else rs
     do = route_cells(grid, a, b)
     shared = [(c, s) for c, s, _ in rs if c in do]
@@ -254,8 +256,8 @@ def find_intersections(grid: OccupancyGrid, poly: Polyline, a: XY, b: XY,
         angle = math.degrees(math.acos(min(1.0, cosang))) if ab_len > 0 else 90.0
         if s1 - s0 >= ALONG_MIN_M and angle <= ALONG_MAX_ANGLE_DEG:
             c1, c2 = poly.point_at(s0)[0], poly.point_at(s1)[0]
-            out.append(Intersection("along", cells, s0, s1, do[cells[0]], do[cells[-1]],
-                                    ((float(c1[0]), float(c1[1])), (float(c2[0]), float(c2[1]))), angle))
+            out.append(Intersection("along", cells, s0, s1, u_offset_m + do[cells[0]], u_offset_m + do[cells[-1]],
+                                    ((float(c1[0]), float(c1[1])), (float(c2[0]), float(c2[1]))), angle, (a, b)))
             continue
         # crossing: exact segment intersection inside the run (with a cell of slack), else best cell
         best = None
@@ -282,7 +284,8 @@ def find_intersections(grid: OccupancyGrid, poly: Polyline, a: XY, b: XY,
             s_c, _ = poly.project(cxy)
             best = (s_c, u_c, cxy)
         s_c, u_c, cxy = best
-        out.append(Intersection("crossing", cells, s_c, s_c, u_c, u_c, ((float(cxy[0]), float(cxy[1])),), angle))
+        out.append(Intersection("crossing", cells, s_c, s_c, u_offset_m + u_c, u_offset_m + u_c,
+                                ((float(cxy[0]), float(cxy[1])),), angle, (a, b)))
     return out
 
 
@@ -318,8 +321,8 @@ def band_mask(pts: np.ndarray, hazards: Sequence["Hazard"], extra_m: float = 0.0
     """(n,) True where a point is inside some hazard's band (+ ``extra_m``)."""
     inside = np.zeros(len(pts), dtype=bool)
     for h in hazards:
-        a, b = h.motion.swept_segment()
-        inside |= in_band(pts, a, b, h.band_m + extra_m)
+        for a, b in h.motion.swept_segments():
+            inside |= in_band(pts, a, b, h.band_m + extra_m)
     return inside
 
 

@@ -18,7 +18,10 @@ optionally (``reverse_hypothesis_m``) a route-less track near the rover as turni
 now; a route-less track heading into the static map, once followed for
 ``WALL_TURN_MIN_SEEN_S``, as also turning back where the map stops it.  The tracker's lost
 routes (a dropped track's route, its obstacle somewhere on it) become hypotheses too
-(:func:`lost_route_hypotheses`).
+(:func:`lost_route_hypotheses`).  A track seen to come back where it was, heading the same
+way, on a path its straight route does not explain (a route with corners, a loop: the
+tracker's ``Track.cycle``), has one hypothesis: round that path again
+(:func:`cycle_hypothesis`, a ``"circuit"`` motion).
 
 Every hypothesis is a :class:`Hypothesis`: which obstacle, which kind of guess, where it is,
 how long its evidence has been followed and its :class:`ObstacleMotion`.  The per-track
@@ -32,6 +35,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..grid import point_segment_distance
 from ..tracker import Track
 from .geometry import XY
 from .params import MIN_OBSTACLE_SPEED_M_S, ExecutiveParams
@@ -44,6 +48,8 @@ WALL_TURN_MIN_SEEN_S = 1.0
 LOST_ROUTE_SEEN_WITHIN_M = 1.5
 #: A route-less track that slowed to a stop after cruising is turning, not stationary, this long (s; 0: never).
 TURNAROUND_S = 3.0
+#: A cycle whose every vertex lies this close (m) to the track's straight route is that route.
+CYCLE_ON_ROUTE_M = 0.5
 
 
 def fold_route_position(l_doc_m: float, l_do_m: float) -> tuple[float, bool]:
@@ -63,7 +69,10 @@ def fold_route_position(l_doc_m: float, l_do_m: float) -> tuple[float, bool]:
 class ObstacleMotion:
     """Predicted obstacle motion, map frame.  ``kind``: ``"reciprocating"`` on segment
     a→b (position ``u0_m`` from a, heading to b when ``forward``), ``"linear"`` from a
-    along a→b at ``speed_m_s`` (not folded), or ``"stationary"`` at a."""
+    along a→b at ``speed_m_s`` (not folded), ``"stationary"`` at a, or ``"circuit"``: round
+    the closed polyline ``vertices`` (first = last = a = b), ``u0_m`` round from a now,
+    again and again at ``speed_m_s`` (:mod:`iaco_onboard.cycle`).  Route positions ``u``
+    are arc lengths from a along the route (:meth:`legs`)."""
 
     kind: str
     a: XY
@@ -71,10 +80,40 @@ class ObstacleMotion:
     u0_m: float
     forward: bool
     speed_m_s: float
+    vertices: tuple[XY, ...] = ()
 
     @property
     def length_m(self) -> float:
+        """The route's length (m): a→b, or once round a circuit."""
+        if self.kind == "circuit":
+            return float(self._circuit()[2][-1])
         return math.dist(self.a, self.b)
+
+    def legs(self) -> tuple[tuple[XY, XY, float], ...]:
+        """The straight pieces the obstacle moves on: (start, end, u of the start m)."""
+        if self.kind != "circuit":
+            return ((self.a, self.b, 0.0),)
+        v, _, cum = self._circuit()
+        return tuple((tuple(map(float, v[i])), tuple(map(float, v[i + 1])), float(cum[i]))
+                     for i in range(len(v) - 1) if cum[i + 1] > cum[i])
+
+    def _circuit(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(vertices (n, 2), unit leg directions (n-1, 2), arc length at each vertex); cached."""
+        hit = self.__dict__.get("_legs")
+        if hit is None:
+            v = np.asarray(self.vertices, dtype=float).reshape(-1, 2)
+            seg = np.diff(v, axis=0)
+            ln = np.hypot(seg[:, 0], seg[:, 1])
+            unit = seg / np.maximum(ln, 1e-12)[:, None]
+            hit = (v, unit, np.concatenate([[0.0], np.cumsum(ln)]))
+            self.__dict__["_legs"] = hit       # a cache, not a field
+        return hit
+
+    def _on_circuit(self, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        v, unit, cum = self._circuit()
+        s = np.mod(self.u0_m + self.speed_m_s * t, cum[-1])
+        i = np.clip(np.searchsorted(cum, s, side="right") - 1, 0, len(unit) - 1)
+        return v[i] + (s - cum[i])[:, None] * unit[i], unit[i]
 
     def _dir(self) -> np.ndarray:
         """Unit direction a→b (zeros when a = b); computed once (read-only)."""
@@ -101,6 +140,8 @@ class ObstacleMotion:
         a, d = np.asarray(self.a, dtype=float), self._dir()
         if self.kind == "stationary" or self.speed_m_s <= 0:
             return np.repeat(a[None, :], len(t), axis=0)
+        if self.kind == "circuit":
+            return self._on_circuit(t)[0] if self.length_m > 0 else np.repeat(a[None, :], len(t), axis=0)
         if self.kind == "linear" or self.length_m <= 0:
             return a[None, :] + (self.speed_m_s * t)[:, None] * d[None, :]
         u, _ = self._fold(t)
@@ -111,6 +152,8 @@ class ObstacleMotion:
         d = self._dir()
         if self.kind == "stationary" or self.speed_m_s <= 0:
             return np.zeros((len(t), 2))
+        if self.kind == "circuit":
+            return self.speed_m_s * self._on_circuit(t)[1] if self.length_m > 0 else np.zeros((len(t), 2))
         if self.kind == "linear" or self.length_m <= 0:
             return np.repeat((self.speed_m_s * d)[None, :], len(t), axis=0)
         _, sign = self._fold(t)
@@ -120,14 +163,39 @@ class ObstacleMotion:
         """Earliest time (s) the obstacle is at route position ``u_m`` (inf: never)."""
         if self.kind == "stationary" or self.speed_m_s <= 0:
             return 0.0 if abs(u_m - self.u0_m) < 1e-9 else math.inf
+        if self.kind == "circuit":
+            return ((u_m - self.u0_m) % self.length_m) / self.speed_m_s if self.length_m > 0 and u_m >= 0 else math.inf
         if self.kind == "linear" or self.length_m <= 0:
             return u_m / self.speed_m_s if u_m >= 0 else math.inf
         length = self.length_m
         w0 = self.u0_m if self.forward else 2 * length - self.u0_m
         return min(((target - w0) % (2 * length)) / self.speed_m_s for target in (u_m, 2 * length - u_m))
 
-    def swept_segment(self) -> tuple[XY, XY]:
-        return (self.a, self.b)
+    def swept_segments(self) -> tuple[tuple[XY, XY], ...]:
+        """The segments the obstacle sweeps (its route's legs; a→b for the other kinds)."""
+        return tuple((a, b) for a, b, _ in self.legs())
+
+    def route_points(self, u_lo_m: float, u_hi_m: float) -> list[XY]:
+        """The route from ``u_lo_m`` to ``u_hi_m`` (m, clipped to a→b; on a circuit taken
+        round it, negative meaning before a) as a polyline: its ends and the vertices between."""
+        if self.kind != "circuit":
+            lo, hi = max(0.0, u_lo_m), min(self.length_m, u_hi_m)
+            d = self._dir()
+            return [tuple(map(float, np.asarray(self.a) + u * d)) for u in (lo, hi)] if hi > lo else []
+        v, _, cum = self._circuit()
+        total = float(cum[-1])
+        if total <= 0 or u_hi_m <= u_lo_m:
+            return []
+        hi = min(u_hi_m, u_lo_m + total)
+        inner = [k * total + float(c) for k in (-1, 0, 1) for c in cum[1:-1] if u_lo_m < k * total + float(c) < hi]
+        us = [u_lo_m] + sorted(inner) + [hi]
+        return [tuple(map(float, self._at_u(u % total))) for u in us]
+
+    def _at_u(self, u_m: float) -> np.ndarray:
+        """The point of a circuit ``u_m`` (0 <= u < length) round from a."""
+        v, unit, cum = self._circuit()
+        i = int(np.clip(np.searchsorted(cum, u_m, side="right") - 1, 0, len(unit) - 1))
+        return v[i] + (u_m - cum[i]) * unit[i]
 
 
 #: motion_from_track's answers for the tracks of the latest scans: the executive, the
@@ -191,7 +259,7 @@ def _reach_m(vdo_m_s: float, params: ExecutiveParams) -> float:
 
 
 #: The kinds of :class:`Hypothesis` (module docstring, "Motion hypotheses").
-HYPOTHESIS_KINDS = ("observed", "seen_route", "turnaround", "turned_back", "wall_turn", "lost_route")
+HYPOTHESIS_KINDS = ("observed", "seen_route", "turnaround", "turned_back", "wall_turn", "lost_route", "cycle")
 
 
 @dataclass(frozen=True)
@@ -214,10 +282,11 @@ class Hypothesis:
     motion: ObstacleMotion
 
     @property
-    def route(self) -> tuple[XY, XY] | None:
-        """The segment (A, B) the obstacle reciprocates on under this hypothesis; None when
-        it is predicted off any route (straight on, or standing: a stale route is not one)."""
-        return (self.motion.a, self.motion.b) if self.motion.kind == "reciprocating" else None
+    def route(self) -> tuple[tuple[XY, XY], ...] | None:
+        """The segments of the route the obstacle comes back on under this hypothesis (a
+        reciprocating segment (A, B), or a circuit's legs); None when it is predicted off
+        any route (straight on, or standing: a stale route is not one)."""
+        return self.motion.swept_segments() if self.motion.kind in ("reciprocating", "circuit") else None
 
 
 #: ``_hypothesis(route=...)`` default: the track's own route.
@@ -248,12 +317,44 @@ def track_hypotheses(track: Track, params: ExecutiveParams, rover: XY | None = N
     the static map within its prediction horizon (``Track.free_travel_m``) also as
     reciprocating (Hypothesis 4) with its turn there, at the wall: it cannot run on through
     it (an obstacle that just crossed the path and turns back, unseen, at a wall corner
-    meets a rover following behind it)."""
+    meets a rover following behind it).  A track with a cycle its route does not explain
+    has that one hypothesis (:func:`cycle_hypothesis`): a whole period was seen."""
+    cyc = cycle_hypothesis(track)
+    if cyc is not None:
+        return [cyc]
     hyps = _guessed_motion_hypotheses(track, params, rover)
     turned = wall_turn_hypothesis(track, params)
     if turned is not None:
         hyps.append(turned)
     return hyps
+
+
+def cycle_hypothesis(track: Track) -> Hypothesis | None:
+    """``track`` going round its :attr:`~iaco_onboard.tracker.Track.cycle` again (a
+    ``"circuit"`` motion at the cycle's length over its period), from where it is now;
+    None without a cycle, when the track is not moving, or when its learned straight route
+    already explains the cycle (every vertex within ``CYCLE_ON_ROUTE_M`` of it: Hypothesis 4
+    as the paper has it)."""
+    verts = track.cycle
+    if len(verts) < 3 or track.cycle_period_s <= 0 or float(track.speed_m_s) < MIN_OBSTACLE_SPEED_M_S:
+        return None
+    v = np.asarray(verts, dtype=float)
+    if track.route is not None:
+        a, b = (np.asarray(e, dtype=float) for e in track.route)
+        if float(np.max(point_segment_distance(v, a, b))) <= CYCLE_ON_ROUTE_M:
+            return None
+    length = float(np.sum(np.hypot(*np.diff(v, axis=0).T)))
+    if length <= 0:
+        return None
+    # where it is now along the first leg (the cycle is as of its last sighting)
+    d0 = v[1] - v[0]
+    n0 = float(np.hypot(*d0))
+    u0 = min(max(float(np.dot(np.subtract((track.x_m, track.y_m), v[0]), d0)) / n0, 0.0), n0) if n0 > 0 else 0.0
+    motion = ObstacleMotion("circuit", verts[0], verts[0], u0, True, length / track.cycle_period_s, tuple(verts))
+    # a cycle is a route seen end to end
+    return Hypothesis(track.id, "cycle", (float(track.x_m), float(track.y_m)), (float(track.vx_m_s),
+                      float(track.vy_m_s)), float(track.diameter_m), track.last_seen_s - track.first_seen_s,
+                      max(2, len(track.turning_points)), True, motion)
 
 
 def wall_turn_hypothesis(track: Track, params: ExecutiveParams) -> Hypothesis | None:
@@ -324,13 +425,12 @@ def scan_hypotheses(tracks, lost_routes, rover: XY, params: ExecutiveParams
 
 
 def route_segments(hypotheses) -> list[tuple[XY, XY, float]]:
-    """The routes the obstacles of ``hypotheses`` reciprocate on, once each: (A, B, the
-    obstacle's measured diameter m) of every hypothesis with a :attr:`Hypothesis.route`
-    (learned, guessed or lost)."""
+    """The routes the obstacles of ``hypotheses`` come back on, once each: (A, B, the
+    obstacle's measured diameter m) of every segment of every hypothesis with a
+    :attr:`Hypothesis.route` (learned, guessed, lost or a circuit)."""
     out = []
     for h in hypotheses:
-        if h.route is not None:
-            a, b = h.route
+        for a, b in h.route or ():
             seg = ((float(a[0]), float(a[1])), (float(b[0]), float(b[1])), float(h.diameter_m))
             if seg not in out:
                 out.append(seg)

@@ -113,3 +113,22 @@ def test_batched_scans_and_tracks_come_back_whole_and_in_order(tmp_path):
     clears = [i for i, r in enumerate(track2) if not r.get("Points2D:positions")]
     assert len(data) == 12 and clears and max(data) < min(clears)
     assert [r["TextLog:text"] for r in rows["/planner/tracks/log"]] == [["track 2 dropped: unseen too long"]]
+
+
+def test_a_track_predicted_round_a_cycle_has_the_cycle_drawn_as_its_route(tmp_path):
+    """No straight route, a cycle: the cycle is the route drawn, again only when its corners
+    move (its ends follow the obstacle every scan)."""
+    path = tmp_path / "planner.rrd"
+    rec = RerunRecorder(path)
+    for k in range(10):
+        x = 0.05 * k
+        corner = 4.0 if k < 6 else 5.0                     # the cycle's corners change once
+        cycle = ((x, 0.0), (corner, 0.0), (corner, 2.0), (0.0, 2.0), (x, 0.0))
+        live = [SimpleNamespace(id=3, x_m=x, y_m=0.0, diameter_m=0.6, speed_m_s=0.5, route=None, cycle=cycle)]
+        rec.log_tracks(0.1 * k, live)
+        rec.flush_due()
+    rec.close()
+    rows = read_rrd(path)
+    strips = [r["LineStrips2D:strips"][0] for r in rows["/planner/tracks/3/route"]]
+    assert len(strips) == 2
+    assert sorted(float(s[1][0]) for s in strips) == [4.0, 5.0] and all(len(s) == 5 for s in strips)

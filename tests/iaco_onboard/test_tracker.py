@@ -532,3 +532,35 @@ def test_only_a_nearer_wall_with_room_behind_it_cuts_a_cluster():
     off.update(0.0, 10.5, 5.5, 1.57, a, r)
     (o_off,) = off.last_observations
     assert o_off.occluded == 0 and o_off.x_m > o.x_m + 0.1       # the visible arc's centre: biased right
+
+
+def test_an_obstacle_going_round_a_block_has_no_straight_route_but_a_cycle():
+    """Its centres do not lie on a line (Hypothesis 4 does not hold): no reciprocating route
+    on the principal axis; once it is back where it was, heading the same way, its cycle."""
+    g = walled_grid(20, blocks=())
+    tr = ObstacleTracker(g)
+    rng = np.random.default_rng(5)
+    corners = [(6.0, 12.0), (12.0, 12.0), (12.0, 15.0), (6.0, 15.0)]
+    perim = 18.0
+
+    def at(t):
+        s = (0.6 * t) % perim
+        for a, b in zip(corners, corners[1:] + corners[:1]):
+            ln = math.dist(a, b)
+            if s <= ln:
+                return a[0] + (b[0] - a[0]) * s / ln, a[1] + (b[1] - a[1]) * s / ln
+            s -= ln
+        return corners[0]
+
+    pose = lambda t: (9.0, 5.0, 1.57)  # noqa: E731  below the loop, in plain view of all of it
+    tracks = run(tr, g, pose, lambda t: [(*at(t), 0.35)], 0.9 * perim / 0.6, rng=rng, noise_m=0.02)
+    assert len(tracks) == 1 and tracks[0].route is None and tracks[0].cycle == ()
+    for k in range(int(0.9 * perim / 0.6 / 0.1) + 1, int(1.3 * perim / 0.6 / 0.1)):
+        t = k * 0.1
+        a, r = raycast(g, pose(t), [(*at(t), 0.35)], rng=rng, noise_m=0.02)
+        tracks = tr.update(t, *pose(t), a, r)
+    (track,) = tracks
+    assert track.route is None
+    assert track.cycle_period_s == pytest.approx(perim / 0.6, abs=1.0)
+    for corner in corners:
+        assert min(math.dist(v, corner) for v in track.cycle) < 0.6

@@ -227,3 +227,30 @@ def test_one_scans_hypotheses_and_the_routes_they_rest_on():
     hyps = [h for _, hs in per_track for h in hs] + lost
     assert [h.route is not None for _, hs in per_track for h in hs] == [True, False, False]
     assert route_segments(hyps) == [(c(229), c(237), 1.0), (c(128), c(317), 0.8)]
+
+
+def test_a_track_seen_going_round_is_predicted_round_its_cycle():
+    """A cycle (iaco_onboard.cycle) that its straight route does not explain is the one
+    hypothesis: a circuit at the cycle's length over its period, its legs the route."""
+    import math
+
+    from iaco_onboard.collision.prediction import track_hypotheses
+    from iaco_onboard.collision.params import ExecutiveParams
+    from iaco_onboard.tracker import Track
+
+    square = ((0.0, 0.0), (4.0, 0.0), (4.0, 2.0), (0.0, 2.0), (0.0, 0.0))
+    tr = Track(1, 0.0, 0.0, 0.5, 0.0, 0.7, 0.5, 30.0, 300, ((1.0, 1.0), (3.0, 1.0)), True, first_seen_s=0.0,
+               cruise_speed_m_s=0.5, turning_points=((1.0, 1.0), (3.0, 1.0)), cycle=square, cycle_period_s=24.0)
+    (h,) = track_hypotheses(tr, ExecutiveParams())
+    assert h.kind == "cycle" and h.motion.kind == "circuit"
+    assert h.motion.speed_m_s == 0.5 and h.motion.length_m == 12.0
+    np.testing.assert_allclose(h.motion.positions([2.0, 12.0, 24.0]), [[1.0, 0.0], [4.0, 2.0], [0.0, 0.0]], atol=1e-9)
+    assert h.route == tuple(zip(square[:-1], square[1:]))
+    assert math.isclose(h.motion.time_to_u(6.0), 12.0)
+    # a cycle on its own straight route is that route (Hypothesis 4)
+    back_and_forth = ((1.0, 1.0), (3.0, 1.2), (1.0, 1.0))
+    on_route = Track(1, 1.0, 1.0, 0.5, 0.0, 0.7, 0.5, 30.0, 300, ((1.0, 1.0), (3.0, 1.0)), True,
+                     cruise_speed_m_s=0.5, turning_points=((1.0, 1.0), (3.0, 1.0)), cycle=back_and_forth,
+                     cycle_period_s=8.0)
+    assert [h.kind for h in track_hypotheses(on_route, ExecutiveParams())] == ["observed"]
+
