@@ -37,7 +37,7 @@ import sim.loop as sim_loop  # noqa: E402
 from iaco_onboard import tracker as tracker_mod  # noqa: E402
 from iaco_onboard.collision.prediction import track_hypotheses  # noqa: E402
 from sim.campaign.families import make_case  # noqa: E402
-from sim.campaign.sil import run_sil  # noqa: E402
+from sim.campaign.sil import load_planner_config, run_sil  # noqa: E402
 
 HORIZONS_S = (2.0, 4.0)
 MATCH_M = 1.0
@@ -64,8 +64,6 @@ def measure(family: str, seed: int, work: Path) -> list[tuple[bool, list[float]]
     case = make_case(family, seed, work)
     if not case.feasible:
         return []
-    from sim.campaign.sil import load_planner_config
-
     params["executive"] = load_planner_config(None, 0.8).executive
     tracker_mod.ObstacleTracker.update, sim_loop.Simulation.__init__ = recording_update, recording_init
     try:

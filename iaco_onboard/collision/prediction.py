@@ -110,10 +110,14 @@ class ObstacleMotion:
         return hit
 
     def _on_circuit(self, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(positions, unit headings) at times ``t`` (s from now) round a circuit."""
+        return self._circuit_at(np.mod(self.u0_m + self.speed_m_s * t, self.length_m))
+
+    def _circuit_at(self, u_m: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(points, unit leg directions) of a circuit at arc lengths ``u_m`` (0 <= u < length) from a."""
         v, unit, cum = self._circuit()
-        s = np.mod(self.u0_m + self.speed_m_s * t, cum[-1])
-        i = np.clip(np.searchsorted(cum, s, side="right") - 1, 0, len(unit) - 1)
-        return v[i] + (s - cum[i])[:, None] * unit[i], unit[i]
+        i = np.clip(np.searchsorted(cum, u_m, side="right") - 1, 0, len(unit) - 1)
+        return v[i] + (u_m - cum[i])[:, None] * unit[i], unit[i]
 
     def _dir(self) -> np.ndarray:
         """Unit direction a→b (zeros when a = b); computed once (read-only)."""
@@ -188,14 +192,8 @@ class ObstacleMotion:
             return []
         hi = min(u_hi_m, u_lo_m + total)
         inner = [k * total + float(c) for k in (-1, 0, 1) for c in cum[1:-1] if u_lo_m < k * total + float(c) < hi]
-        us = [u_lo_m] + sorted(inner) + [hi]
-        return [tuple(map(float, self._at_u(u % total))) for u in us]
-
-    def _at_u(self, u_m: float) -> np.ndarray:
-        """The point of a circuit ``u_m`` (0 <= u < length) round from a."""
-        v, unit, cum = self._circuit()
-        i = int(np.clip(np.searchsorted(cum, u_m, side="right") - 1, 0, len(unit) - 1))
-        return v[i] + (u_m - cum[i]) * unit[i]
+        us = np.array([u_lo_m] + sorted(inner) + [hi])
+        return [(float(x), float(y)) for x, y in self._circuit_at(np.mod(us, total))[0]]
 
 
 #: motion_from_track's answers for the tracks of the latest scans: the executive, the
@@ -306,8 +304,14 @@ def _hypothesis(track: Track, kind: str, params: ExecutiveParams, *, v=None, spe
         speed = float(track.speed_m_s) if speed is None else float(speed)
         motion = _motion((float(track.x_m), float(track.y_m)), np.array(v, dtype=float), speed,
                          float(track.cruise_speed_m_s), route, params)
+    return _of_track(track, kind, v, motion, len(track.turning_points), route is not None)
+
+
+def _of_track(track: Track, kind: str, v: XY, motion: ObstacleMotion, turning_points: int,
+              on_route: bool) -> Hypothesis:
+    """The :class:`Hypothesis` of ``track`` moving as ``motion`` (velocity ``v`` m/s)."""
     return Hypothesis(track.id, kind, (float(track.x_m), float(track.y_m)), v, float(track.diameter_m),
-                      track.last_seen_s - track.first_seen_s, len(track.turning_points), route is not None, motion)
+                      track.last_seen_s - track.first_seen_s, turning_points, on_route, motion)
 
 
 def track_hypotheses(track: Track, params: ExecutiveParams, rover: XY | None = None) -> list[Hypothesis]:
@@ -352,9 +356,8 @@ def cycle_hypothesis(track: Track) -> Hypothesis | None:
     u0 = min(max(float(np.dot(np.subtract((track.x_m, track.y_m), v[0]), d0)) / n0, 0.0), n0) if n0 > 0 else 0.0
     motion = ObstacleMotion("circuit", verts[0], verts[0], u0, True, length / track.cycle_period_s, tuple(verts))
     # a cycle is a route seen end to end
-    return Hypothesis(track.id, "cycle", (float(track.x_m), float(track.y_m)), (float(track.vx_m_s),
-                      float(track.vy_m_s)), float(track.diameter_m), track.last_seen_s - track.first_seen_s,
-                      max(2, len(track.turning_points)), True, motion)
+    return _of_track(track, "cycle", (float(track.vx_m_s), float(track.vy_m_s)), motion,
+                     max(2, len(track.turning_points)), True)
 
 
 def wall_turn_hypothesis(track: Track, params: ExecutiveParams) -> Hypothesis | None:
