@@ -31,10 +31,12 @@ Beyond the paper: an obstacle already within the clearance ahead → STOP (re-ev
 every scan); a track seen for less than ``MIN_TRACK_AGE_S`` counts only for that STOP; a
 *stationary* track (slower than ``MIN_OBSTACLE_SPEED_M_S``, seen for
 ``MIN_STATIONARY_AGE_S``) within the clearance of the path is a new static obstacle →
-DETOUR round it (:func:`stationary_obstacle`); a (c) conflict with a route not yet seen to
-turn at both ends, while the track is younger than ``detour_learn_s`` and the meeting more
-than ``side_act_within_s`` away, is a WAIT (a detour round half a route rejoins the path on
-its unseen rest); a conflict with the obstacle moving the *same* way → WAIT T_RW (follow
+DETOUR round it (:func:`stationary_obstacle`); a (c) conflict with a track not yet seen to
+turn at all (no route, only its velocity), while the track is younger than
+``detour_learn_s`` and the meeting more than ``side_act_within_s`` away, is a WAIT (a detour
+round a straight-on guess keeps off neither where the obstacle came from nor where it turns:
+with one turn seen the route is Hypothesis 4's, its other end guessed out to the static map,
+and a detour keeps off it and beyond); a conflict with the obstacle moving the *same* way → WAIT T_RW (follow
 at a distance); a track ahead moving the same way whose route is not seen end to end is
 not followed onto its line (test ``"follow"``).
 No free sub-goal or no detour → WAIT (the reason says why).
@@ -236,13 +238,12 @@ def frontal_collision(sc: Scene, ob: Obstacle, it: Intersection, detour: DetourF
     if t_meet > p.detour_act_within_s:
         return Decision(Action.CONTINUE, 3, f"frontal collision with track {hyp.track_id} predicted on {span} in "
                         f"{t_meet:.1f} s: continue, re-checked every scan", test="(c)", **common)
-    if (hyp.turning_points < 2 and t_meet > p.side_act_within_s
+    if (hyp.turning_points < 1 and t_meet > p.side_act_within_s
             and hyp.followed_s < p.detour_learn_s):
-        # beyond the paper: a detour around a route seen to turn at one end only would
-        # rejoin the path where the unseen rest of the route may lie: wait (the rover
-        # is still far from the meeting) until both ends are seen, or detour_learn_s
+        # beyond the paper: a track never seen to turn has no route yet, only a straight-on
+        # guess: wait (the rover is still far from the meeting) until it turns, or detour_learn_s
         return Decision(Action.WAIT, 3, f"frontal collision with track {hyp.track_id} on {span} in {t_meet:.1f} s: "
-                        f"its route is not seen end to end yet: wait {t_rw:.1f} s at {at} before planning a "
+                        f"it has not been seen to turn yet: wait {t_rw:.1f} s at {at} before planning a "
                         "detour", wait_s=t_rw, test="(c)", **common)
     return detour_or_wait(sc, ob, detour, s2, t_rw, f"frontal collision with track {hyp.track_id} on {span} in "
                           f"{t_meet:.1f} s", 3, "(c)", common, block_cells=it.cells)

@@ -2,12 +2,16 @@
 sub-goal mode"): a local path round the conflict area, rejoining the global path past it.
 
 The injected planner (``planner(grid, start_cell, goal_cell) -> PlanResult``) plans on a
-grid with the conflict area blocked: every cell whose centre is closer than
-``(Dr + Do) / 2 + detour_margin_m`` to the obstacle's swept route segment — its end farther
-from the rover (the less certain one) pushed on by ``DETOUR_FAR_END_EXTEND_M``, and the
-routes of the track's other motion hypotheses — or to the obstacle itself; when that seals
-the map only the obstacle, the C1..C2 cells and the route within
-``DETOUR_OBSTACLE_BLOCK_M`` of the obstacle.  The sub-goal is the first free core path cell
+grid with the conflict area blocked: every cell whose centre is closer than ``reach`` to
+the obstacle's swept route segment — its end farther from the rover (the less certain
+one) pushed on by ``DETOUR_FAR_END_EXTEND_M``, and the routes of the track's other motion
+hypotheses — or to the obstacle itself; when that seals the map only the obstacle, the
+C1..C2 cells and the route within ``DETOUR_OBSTACLE_BLOCK_M`` of the obstacle.  ``reach``
+is first the clearance ``(Dr + Do) / 2``, then the route's band (clearance +
+``wait_margin_m``): a detour at the clearance is taken only when the rover, driven along
+it as the follower drives (:mod:`.rover`), keeps off the predicted obstacle what the joint
+passage test wants for entering a band (one beside the route would be held at the band's
+edge while the obstacle goes to and fro).  The sub-goal is the first free core path cell
 past C2 (or 2 / 4 m further on) that lies off the whole route's band.  It returns
 the detour waypoints (m, map frame), the index of the remaining path where it rejoins, the
 sub-goal and the planning time (s, wall clock: reported, never decided on).
@@ -35,7 +39,10 @@ from ..grid import Cell, OccupancyGrid, point_segment_distance, pull_taut, segme
 from ..planners.base import PlanResult
 from ..planners.smoothing import shorten
 from .cases import Obstacle
-from .geometry import XY, path_cells
+from .geometry import XY, Polyline, path_cells
+from .joint import ENTRY_HYSTERESIS_M
+from .params import SIM_STEP_S
+from .rover import drive_path, passage_min_distance
 from .scene import Scene
 
 #: When blocking the whole route seals the map, the route is blocked this far (m) either side of the obstacle.
@@ -143,7 +150,6 @@ class Detours:
         full = [grid.xy_to_cell(*here)] + swept
         near = [grid.xy_to_cell(*here)] + list(block_cells) + \
             [c for c in swept if math.dist(grid.cell_center_xy(c), here) <= DETOUR_OBSTACLE_BLOCK_M]
-        res = sub = g2 = kept_out = None
         msgs = []
         # the roomy base (static map inflated by Dr/2 + margin: no zero-margin corridors), on
         # finer cells when there is one (a gap narrower than a map cell between a wall and the
@@ -153,8 +159,13 @@ class Detours:
             roomy = self.fine_grid
         bases = [b for b in (roomy, grid) if b is not None and _same_extent(b, grid)]
         bases = bases[:1]  # never the tight grid after a roomy one: a zero-margin corridor grazes walls
-        attempts = [(base, cells) for base in bases for cells in ((full, near) if block_cells else (full,))]
-        reach = clr + p.detour_margin_m - 1e-9
+        # each keep-out (full, then near) first at the clearance, then at the route's band: a
+        # detour at the clearance may run beside the route, where the passage test holds the
+        # rover at the band's edge while the obstacle goes to and fro; it is taken only when
+        # the rover, driven along it (:mod:`.rover`), keeps what the joint test wants to enter
+        reaches = (clr - 1e-9, p.band_m(clr) - 1e-9)
+        attempts = [(reach, base, cells) for cells in ((full, near) if block_cells else (full,))
+                    for reach in reaches for base in bases]
         # the route's end farther from the rover is the less certain one (seen at long range,
         # or the sensor's range limit taken for a turn): blocked a little beyond it
         # (a circuit has no far end: it is seen come back round)
@@ -173,7 +184,7 @@ class Detours:
         near_route = motion.route_points(u_here - DETOUR_OBSTACLE_BLOCK_M, u_here + DETOUR_OBSTACLE_BLOCK_M)
         keep_near += list(zip(near_route[:-1], near_route[1:]))
         geometry: dict[int, tuple] = {}
-        for base, cells in attempts:
+        for reach, base, cells in attempts:
             if id(base) not in geometry:
                 # cell centres (map frame) of this base, their distances to the whole route
                 # and the obstacle, and the path's cells on it
@@ -187,7 +198,7 @@ class Detours:
             # leaves the rover riding the band out with the obstacle coming back to that end
             on_band = (to_route < reach).reshape(base.shape)
             # the rover centre must stay clear of the obstacle's body: blocked where a cell
-            # centre is closer than the clearance to the swept route segment
+            # centre is closer than ``reach`` to the swept route segment
             # (full) or to the obstacle / the conflict stretch / the route near it (near)
             keepout = keep_full if cells is full else keep_near
             dist = to_route if cells is full else _keepout_distance(centres, keep_near)
@@ -207,14 +218,26 @@ class Detours:
             g = base.with_occupied(combined)
             for cand in candidates:
                 r = self._cached(g, start, cand[0])
-                if r.ok and r.path:
-                    res, sub, g2, kept_out = r, cand, g, keepout
-                    break
-                msgs.append(f"the planner found none: {r.message or r.status.value}")
-            if res is not None:
-                break
-        if res is None:
-            return None, msgs[0] + (f" ({len(msgs)} attempts)" if len(msgs) > 1 else "")
+                if not (r.ok and r.path):
+                    msgs.append(f"the planner found none: {r.message or r.status.value}")
+                    continue
+                detour_xy = self._taut(r, g, cand, rover, grid, keepout, reach)
+                if reach < reaches[-1]:
+                    held = self._held(sc, ob, detour_xy)
+                    if held is not None:
+                        msgs.append(f"the detour keeping the clearance passes {held:.2f} m from the obstacle")
+                        break
+                s_sub = poly.project(g.cell_center_xy(cand[0]))[0]
+                # path_xy[i] sits at arc length cum[i + 1] of the polyline [rover] + path_xy
+                rejoin = int(np.searchsorted(poly.cum[1:], s_sub + 1e-6, side="left"))
+                rejoin = min(rejoin, len(pts))
+                return (detour_xy, rejoin, detour_xy[-1], time.perf_counter() - t0), ""
+        return None, msgs[0] + (f" ({len(msgs)} attempts)" if len(msgs) > 1 else "")
+
+    def _taut(self, res: PlanResult, g2: OccupancyGrid, sub: tuple, rover: XY, grid: OccupancyGrid,
+              kept_out: Sequence[tuple[XY, XY]], reach: float) -> tuple:
+        """The planned cells ``res.path`` on ``g2`` as shortened waypoints (m), the rover first
+        left out."""
         if self.body_clearance_m > 0 and g2.resolution_m < grid.resolution_m and \
                 self.static_grid is not None:
             # on fine cells the blocked neighbours of every cell lie a quarter cell away: a
@@ -230,9 +253,16 @@ class Detours:
             taut = g2.cells_center_xy(np.asarray(shorten_with_clearance(g2, list(res.path), self.body_clearance_m)))
         else:
             taut = g2.cells_center_xy(np.asarray(shorten(g2, list(res.path))))
-        detour_xy = tuple(tuple(map(float, q)) for q in taut)
-        s_sub = poly.project(g2.cell_center_xy(sub[0]))[0]
-        # path_xy[i] sits at arc length cum[i + 1] of the polyline [rover] + path_xy
-        rejoin = int(np.searchsorted(poly.cum[1:], s_sub + 1e-6, side="left"))
-        rejoin = min(rejoin, len(pts))
-        return (detour_xy, rejoin, detour_xy[-1], time.perf_counter() - t0), ""
+        return tuple(tuple(map(float, q)) for q in taut)
+
+    @staticmethod
+    def _held(sc: Scene, ob: Obstacle, detour_xy: tuple) -> float | None:
+        """The closest approach (m) of ``ob``'s motion to the rover driven along the detour
+        as the follower drives it (on at V_R, or from standstill), when it is within what
+        the joint passage test wants for entering a band (clearance + ``passage_margin_m``
+        + :data:`.joint.ENTRY_HYSTERESIS_M`: it would hold the rover); else None."""
+        poly = Polyline(np.vstack([np.asarray(sc.rover, dtype=float)[None, :], np.asarray(detour_xy, dtype=float)]))
+        worst = min(passage_min_distance(poly, ob.motion, 0.0, poly.total,
+                                         drive_path(poly, v0, sc.v_r, sc.params), SIM_STEP_S)
+                    for v0 in (sc.v_r, 0.0))
+        return worst if worst <= ob.clearance_m + sc.params.passage_margin_m + ENTRY_HYSTERESIS_M else None

@@ -47,11 +47,10 @@ class ExecutiveParams:
     start_accel_m_s2: float = knob(1.0, "acceleration assumed when the rover sets off or speeds up to V_R")
     reverse_hypothesis_m: float = knob(0.0, "a moving track on no learned route this close to the rover may also "
                                             "turn back now (0: never)")
-    detour_margin_m: float = knob(0.0, "a detour keeps the clearance + this off the obstacle and its route")
     retreat_margin_m: float = knob(0.5, "a retreat along the trail ends this far outside every band")
     unknown_route_horizon_s: float = knob(5.0, "a track on no learned route is predicted straight on for this long")
-    detour_learn_s: float = knob(10.0, "a track younger than this is neither detoured round head-on nor "
-                                       "followed before both its route ends are seen")
+    detour_learn_s: float = knob(10.0, "a track younger than this is not detoured round head-on before it is "
+                                       "seen to turn, nor followed before both its route ends are seen")
 
     def validate(self) -> None:
         require(self.detour_act_within_s >= self.side_act_within_s, "detour_act_within_s must be >= side_act_within_s")
@@ -61,7 +60,6 @@ class ExecutiveParams:
         require(self.reaction_time_s >= 0, "reaction_time_s must be >= 0")
         require(self.start_accel_m_s2 > 0, "start_accel_m_s2 must be > 0")
         require(self.reverse_hypothesis_m >= 0, "reverse_hypothesis_m must be >= 0")
-        require(self.detour_margin_m >= 0, "detour_margin_m must be >= 0")
         require(self.retreat_margin_m >= 0, "retreat_margin_m must be >= 0")
         require(self.unknown_route_horizon_s > 0, "unknown_route_horizon_s must be > 0")
         require(self.detour_learn_s >= 0, "detour_learn_s must be >= 0")

@@ -247,18 +247,19 @@ def test_unconfirmed_tracks_are_ignored():
     assert (d.action, d.case) == (Action.CONTINUE, 0)
 
 
-def test_frontal_detour_waits_until_the_route_is_seen_end_to_end():
-    """A head-on track whose route has been seen to turn at one end only: a detour would
-    rejoin the path where the unseen rest of the route may lie, so the rover waits (the
-    meeting is still > side_act_within_s away); once both ends are seen it detours."""
+def test_frontal_detour_waits_until_the_track_is_seen_to_turn():
+    """A head-on track never seen to turn has only a straight-on guess for a route: the
+    rover waits (the meeting is still > side_act_within_s away); once it has been seen to
+    turn at one end (Hypothesis 4's route, the other end guessed) it detours."""
     ex = CollisionExecutive(detour_planner=planner)
     path = path_from(128)
+    straight = track(2, c(233), (-1 / SQ2, 1 / SQ2), None)
+    d = ex.step(0.0, *c(128), path, G, [straight])
+    assert (d.action, d.case, d.test) == (Action.WAIT, 3, "(c)") and "not been seen to turn" in d.reason
+    ex.reset()
     half = track(2, c(233), (-1 / SQ2, 1 / SQ2), (c(170), c(233)))
     half = Track(**{**half.__dict__, "turning_points": (c(233),)})
     d = ex.step(0.0, *c(128), path, G, [half])
-    assert (d.action, d.case, d.test) == (Action.WAIT, 3, "(c)") and "end to end" in d.reason
-    ex.reset()
-    d = ex.step(0.0, *c(128), path, G, [track(2, c(233), (-1 / SQ2, 1 / SQ2), (c(170), c(233)))])
     assert d.action is Action.DETOUR
     # a detour keeps every cell centre at least the clearance off the route
     band = 1.0

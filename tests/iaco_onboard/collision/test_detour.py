@@ -82,8 +82,9 @@ def _polyline_length(pts) -> float:
 def test_a_frontal_detour_on_finer_cells_takes_the_gap_map_cells_seal():
     """paper_frontal: between the wall block above row 6 and the route's start near 170 the
     rover's centre has a 0.8 m wide corridor (0.6 m off the wall, 1 m off the route), but no
-    map-cell centre lies in it: on map cells the detour went 25 m round the block (and its
-    fallback, which blocks only the obstacle's stretch, came 0.9 m from the route).  On half
+    map-cell centre lies in it: on map cells the detour goes 25 m round the block (and its
+    fallback, which blocks only the obstacle's stretch, came 0.9 m from the route), or, as
+    that long way meets the obstacle coming back on the rover model, none is taken.  On half
     cells it takes the gap, about 14.5 m, keeping (Dr + Do)/2 off the route and Dr/2 + 0.1 m
     off the walls on every segment after shortening."""
     from iaco_onboard.grid import point_segment_distance
@@ -92,10 +93,10 @@ def test_a_frontal_detour_on_finer_cells_takes_the_gap_map_cells_seal():
     do_s2 = Track(1, *n(191), -1 / SQ2, 1 / SQ2, 1.0, 1.0, 0.0, 10, (b, a), True, -8.0, 1.0, (a, b))
     coarse = executive(False).step(0.0, *n(86), path, grid, [do_s2])
     fine = executive(True).step(0.0, *n(86), path, grid, [do_s2])
-    assert coarse.action is Action.DETOUR and fine.action is Action.DETOUR, (coarse.reason, fine.reason)
-    coarse_pts = [n(86)] + list(coarse.detour_xy)
+    assert coarse.action in (Action.DETOUR, Action.WAIT) and fine.action is Action.DETOUR, (coarse.reason, fine.reason)
+    if coarse.action is Action.DETOUR:
+        assert _polyline_length([n(86)] + list(coarse.detour_xy)) > 20.0
     fine_pts = [n(86)] + list(fine.detour_xy)
-    assert _polyline_length(coarse_pts) > 20.0
     assert _polyline_length(fine_pts) < 16.0, fine.detour_xy
     assert len(fine.detour_xy) <= 8                     # shortened, not a staircase of half cells
     assert float(point_segment_distance(np.asarray(fine_pts), a, b).min()) >= 1.0
@@ -153,3 +154,31 @@ def test_a_fine_detour_grid_is_matched_by_cell_counts_not_float_sizes():
     assert _same_extent(g.subdivided(3), g) and _same_extent(g, g.subdivided(3)) and _same_extent(g, g)
     assert not _same_extent(OccupancyGrid(np.zeros((5, 12), dtype=bool), 0.1, (0.4, -0.2)).subdivided(3), g)
     assert not _same_extent(OccupancyGrid(np.zeros((5, 13), dtype=bool), 0.1, (0.3, -0.2)).subdivided(3), g)
+
+
+def test_a_detour_beside_the_route_that_the_passage_test_would_hold_is_planned_off_the_band(monkeypatch):
+    """Open map, the path along row 10, a head-on track reciprocating on row 10 (cols 6..13).
+    A detour keeping only the clearance (1 m) off the route runs beside it on row 9, where the
+    obstacle going to and fro passes the rover 1 m off: the joint passage test would hold it
+    at the band's edge, as in a campaign run that waited there for 100 s.  Driven on the rover
+    model it is rejected, and the detour keeps the band (clearance + wait_margin_m) off the
+    route; with that check switched off it comes within the band."""
+    from iaco_onboard.collision.detour import Detours
+    from iaco_onboard.collision.params import ExecutiveParams
+    from iaco_onboard.grid import point_segment_distance
+    from paper_grid import G, track
+    row = lambda k: G.cell_center_xy((10, k))  # noqa: E731
+    path = [row(k) for k in range(4, 19)]
+    a, b = row(6), row(13)
+    band = ExecutiveParams().band_m(1.0)
+
+    def closest(d) -> float:   # of the waypoints (a coarse detour's shortcuts check the static map only)
+        return float(point_segment_distance(np.asarray(d.detour_xy), a, b).min())
+
+    obstacle = track(1, row(12), (-1.0, 0.0), (b, a))
+    d = CollisionExecutive(detour_planner=planner).step(0.0, *row(3), path, G, [obstacle])
+    assert d.action is Action.DETOUR, d.reason
+    assert closest(d) >= band - 1e-6, d.detour_xy
+    monkeypatch.setattr(Detours, "_held", staticmethod(lambda sc, ob, xy: None))
+    loose = CollisionExecutive(detour_planner=planner).step(0.0, *row(3), path, G, [obstacle])
+    assert loose.action is Action.DETOUR and 1.0 - 1e-6 <= closest(loose) < band, loose.detour_xy
