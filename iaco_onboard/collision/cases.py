@@ -34,11 +34,11 @@ every scan); a track seen for less than ``MIN_TRACK_AGE_S`` counts only for that
 DETOUR round it (:func:`stationary_obstacle`); a (c) conflict with a track not yet seen to
 turn at all (no route, only its velocity), while the track is younger than
 ``detour_learn_s`` and the meeting more than ``side_act_within_s`` away, is a WAIT (a detour
-round a straight-on guess keeps off neither where the obstacle came from nor where it turns:
-with one turn seen the route is Hypothesis 4's, its other end guessed out to the static map,
-and a detour keeps off it and beyond); a conflict with the obstacle moving the *same* way → WAIT T_RW (follow
-at a distance); a track ahead moving the same way whose route is not seen end to end is
-not followed onto its line (test ``"follow"``).
+round a straight-on guess keeps off neither where the obstacle came from nor where it
+turns; with one turn seen the route is Hypothesis 4's, its other end guessed out to the
+static map, and a detour keeps off it and beyond); a conflict with the obstacle moving the
+*same* way → WAIT T_RW (follow at a distance); a track ahead moving the same way whose
+route is not seen end to end is not followed onto its line (test ``"follow"``).
 No free sub-goal or no detour → WAIT (the reason says why).
 """
 
