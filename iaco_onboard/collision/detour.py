@@ -12,7 +12,7 @@ is first the clearance ``(Dr + Do) / 2``, then the route's band (clearance +
 it as the follower drives (:mod:`.rover`), keeps off the predicted obstacle what the joint
 passage test wants for entering a band (one beside the route would be held at the band's
 edge while the obstacle goes to and fro).  The sub-goal is the first free core path cell
-past C2 (or 2 / 4 m further on) that lies off the whole route's band.  It returns
+past C2 (or 2 / 4 m further on) that lies as far off the whole route as ``reach``.  It returns
 the detour waypoints (m, map frame), the index of the remaining path where it rejoins, the
 sub-goal and the planning time (s, wall clock: reported, never decided on).
 
@@ -129,11 +129,12 @@ class Detours:
         return result
 
     def plan(self, sc: Scene, ob: Obstacle, s_end: float, block_cells=()) -> tuple[tuple | None, str]:
-        """The conflict area blocked for the detour, inflated by the clearance: first the
-        obstacle's whole swept route and its cell; when that seals the map (a corridor),
-        only the stretch C1..C2 (``block_cells``), the obstacle's cell and its route within
-        ``DETOUR_OBSTACLE_BLOCK_M`` of it.  Up to three sub-goals each: the first free
-        path cell past C2 off the whole route's band, then 2 m and 4 m further on."""
+        """The conflict area blocked for the detour, inflated by the clearance and then by
+        the band (module docstring): first the obstacle's whole swept route and its cell;
+        when that seals the map (a corridor), only the stretch C1..C2 (``block_cells``), the
+        obstacle's cell and its route within ``DETOUR_OBSTACLE_BLOCK_M`` of it.  Up to three
+        sub-goals each: the first free path cell past C2 as far off the whole route as the
+        attempt keeps (clearance or band), then 2 m and 4 m further on."""
         p, rover, poly, rs, pts, grid = sc.params, sc.rover, sc.poly, sc.path_cells, sc.pts, sc.grid
         motion, clr = ob.motion, ob.clearance_m
         if self.planner is None:
@@ -193,7 +194,7 @@ class Detours:
                 geometry[id(base)] = (centres, _keepout_distance(centres, keep_full), base_rs)
             centres, to_route, base_rs = geometry[id(base)]
             start = base.xy_to_cell(*rover)
-            # a sub-goal never lies on the route's band, even when only the obstacle's stretch
+            # a sub-goal never lies within reach of the whole route, even when only the obstacle's stretch
             # is blocked (near): rejoining the path inside it — e.g. at the route's end cell —
             # leaves the rover riding the band out with the obstacle coming back to that end
             on_band = (to_route < reach).reshape(base.shape)
