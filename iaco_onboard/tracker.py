@@ -41,14 +41,17 @@ Pipeline per scan (:meth:`ObstacleTracker.update`):
    ``max(D_chord, occluded_diameter_m)`` (the chord estimate: the circle fit of a partial arc
    is no size estimate).  Without it the centre stands at the occlusion edge, is "seen
    absent" and dropped while the obstacle drives on along a hidden route.
-5. **Association.**  Tracks are predicted to the scan time (:meth:`_TrackState.predict`:
-   along the learned route, folding at its ends, when there is one; else at constant
-   velocity, stopped where the static map's free space along the motion ends); greedy
+5. **Association.**  Tracks are predicted to the scan time (:meth:`_TrackState.predict`,
+   by the one obstacle motion model, :class:`iaco_onboard.motion.ObstacleMotion`, that the
+   collision layer's hypotheses use too: round the track's cycle when one was seen that its
+   route does not explain; else along the learned route, folding at its ends, when there is
+   one; else at constant velocity, stopped where the static map's free space along the
+   motion ends); greedy
    nearest pairs within ``min(gate_m + 0.5 * max_speed_m_s * dt, gate_max_m)``; unmatched
    observations start tentative tracks; a track is *confirmed* after ``confirm_hits``
    hits.  A tentative track expires when unseen for ``expiry_s``; a confirmed one
    *coasts* (reported at its predicted position, flagged ``coasting``) for up to
-   ``coast_s`` — ``route_coast_s`` once it has a route — so an obstacle hidden behind a
+   ``coast_s`` — ``route_coast_s`` once it has a route or a cycle — so an obstacle hidden behind a
    wall keeps its id, history and phase on its route; a coasting track whose predicted disc
    lies in plain view and empty for ``absent_scans`` scans running is dropped (negative
    evidence, :meth:`ObstacleTracker._absence`).  **Merges:**
@@ -110,6 +113,7 @@ import numpy as np
 from .config import knob, require
 from .cycle import find_cycle
 from .grid import OccupancyGrid, point_segment_distance
+from .motion import ObstacleMotion, route_explains_cycle
 
 XY = tuple[float, float]
 
@@ -252,10 +256,6 @@ class Track:
     free_travel_m: float = math.inf
     cycle: tuple[XY, ...] = ()
     cycle_period_s: float = 0.0
-
-    def predicted_segment(self, horizon_s: float) -> tuple[XY, XY]:
-        """Straight-line prediction: from now to ``horizon_s`` ahead at constant velocity."""
-        return ((self.x_m, self.y_m), (self.x_m + self.vx_m_s * horizon_s, self.y_m + self.vy_m_s * horizon_s))
 
     def as_dict(self) -> dict:
         r = lambda v: round(float(v), 3)  # noqa: E731
@@ -406,33 +406,48 @@ class _TrackState:
             self._diameter_memo = (key, float(np.median([e[3] for e in h])))
         return self._diameter_memo[1]
 
-    def predict(self, t: float) -> tuple[float, float, float, float]:
-        """(x, y, vx, vy) at ``t``: along the route (folded) when known, else at constant
-        velocity until the static map's free space ends."""
-        dt = max(0.0, t - self.last_seen_s)
-        if dt == 0.0:
-            return self.x, self.y, self.vx, self.vy
+    def motion(self) -> ObstacleMotion:
+        """Its predicted motion from its last sighting (:class:`~iaco_onboard.motion.ObstacleMotion`):
+        round its cycle when it has one its route does not explain (from the cycle's first
+        vertex, its newest centre, at the cycle's mean speed), else along the route (folded)
+        when known, else straight on at its velocity until the static map's free space ends."""
         speed = max(math.hypot(self.vx, self.vy), self.cruise)
+        here = (self.x, self.y)
+        if self.on_cycle:
+            verts = self.cycle
+            return ObstacleMotion("circuit", verts[0], verts[0], 0.0, True, self._cycle_length_m() / self.cycle_period_s,
+                                  tuple(verts))
         if self.route is not None and speed > 0:
             a, b = np.asarray(self.route[0], dtype=float), np.asarray(self.route[1], dtype=float)
             ab = b - a
             length = float(np.hypot(*ab))
             if length > 1e-6:
-                u = ab / length
-                u0 = min(max(float(np.dot(np.array([self.x, self.y]) - a, u)), 0.0), length)
-                # walk the folded route: w in [0, 2L): [0, L] forward a→b, (L, 2L) back b→a
-                w0 = (2 * length - u0) if self.heading_to_a else u0
-                m = (w0 + speed * dt) % (2 * length)
-                pos = m if m <= length else 2 * length - m
-                sgn = 1.0 if m < length else -1.0
-                p = a + pos * u
-                return float(p[0]), float(p[1]), float(sgn * speed * u[0]), float(sgn * speed * u[1])
+                u0 = min(max(float(np.dot(np.array(here) - a, ab / length)), 0.0), length)
+                return ObstacleMotion("reciprocating", tuple(self.route[0]), tuple(self.route[1]), u0,
+                                      not self.heading_to_a, speed)
         v = math.hypot(self.vx, self.vy)
-        travel = min(v * dt, self.free_stop)
         if v <= 0:
-            return self.x, self.y, 0.0, 0.0
-        return (self.x + self.vx / v * travel, self.y + self.vy / v * travel,
-                self.vx if travel < self.free_stop else 0.0, self.vy if travel < self.free_stop else 0.0)
+            return ObstacleMotion("stationary", here, here, 0.0, True, 0.0)
+        return ObstacleMotion("linear", here, (self.x + self.vx / v, self.y + self.vy / v), 0.0, True, v,
+                              reach_m=self.free_stop)
+
+    @property
+    def on_cycle(self) -> bool:
+        """Predicted round its cycle (:meth:`motion`): one seen that its route does not explain."""
+        return (len(self.cycle) >= 3 and self.cycle_period_s > 0 and not route_explains_cycle(self.cycle, self.route)
+                and self._cycle_length_m() > 0)
+
+    def _cycle_length_m(self) -> float:
+        return float(np.sum(np.hypot(*np.diff(np.asarray(self.cycle, dtype=float), axis=0).T)))
+
+    def predict(self, t: float) -> tuple[float, float, float, float]:
+        """(x, y, vx, vy) at ``t`` by :meth:`motion`."""
+        dt = max(0.0, t - self.last_seen_s)
+        if dt == 0.0:
+            return self.x, self.y, self.vx, self.vy
+        m = self.motion()
+        (x, y), (vx, vy) = m.positions(dt)[0], m.velocities(dt)[0]
+        return float(x), float(y), float(vx), float(vy)
 
 
 class ObstacleTracker:
@@ -500,7 +515,8 @@ class ObstacleTracker:
             if t.hits < p.confirm_hits:
                 limit, kind = p.expiry_s, "tentative, expired"
             else:
-                limit, kind = (p.route_coast_s, "route coasting") if t.route is not None else (p.coast_s, "coasting")
+                limit, kind = ((p.route_coast_s, "route coasting") if t.route is not None or t.on_cycle
+                               else (p.coast_s, "coasting"))
             if stamp_s - t.last_seen_s <= limit and t.absent < p.absent_scans:
                 keep.append(t)
                 continue

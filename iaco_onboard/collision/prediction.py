@@ -4,8 +4,9 @@ Map frame (m), vehicle clock (s).  **DO_s** is the obstacle's predicted route: t
 reciprocating route ``(A, B)`` when known (Hypothesis 4: uniform reciprocating motion at
 V_DO, its cruise speed), else the straight segment from the obstacle to where its velocity
 takes it in ``unknown_route_horizon_s``; a slow track (below ``MIN_OBSTACLE_SPEED_M_S``) is
-stationary.  Eq 4's folding of the travelled length onto the route is
-:func:`fold_route_position` (vectorised in :meth:`ObstacleMotion.positions`).
+stationary.  Each is an :class:`~iaco_onboard.motion.ObstacleMotion`, the one motion model
+the tracker also coasts its tracks by (:mod:`iaco_onboard.motion`, with Eq 4's folding of
+the travelled length onto the route, :func:`~iaco_onboard.motion.fold_route_position`).
 
 **Motion hypotheses** (beyond the paper; :func:`track_hypotheses`): where a track's
 prediction rests on a guess, every hypothesis is tested and the most restrictive decision
@@ -35,7 +36,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..grid import point_segment_distance
+from ..motion import ObstacleMotion, circuit_position_m, route_explains_cycle
 from ..tracker import Track
 from .geometry import XY
 from .params import MIN_OBSTACLE_SPEED_M_S, ExecutiveParams
@@ -48,152 +49,6 @@ WALL_TURN_MIN_SEEN_S = 1.0
 LOST_ROUTE_SEEN_WITHIN_M = 1.5
 #: A route-less track that slowed to a stop after cruising is turning, not stationary, this long (s; 0: never).
 TURNAROUND_S = 3.0
-#: A cycle whose every vertex lies this close (m) to the track's straight route is that route.
-CYCLE_ON_ROUTE_M = 0.5
-
-
-def fold_route_position(l_doc_m: float, l_do_m: float) -> tuple[float, bool]:
-    """Eq 4: where an obstacle is after travelling ``l_doc_m`` from the start A of a
-    one-way route of length ``l_do_m`` (reciprocating).  Returns (distance from A, True
-    when moving forward A→B).  E.g. L_DO = 8, L_DOC = 19 → (3.0, True)."""
-    if l_do_m <= 0:
-        return 0.0, True
-    n = math.floor(l_doc_m / l_do_m)
-    rem = l_doc_m - n * l_do_m
-    if n % 2 == 0:
-        return rem, True
-    return l_do_m - rem, False
-
-
-@dataclass(frozen=True)
-class ObstacleMotion:
-    """Predicted obstacle motion, map frame.  ``kind``: ``"reciprocating"`` on segment
-    a→b (position ``u0_m`` from a, heading to b when ``forward``), ``"linear"`` from a
-    along a→b at ``speed_m_s`` (not folded), ``"stationary"`` at a, or ``"circuit"``: round
-    the closed polyline ``vertices`` (first = last = a = b), ``u0_m`` round from a now,
-    again and again at ``speed_m_s`` (:mod:`iaco_onboard.cycle`).  Route positions ``u``
-    are arc lengths from a along the route (:meth:`legs`)."""
-
-    kind: str
-    a: XY
-    b: XY
-    u0_m: float
-    forward: bool
-    speed_m_s: float
-    vertices: tuple[XY, ...] = ()
-
-    @property
-    def length_m(self) -> float:
-        """The route's length (m): a→b, or once round a circuit."""
-        if self.kind == "circuit":
-            return float(self._circuit()[2][-1])
-        return math.dist(self.a, self.b)
-
-    def legs(self) -> tuple[tuple[XY, XY, float], ...]:
-        """The straight pieces the obstacle moves on: (start, end, u of the start m)."""
-        if self.kind != "circuit":
-            return ((self.a, self.b, 0.0),)
-        v, _, cum = self._circuit()
-        return tuple((tuple(map(float, v[i])), tuple(map(float, v[i + 1])), float(cum[i]))
-                     for i in range(len(v) - 1) if cum[i + 1] > cum[i])
-
-    def _circuit(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """(vertices (n, 2), unit leg directions (n-1, 2), arc length at each vertex); cached."""
-        hit = self.__dict__.get("_legs")
-        if hit is None:
-            v = np.asarray(self.vertices, dtype=float).reshape(-1, 2)
-            seg = np.diff(v, axis=0)
-            ln = np.hypot(seg[:, 0], seg[:, 1])
-            unit = seg / np.maximum(ln, 1e-12)[:, None]
-            hit = (v, unit, np.concatenate([[0.0], np.cumsum(ln)]))
-            self.__dict__["_legs"] = hit       # a cache, not a field
-        return hit
-
-    def _on_circuit(self, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """(positions, unit headings) at times ``t`` (s from now) round a circuit."""
-        return self._circuit_at(np.mod(self.u0_m + self.speed_m_s * t, self.length_m))
-
-    def _circuit_at(self, u_m: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """(points, unit leg directions) of a circuit at arc lengths ``u_m`` (0 <= u < length) from a."""
-        v, unit, cum = self._circuit()
-        i = np.clip(np.searchsorted(cum, u_m, side="right") - 1, 0, len(unit) - 1)
-        return v[i] + (u_m - cum[i])[:, None] * unit[i], unit[i]
-
-    def _dir(self) -> np.ndarray:
-        """Unit direction a→b (zeros when a = b); computed once (read-only)."""
-        d = self.__dict__.get("_unit")
-        if d is None:
-            d = np.subtract(self.b, self.a)
-            n = float(np.hypot(*d))
-            d = d / n if n > 0 else np.zeros(2)
-            d.flags.writeable = False
-            self.__dict__["_unit"] = d       # a cache, not a field: equality and hashing ignore it
-        return d
-
-    def _fold(self, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        length = self.length_m
-        w0 = self.u0_m if self.forward else 2 * length - self.u0_m
-        m = np.mod(w0 + self.speed_m_s * t, 2 * length)
-        u = np.where(m <= length, m, 2 * length - m)
-        sign = np.where(m < length, 1.0, -1.0)
-        return u, sign
-
-    def positions(self, t) -> np.ndarray:
-        """(n, 2) positions at times ``t`` (s from now)."""
-        t = np.atleast_1d(np.asarray(t, dtype=float))
-        a, d = np.asarray(self.a, dtype=float), self._dir()
-        if self.kind == "stationary" or self.speed_m_s <= 0:
-            return np.repeat(a[None, :], len(t), axis=0)
-        if self.kind == "circuit":
-            return self._on_circuit(t)[0] if self.length_m > 0 else np.repeat(a[None, :], len(t), axis=0)
-        if self.kind == "linear" or self.length_m <= 0:
-            return a[None, :] + (self.speed_m_s * t)[:, None] * d[None, :]
-        u, _ = self._fold(t)
-        return a[None, :] + u[:, None] * d[None, :]
-
-    def velocities(self, t) -> np.ndarray:
-        t = np.atleast_1d(np.asarray(t, dtype=float))
-        d = self._dir()
-        if self.kind == "stationary" or self.speed_m_s <= 0:
-            return np.zeros((len(t), 2))
-        if self.kind == "circuit":
-            return self.speed_m_s * self._on_circuit(t)[1] if self.length_m > 0 else np.zeros((len(t), 2))
-        if self.kind == "linear" or self.length_m <= 0:
-            return np.repeat((self.speed_m_s * d)[None, :], len(t), axis=0)
-        _, sign = self._fold(t)
-        return (sign * self.speed_m_s)[:, None] * d[None, :]
-
-    def time_to_u(self, u_m: float) -> float:
-        """Earliest time (s) the obstacle is at route position ``u_m`` (inf: never)."""
-        if self.kind == "stationary" or self.speed_m_s <= 0:
-            return 0.0 if abs(u_m - self.u0_m) < 1e-9 else math.inf
-        if self.kind == "circuit":
-            return ((u_m - self.u0_m) % self.length_m) / self.speed_m_s if self.length_m > 0 and u_m >= 0 else math.inf
-        if self.kind == "linear" or self.length_m <= 0:
-            return u_m / self.speed_m_s if u_m >= 0 else math.inf
-        length = self.length_m
-        w0 = self.u0_m if self.forward else 2 * length - self.u0_m
-        return min(((target - w0) % (2 * length)) / self.speed_m_s for target in (u_m, 2 * length - u_m))
-
-    def swept_segments(self) -> tuple[tuple[XY, XY], ...]:
-        """The segments the obstacle sweeps (its route's legs; a→b for the other kinds)."""
-        return tuple((a, b) for a, b, _ in self.legs())
-
-    def route_points(self, u_lo_m: float, u_hi_m: float) -> list[XY]:
-        """The route from ``u_lo_m`` to ``u_hi_m`` (m, clipped to a→b; on a circuit taken
-        round it, negative meaning before a) as a polyline: its ends and the vertices between."""
-        if self.kind != "circuit":
-            lo, hi = max(0.0, u_lo_m), min(self.length_m, u_hi_m)
-            d = self._dir()
-            return [tuple(map(float, np.asarray(self.a) + u * d)) for u in (lo, hi)] if hi > lo else []
-        v, _, cum = self._circuit()
-        total = float(cum[-1])
-        if total <= 0 or u_hi_m <= u_lo_m:
-            return []
-        hi = min(u_hi_m, u_lo_m + total)
-        inner = [k * total + float(c) for k in (-1, 0, 1) for c in cum[1:-1] if u_lo_m < k * total + float(c) < hi]
-        us = np.array([u_lo_m] + sorted(inner) + [hi])
-        return [(float(x), float(y)) for x, y in self._circuit_at(np.mod(us, total))[0]]
 
 
 #: motion_from_track's answers for the tracks of the latest scans: the executive, the
@@ -337,23 +192,19 @@ def cycle_hypothesis(track: Track) -> Hypothesis | None:
     """``track`` going round its :attr:`~iaco_onboard.tracker.Track.cycle` again (a
     ``"circuit"`` motion at the cycle's length over its period), from where it is now;
     None without a cycle, when the track is not moving, or when its learned straight route
-    already explains the cycle (every vertex within ``CYCLE_ON_ROUTE_M`` of it: Hypothesis 4
+    already explains the cycle (:func:`~iaco_onboard.motion.route_explains_cycle`: Hypothesis 4
     as the paper has it)."""
     verts = track.cycle
     if len(verts) < 3 or track.cycle_period_s <= 0 or float(track.speed_m_s) < MIN_OBSTACLE_SPEED_M_S:
         return None
     v = np.asarray(verts, dtype=float)
-    if track.route is not None:
-        a, b = (np.asarray(e, dtype=float) for e in track.route)
-        if float(np.max(point_segment_distance(v, a, b))) <= CYCLE_ON_ROUTE_M:
-            return None
+    if route_explains_cycle(verts, track.route):
+        return None
     length = float(np.sum(np.hypot(*np.diff(v, axis=0).T)))
     if length <= 0:
         return None
-    # where it is now along the first leg (the cycle is as of its last sighting)
-    d0 = v[1] - v[0]
-    n0 = float(np.hypot(*d0))
-    u0 = min(max(float(np.dot(np.subtract((track.x_m, track.y_m), v[0]), d0)) / n0, 0.0), n0) if n0 > 0 else 0.0
+    # where it is now round it (the cycle is as of its last sighting; a coasting track has gone on round)
+    u0 = circuit_position_m(verts, (track.x_m, track.y_m), (track.vx_m_s, track.vy_m_s))
     motion = ObstacleMotion("circuit", verts[0], verts[0], u0, True, length / track.cycle_period_s, tuple(verts))
     # a cycle is a route seen end to end
     return _of_track(track, "cycle", (float(track.vx_m_s), float(track.vy_m_s)), motion,

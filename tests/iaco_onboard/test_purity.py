@@ -12,7 +12,7 @@ from pathlib import Path
 
 REPO = Path(__file__).resolve().parents[2]
 PKG = REPO / "iaco_onboard"
-CORE = ["grid.py", "vehicle.py", "sync.py", "mission.py", "plans.py", "tracker.py", "cycle.py", "safety.py", "health.py", "follower.py", "evasion.py",
+CORE = ["grid.py", "vehicle.py", "sync.py", "mission.py", "plans.py", "tracker.py", "cycle.py", "motion.py", "safety.py", "health.py", "follower.py", "evasion.py",
         *(f"collision/{p.name}" for p in sorted((PKG / "collision").glob("*.py"))),
         *(f"planners/{p.name}" for p in sorted((PKG / "planners").glob("*.py")))]
 #: never imported by a core module (third-party: links, sim, logging/plotting, YAML).
@@ -28,7 +28,7 @@ IMPORT_CORE = (
     "import iaco_onboard.grid, iaco_onboard.planners.base, iaco_onboard.planners.astar\n"
     "import iaco_onboard.planners.colony, iaco_onboard.planners.iaco, iaco_onboard.planners.aco\n"
     "import iaco_onboard.planners.smoothing, iaco_onboard.planners.accel\n"
-    "import iaco_onboard.tracker, iaco_onboard.safety\n"
+    "import iaco_onboard.tracker, iaco_onboard.motion, iaco_onboard.safety\n"
     + "".join(f"import iaco_onboard.collision.{p.stem}\n" for p in sorted((PKG / "collision").glob("*.py"))
               if p.stem != "__init__") +
     "import iaco_onboard.follower, iaco_onboard.evasion, iaco_onboard.health, iaco_onboard.config\n"

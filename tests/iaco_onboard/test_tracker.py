@@ -534,9 +534,10 @@ def test_only_a_nearer_wall_with_room_behind_it_cuts_a_cluster():
     assert o_off.occluded == 0 and o_off.x_m > o.x_m + 0.1       # the visible arc's centre: biased right
 
 
-def test_an_obstacle_going_round_a_block_has_no_straight_route_but_a_cycle():
-    """Its centres do not lie on a line (Hypothesis 4 does not hold): no reciprocating route
-    on the principal axis; once it is back where it was, heading the same way, its cycle."""
+def _round_the_block(t_end_laps: float):
+    """An obstacle going round a 6 x 3 m block at 0.6 m/s, in plain view of a rover below
+    it, for ``t_end_laps`` laps: (tracker, tracks, its position at t, the rover's pose at t,
+    perimeter m, the last stamp s)."""
     g = walled_grid(20, blocks=())
     tr = ObstacleTracker(g)
     rng = np.random.default_rng(5)
@@ -553,14 +554,48 @@ def test_an_obstacle_going_round_a_block_has_no_straight_route_but_a_cycle():
         return corners[0]
 
     pose = lambda t: (9.0, 5.0, 1.57)  # noqa: E731  below the loop, in plain view of all of it
-    tracks = run(tr, g, pose, lambda t: [(*at(t), 0.35)], 0.9 * perim / 0.6, rng=rng, noise_m=0.02)
-    assert len(tracks) == 1 and tracks[0].route is None and tracks[0].cycle == ()
-    for k in range(int(0.9 * perim / 0.6 / 0.1) + 1, int(1.3 * perim / 0.6 / 0.1)):
+    n = int(round(t_end_laps * perim / 0.6 / 0.1))
+    tracks = []
+    for k in range(n + 1):
         t = k * 0.1
         a, r = raycast(g, pose(t), [(*at(t), 0.35)], rng=rng, noise_m=0.02)
         tracks = tr.update(t, *pose(t), a, r)
+    return tr, tracks, at, pose, corners, perim, n * 0.1
+
+
+def test_an_obstacle_going_round_a_block_has_no_straight_route_but_a_cycle():
+    """Its centres do not lie on a line (Hypothesis 4 does not hold): no reciprocating route
+    on the principal axis; once it is back where it was, heading the same way, its cycle."""
+    _, tracks, _, _, _, _, _ = _round_the_block(0.9)
+    assert len(tracks) == 1 and tracks[0].route is None and tracks[0].cycle == ()
+    _, tracks, _, _, corners, perim, _ = _round_the_block(1.3)
     (track,) = tracks
     assert track.route is None
     assert track.cycle_period_s == pytest.approx(perim / 0.6, abs=1.0)
     for corner in corners:
         assert min(math.dist(v, corner) for v in track.cycle) < 0.6
+
+
+def test_an_obstacle_hidden_after_its_cycle_is_seen_is_predicted_round_it_and_keeps_its_track():
+    """The loop above, then the obstacle unseen for 8 s (more than ``coast_s``; 7 m and more
+    from the rover, beyond ``absent_view_m``: no evidence either way).  The track coasts
+    round the cycle it was seen to go round — round the corners, within 0.7 m of the
+    obstacle — for ``route_coast_s``, not straight off a side and out after ``coast_s``; when
+    the obstacle shows again it is the same track."""
+    tr, (seen,), at, pose, _, _, t_last = _round_the_block(1.3)
+    assert seen.cycle
+    g = tr.grid
+    errs = []
+    for k in range(1, 81):
+        t = t_last + 0.1 * k
+        a, r = raycast(g, pose(t), [])
+        tracks = tr.update(t, *pose(t), a, r)
+        assert [x.id for x in tracks] == [seen.id], t
+        (c,) = tracks
+        assert c.coasting
+        errs.append(math.dist((c.x_m, c.y_m), at(t)))
+    assert max(errs) < 0.7, max(errs)
+    t = t_last + 8.1
+    a, r = raycast(g, pose(t), [(*at(t), 0.35)])
+    tracks = tr.update(t, *pose(t), a, r)
+    assert [x.id for x in tracks] == [seen.id] and not tracks[0].coasting

@@ -1,4 +1,4 @@
-"""Prediction (iaco_onboard/collision/prediction.py): Eq 4 folding, motion hypotheses, lost routes.
+"""Prediction (iaco_onboard/collision/prediction.py): Eq 4 folding (in iaco_onboard/motion.py), hypotheses, lost routes.
 
 The paper's 20x20 grid, 1 m cells: cell 212 = (row 10, col 11), 233 = (11, 12); DO_S1
 reciprocates on P1 = 229..237 (row 11, cols 8..16, L_DO = 8 m); DO_S2 on
@@ -16,7 +16,8 @@ import pytest
 from iaco_onboard.collision import prediction
 from iaco_onboard.collision.executive import CollisionExecutive
 from iaco_onboard.collision.params import ExecutiveParams
-from iaco_onboard.collision.prediction import ObstacleMotion, fold_route_position, motion_from_track
+from iaco_onboard.collision.prediction import motion_from_track
+from iaco_onboard.motion import ObstacleMotion, fold_route_position
 from iaco_onboard.safety import Action
 from iaco_onboard.tracker import Track
 
