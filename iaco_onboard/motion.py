@@ -170,6 +170,25 @@ class ObstacleMotion:
         us = np.array([u_lo_m] + sorted(inner) + [hi])
         return [(float(x), float(y)) for x, y in self._circuit_at(np.mod(us, total))[0]]
 
+    def arc_position_m(self, xy, heading) -> float:
+        """Where (arc length m from a) the point ``xy`` lies round a circuit: its projection
+        on the nearest leg among those running along ``heading`` (a velocity; any leg when it
+        is zero or none does), so that a path that comes back on itself places it on the leg
+        the obstacle is driving."""
+        v, _, cum = self._circuit()
+        seg = np.diff(v, axis=0)
+        ln = np.hypot(seg[:, 0], seg[:, 1])
+        ok = ln > 1e-9
+        if not bool(ok.any()):
+            return 0.0
+        p = np.asarray(xy, dtype=float)
+        f = np.clip(np.einsum("ij,ij->i", p[None, :] - v[:-1], seg) / np.where(ok, ln ** 2, 1.0), 0.0, 1.0)
+        dist = np.hypot(*(v[:-1] + f[:, None] * seg - p[None, :]).T)
+        along = np.einsum("ij,j->i", seg, np.asarray(heading, dtype=float)) > 0
+        pick = ok & along if bool((ok & along).any()) else ok
+        i = int(np.argmin(np.where(pick, dist, np.inf)))
+        return float(cum[i] + f[i] * ln[i])
+
 
 def route_explains_cycle(vertices, route) -> bool:
     """Whether the reciprocating ``route`` (A, B) or None already explains the closed path
@@ -181,21 +200,15 @@ def route_explains_cycle(vertices, route) -> bool:
     return float(np.max(point_segment_distance(np.asarray(vertices, dtype=float), a, b))) <= CYCLE_ON_ROUTE_M
 
 
-def circuit_position_m(vertices, xy, heading) -> float:
-    """Where (arc length m from the first vertex) the point ``xy`` lies round the closed
-    polyline ``vertices``: its projection on the nearest leg among those running along
-    ``heading`` (a velocity; any leg when it is zero or none does), so that a path that
-    comes back on itself is placed on the leg the obstacle is driving."""
-    v = np.asarray(vertices, dtype=float).reshape(-1, 2)
-    seg = np.diff(v, axis=0)
-    ln = np.hypot(seg[:, 0], seg[:, 1])
-    ok = ln > 1e-9
-    if not bool(ok.any()):
-        return 0.0
-    p = np.asarray(xy, dtype=float)
-    f = np.clip(np.einsum("ij,ij->i", p[None, :] - v[:-1], seg) / np.where(ok, ln ** 2, 1.0), 0.0, 1.0)
-    dist = np.hypot(*(v[:-1] + f[:, None] * seg - p[None, :]).T)
-    along = np.einsum("ij,j->i", seg, np.asarray(heading, dtype=float)) > 0
-    pick = ok & along if bool((ok & along).any()) else ok
-    i = int(np.argmin(np.where(pick, dist, np.inf)))
-    return float(np.concatenate([[0.0], np.cumsum(ln)])[i] + f[i] * ln[i])
+def cycle_motion(vertices, period_s: float, route) -> ObstacleMotion | None:
+    """An obstacle going round the closed path ``vertices`` (first = last = where it was
+    last seen) again, once every ``period_s``: a ``"circuit"`` from its first vertex at the
+    path's length over the period.  None without such a path (fewer than three vertices, no
+    length, no period) or when the reciprocating ``route`` already explains it
+    (:func:`route_explains_cycle`)."""
+    if len(vertices) < 3 or period_s <= 0 or route_explains_cycle(vertices, route):
+        return None
+    length = float(np.sum(np.hypot(*np.diff(np.asarray(vertices, dtype=float), axis=0).T)))
+    if length <= 0:
+        return None
+    return ObstacleMotion("circuit", vertices[0], vertices[0], 0.0, True, length / period_s, tuple(vertices))

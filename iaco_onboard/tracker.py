@@ -113,7 +113,7 @@ import numpy as np
 from .config import knob, require
 from .cycle import find_cycle
 from .grid import OccupancyGrid, point_segment_distance
-from .motion import ObstacleMotion, route_explains_cycle
+from .motion import ObstacleMotion, cycle_motion
 
 XY = tuple[float, float]
 
@@ -413,10 +413,9 @@ class _TrackState:
         when known, else straight on at its velocity until the static map's free space ends."""
         speed = max(math.hypot(self.vx, self.vy), self.cruise)
         here = (self.x, self.y)
-        if self.on_cycle:
-            verts = self.cycle
-            return ObstacleMotion("circuit", verts[0], verts[0], 0.0, True, self._cycle_length_m() / self.cycle_period_s,
-                                  tuple(verts))
+        around = cycle_motion(self.cycle, self.cycle_period_s, self.route)
+        if around is not None:
+            return around
         if self.route is not None and speed > 0:
             a, b = np.asarray(self.route[0], dtype=float), np.asarray(self.route[1], dtype=float)
             ab = b - a
@@ -434,11 +433,7 @@ class _TrackState:
     @property
     def on_cycle(self) -> bool:
         """Predicted round its cycle (:meth:`motion`): one seen that its route does not explain."""
-        return (len(self.cycle) >= 3 and self.cycle_period_s > 0 and not route_explains_cycle(self.cycle, self.route)
-                and self._cycle_length_m() > 0)
-
-    def _cycle_length_m(self) -> float:
-        return float(np.sum(np.hypot(*np.diff(np.asarray(self.cycle, dtype=float), axis=0).T)))
+        return cycle_motion(self.cycle, self.cycle_period_s, self.route) is not None
 
     def predict(self, t: float) -> tuple[float, float, float, float]:
         """(x, y, vx, vy) at ``t`` by :meth:`motion`."""

@@ -32,11 +32,11 @@ tests (:mod:`.cases`) and the joint tests (:mod:`.hazard`) read hypotheses and n
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
-from ..motion import ObstacleMotion, circuit_position_m, route_explains_cycle
+from ..motion import ObstacleMotion, cycle_motion
 from ..tracker import Track
 from .geometry import XY
 from .params import MIN_OBSTACLE_SPEED_M_S, ExecutiveParams
@@ -192,20 +192,15 @@ def cycle_hypothesis(track: Track) -> Hypothesis | None:
     """``track`` going round its :attr:`~iaco_onboard.tracker.Track.cycle` again (a
     ``"circuit"`` motion at the cycle's length over its period), from where it is now;
     None without a cycle, when the track is not moving, or when its learned straight route
-    already explains the cycle (:func:`~iaco_onboard.motion.route_explains_cycle`: Hypothesis 4
+    already explains the cycle (:func:`~iaco_onboard.motion.cycle_motion`: Hypothesis 4
     as the paper has it)."""
-    verts = track.cycle
-    if len(verts) < 3 or track.cycle_period_s <= 0 or float(track.speed_m_s) < MIN_OBSTACLE_SPEED_M_S:
+    if float(track.speed_m_s) < MIN_OBSTACLE_SPEED_M_S:
         return None
-    v = np.asarray(verts, dtype=float)
-    if route_explains_cycle(verts, track.route):
-        return None
-    length = float(np.sum(np.hypot(*np.diff(v, axis=0).T)))
-    if length <= 0:
+    around = cycle_motion(track.cycle, track.cycle_period_s, track.route)
+    if around is None:
         return None
     # where it is now round it (the cycle is as of its last sighting; a coasting track has gone on round)
-    u0 = circuit_position_m(verts, (track.x_m, track.y_m), (track.vx_m_s, track.vy_m_s))
-    motion = ObstacleMotion("circuit", verts[0], verts[0], u0, True, length / track.cycle_period_s, tuple(verts))
+    motion = replace(around, u0_m=around.arc_position_m((track.x_m, track.y_m), (track.vx_m_s, track.vy_m_s)))
     # a cycle is a route seen end to end
     return _of_track(track, "cycle", (float(track.vx_m_s), float(track.vy_m_s)), motion,
                      max(2, len(track.turning_points)), True)

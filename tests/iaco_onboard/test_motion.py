@@ -6,7 +6,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from iaco_onboard.motion import ObstacleMotion, circuit_position_m, route_explains_cycle
+from iaco_onboard.motion import ObstacleMotion, cycle_motion, route_explains_cycle
 
 SQUARE = ((0.0, 0.0), (4.0, 0.0), (4.0, 2.0), (0.0, 2.0), (0.0, 0.0))
 
@@ -20,14 +20,18 @@ def test_a_straight_mover_stops_where_its_reach_ends():
     assert np.allclose(free.positions([10.0]), [(6.0, 1.0)])
 
 
+def _round(vertices):
+    return ObstacleMotion("circuit", vertices[0], vertices[0], 0.0, True, 1.0, vertices)
+
+
 def test_a_point_is_placed_on_the_leg_it_is_driving():
-    assert circuit_position_m(SQUARE, (4.0, 1.5), (0.0, 1.0)) == pytest.approx(5.5)
-    assert circuit_position_m(SQUARE, (2.5, 2.1), (-1.0, 0.0)) == pytest.approx(7.5)
+    assert _round(SQUARE).arc_position_m((4.0, 1.5), (0.0, 1.0)) == pytest.approx(5.5)
+    assert _round(SQUARE).arc_position_m((2.5, 2.1), (-1.0, 0.0)) == pytest.approx(7.5)
     # a path that comes back on itself: out along x, back the same way
     shuttle = ((0.0, 0.0), (3.0, 0.0), (0.0, 0.0))
-    assert circuit_position_m(shuttle, (1.0, 0.0), (1.0, 0.0)) == pytest.approx(1.0)
-    assert circuit_position_m(shuttle, (1.0, 0.0), (-1.0, 0.0)) == pytest.approx(5.0)
-    assert circuit_position_m(shuttle, (1.0, 0.0), (0.0, 0.0)) == pytest.approx(1.0)
+    assert _round(shuttle).arc_position_m((1.0, 0.0), (1.0, 0.0)) == pytest.approx(1.0)
+    assert _round(shuttle).arc_position_m((1.0, 0.0), (-1.0, 0.0)) == pytest.approx(5.0)
+    assert _round(shuttle).arc_position_m((1.0, 0.0), (0.0, 0.0)) == pytest.approx(1.0)
     m = ObstacleMotion("circuit", SQUARE[0], SQUARE[0], 5.5, True, 1.0, SQUARE)
     assert np.allclose(m.positions([0.0, 1.0]), [(4.0, 1.5), (3.5, 2.0)])
 
@@ -36,3 +40,12 @@ def test_a_straight_route_explains_only_a_cycle_along_it():
     assert route_explains_cycle(((0.0, 0.0), (3.0, 0.2), (0.0, 0.0)), ((0.0, 0.0), (3.0, 0.0)))
     assert not route_explains_cycle(SQUARE, ((0.0, 0.0), (4.0, 0.0)))
     assert not route_explains_cycle(SQUARE, None)
+
+
+def test_a_cycle_is_driven_round_at_its_length_over_its_period_unless_a_route_explains_it():
+    m = cycle_motion(SQUARE, 6.0, None)
+    assert m.kind == "circuit" and m.speed_m_s == pytest.approx(2.0) and m.u0_m == 0.0
+    assert np.allclose(m.positions([0.0, 2.5]), [(0.0, 0.0), (4.0, 1.0)])
+    assert cycle_motion(SQUARE, 6.0, ((0.0, 0.0), (4.0, 0.0))) is not None
+    assert cycle_motion(((0.0, 0.0), (3.0, 0.2), (0.0, 0.0)), 6.0, ((0.0, 0.0), (3.0, 0.0))) is None
+    assert cycle_motion(SQUARE, 0.0, None) is None and cycle_motion(SQUARE[:2], 6.0, None) is None
