@@ -21,7 +21,8 @@ The check, on every setpoint:
   folds at its ends; a route-less track runs straight on at its cruise speed, and a track
   that slowed after cruising, or heads into a wall, also turns back), and, unless both
   ends of its route are turns seen, straight on at its measured velocity (a guessed end
-  may be too short).  All start at the track's scan stamp.  Its clearance is the paper's
+  may be too short: :func:`~iaco_onboard.collision.prediction.run_on_hypothesis`).  All
+  start at the track's scan stamp.  Its clearance is the paper's
   ``(Dr + Do) / 2`` with ``Do`` at least the vehicle config's obstacle diameter.  The
   tracker's lost routes are not evaded: their obstacle is out of view, and the executive
   keeps the rover out of their bands.
@@ -68,7 +69,8 @@ from typing import Sequence
 
 import numpy as np
 
-from .collision import MIN_OBSTACLE_SPEED_M_S, ExecutiveParams, track_hypotheses
+from .collision import (MIN_OBSTACLE_SPEED_M_S, ExecutiveParams, measured_motion, run_on_hypothesis,
+                        track_hypotheses)
 from .collision.params import CollisionModel
 from .config import knob, require
 from .grid import OccupancyGrid, points_clearance_m
@@ -253,20 +255,16 @@ class Evasion:
         pos, clr, ids, sweeps = [], [], [], []
         t = self.ts + lag
         for tr, c in self._live(tracks, now_s):
-            if tr.route is None or tr.route_seen is not None:
-                # no turn seen ahead of it (no route, or an end that is a guess): it may run on
-                pos.append(np.column_stack([tr.x_m + tr.vx_m_s * t, tr.y_m + tr.vy_m_s * t]))
-                clr.append(c)
-                ids.append(tr.id)
-            for h in track_hypotheses(tr, self.executive_params, rover_xy):
+            run_on = run_on_hypothesis(tr)
+            for h in ([run_on] if run_on is not None else []) + track_hypotheses(tr, self.executive_params, rover_xy):
                 pos.append(h.motion.positions(t))
                 clr.append(c)
                 ids.append(tr.id)
-            speed = math.hypot(tr.vx_m_s, tr.vy_m_s)
-            if speed >= MIN_OBSTACLE_SPEED_M_S:
-                vdo = max(speed, float(tr.cruise_speed_m_s))
-                sweeps.append(((tr.x_m + tr.vx_m_s * lag, tr.y_m + tr.vy_m_s * lag),
-                               (tr.vx_m_s / speed, tr.vy_m_s / speed), vdo, c, tr.id))
+            measured = measured_motion(tr)
+            if measured.speed_m_s >= MIN_OBSTACLE_SPEED_M_S:
+                vdo = max(measured.speed_m_s, float(tr.cruise_speed_m_s))
+                sweeps.append((tuple(measured.positions(lag)[0]), tuple(measured.velocities(0.0)[0] / measured.speed_m_s),
+                               vdo, c, tr.id))
         obs = np.stack(pos) if pos else np.zeros((0, len(self.ts), 2))
         return obs, np.asarray(clr, dtype=float), ids, sweeps
 
@@ -281,7 +279,7 @@ class Evasion:
         """Where each live track is now by its measured velocity (n, 2), and its clearance (n,)."""
         lag = max(0.0, now_s - tracks_stamp_s)
         live = list(self._live(tracks, now_s))
-        xy = np.array([(tr.x_m + tr.vx_m_s * lag, tr.y_m + tr.vy_m_s * lag) for tr, _ in live], dtype=float)
+        xy = np.array([measured_motion(tr).positions(lag)[0] for tr, _ in live], dtype=float)
         return xy.reshape(-1, 2), np.array([c for _, c in live], dtype=float)
 
     def _margins(self, paths: np.ndarray, obs: np.ndarray, clr: np.ndarray) -> np.ndarray:

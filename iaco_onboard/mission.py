@@ -17,7 +17,11 @@ compute is here:
   turning radius, a skid rover's to the arc it drives at V_R within its yaw-rate limit).
 * :func:`resume_path`: after a back-out, the way forward again.
 * The livelock breaker's clock: :class:`ProgressWatch` (no progress for a while); its plan
-  round the known routes is :func:`iaco_onboard.plans.plan_round_routes`.
+  round the known routes is :func:`iaco_onboard.plans.plan_round_hypotheses`.
+* :class:`MissionPath`: the mission's path state: the path followed and the progress on
+  it, a back-out under way and the way forward after it, the trail and the progress watch;
+  what a decision, an evasion or a replan does to them.  The runtime says what happened
+  (events, recording) and when.
 """
 
 from __future__ import annotations
@@ -261,3 +265,100 @@ class ProgressWatch:
             return None
         self._best = (left_m, now_s)
         return now_s - since_s
+
+
+class MissionPath:
+    """The path state of one mission (map m): the global plan, the path being followed
+    (``active_path``, arc length ``progress_m`` driven along it), a back-out under way
+    (``retreat_path``, rover first, ``retreat_progress_m`` along it) and the path to follow
+    once it is done (``resume_path``), the :class:`Trail` and the :class:`ProgressWatch`.
+    Pure: the runtime calls it from its message handlers."""
+
+    def __init__(self, shaper: PathShaper) -> None:
+        self.shaper = shaper
+        self.global_path: np.ndarray | None = None
+        self.active_path: np.ndarray | None = None
+        self.progress_m = 0.0
+        self.retreat_path: np.ndarray | None = None
+        self.retreat_progress_m = 0.0
+        self.resume_path: np.ndarray | None = None
+        self.trail = Trail()
+        self.stuck = ProgressWatch()
+
+    @property
+    def retreating(self) -> bool:
+        """Whether a back-out is under way."""
+        return self.retreat_path is not None
+
+    def ahead(self) -> np.ndarray:
+        """The active path from where the rover has got to (first row: that point)."""
+        return remaining_path(self.active_path, self.progress_m)
+
+    def left_m(self) -> float:
+        """The length (m) of the active path still to drive."""
+        return polyline_length(self.active_path) - self.progress_m
+
+    def start(self, global_path: np.ndarray) -> None:
+        """A new global plan: followed from its start."""
+        self.global_path = global_path
+        self.follow(global_path)
+
+    def follow(self, path_xy: np.ndarray) -> None:
+        """Follow ``path_xy`` from its start; progress is measured on it from now on."""
+        self.active_path = path_xy
+        self.progress_m = 0.0
+        self.stuck.reset()
+
+    def begin_retreat(self, back_xy, rover_xy: tuple[float, float]) -> None:
+        """A back-out along ``back_xy`` (rover first) from ``rover_xy``: the trail gives up
+        what is backed along; afterwards the rover follows the stretch forward again and
+        then the path from where it was (:func:`resume_path`)."""
+        back = np.asarray(back_xy, dtype=float)
+        self.retreat_path = back
+        self.retreat_progress_m = 0.0
+        self.resume_path = resume_path(back, self.ahead())
+        self.trail.back_along(back, rover_xy, self.resume_path)
+
+    def end_retreat(self, resume: bool) -> bool:
+        """The back-out is over: backed out (``resume``: follow the way forward from there)
+        or cancelled.  Returns whether the resume path is now followed."""
+        resumed = resume and self.retreating and self.resume_path is not None
+        if resumed:
+            self.active_path = self.resume_path
+            self.progress_m = 0.0
+        self.retreat_path = self.resume_path = None
+        return resumed
+
+    def detour_path(self, detour_xy, rejoin_index: int | None, ahead: np.ndarray,
+                    rover_xy: tuple[float, float]) -> np.ndarray:
+        """The path with a detour spliced in: from ``rover_xy`` through ``detour_xy`` (its
+        last point the sub-goal), joined (:meth:`PathShaper.junction`) to the waypoints
+        ``ahead`` from ``rejoin_index`` on (None: none of them), as this rover drives it."""
+        rejoin = rejoin_index if rejoin_index is not None else len(ahead)
+        tail = ahead[rejoin:]
+        if len(tail):
+            tail = np.vstack([self.shaper.junction(detour_xy[-1], tail[0]), tail])
+        return self.shaper.drivable(np.vstack([np.asarray([rover_xy], dtype=float),
+                                               np.asarray(detour_xy, dtype=float), tail]))
+
+    def rejoin(self, rover_xy: tuple[float, float], off_path_m: float) -> np.ndarray | None:
+        """After an evasion at ``rover_xy``: the trail starts again there (backing along an
+        evasion's tight arcs, pure pursuit cuts inside them); when the rover is more than
+        ``off_path_m`` from the point of the path it had got to, the way back onto it that
+        keeps the body clearance off the static map is followed and returned."""
+        self.trail.restart(rover_xy)
+        if self.active_path is None:
+            return None
+        here = self.ahead()
+        at = np.asarray(rover_xy, dtype=float)
+        if float(np.hypot(*(here[0] - at))) < off_path_m:
+            return None
+        new = self.shaper.drivable(np.vstack([at[None, :], self.shaper.junction(at, here[0]), here]))
+        self.follow(new)
+        return new
+
+    def void(self) -> None:
+        """Forget what rests on poses that no longer hold: the trail, a back-out, the paths."""
+        self.trail.restart()
+        self.end_retreat(False)
+        self.global_path = self.active_path = None

@@ -15,8 +15,8 @@ plan.  One seeded generator serves every IACO run (global and detours), in the o
 * :meth:`MissionPlanner.plan_detour`: a detour's sub-goal path; A* settles whether one
   exists (IACO would spend its whole budget finding none, for every sub-goal and hypothesis
   tried in one scan), and a path IACO leaves unfinished is replaced by A*'s.
-* :func:`plan_round_routes`: the livelock breaker's plan, A* with the bands of the known
-  routes blocked (:func:`route_bands`).
+* :func:`plan_round_hypotheses`: the livelock breaker's plan, A* with the bands of the
+  routes the motion hypotheses rest on blocked (:func:`route_bands`, :func:`plan_round_routes`).
 """
 
 from __future__ import annotations
@@ -27,6 +27,8 @@ from typing import Callable
 import numpy as np
 
 from .grid import Cell, MoveRule, OccupancyGrid, inflate, point_segment_distance
+from .collision.params import ExecutiveParams
+from .collision.prediction import route_segments
 from .mission import PathShaper
 from .planners import astar, iaco
 from .planners.base import PlanResult, Termination
@@ -163,3 +165,24 @@ def plan_round_routes(grid: OccupancyGrid, roomy_grid: OccupancyGrid | None, rul
         if result is not None and result.ok:
             break
     return result, why
+
+
+def plan_round_hypotheses(grid: OccupancyGrid, roomy_grid: OccupancyGrid | None, rule: MoveRule, here, goal,
+                          hypotheses, params: ExecutiveParams) -> tuple[PlanResult | None, str, list[int]] | None:
+    """The livelock breaker's plan from cell ``here`` to ``goal``: round the band of every
+    route the ``hypotheses`` rest on (learned, guessed, lost or a circuit:
+    :func:`~iaco_onboard.collision.prediction.route_segments`), first the executive's own
+    band (its clearance with its Do floor, plus ``wait_margin_m``: a path one cell off a
+    route's end is still in it), else the tighter (Dr + Do)/2 with the obstacle's own Do,
+    each + ``STUCK_ROUTE_MARGIN_M`` (:func:`plan_round_routes`).  Returns (the plan, or
+    None / a failed one; why not; the ids of the obstacles whose routes were kept off), or
+    None when no hypothesis rests on a route."""
+    routes = route_segments(hypotheses)
+    if not routes:
+        return None
+    ex = params
+    bands = route_bands(grid, routes, (lambda do: ex.band_m(ex.clearance_m(ex.obstacle_diameter_m(do))),
+                                       ex.clearance_m))
+    ids = sorted({h.track_id for h in hypotheses if h.route is not None})
+    result, why = plan_round_routes(grid, roomy_grid, rule, here, goal, bands)
+    return result, why, ids

@@ -14,13 +14,13 @@ Loop, per message:
   stamped with the pose's vehicle time (the sim's lockstep guard keys on that echo).
 * ``ObstacleScan`` → projected from the pose at its stamp (interpolated; it waits briefly
   for late poses, else is dropped: ``SCAN_POSE_*``) → tracker → collision executive (Cases
-  1/2/3 and the joint passage test) → WAIT / DETOUR / RETREAT / STOP.  The runtime keeps the
-  **trail** (:class:`iaco_onboard.mission.Trail`), the last ``TRAIL_M`` metres driven, for
-  the executive's retreat: a RETREAT
-  is a committed manoeuvre — the follower drives the trail backwards (at the vehicle's
-  ``max_reverse_speed_m_s``, the safety layer watching behind), then the rover follows
-  the trail forward again onto the remaining path and the executive re-decides (usually
-  a WAIT outside the bands).
+  1/2/3 and the joint passage test) → WAIT / DETOUR / RETREAT / STOP.  The path state —
+  the path followed, a back-out, the **trail** (the last ``TRAIL_M`` metres driven, for the
+  executive's retreat) — is the pure :class:`iaco_onboard.mission.MissionPath`; the runtime
+  says when it changes, and logs it.  A RETREAT is a committed manoeuvre: the follower
+  drives the trail backwards (at the vehicle's ``max_reverse_speed_m_s``, the safety
+  layer watching behind), then the rover follows the trail forward again onto the
+  remaining path and the executive re-decides (usually a WAIT outside the bands).
 * ``Velocity`` → the measured forward speed the executive's joint tests start from, and
   the speed and yaw rate the evasion layer's rollouts start from.
 * ``GoalRequest`` → validated against the map, answered, replanned from the current pose.
@@ -50,13 +50,13 @@ from firmware_iface import (CommandAck, CommandKind, CompanionHeartbeat, Compani
 
 from .exitcodes import ExitCode
 from .evasion import Evasion
-from .collision import CollisionExecutive, Decision, route_segments, scan_hypotheses
+from .collision import CollisionExecutive, Decision, scan_hypotheses
 from .follower import FollowerCommand, PathFollower
-from .mission import PathShaper, ProgressWatch, Trail, remaining_path, resume_path
+from .mission import MissionPath, PathShaper
 from .health import MotionHealth, PoseHealth, ScanHealth, scan_layout
 from .grid import MoveRule, OccupancyGrid, inflate, polyline_length
 from .planners.base import PlanResult, PlanStatus
-from .plans import MissionPlanner, plan_round_routes, route_bands
+from .plans import MissionPlanner, plan_round_hypotheses
 from .rerun_log import NullRecorder
 from .safety import Action, ActionRequest, SafetyMonitor, SafetyResult, arbitrate
 from .sync import SCAN_POSE_MAX_GAP_US, PoseScanSync
@@ -185,6 +185,7 @@ class Runtime:
         self.executive = CollisionExecutive(config.executive, self.plans.plan_detour, vehicle=config.vehicle,
                                             follower=config.follower)
         self.executive.detour_body_clearance_m = self.shaper.body_clearance_m
+        self.executive.detour_clock = time.perf_counter     # planning time, reported only
         # the executive's model: one prediction cache for both (iaco_onboard.collision.prediction)
         self.evasion = Evasion(config.evasion, config.vehicle, self.executive.params, self.safety)
         self.evasions = 0                       # evasion manoeuvres started
@@ -204,17 +205,11 @@ class Runtime:
         # mission state
         self.goal_xy: tuple[float, float] | None = None
         self.pending_goal: tuple[tuple[float, float], int | None] | None = (goal_xy_m, None) if goal_xy_m else None
-        self.global_path: np.ndarray | None = None
-        self.active_path: np.ndarray | None = None
-        self.progress_m = 0.0
+        self.mission = MissionPath(self.shaper)         # the path, a back-out, the trail, the progress watch
         self.decision: Decision | None = None
-        self.trail = Trail()                            # positions driven, for retreats
         self.speed_m_s: float | None = None             # measured forward speed (read: measured_motion())
         self.yaw_rate_rad_s: float | None = None        # measured yaw rate (CCW)
         self._velocity_stamp_us = -1                    # vehicle stamp of the Velocity they came from
-        self.retreat_path: np.ndarray | None = None     # rover-first waypoints being backed along
-        self.retreat_progress_m = 0.0
-        self.resume_path: np.ndarray | None = None      # what to follow once backed out
         self.safety_stop_reason = ""
         self._zone_memo = None
         self.state = State.WAIT_VEHICLE
@@ -237,7 +232,6 @@ class Runtime:
         self._last_engage_wall = -math.inf
         self._reached_wall: float | None = None
         self._reached_t_s = 0.0
-        self.stuck = ProgressWatch()
         self._last_decision_key: tuple | None = None
         self._started_wall = clock()
         self.cycle_times_s: list[float] = []
@@ -464,7 +458,7 @@ class Runtime:
         self.pose = msg
         self.sync.add_pose(msg)
         if self.state is not State.RETREATING:
-            self.trail.extend(msg.x_m, msg.y_m, self.progress_m, self.active_path)
+            self.mission.trail.extend(msg.x_m, msg.y_m, self.mission.progress_m, self.mission.active_path)
         stall = self.motion_health.update(msg.stamp_us / 1e6, *self._last_cmd, msg.x_m, msg.y_m, msg.yaw_rad)
         if stall:
             self._stall = (stall, msg.stamp_us / 1e6)
@@ -501,9 +495,8 @@ class Runtime:
         self.sync.clear()
         self.executive.reset()
         self.decision = None
-        self.trail.restart()
         self._end_retreat(None)
-        self.global_path = self.active_path = None
+        self.mission.void()
         self.motion_health.reset()
         self._stall = None
         self.speed_m_s = self.yaw_rate_rad_s = None      # measured on the old poses
@@ -561,10 +554,10 @@ class Runtime:
             self.recorder.log_tracks(t_s, tracks, self.tracker.last_dropped)
         t3 = time.perf_counter()
         # also while the safety layer holds the rover: standing may be the danger (back out)
-        if self.active_path is not None and self.state in (State.DRIVING, State.WAITING, State.HOLDING):
-            ahead = remaining_path(self.active_path, self.progress_m)[1:]
+        if self.mission.active_path is not None and self.state in (State.DRIVING, State.WAITING, State.HOLDING):
+            ahead = self.mission.ahead()[1:]
             if len(ahead):
-                trail = self.trail.newest_first()
+                trail = self.mission.trail.newest_first()
                 lost_routes = self.tracker.lost_routes
                 decision = self.executive.step(t_s, self.pose.x_m, self.pose.y_m, ahead, self.grid, tracks,
                                                trail_xy=trail, measured_speed_m_s=self.measured_motion()[0],
@@ -576,7 +569,7 @@ class Runtime:
                                        f"t={lr.lost_s:.1f} s; its route is kept as a hazard]")
                 self._apply_decision(decision, ahead)
         t4 = time.perf_counter()
-        if self.active_path is not None and self.state is not State.REACHED:
+        if self.mission.active_path is not None and self.state is not State.REACHED:
             self._check_stuck(tracks, self.tracker.lost_routes)
         t5 = time.perf_counter()
         self.cycle_times_s.append(t5 - t0)
@@ -591,13 +584,7 @@ class Runtime:
         self.decision = d
         key = (d.action, d.case, d.track_id, d.conflict_cells)
         if d.action is Action.RETREAT and len(d.retreat_xy) >= 2:
-            back = np.asarray(d.retreat_xy, dtype=float)
-            here = remaining_path(self.active_path, self.progress_m)
-            self.retreat_path = back
-            self.retreat_progress_m = 0.0
-            # forward again afterwards: the trail backed along, then the path from where we were
-            self.resume_path = resume_path(back, here)
-            self.trail.back_along(back, (self.pose.x_m, self.pose.y_m), self.resume_path)
+            self.mission.begin_retreat(d.retreat_xy, (self.pose.x_m, self.pose.y_m))
             self.state = State.RETREATING
             self.recorder.log_plan(self.t_s, "plan/retreat", d.retreat_xy)
             self.events.emit("decision", self.t_s, d.text, Severity.WARNING, fields=d.as_dict())
@@ -605,12 +592,7 @@ class Runtime:
             self.executive.reset()
             return
         if d.action is Action.DETOUR and d.detour_xy:
-            rejoin = d.rejoin_index if d.rejoin_index is not None else len(ahead)
-            tail = ahead[rejoin:]
-            if len(tail):
-                tail = np.vstack([self.shaper.junction(d.detour_xy[-1], tail[0]), tail])
-            new_path = self.shaper.drivable(np.vstack([np.asarray([[self.pose.x_m, self.pose.y_m]]),
-                                                 np.asarray(d.detour_xy, dtype=float), tail]))
+            new_path = self.mission.detour_path(d.detour_xy, d.rejoin_index, ahead, (self.pose.x_m, self.pose.y_m))
             length_m, bound_m = polyline_length(new_path), self.shaper.loop_free_length_m
             if length_m > bound_m:
                 # detours that keep rejoining each other's loops: the path ahead would only grow
@@ -622,9 +604,7 @@ class Runtime:
                                      fields=self.decision.as_dict())
                 self._last_decision_key = key
                 return
-            self.active_path = new_path
-            self.progress_m = 0.0
-            self.stuck.reset()           # a detour is a new path: progress is measured on it
+            self.mission.follow(new_path)
             self.recorder.log_plan(self.t_s, "plan/detour", d.detour_xy)
             self.recorder.log_plan(self.t_s, "plan/active", new_path)
             if d.detour_time_s is not None:
@@ -638,9 +618,6 @@ class Runtime:
                 self.events.emit("decision", self.t_s, d.text, fields=d.as_dict(),
                                  send_text=d.action is not Action.CONTINUE)
         self._last_decision_key = key
-
-    def _path_left_m(self) -> float:
-        return polyline_length(self.active_path) - self.progress_m
 
     def _check_stuck(self, tracks, lost_routes=()) -> None:
         """Livelock breaker.  Waits and back-outs leave the path left to drive as long as it
@@ -657,25 +634,19 @@ class Runtime:
         p = self.cfg.planning
         if not p.stuck_replan_s:
             return
-        stuck_s = self.stuck.stalled_s(self._path_left_m(), self.t_s, p.stuck_replan_s)
+        stuck_s = self.mission.stuck.stalled_s(self.mission.left_m(), self.t_s, p.stuck_replan_s)
         if stuck_s is None or self.goal_xy is None:
             return
         ex = self.executive.params
         per_track, lost = scan_hypotheses(tracks, lost_routes, (self.pose.x_m, self.pose.y_m), ex)
-        hyps = [h for _, hs in per_track for h in hs] + lost
-        routes = route_segments(hyps)
-        if not routes:
-            return
-        # the executive's own band first (its Do floor and wait margin: a path one cell off a
-        # route's end is still in it, and a rover replanned there waited again), then the
-        # tighter (Dr + Do)/2 with the track's own Do
-        bands = route_bands(self.grid, routes, (lambda do: ex.band_m(ex.clearance_m(ex.obstacle_diameter_m(do))),
-                                                ex.clearance_m))
-        ids = sorted({h.track_id for h in hyps if h.route is not None})
         here = self.grid.xy_to_cell(self.pose.x_m, self.pose.y_m)
         goal = self.grid.xy_to_cell(*self.goal_xy)
+        plan = plan_round_hypotheses(self.grid, self.plans.roomy_grid, self.rule, here, goal,
+                                     [h for _, hs in per_track for h in hs] + lost, ex)
+        if plan is None:
+            return
+        result, why, ids = plan
         names = ", ".join(map(str, ids))
-        result, why = plan_round_routes(self.grid, self.plans.roomy_grid, self.rule, here, goal, bands)
         if result is None or not result.ok:
             self.events.emit("event", self.t_s, f"no progress for {stuck_s:.0f} s; no way round the routes of "
                              f"tracks {names} ({why}): waiting on")
@@ -683,12 +654,10 @@ class Runtime:
         new_path = self.shaper.waypoints(result, (self.pose.x_m, self.pose.y_m), self.goal_xy, smooth=False)   # shortcuts could cut a band
         if self.state is State.RETREATING:
             self._end_retreat(None)
-        self.active_path = new_path
-        self.progress_m = 0.0
+        self.mission.follow(new_path)
         self.decision = None
         self.executive.reset()
         self.state = State.DRIVING
-        self.stuck.reset()
         self.recorder.log_plan(self.t_s, "plan/active", new_path)
         self.events.emit("plan", self.t_s, f"no progress for {stuck_s:.0f} s: replanned round the routes of "
                          f"tracks {names} ({len(result.path)} cells, {result.length:.1f} cells long)", Severity.WARNING,
@@ -696,14 +665,11 @@ class Runtime:
 
     def _end_retreat(self, reason: str | None) -> None:
         """Back on the path after a retreat (``reason``: logged), or cancelled (None)."""
-        if self.retreat_path is None:
+        if not self.mission.retreating:
             return
-        if reason is not None and self.resume_path is not None:
-            self.active_path = self.resume_path
-            self.progress_m = 0.0
-            self.recorder.log_plan(self.t_s, "plan/active", self.active_path)
+        if self.mission.end_retreat(reason is not None):
+            self.recorder.log_plan(self.t_s, "plan/active", self.mission.active_path)
             self.events.emit("event", self.t_s, reason)
-        self.retreat_path = self.resume_path = None
         self.decision = None
         self.executive.reset()
         if self.state is State.RETREATING:
@@ -816,14 +782,11 @@ class Runtime:
             self.events.emit("event", self.t_s, msg, Severity.WARNING)
             return None
         self.goal_xy = goal
-        self.global_path = self.shaper.waypoints(result, (self.pose.x_m, self.pose.y_m), goal)
-        self.active_path = self.global_path
-        self.progress_m = 0.0
-        self.stuck.reset()
+        self.mission.start(self.shaper.waypoints(result, (self.pose.x_m, self.pose.y_m), goal))
         self.executive.reset()
         self._reached_wall = None
-        self.recorder.log_plan(self.t_s, "plan/global", self.global_path, result)
-        self.recorder.log_plan(self.t_s, "plan/active", self.global_path)
+        self.recorder.log_plan(self.t_s, "plan/global", self.mission.global_path, result)
+        self.recorder.log_plan(self.t_s, "plan/active", self.mission.global_path)
         self.state = State.DRIVING
         return None
 
@@ -957,7 +920,8 @@ class Runtime:
         """Compute one setpoint (zero unless healthy, engaged and driving) and send it
         through the gate."""
         holding = self._update_hold(now)
-        if holding or self.active_path is None or self.pose is None or self.goal_xy is None:
+        path = self.mission
+        if holding or path.active_path is None or self.pose is None or self.goal_xy is None:
             if holding and self.state in (State.DRIVING, State.WAITING):   # a retreat stays committed
                 self.state = State.HOLDING
             self._gate(now, 0.0, 0.0, "hold" if holding else "idle")
@@ -967,11 +931,11 @@ class Runtime:
             self._gate(now, 0.0, 0.0, "idle")
             return
         pose = self.pose
-        if self.state is State.RETREATING and self.retreat_path is not None:
-            cmd = self.follower.command(pose.x_m, pose.y_m, pose.yaw_rad, self.retreat_path, self.retreat_progress_m,
+        if self.state is State.RETREATING and path.retreat_path is not None:
+            cmd = self.follower.command(pose.x_m, pose.y_m, pose.yaw_rad, path.retreat_path, path.retreat_progress_m,
                                         reverse=True)
-            self.retreat_progress_m = cmd.progress_m
-            end = self.retreat_path[-1]
+            path.retreat_progress_m = cmd.progress_m
+            end = path.retreat_path[-1]
             if cmd.reached or math.hypot(pose.x_m - end[0], pose.y_m - end[1]) <= self.cfg.follower.goal_tolerance_m:
                 self._end_retreat(f"backed out to ({end[0]:.2f}, {end[1]:.2f}): re-deciding from there")
                 self._gate(now, 0.0, 0.0, "retreat")
@@ -979,8 +943,9 @@ class Runtime:
             self._drive(now, pose, cmd.speed_m_s, cmd.yaw_rate_rad_s, State.RETREATING, "retreat")
             return
         d_goal = math.hypot(pose.x_m - self.goal_xy[0], pose.y_m - self.goal_xy[1])
-        cmd: FollowerCommand = self.follower.command(pose.x_m, pose.y_m, pose.yaw_rad, self.active_path, self.progress_m)
-        self.progress_m = cmd.progress_m
+        cmd: FollowerCommand = self.follower.command(pose.x_m, pose.y_m, pose.yaw_rad, path.active_path,
+                                                     path.progress_m)
+        path.progress_m = cmd.progress_m
         self._note_manoeuvre(cmd)
         if cmd.reached or d_goal <= self.cfg.planning.goal_tolerance_m:
             if self.state is not State.REACHED:
@@ -1086,24 +1051,14 @@ class Runtime:
         across to it, which can graze wall corners.  A back-out
         under way is cancelled first, and the trail (what a later back-out drives along)
         starts again from here."""
-        if self.retreat_path is not None:
+        if self.mission.retreating:
             # a back-out decided before the evasion rests on where the rover was then: the
             # executive re-decides from here (the old back-out can lead into the obstacle)
             self.events.emit("event", self.t_s, "back-out cancelled by the evasion: re-deciding from here")
             self._end_retreat(None)
-        # the trail starts again here: backing along an evasion's tight arcs, pure pursuit
-        # cuts inside them, into wall corners
-        self.trail.restart((pose.x_m, pose.y_m))
-        if self.active_path is None:
-            return
-        here = remaining_path(self.active_path, self.progress_m)
-        at = np.array([pose.x_m, pose.y_m])
-        if float(np.hypot(*(here[0] - at))) < REJOIN_OFF_PATH_M:
-            return
-        new = self.shaper.drivable(np.vstack([at[None, :], self.shaper.junction(at, here[0]), here]))
-        self.active_path, self.progress_m = new, 0.0
-        self.stuck.reset()
-        self.recorder.log_plan(self.t_s, "plan/active", new)
+        new = self.mission.rejoin((pose.x_m, pose.y_m), REJOIN_OFF_PATH_M)
+        if new is not None:
+            self.recorder.log_plan(self.t_s, "plan/active", new)
 
     def _evade(self, pose: Pose, speed: float, yaw_rate: float, scan) -> tuple[float, float]:
         """The evasion layer over the command about to be sent (:mod:`iaco_onboard.evasion`):

@@ -15,9 +15,10 @@ vehicle clock (time comes in as an argument).  The parameters: :mod:`.params`.
 from .decision import BACK_OUT_OF_BAND, DRIVE_OUT_OF_BAND, Decision, most_restrictive
 from .executive import CollisionExecutive, DetourPlanner
 from .params import MIN_OBSTACLE_SPEED_M_S, ExecutiveParams
-from .prediction import (Hypothesis, ObstacleMotion, lost_route_hypotheses, motion_from_track, route_segments,
-                         scan_hypotheses, track_hypotheses)
+from .prediction import (Hypothesis, ObstacleMotion, lost_route_hypotheses, measured_motion, motion_from_track,
+                         route_segments, run_on_hypothesis, scan_hypotheses, track_hypotheses)
 
 __all__ = ["BACK_OUT_OF_BAND", "DRIVE_OUT_OF_BAND", "CollisionExecutive", "Decision", "DetourPlanner",
            "ExecutiveParams", "Hypothesis", "MIN_OBSTACLE_SPEED_M_S", "ObstacleMotion", "lost_route_hypotheses",
-           "most_restrictive", "motion_from_track", "route_segments", "scan_hypotheses", "track_hypotheses"]
+           "measured_motion", "most_restrictive", "motion_from_track", "route_segments", "run_on_hypothesis",
+           "scan_hypotheses", "track_hypotheses"]

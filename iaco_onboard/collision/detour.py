@@ -14,7 +14,8 @@ passage test wants for entering a band (one beside the route would be held at th
 edge while the obstacle goes to and fro).  The sub-goal is the first free core path cell
 past C2 (or 2 / 4 m further on) that lies as far off the whole route as ``reach``.  It returns
 the detour waypoints (m, map frame), the index of the remaining path where it rejoins, the
-sub-goal and the planning time (s, wall clock: reported, never decided on).
+sub-goal and the planning time (s on the injected ``clock``, the shell's wall clock:
+reported, never decided on; None without a clock).
 
 Grids: the roomy ``base_grid`` (the static map inflated by Dr/2 + a margin) is the base,
 never the tight planning grid when it is given (a zero-margin corridor grazes walls);
@@ -29,8 +30,7 @@ from __future__ import annotations
 
 import collections
 import math
-import time
-from typing import Sequence
+from typing import Callable, Sequence
 
 import numpy as np
 
@@ -102,8 +102,9 @@ def _keepout_distance(pts: np.ndarray, keepout: Sequence[tuple[XY, XY]]) -> np.n
 class Detours:
     """The detour planner (``planner``; None: no detours, frontal conflicts WAIT), its
     grids (module docstring; None: not given), the clearance (m) a shortened detour keeps
-    off the static map (``body_clearance_m``; 0: none) and its cache; ``plans`` counts the
-    detours planned (adopted or not)."""
+    off the static map (``body_clearance_m``; 0: none), the ``clock`` (s) its planning time
+    is measured on (None: not measured) and its cache; ``plans`` counts the detours planned
+    (adopted or not)."""
 
     CACHE_SIZE = 32
 
@@ -113,6 +114,7 @@ class Detours:
         self.fine_grid: OccupancyGrid | None = None
         self.static_grid: OccupancyGrid | None = None
         self.body_clearance_m = 0.0
+        self.clock: Callable[[], float] | None = None
         self.plans = 0
         self._cache: collections.OrderedDict = collections.OrderedDict()
 
@@ -140,7 +142,7 @@ class Detours:
         if self.planner is None:
             return None, "no detour planner configured"
         self.plans += 1
-        t0 = time.perf_counter()
+        t0 = self.clock() if self.clock is not None else None
         start = grid.xy_to_cell(*rover)
         if not grid.is_free(start):
             return None, f"the rover's cell {start} is not free in the static grid"
@@ -232,7 +234,7 @@ class Detours:
                 # path_xy[i] sits at arc length cum[i + 1] of the polyline [rover] + path_xy
                 rejoin = int(np.searchsorted(poly.cum[1:], s_sub + 1e-6, side="left"))
                 rejoin = min(rejoin, len(pts))
-                return (detour_xy, rejoin, detour_xy[-1], time.perf_counter() - t0), ""
+                return (detour_xy, rejoin, detour_xy[-1], None if t0 is None else self.clock() - t0), ""
         return None, msgs[0] + (f" ({len(msgs)} attempts)" if len(msgs) > 1 else "")
 
     def _taut(self, res: PlanResult, g2: OccupancyGrid, sub: tuple, rover: XY, grid: OccupancyGrid,

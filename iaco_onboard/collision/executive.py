@@ -77,13 +77,15 @@ class CollisionExecutive:
     :mod:`.detour`): ``detour_base_grid`` (the static map inflated by Dr/2 + a margin),
     ``detour_fine_grid`` (that map on finer cells), ``static_grid`` (the static map) and
     ``detour_body_clearance_m`` (m kept off the static map by a shortened detour; 0: none);
-    ``detour_plans`` counts the detours planned."""
+    ``detour_clock`` (the shell's wall clock, s: a detour's planning time is reported on
+    it; None: not measured); ``detour_plans`` counts the detours planned."""
 
     detour_planner = _OnDetours("planner")
     detour_base_grid = _OnDetours("base_grid")
     detour_fine_grid = _OnDetours("fine_grid")
     static_grid = _OnDetours("static_grid")
     detour_body_clearance_m = _OnDetours("body_clearance_m")
+    detour_clock = _OnDetours("clock")
     detour_plans = _OnDetours("plans")
 
     def __init__(self, params: ExecutiveParams | None = None, detour_planner: DetourPlanner | None = None,

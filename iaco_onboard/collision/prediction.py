@@ -17,7 +17,9 @@ a route-less track that slowed to a stop after cruising, within ``TURNAROUND_S``
 setting off again either way at its cruise speed (a reversal, not a parked obstacle);
 optionally (``reverse_hypothesis_m``) a route-less track near the rover as turning back
 now; a route-less track heading into the static map, once followed for
-``WALL_TURN_MIN_SEEN_S``, as also turning back where the map stops it.  The tracker's lost
+``WALL_TURN_MIN_SEEN_S``, as also turning back where the map stops it.  The evasion layer
+adds one more (:func:`run_on_hypothesis`): unless both ends of its route were seen, a track
+may run on at its measured velocity past all of these.  The tracker's lost
 routes (a dropped track's route, its obstacle somewhere on it) become hypotheses too
 (:func:`lost_route_hypotheses`).  A track seen to come back where it was, heading the same
 way, on a path its straight route does not explain (a route with corners, a loop: the
@@ -112,7 +114,8 @@ def _reach_m(vdo_m_s: float, params: ExecutiveParams) -> float:
 
 
 #: The kinds of :class:`Hypothesis` (module docstring, "Motion hypotheses").
-HYPOTHESIS_KINDS = ("observed", "seen_route", "turnaround", "turned_back", "wall_turn", "lost_route", "cycle")
+HYPOTHESIS_KINDS = ("observed", "seen_route", "turnaround", "turned_back", "wall_turn", "lost_route", "cycle",
+                    "run_on")
 
 
 @dataclass(frozen=True)
@@ -204,6 +207,28 @@ def cycle_hypothesis(track: Track) -> Hypothesis | None:
     # a cycle is a route seen end to end
     return _of_track(track, "cycle", (float(track.vx_m_s), float(track.vy_m_s)), motion,
                      max(2, len(track.turning_points)), True)
+
+
+def measured_motion(track: Track) -> ObstacleMotion:
+    """``track`` straight on at its measured velocity from where it was measured, with no
+    end (standing when it has no velocity): the tracker's momentary fit, not DO_s."""
+    pos = (float(track.x_m), float(track.y_m))
+    vx, vy = float(track.vx_m_s), float(track.vy_m_s)
+    speed = math.hypot(vx, vy)
+    if speed <= 0.0:
+        return ObstacleMotion("stationary", pos, pos, 0.0, True, 0.0)
+    return ObstacleMotion("linear", pos, (pos[0] + vx / speed, pos[1] + vy / speed), 0.0, True, speed)
+
+
+def run_on_hypothesis(track: Track) -> Hypothesis | None:
+    """``track`` running on at its measured velocity, past where its other hypotheses stop
+    or turn it (:func:`measured_motion`), unless both ends of its route are turns seen: with
+    no route, or an end that is a guess, nothing seen says where it turns.  The evasion
+    layer's at short range (:mod:`iaco_onboard.evasion`); None when both ends were seen."""
+    if track.route is not None and track.route_seen is None:
+        return None
+    return _of_track(track, "run_on", (float(track.vx_m_s), float(track.vy_m_s)), measured_motion(track),
+                     len(track.turning_points), False)
 
 
 def wall_turn_hypothesis(track: Track, params: ExecutiveParams) -> Hypothesis | None:

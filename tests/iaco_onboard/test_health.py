@@ -194,14 +194,14 @@ def test_a_pose_jump_holds_and_replans_from_the_new_pose(tmp_path):
             b.step([math.inf] * 72)
         assert b.step([math.inf] * 72).speed_m_s > 0
         sp = b.step([math.inf] * 72, x_m=4.5)            # 3 m in 0.1 s
-        assert sp.speed_m_s == 0.0 and b.rt.active_path is None
+        assert sp.speed_m_s == 0.0 and b.rt.mission.active_path is None
         for _ in range(9):                                # 9 consistent poses: not yet
             sp = b.step([math.inf] * 72, x_m=4.5)
-            assert sp.speed_m_s == 0.0 and b.rt.active_path is None
+            assert sp.speed_m_s == 0.0 and b.rt.mission.active_path is None
         for _ in range(12):
             sp = b.step([math.inf] * 72, x_m=4.5)
         assert sum(r.startswith("poses consistent again: replanning from (4.50, 1.50)") for r in _reasons(b.rt)) == 1
-        assert b.rt.active_path is not None and tuple(b.rt.active_path[0]) != (1.5, 1.5)
+        assert b.rt.mission.active_path is not None and tuple(b.rt.mission.active_path[0]) != (1.5, 1.5)
         assert sp.speed_m_s > 0
     finally:
         b.close()
@@ -237,7 +237,7 @@ def test_without_a_lidar_by_configuration_the_rover_drives_slowly_on_the_same_ar
         assert max(sp.speed_m_s for sp in sps) == pytest.approx(0.3) and b.rt.hold_cause == ""
         turning = [sp for sp in sps if sp.speed_m_s > 0 and sp.yaw_rate_rad_s != 0]
         assert turning
-        cmd = b.rt.follower.command(1.5, 1.5, 0.3, b.rt.active_path, b.rt.progress_m)
+        cmd = b.rt.follower.command(1.5, 1.5, 0.3, b.rt.mission.active_path, b.rt.mission.progress_m)
         assert turning[-1].yaw_rate_rad_s / turning[-1].speed_m_s == pytest.approx(
             cmd.yaw_rate_rad_s / cmd.speed_m_s, rel=0.01)        # the same curvature, slower
     finally:

@@ -121,3 +121,43 @@ def test_a_skid_rovers_corners_become_arcs_it_drives_at_speed_except_next_to_a_w
     assert min(segment_clearance_m(static, p, q) for p, q in zip(tight[:-1], tight[1:])) >= 0.5 - 1e-9
     kept = shaper.drivable(tight)
     assert kept.tolist() == tight.tolist()
+
+
+def test_the_mission_path_through_a_back_out_a_detour_an_evasion_and_a_void():
+    """MissionPath on an open 10 x 10 map: a back-out gives up the trail it backs along and
+    is followed by the stretch again and the path on; a detour is spliced in from the rover
+    to the waypoint it rejoins; after an evasion off the path the way back is followed (on
+    the path, nothing changes); a void forgets it all."""
+    from iaco_onboard.grid import MoveRule, OccupancyGrid, polyline_length
+    from iaco_onboard.mission import MissionPath, PathShaper
+    from iaco_onboard.onboard_config import PlanningParams
+    from iaco_onboard.vehicle import VehicleParams
+    static = OccupancyGrid(np.zeros((10, 10), dtype=bool), 1.0)
+    mp = MissionPath(PathShaper(static, static, MoveRule.parse("strict"), PlanningParams(),
+                                VehicleParams(rover_diameter_m=0.8)))
+    path = np.array([[1.5, 1.5], [8.5, 1.5]])
+    mp.start(path)
+    assert mp.global_path is path and mp.active_path is path and mp.left_m() == pytest.approx(7.0)
+    mp.trail.points = [(0.5 + 0.1 * i, 1.5) for i in range(11)]            # driven east to x = 1.5
+    mp.begin_retreat(tuple((1.5 - 0.1 * i, 1.5) for i in range(6)), (1.5, 1.5))
+    assert mp.retreating and mp.trail.points[-1] == pytest.approx((1.0, 1.5)) and len(mp.trail.points) == 6
+    assert mp.end_retreat(True) and not mp.retreating
+    assert mp.active_path[0] == pytest.approx((1.0, 1.5)) and mp.active_path[-1] == pytest.approx((8.5, 1.5))
+    assert mp.left_m() == pytest.approx(7.5) and not mp.end_retreat(True)   # nothing under way: nothing resumed
+    mp.progress_m = 2.5                                                      # at (3.5, 1.5)
+    ahead = mp.ahead()[1:]
+    spliced = mp.detour_path([(4.5, 2.5), (5.5, 2.5)], 0, ahead, (3.5, 1.5))
+    assert spliced[0] == pytest.approx((3.5, 1.5)) and spliced[-1] == pytest.approx((8.5, 1.5))
+    assert np.hypot(*(spliced - [5.0, 2.5]).T).min() < 0.6                   # it goes by the sub-goal's row
+    assert mp.detour_path([(4.5, 2.5)], None, ahead, (3.5, 1.5))[-1] == pytest.approx((4.5, 2.5))
+    mp.follow(spliced)
+    assert mp.progress_m == 0.0 and mp.left_m() == pytest.approx(polyline_length(spliced))
+    mp.progress_m = 1.0
+    assert mp.rejoin(tuple(mp.ahead()[0]), 0.2) is None and mp.active_path is spliced and mp.progress_m == 1.0
+    back = mp.rejoin((4.0, 4.0), 0.2)
+    assert back is mp.active_path and back[0] == pytest.approx((4.0, 4.0)) and back[-1] == pytest.approx((8.5, 1.5))
+    assert mp.trail.points == [(4.0, 4.0)] and mp.progress_m == 0.0
+    mp.begin_retreat(((4.0, 4.0), (4.0, 3.5)), (4.0, 4.0))
+    mp.void()
+    assert (mp.active_path, mp.global_path, mp.retreat_path, mp.resume_path) == (None, None, None, None)
+    assert mp.trail.points == []

@@ -2,7 +2,8 @@
 safety, health, follower, evasion, the vehicle model, pose/scan sync, mission geometry and plans) does no I/O and imports no process, link, device, sim, logging or
 plotting library.  The one exception is the numeric accelerator: numba, imported only by
 ``iaco_onboard.planners.colony_jit`` and only when a compiled solve runs (never at import),
-with the plain-numpy engine taking over when numba is missing."""
+with the plain-numpy engine taking over when numba is missing.  No core module but the
+planners (their wall-time budget) reads a clock."""
 
 import ast
 import json
@@ -65,6 +66,17 @@ def test_core_sources_import_nothing_forbidden():
         if rel != ACCELERATOR_MODULE:
             assert ACCELERATOR not in mods, f"{rel} imports {ACCELERATOR}: only {ACCELERATOR_MODULE} may"
     assert ACCELERATOR in _top_imports(PKG / ACCELERATOR_MODULE)
+
+
+def test_the_core_has_no_clock_of_its_own_but_the_planners_budget():
+    """Time comes in as an argument; only a planner reads the wall clock (its time budget
+    and the solve time it reports, the way OMPL's planners do), and a detour's planning
+    time is measured on the clock the shell injects."""
+    for rel in CORE:
+        if rel.startswith("planners/"):
+            continue
+        clocks = _top_imports(PKG / rel) & {"time", "datetime"}
+        assert not clocks, f"{rel} imports {sorted(clocks)}"
 
 
 def test_core_imports_are_pure_and_the_accelerator_is_lazy():

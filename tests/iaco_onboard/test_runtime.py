@@ -427,24 +427,24 @@ def test_driving_forward_over_a_backed_out_stretch_gives_the_trail_its_own_point
     try:
         rt = Runtime(link, config(), grid(), (8.5, 6.5), events_path=tmp_path / "events.jsonl")
         rt.handle(Pose(1_000_000, 1.0, 1.5, 0.0))
-        rt.trail.points = [(0.5 + 0.1 * i, 1.5) for i in range(11)]   # driven east to x = 1.5
+        rt.mission.trail.points = [(0.5 + 0.1 * i, 1.5) for i in range(11)]   # driven east to x = 1.5
         rt.pose = Pose(1_010_000, 1.5, 1.5, 0.0)
-        rt.active_path = np.array([[1.5, 1.5], [6.5, 1.5]])
-        rt.progress_m = 0.0
+        rt.mission.active_path = np.array([[1.5, 1.5], [6.5, 1.5]])
+        rt.mission.progress_m = 0.0
         rt.state = rt.state.__class__.DRIVING
         back = tuple((1.5 - 0.1 * i, 1.5) for i in range(6))           # back out 0.5 m to x = 1.0
         d = Decision(Action.RETREAT, 2, "test back-out", 1.01, retreat_xy=back)
-        rt._apply_decision(d, rt.active_path)
-        assert rt.state.value == "retreating" and rt.trail.points[-1] == pytest.approx((1.0, 1.5))
+        rt._apply_decision(d, rt.mission.active_path)
+        assert rt.state.value == "retreating" and rt.mission.trail.points[-1] == pytest.approx((1.0, 1.5))
         rt._end_retreat("backed out")
-        assert rt.active_path[0] == pytest.approx((1.0, 1.5))         # the resume path: the stretch again
+        assert rt.mission.active_path[0] == pytest.approx((1.0, 1.5))         # the resume path: the stretch again
         # forward again 4 cm to the side of the stretch (tracking error), then on beyond it
         for k, x in enumerate(np.arange(1.0, 2.05, 0.05)):
-            rt.progress_m = x - 1.0
-            rt.trail.extend(float(x), 1.54, rt.progress_m, rt.active_path)
-        again = [q for q in rt.trail.points if 1.0 < q[0] <= 1.5 + 1e-9]
+            rt.mission.progress_m = x - 1.0
+            rt.mission.trail.extend(float(x), 1.54, rt.mission.progress_m, rt.mission.active_path)
+        again = [q for q in rt.mission.trail.points if 1.0 < q[0] <= 1.5 + 1e-9]
         assert again and all(q[1] == pytest.approx(1.5) for q in again), again
-        beyond = [q for q in rt.trail.points if q[0] > 1.55]
+        beyond = [q for q in rt.mission.trail.points if q[0] > 1.55]
         assert beyond and all(q[1] == pytest.approx(1.54) for q in beyond), beyond
     finally:
         link.close()
@@ -463,18 +463,18 @@ def test_a_detour_that_would_leave_the_path_ahead_in_loops_is_refused_and_the_ro
         rt.handle(Pose(1_000_000, 1.5, 1.5, 0.0))
         rt.pose = Pose(1_010_000, 1.5, 1.5, 0.0)
         path = np.array([[1.5, 1.5], [6.5, 1.5], [8.5, 6.5]])
-        rt.active_path, rt.progress_m = path, 0.0
+        rt.mission.active_path, rt.mission.progress_m = path, 0.0
         bound = rt.shaper.loop_free_length_m
         laps = int(bound // 10.0) + 2                            # laps of a 3 x 3 m square: longer than the bound
         loops = tuple(q for _ in range(laps) for q in ((2.5, 2.5), (2.5, 5.5), (5.5, 5.5), (5.5, 2.5)))
         d = Decision(Action.DETOUR, 3, "test detour", 1.01, detour_xy=loops, rejoin_index=1)
         rt._apply_decision(d, path[1:])
-        assert rt.active_path is path and rt.decision.action is Action.STOP
+        assert rt.mission.active_path is path and rt.decision.action is Action.STOP
         assert "refused" in rt.decision.reason and rt.decision.detour_xy == ()
         ok = Decision(Action.DETOUR, 3, "test detour", 1.02, detour_xy=((2.5, 2.5), (5.5, 2.5)), rejoin_index=1)
         rt._apply_decision(ok, path[1:])
-        assert rt.active_path is not path and rt.decision is ok
-        assert float(np.sum(np.hypot(*np.diff(rt.active_path, axis=0).T))) < bound
+        assert rt.mission.active_path is not path and rt.decision is ok
+        assert float(np.sum(np.hypot(*np.diff(rt.mission.active_path, axis=0).T))) < bound
     finally:
         link.close()
 
@@ -519,14 +519,14 @@ def test_no_progress_for_stuck_replan_s_replans_round_the_tracks_routes(tmp_path
                 rt._check_stuck(tracks)
 
         rt.pose = Pose(1, 3.5, 6.5, -math.pi / 2)
-        rt.goal_xy, rt.active_path, rt.progress_m, rt.state = (3.5, 1.5), direct, 0.0, State.WAITING
+        rt.goal_xy, rt.mission.active_path, rt.mission.progress_m, rt.state = (3.5, 1.5), direct, 0.0, State.WAITING
         hold(stuck_s, [track(False)])
-        assert rt.active_path is direct                                  # unconfirmed: no replan
-        rt.stuck.reset()
+        assert rt.mission.active_path is direct                                  # unconfirmed: no replan
+        rt.mission.stuck.reset()
         hold(stuck_s - 1.0, [track(True)], t0=100.0)
-        assert rt.active_path is direct                                  # not stuck long enough yet
+        assert rt.mission.active_path is direct                                  # not stuck long enough yet
         hold(1.5, [track(True)], t0=100.0 + stuck_s - 1.0)
-        new = rt.active_path
+        new = rt.mission.active_path
         assert new is not direct and rt.state is State.DRIVING
         assert tuple(new[0]) == (3.5, 6.5) and tuple(new[-1]) == (3.5, 1.5)
         from iaco_onboard.grid import point_segment_distance
@@ -540,23 +540,23 @@ def test_no_progress_for_stuck_replan_s_replans_round_the_tracks_routes(tmp_path
         plans = [r for r in rt.events.records if r.get("kind") == "plan"]
         assert plans and "replanned round the routes of tracks 7" in plans[-1]["reason"]
         # a goal 1 m off the route lies in that band: the replan falls back to (Dr + Do)/2
-        rt.goal_xy, rt.active_path, rt.state = (3.5, 2.5), direct, State.WAITING
-        rt.stuck.reset()
+        rt.goal_xy, rt.mission.active_path, rt.state = (3.5, 2.5), direct, State.WAITING
+        rt.mission.stuck.reset()
         hold(stuck_s + 0.5, [track(True)], t0=300.0)
-        assert rt.active_path is not direct and tuple(rt.active_path[-1]) == (3.5, 2.5)
+        assert rt.mission.active_path is not direct and tuple(rt.mission.active_path[-1]) == (3.5, 2.5)
         tight = 0.5 * (0.8 + 0.6) + margin
-        assert point_segment_distance(rt.active_path[1:-1], *route).min() >= tight - 1e-9
+        assert point_segment_distance(rt.mission.active_path[1:-1], *route).min() >= tight - 1e-9
         # the route of a dropped track (a lost route: its obstacle somewhere on it) is kept off too
         from iaco_onboard.tracker import LostRoute
-        rt.goal_xy, rt.active_path, rt.state = (3.5, 1.5), direct, State.WAITING
-        rt.stuck.reset()
+        rt.goal_xy, rt.mission.active_path, rt.state = (3.5, 1.5), direct, State.WAITING
+        rt.mission.stuck.reset()
         hold(stuck_s + 0.5, [], t0=500.0)
-        assert rt.active_path is direct                                  # nothing known: no replan
-        rt.stuck.reset()
+        assert rt.mission.active_path is direct                                  # nothing known: no replan
+        rt.mission.stuck.reset()
         for k in range(int(round((stuck_s + 0.5) / 0.1)) + 1):
             rt.t_s = 600.0 + 0.1 * k
             rt._check_stuck([], [LostRoute(9, *route, 1.0, 0.6, 590.0)])
-        lost = rt.active_path
+        lost = rt.mission.active_path
         assert lost is not direct and point_segment_distance(lost[1:-1], *route).min() >= wide - 1e-9, lost
         plans = [r for r in rt.events.records if r.get("kind") == "plan"]
         assert "replanned round the routes of tracks 9" in plans[-1]["reason"]
@@ -810,25 +810,25 @@ def test_after_an_evasion_the_way_back_onto_the_path_keeps_off_the_walls(tmp_pat
     try:
         rt = Runtime(link, config(), grid(), None, events_path=tmp_path / "events.jsonl")
         path = np.array([[1.5, 2.5], [8.5, 2.5]])
-        rt.active_path, rt.progress_m = path.copy(), 5.0          # reached (6.5, 2.5)
-        rt.trail.points = [(1.5, 2.5), (3.0, 4.0), (3.5, 5.0)]    # ... and an evasion's arc
+        rt.mission.active_path, rt.mission.progress_m = path.copy(), 5.0          # reached (6.5, 2.5)
+        rt.mission.trail.points = [(1.5, 2.5), (3.0, 4.0), (3.5, 5.0)]    # ... and an evasion's arc
         pose = Pose(1_000_000, 3.6, 5.4, 0.0)                     # up and left of the 2 x 2 block
         assert segment_clearance_m(rt.static_grid, (3.6, 5.4), (6.5, 2.5)) == 0.0   # straight: through it
         rt._rejoin(pose)
-        new = rt.active_path
-        assert tuple(new[0]) == (3.6, 5.4) and tuple(new[-1]) == (8.5, 2.5) and rt.progress_m == 0.0
-        assert rt.trail.points == [(3.6, 5.4)]                    # a back-out never drives the arc
+        new = rt.mission.active_path
+        assert tuple(new[0]) == (3.6, 5.4) and tuple(new[-1]) == (8.5, 2.5) and rt.mission.progress_m == 0.0
+        assert rt.mission.trail.points == [(3.6, 5.4)]                    # a back-out never drives the arc
         assert len(new) > 3
         for a, b in zip(new[:-1], new[1:]):
             assert segment_clearance_m(rt.static_grid, a, b) >= rt.shaper.body_clearance_m - 1e-9, (a, b)
-        rt.active_path, rt.progress_m = path.copy(), 5.0
+        rt.mission.active_path, rt.mission.progress_m = path.copy(), 5.0
         rt._rejoin(Pose(1_100_000, 6.5, 2.5 + 0.5 * REJOIN_OFF_PATH_M, 0.0))
-        assert np.array_equal(rt.active_path, path) and rt.progress_m == 5.0
+        assert np.array_equal(rt.mission.active_path, path) and rt.mission.progress_m == 5.0
         # a back-out under way was decided from where the rover was before: cancelled
         from iaco_onboard.runtime import State
-        rt.retreat_path, rt.resume_path, rt.state = np.array([[6.5, 2.5], [4.5, 2.5]]), path.copy(), State.RETREATING
+        rt.mission.retreat_path, rt.mission.resume_path, rt.state = np.array([[6.5, 2.5], [4.5, 2.5]]), path.copy(), State.RETREATING
         rt._rejoin(Pose(1_200_000, 6.5, 2.5, 0.0))
-        assert rt.retreat_path is None and rt.state is State.DRIVING
+        assert rt.mission.retreat_path is None and rt.state is State.DRIVING
         assert rt.events.records[-1]["reason"].startswith("back-out cancelled by the evasion")
     finally:
         link.close()

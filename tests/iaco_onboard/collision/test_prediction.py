@@ -255,3 +255,21 @@ def test_a_track_seen_going_round_is_predicted_round_its_cycle():
                      cycle_period_s=8.0)
     assert [h.kind for h in track_hypotheses(on_route, ExecutiveParams())] == ["observed"]
 
+
+
+def test_a_track_may_run_on_at_its_measured_velocity_unless_both_route_ends_were_seen():
+    """The run-on hypothesis (the evasion layer's): straight on at the momentary fit, no
+    end, from where the track was measured; none when both ends of its route are turns
+    seen; standing when the track has no velocity."""
+    from iaco_onboard.collision.prediction import measured_motion, run_on_hypothesis
+    route_less = track(1, (3.0, 4.0), (0.6, -0.8), None)
+    h = run_on_hypothesis(route_less)
+    assert h.kind == "run_on" and h.route is None and not h.on_route
+    assert h.motion.positions([0.0, 10.0, 1000.0]) == pytest.approx(np.array([[3.0, 4.0], [9.0, -4.0], [603.0, -796.0]]))
+    assert h.motion.velocities(50.0)[0] == pytest.approx([0.6, -0.8])
+    seen = Track(**{**track(2, c(231), (1.0, 0.0), (c(227), c(237))).__dict__, "route_seen": None})
+    guessed = Track(**{**seen.__dict__, "route_seen": (c(229), c(237))})
+    assert run_on_hypothesis(seen) is None
+    assert run_on_hypothesis(guessed).motion.positions(3.0)[0] == pytest.approx([c(231)[0] + 3.0, c(231)[1]])
+    still = track(3, (1.0, 2.0), (0.0, 0.0), None)
+    assert measured_motion(still).positions([0.0, 5.0]) == pytest.approx(np.array([[1.0, 2.0], [1.0, 2.0]]))
