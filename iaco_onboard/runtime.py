@@ -623,12 +623,10 @@ class Runtime:
         """Livelock breaker.  Waits and back-outs leave the path left to drive as long as it
         was (a retreat's resume path is the trail back plus the path from where it began), so
         when it has not got ``STUCK_PROGRESS_M`` shorter for ``stuck_replan_s`` of vehicle time,
-        the rover is replanned (A*) from where it stands on the planning grid with the band of
-        every route the scan's hypotheses rest on blocked (``prediction.scan_hypotheses``: the
-        confirmed tracks' learned and guessed routes, and ``lost_routes``): centre within the
-        executive's band (clearance with its Do floor, plus ``wait_margin_m``) +
-        ``STUCK_ROUTE_MARGIN_M`` of the route, or, when that leaves no way, within (Dr + Do)/2
-        + ``STUCK_ROUTE_MARGIN_M``.  Seen on paper_combined: waiting at a gap between two
+        the rover is replanned (A*) from where it stands on the planning grid round the band of
+        every route the scan's hypotheses rest on (``prediction.scan_hypotheses``: the
+        confirmed tracks' learned and guessed routes, and ``lost_routes``;
+        :func:`.plans.plan_round_hypotheses`).  Seen on paper_combined: waiting at a gap between two
         reciprocating obstacles whose joint passage never opened, for minutes, while a way
         round both routes was free.  No such path: the timer restarts."""
         p = self.cfg.planning
