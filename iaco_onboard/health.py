@@ -16,10 +16,14 @@ time comes in as an argument):
 * :class:`PoseHealth` — a pose further from the previous one than the vehicle could have
   driven in between (``max_speed_m_s * dt + jump_margin_m``) is a jump: a reset of the
   vehicle's position estimate or a glitch.
+* :class:`MotionHealth` — a vehicle that did not move when told to.
+* :class:`HoldLatch` — what the runtime makes of all of them: the hold on motion, which
+  starts at once and ends only once nothing has forbidden motion for a while.
 """
 
 from __future__ import annotations
 
+import collections
 import math
 from dataclasses import dataclass
 from typing import Sequence
@@ -186,3 +190,49 @@ class MotionHealth:
 
     def reset(self) -> None:
         self._since = None
+
+
+@dataclass(frozen=True)
+class HoldChange:
+    """One :meth:`HoldLatch.update`: whether motion is forbidden; ``started``: a hold began
+    now (or its cause changed); ``ended``: the (cause, reason) of the hold that ended now."""
+
+    holding: bool
+    started: bool = False
+    ended: tuple[str, str] | None = None
+
+
+class HoldLatch:
+    """The hold on motion, with hysteresis on the vehicle clock (s).  A hold starts at once
+    with the first cause (``"link"``, ``"pose"``, ``"vehicle"``, ``"scan"``) and ends only
+    once no cause has been given for ``resume_confirm_s``: the poses must keep coming for it
+    (one late datagram from a silent vehicle, or one scan from a dying lidar, is not a
+    resumption), and a sim running faster than real time is not held longer.  ``cause``
+    and ``reason`` while a hold is on (else ""); ``counts``: hold episodes by cause."""
+
+    def __init__(self, resume_confirm_s: float) -> None:
+        self.resume_confirm_s = resume_confirm_s
+        self.cause = ""
+        self.reason = ""
+        self.counts: collections.Counter = collections.Counter()
+        self._healthy_since_s: float | None = None
+
+    def update(self, cause: str, reason: str, t_s: float) -> HoldChange:
+        """What forbids motion at vehicle time ``t_s`` (``cause`` "" for nothing)."""
+        if cause:
+            self._healthy_since_s = None
+            if cause == self.cause:
+                return HoldChange(True)
+            self.counts[cause] += 1
+            self.cause, self.reason = cause, reason
+            return HoldChange(True, started=True)
+        if not self.cause:
+            return HoldChange(False)
+        if self._healthy_since_s is None or t_s < self._healthy_since_s:   # (a restarted clock)
+            self._healthy_since_s = t_s
+        if t_s - self._healthy_since_s < self.resume_confirm_s:
+            return HoldChange(True)
+        ended = (self.cause, self.reason)
+        self.cause = self.reason = ""
+        self._healthy_since_s = None
+        return HoldChange(False, ended=ended)

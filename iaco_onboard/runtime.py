@@ -53,7 +53,7 @@ from .evasion import Evasion
 from .collision import CollisionExecutive, Decision, scan_hypotheses
 from .follower import FollowerCommand, PathFollower
 from .mission import MissionPath, PathShaper
-from .health import MotionHealth, PoseHealth, ScanHealth, scan_layout
+from .health import HoldLatch, MotionHealth, PoseHealth, ScanHealth, scan_layout
 from .grid import MoveRule, OccupancyGrid, inflate, polyline_length
 from .planners.base import PlanResult, PlanStatus
 from .plans import MissionPlanner, plan_round_hypotheses
@@ -213,9 +213,7 @@ class Runtime:
         self.safety_stop_reason = ""
         self._zone_memo = None
         self.state = State.WAIT_VEHICLE
-        self.hold_cause = ""                    # "link", "pose", "vehicle" or "scan" while a hold is on (_update_hold)
-        self.hold_reason = ""
-        self.holds: collections.Counter = collections.Counter()   # hold episodes by cause
+        self.hold = HoldLatch(RESUME_CONFIRM_S)  # the hold on motion: its cause and reason while on (_update_hold)
         self.scan_health = ScanHealth(config.safety.scan_timeout_s)
         self.pose_health = PoseHealth(config.vehicle.max_speed_m_s, config.safety.pose_jump_margin_m)
         self.motion_health = MotionHealth()
@@ -226,7 +224,6 @@ class Runtime:
         self.evasions_overruled = 0             # evasion episodes the gate stopped
         self._overruling = False                # the gate is stopping an evasion now
         self._jump_poses = 0                    # consistent poses since the last jump
-        self._healthy_since_t: float | None = None   # vehicle s since when nothing forbade motion
         self._last_sp_wall = -math.inf
         self._last_hb_wall = -math.inf
         self._last_engage_wall = -math.inf
@@ -350,7 +347,7 @@ class Runtime:
                          exit_code=int(outcome.code), scans_used=self.used_scans,
                          scans_dropped=self.dropped_scans, poses_out_of_order=self.out_of_order_poses,
                          recording_dropped_calls=self.recorder.dropped_calls, evasions=self.evasions,
-                         evasions_overruled=self.evasions_overruled, holds=dict(self.holds),
+                         evasions_overruled=self.evasions_overruled, holds=dict(self.hold.counts),
                          manoeuvres=self.manoeuvres,
                          scan_faults=self.scan_health.faults, pose_jumps=self.pose_health.jumps,
                          telemetry=self.telemetry, pose_timeout_s=self.pose_timeout_s,
@@ -887,32 +884,19 @@ class Runtime:
         return "", ""
 
     def _update_hold(self, now: float) -> bool:
-        """Whether motion is forbidden now.  A hold starts at once; it is reported once
-        when it starts (or its cause changes) and once when it ends, and it ends only once
-        nothing has forbidden motion for ``RESUME_CONFIRM_S`` of vehicle time (the poses must
-        keep coming for it: one late datagram from a silent vehicle, or one scan from a dying
-        lidar, is not a resumption; a sim running ten times faster than real time is not held
-        ten times longer)."""
+        """Whether motion is forbidden now (:class:`~iaco_onboard.health.HoldLatch`: a hold
+        starts at once and ends once nothing has forbidden motion for ``RESUME_CONFIRM_S``
+        of vehicle time); reported once when it starts (or its cause changes) and once
+        when it ends."""
         if self.vehicle is None:           # before the first heartbeat there is nothing to report
             return True
         cause, reason = self._health_hold(now)
-        if cause:
-            self._healthy_since_t = None
-            if cause != self.hold_cause:
-                self.holds[cause] += 1
-                self.events.emit("event", self.t_s, f"holding: {reason}", Severity.WARNING, hold_cause=cause)
-                self.hold_cause, self.hold_reason = cause, reason
-            return True
-        if not self.hold_cause:
-            return False
-        if self._healthy_since_t is None or self.t_s < self._healthy_since_t:   # (a restarted clock)
-            self._healthy_since_t = self.t_s
-        if self.t_s - self._healthy_since_t < RESUME_CONFIRM_S:
-            return True
-        self.events.emit("event", self.t_s, f"resumed after: {self.hold_reason}", hold_cause=self.hold_cause)
-        self.hold_cause = self.hold_reason = ""
-        self._healthy_since_t = None
-        return False
+        change = self.hold.update(cause, reason, self.t_s)
+        if change.started:
+            self.events.emit("event", self.t_s, f"holding: {reason}", Severity.WARNING, hold_cause=cause)
+        elif change.ended is not None:
+            self.events.emit("event", self.t_s, f"resumed after: {change.ended[1]}", hold_cause=change.ended[0])
+        return change.holding
 
     def _control(self, now: float) -> None:
         """Compute one setpoint (zero unless healthy, engaged and driving) and send it
@@ -1014,8 +998,8 @@ class Runtime:
         one :func:`arbitrate`, the winner sent.  With no obstacle sensor configured the speed
         is capped instead."""
         requests = [ActionRequest(Action.CONTINUE, source, "command")]
-        if self.hold_cause:
-            requests.append(ActionRequest(Action.STOP, self.hold_cause, self.hold_reason, 0.0))
+        if self.hold.cause:
+            requests.append(ActionRequest(Action.STOP, self.hold.cause, self.hold.reason, 0.0))
         zone = None
         if self.pose is not None and (speed != 0.0 or yaw_rate != 0.0):
             zone = self._stop_zone(self.pose, speed, yaw_rate)

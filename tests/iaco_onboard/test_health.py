@@ -157,7 +157,7 @@ def test_the_runtime_holds_without_scans_and_drives_once_fresh_scans_keep_coming
         for _ in range(10):
             sp = b.step()
         assert sp is not None and (sp.speed_m_s, sp.yaw_rate_rad_s) == (0.0, 0.0)
-        assert "holding: no obstacle scan yet" in _reasons(b.rt) and b.rt.hold_cause == "scan"
+        assert "holding: no obstacle scan yet" in _reasons(b.rt) and b.rt.hold.cause == "scan"
         open_field = [math.inf] * 72
         moving = []
         for _ in range(10):
@@ -167,7 +167,7 @@ def test_the_runtime_holds_without_scans_and_drives_once_fresh_scans_keep_coming
         assert any(r.startswith("resumed after: no obstacle scan yet") for r in _reasons(b.rt))
         for _ in range(8):                                       # the lidar dies
             sp = b.step(None)
-        assert sp.speed_m_s == 0.0 and b.rt.hold_cause == "scan"
+        assert sp.speed_m_s == 0.0 and b.rt.hold.cause == "scan"
         assert any(r.startswith("holding: no obstacle scan for") for r in _reasons(b.rt))
     finally:
         b.close()
@@ -234,7 +234,7 @@ def test_without_a_lidar_by_configuration_the_rover_drives_slowly_on_the_same_ar
     try:
         assert any("NO OBSTACLE SENSOR" in r for r in _reasons(b.rt))
         sps = [b.step(yaw_rad=0.3) for _ in range(15)]          # heading off the path: it steers back
-        assert max(sp.speed_m_s for sp in sps) == pytest.approx(0.3) and b.rt.hold_cause == ""
+        assert max(sp.speed_m_s for sp in sps) == pytest.approx(0.3) and b.rt.hold.cause == ""
         turning = [sp for sp in sps if sp.speed_m_s > 0 and sp.yaw_rate_rad_s != 0]
         assert turning
         cmd = b.rt.follower.command(1.5, 1.5, 0.3, b.rt.mission.active_path, b.rt.mission.progress_m)
@@ -281,3 +281,25 @@ def test_an_unknown_scan_mode_is_rejected_at_load(tmp_path):
     cfg.write_text('[safety]\nscans = "maybe"\n')
     with pytest.raises(ConfigError, match="scans"):
         OnboardConfig.load(cfg)
+
+
+def test_a_hold_starts_at_once_and_ends_only_after_a_steady_spell():
+    """HoldLatch on the vehicle clock: a cause holds at once (one episode per cause), a
+    change of cause is a new episode, and the hold ends only once no cause came for
+    ``resume_confirm_s``; a cause within that spell starts it again; a clock that went
+    back starts the spell from there."""
+    from iaco_onboard.health import HoldLatch
+    latch = HoldLatch(0.3)
+    assert latch.update("", "", 0.0).holding is False
+    on = latch.update("scan", "no obstacle scan yet", 1.0)
+    assert on.holding and on.started and (latch.cause, latch.reason) == ("scan", "no obstacle scan yet")
+    assert latch.update("scan", "no obstacle scan for 0.6 s", 1.1) == type(on)(True)   # same episode
+    assert latch.update("pose", "pose stale", 1.2).started and dict(latch.counts) == {"scan": 1, "pose": 1}
+    assert latch.update("", "", 1.3).holding and latch.update("", "", 1.5).holding    # 0.2 s steady
+    assert latch.update("pose", "pose stale", 1.55).holding and not latch.update("pose", "", 1.56).started
+    assert latch.update("", "", 1.6).holding and latch.update("", "", 1.85).holding    # the spell starts again
+    off = latch.update("", "", 1.91)
+    assert not off.holding and off.ended == ("pose", "pose stale") and latch.cause == ""
+    latch.update("link", "vehicle heartbeat lost", 5.0)
+    assert latch.update("", "", 5.1).holding and latch.update("", "", 0.2).holding     # a restarted clock
+    assert not latch.update("", "", 0.5).holding

@@ -51,7 +51,7 @@ def test_the_companion_lidar_is_the_scan_source_and_its_silence_holds_the_rover(
         assert rt.scan_health.faults == 0, "a link scan was used beside the companion lidar"
         reasons = [e["reason"] for e in rt.events.records]
         assert any("resumed after" in r and "scan" in r for r in reasons), reasons
-        assert rt.hold_cause == "scan", (rt.hold_cause, reasons[-5:])      # the lidar went quiet
+        assert rt.hold.cause == "scan", (rt.hold.cause, reasons[-5:])      # the lidar went quiet
         assert any(r.startswith(f"lidar {rt.lidar.spec}: stopped") for r in reasons), reasons
     finally:
         rt.lidar.close() if rt.lidar is not None else None
