@@ -190,6 +190,17 @@ class ObstacleMotion:
         return float(cum[i] + f[i] * ln[i])
 
 
+def straight_motion(xy: XY, velocity: XY, reach_m: float = math.inf) -> ObstacleMotion:
+    """An obstacle at ``xy`` going straight on at ``velocity`` (m/s) for at most ``reach_m``
+    (then standing): a ``"linear"`` motion, or ``"stationary"`` at ``xy`` with no velocity."""
+    x, y = float(xy[0]), float(xy[1])
+    vx, vy = float(velocity[0]), float(velocity[1])
+    speed = math.hypot(vx, vy)
+    if speed <= 0.0:
+        return ObstacleMotion("stationary", (x, y), (x, y), 0.0, True, 0.0)
+    return ObstacleMotion("linear", (x, y), (x + vx / speed, y + vy / speed), 0.0, True, speed, reach_m=reach_m)
+
+
 def route_explains_cycle(vertices, route) -> bool:
     """Whether the reciprocating ``route`` (A, B) or None already explains the closed path
     ``vertices``: every vertex within ``CYCLE_ON_ROUTE_M`` of it (Hypothesis 4 as the paper

@@ -180,9 +180,8 @@ def plan_round_hypotheses(grid: OccupancyGrid, roomy_grid: OccupancyGrid | None,
     routes = route_segments(hypotheses)
     if not routes:
         return None
-    ex = params
-    bands = route_bands(grid, routes, (lambda do: ex.band_m(ex.clearance_m(ex.obstacle_diameter_m(do))),
-                                       ex.clearance_m))
+    bands = route_bands(grid, routes, (lambda do: params.band_m(params.clearance_m(params.obstacle_diameter_m(do))),
+                                       params.clearance_m))
     ids = sorted({h.track_id for h in hypotheses if h.route is not None})
     result, why = plan_round_routes(grid, roomy_grid, rule, here, goal, bands)
     return result, why, ids

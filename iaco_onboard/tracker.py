@@ -113,7 +113,7 @@ import numpy as np
 from .config import knob, require
 from .cycle import find_cycle
 from .grid import OccupancyGrid, point_segment_distance
-from .motion import ObstacleMotion, cycle_motion
+from .motion import ObstacleMotion, cycle_motion, straight_motion
 
 XY = tuple[float, float]
 
@@ -411,11 +411,11 @@ class _TrackState:
         round its cycle when it has one its route does not explain (from the cycle's first
         vertex, its newest centre, at the cycle's mean speed), else along the route (folded)
         when known, else straight on at its velocity until the static map's free space ends."""
-        speed = max(math.hypot(self.vx, self.vy), self.cruise)
-        here = (self.x, self.y)
         around = cycle_motion(self.cycle, self.cycle_period_s, self.route)
         if around is not None:
             return around
+        speed = max(math.hypot(self.vx, self.vy), self.cruise)
+        here = (self.x, self.y)
         if self.route is not None and speed > 0:
             a, b = np.asarray(self.route[0], dtype=float), np.asarray(self.route[1], dtype=float)
             ab = b - a
@@ -424,11 +424,7 @@ class _TrackState:
                 u0 = min(max(float(np.dot(np.array(here) - a, ab / length)), 0.0), length)
                 return ObstacleMotion("reciprocating", tuple(self.route[0]), tuple(self.route[1]), u0,
                                       not self.heading_to_a, speed)
-        v = math.hypot(self.vx, self.vy)
-        if v <= 0:
-            return ObstacleMotion("stationary", here, here, 0.0, True, 0.0)
-        return ObstacleMotion("linear", here, (self.x + self.vx / v, self.y + self.vy / v), 0.0, True, v,
-                              reach_m=self.free_stop)
+        return straight_motion(here, (self.vx, self.vy), reach_m=self.free_stop)
 
     @property
     def on_cycle(self) -> bool:

@@ -38,7 +38,7 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from ..motion import ObstacleMotion, cycle_motion
+from ..motion import ObstacleMotion, cycle_motion, straight_motion
 from ..tracker import Track
 from .geometry import XY
 from .params import MIN_OBSTACLE_SPEED_M_S, ExecutiveParams
@@ -212,12 +212,7 @@ def cycle_hypothesis(track: Track) -> Hypothesis | None:
 def measured_motion(track: Track) -> ObstacleMotion:
     """``track`` straight on at its measured velocity from where it was measured, with no
     end (standing when it has no velocity): the tracker's momentary fit, not DO_s."""
-    pos = (float(track.x_m), float(track.y_m))
-    vx, vy = float(track.vx_m_s), float(track.vy_m_s)
-    speed = math.hypot(vx, vy)
-    if speed <= 0.0:
-        return ObstacleMotion("stationary", pos, pos, 0.0, True, 0.0)
-    return ObstacleMotion("linear", pos, (pos[0] + vx / speed, pos[1] + vy / speed), 0.0, True, speed)
+    return straight_motion((track.x_m, track.y_m), (track.vx_m_s, track.vy_m_s))
 
 
 def run_on_hypothesis(track: Track) -> Hypothesis | None:

@@ -49,3 +49,15 @@ def test_a_cycle_is_driven_round_at_its_length_over_its_period_unless_a_route_ex
     assert cycle_motion(SQUARE, 6.0, ((0.0, 0.0), (4.0, 0.0))) is not None
     assert cycle_motion(((0.0, 0.0), (3.0, 0.2), (0.0, 0.0)), 6.0, ((0.0, 0.0), (3.0, 0.0))) is None
     assert cycle_motion(SQUARE, 0.0, None) is None and cycle_motion(SQUARE[:2], 6.0, None) is None
+
+
+def test_a_straight_motion_runs_at_its_velocity_up_to_its_reach_and_none_stands():
+    from iaco_onboard.motion import straight_motion
+    m = straight_motion((1.0, 2.0), (0.6, 0.8), reach_m=3.0)
+    assert m.kind == "linear" and m.speed_m_s == pytest.approx(1.0)
+    assert m.positions([0.0, 2.0, 10.0]) == pytest.approx(np.array([[1.0, 2.0], [2.2, 3.6], [2.8, 4.4]]))
+    assert m.velocities([1.0, 4.0]) == pytest.approx(np.array([[0.6, 0.8], [0.0, 0.0]]))
+    endless = straight_motion((1.0, 2.0), (0.6, 0.8))
+    assert endless.positions(10.0)[0] == pytest.approx([7.0, 10.0])
+    still = straight_motion((1.0, 2.0), (0.0, 0.0))
+    assert still.kind == "stationary" and still.positions(5.0)[0] == pytest.approx([1.0, 2.0])
