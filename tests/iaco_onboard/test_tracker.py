@@ -9,7 +9,8 @@ import pytest
 
 from iaco_onboard.config import ConfigError, from_dict
 from iaco_onboard.grid import OccupancyGrid
-from iaco_onboard.tracker import ObstacleTracker, StaticMapTest, TrackerParams, scan_to_points
+from iaco_onboard.scan_obstacles import StaticMapTest, scan_to_points
+from iaco_onboard.tracker import ObstacleTracker, TrackerParams
 
 MAX_RANGE = 12.0
 
@@ -291,10 +292,10 @@ def test_the_free_space_ray_passes_the_corner_where_two_blocks_meet_but_not_a_wa
     tr = ObstacleTracker(g)
     diag = np.array([1.0, 1.0]) / math.sqrt(2.0)
     to_border = (19.0 - 8.05) * math.sqrt(2.0)            # where y = 19 stops it
-    assert tr._ray_free(np.array([8.0, 8.05]), diag) == pytest.approx(to_border - 0.5, abs=0.15)
-    assert tr._ray_free(np.array([8.0, 8.05]), -diag) == pytest.approx((8.0 - 1.0) * math.sqrt(2.0) - 0.5, abs=0.15)
-    assert tr._ray_free(np.array([6.3, 11.5]), np.array([1.0, 0.0])) == pytest.approx(10.0 - 6.3 - 0.5, abs=0.11)
-    assert tr._ray_free(np.array([8.0, 8.35]), diag) < 4.0   # 35 cm off: into the block, stopped
+    assert tr.routes.ray_free(np.array([8.0, 8.05]), diag) == pytest.approx(to_border - 0.5, abs=0.15)
+    assert tr.routes.ray_free(np.array([8.0, 8.05]), -diag) == pytest.approx((8.0 - 1.0) * math.sqrt(2.0) - 0.5, abs=0.15)
+    assert tr.routes.ray_free(np.array([6.3, 11.5]), np.array([1.0, 0.0])) == pytest.approx(10.0 - 6.3 - 0.5, abs=0.11)
+    assert tr.routes.ray_free(np.array([8.0, 8.35]), diag) < 4.0   # 35 cm off: into the block, stopped
 
 
 def test_a_dropped_tracks_route_stays_a_hazard_until_it_is_seen_on_it_again():
@@ -599,3 +600,23 @@ def test_an_obstacle_hidden_after_its_cycle_is_seen_is_predicted_round_it_and_ke
     a, r = raycast(g, pose(t), [(*at(t), 0.35)])
     tracks = tr.update(t, *pose(t), a, r)
     assert [x.id for x in tracks] == [seen.id] and not tracks[0].coasting
+
+
+def test_each_cluster_is_fitted_on_its_own_a_narrow_one_before_it_changes_nothing():
+    """A cluster of two sectors is fitted at its chord's size; the cluster after it, of many
+    sectors, is fitted over the whole range of radii all the same (the observation of one
+    obstacle does not depend on what else the scan holds)."""
+    g = walled_grid(blocks=())
+    tr = ObstacleTracker(g)
+    pose = (3.5, 10.5, 0.0)
+    big = (6.5, 12.5, 0.8)                          # near and wide (many sectors), bearing 0.59 rad
+    small = (8.0, 11.0, 0.25)                       # narrow (two sectors), bearing 0.11 rad: clustered first
+    a, r = raycast(g, pose, [big])
+    tr.update(0.0, *pose, a, r)
+    (alone,) = tr.last_observations
+    a, r = raycast(g, pose, [small, big])
+    tr.reset()
+    tr.update(0.0, *pose, a, r)
+    obs = sorted(tr.last_observations, key=lambda o: o.y_m)
+    assert len(obs) == 2 and obs[0].n_points == 2 < obs[1].n_points
+    assert (obs[1].x_m, obs[1].y_m, obs[1].diameter_m) == (alone.x_m, alone.y_m, alone.diameter_m)
