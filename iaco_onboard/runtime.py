@@ -60,6 +60,7 @@ from .plans import MissionPlanner, plan_round_hypotheses
 from .rerun_log import NullRecorder
 from .safety import Action, ActionRequest, SafetyMonitor, SafetyResult, arbitrate
 from .sync import SCAN_POSE_MAX_GAP_US, PoseScanSync
+from .link_rates import LinkRates
 from .tracker import ObstacleTracker
 from .events import EventSink
 from .onboard_config import OnboardConfig
@@ -69,17 +70,6 @@ log = logging.getLogger("iaco_onboard")
 #: After an evasion the rover rejoins its path through a checked junction when it is farther
 #: than this (m) from the point of the path it had reached.
 REJOIN_OFF_PATH_M = 0.2
-#: A stream granted at f Hz goes stale after RATE_TIMEOUT_PERIODS / f s (never below the
-#: configured timeout); a stream granted nothing comes at the vehicle's default rate,
-#: VEHICLE_DEFAULT_RATE_HZ (ArduPilot's SRn_ rates: 1 Hz).
-RATE_TIMEOUT_PERIODS = 3.0
-VEHICLE_DEFAULT_RATE_HZ = 1.0
-#: Scans are placed between poses at most RATE_TIMEOUT_PERIODS granted periods apart (never
-#: closer than SCAN_POSE_MAX_GAP_US), and never between poses further apart than this (us).
-SCAN_POSE_MAX_INTERP_US = 150_000
-#: At the goal, a vehicle silent for this many granted pose periods (never less than
-#: REACHED_QUIET_S) went away: 0.1 s at 50 Hz, 0.125 s at the 40 Hz stock Rover grants.
-REACHED_QUIET_PERIODS = 5.0
 #: The vehicle's GPS global origin (and home) must agree with the map's geodetic origin
 #: within this (m); else the map and the vehicle's local frame are not the same.
 ORIGIN_AGREE_M = 1.0
@@ -120,8 +110,8 @@ RESTART_STREAM_SPAN_S = 0.03  # after a silence, a restart's behind poses must k
                               # a link flushing its backlog delivers it at once; a vehicle at 50 Hz spans 0.04 s by its 3rd
 STALL_HOLD_S = 5.0      # a vehicle that did not move when told to is held this long (vehicle s), then tried again
 JUMP_CONFIRM_POSES = 10  # after a pose jump, this many consistent poses (and RESUME_CONFIRM_S) before a replan
-REACHED_HOLD_S = 3.0    # at the goal, zero is commanded this long (vehicle s) before the planner exits...
-REACHED_QUIET_S = 0.1   # ...or until no pose came for this long (wall s): the vehicle went away (a sim ended)
+REACHED_HOLD_S = 3.0    # at the goal, zero is commanded this long (vehicle s) before the planner exits, or
+                        # until the vehicle went quiet (LinkRates.reached_quiet_s: a sim ended)
 
 
 def fine_from_coarse(scan: ObstacleScan) -> ObstacleScan:
@@ -247,14 +237,23 @@ class Runtime:
         self._tracks: list = []                  # the tracker's tracks as of the last scan used
         self._last_cmd = (0.0, 0.0)              # the last setpoint sent (m/s, rad/s)
         # link rates, geodetic origin, scan forwarding (see _on_rate, _on_geo, _forward_scan)
-        self.pose_timeout_s = config.link.pose_timeout_s   # derived from the granted pose rate
-        self.reached_quiet_s = REACHED_QUIET_S              # ... and when a vehicle at the goal went quiet
-        self.telemetry: dict[str, dict] = {}     # stream -> {"asked_hz", "granted_hz", "result"}
+        self.rates = LinkRates(config.link.pose_timeout_s, config.safety.scan_timeout_s,
+                               config.link.scan_source == "distance-sensor")   # the timeouts follow the granted rates
         self.map_origin = map_origin             # (lat, lon) of map (0, 0): the vehicle's must agree
         self.origin_ok = map_origin is None      # no motion before the vehicle's origin agreed
         self._bad_input: Outcome | None = None
         self.forward_scans = forward_scans       # scans used go on to the autopilot (OBSTACLE_DISTANCE)
         self.scans_forwarded = 0
+
+    @property
+    def pose_timeout_s(self) -> float:
+        """Wall s without a pose before motion is held (the granted pose rate's)."""
+        return self.rates.pose_timeout_s
+
+    @property
+    def telemetry(self) -> dict[str, dict]:
+        """Per stream: {"asked_hz", "granted_hz", "result"}."""
+        return self.rates.streams
 
     # --------------------------------------------------------------- control
     def stop(self, reason: str = "interrupted") -> None:
@@ -350,7 +349,7 @@ class Runtime:
                          evasions_overruled=self.evasions_overruled, holds=dict(self.hold.counts),
                          manoeuvres=self.manoeuvres,
                          scan_faults=self.scan_health.faults, pose_jumps=self.pose_health.jumps,
-                         telemetry=self.telemetry, pose_timeout_s=self.pose_timeout_s,
+                         telemetry=self.rates.streams, pose_timeout_s=self.pose_timeout_s,
                          scans_forwarded=self.scans_forwarded,
                          cpu_s=round(time.process_time(), 3))
         self.events.close()
@@ -683,31 +682,15 @@ class Runtime:
     # ------------------------------------------------------- link: rates, origin, scans
     def _on_rate(self, msg: TelemetryRate) -> None:
         """The vehicle granted a telemetry rate: the pose (and, from the autopilot's
-        sectors, the scan) timeout becomes a few periods of it, never below the configured one."""
-        if msg.result == "no answer":        # nothing known (the link asks again later): keep what was derived
-            self.telemetry.setdefault(msg.message, {"asked_hz": msg.requested_hz, "granted_hz": 0.0,
-                                                    "result": msg.result})
+        sectors, the scan) timeout becomes a few periods of it, never below the configured one
+        (:class:`~iaco_onboard.link_rates.LinkRates`)."""
+        what = self.rates.answer(msg.message, msg.requested_hz, msg.granted_hz, msg.result)
+        if what is None:                     # nothing known (the link asks again later): keep what was derived
             self.events.emit("link", self.t_s, f"telemetry {msg.message}: asked {msg.requested_hz:g} Hz, no answer "
                              f"yet", Severity.WARNING, send_text=False)
             return
-        self.telemetry[msg.message] = {"asked_hz": msg.requested_hz, "granted_hz": msg.granted_hz,
-                                       "result": msg.result}
-        hz = msg.granted_hz if msg.granted_hz > 0 else VEHICLE_DEFAULT_RATE_HZ
-        derived = RATE_TIMEOUT_PERIODS / hz
-        what = ""
-        if msg.message in ("LOCAL_POSITION_NED", "ATTITUDE"):
-            slowest = min((t["granted_hz"] or VEHICLE_DEFAULT_RATE_HZ) for n, t in self.telemetry.items()
-                          if n in ("LOCAL_POSITION_NED", "ATTITUDE") and t["result"] != "no answer")
-            self.pose_timeout_s = max(self.cfg.link.pose_timeout_s, RATE_TIMEOUT_PERIODS / slowest)
-            # one lost pose must not lose the scans placed by it: three periods apart, at most SCAN_POSE_MAX_INTERP_US
-            self.sync.max_gap_us = int(min(SCAN_POSE_MAX_INTERP_US,
-                                           max(SCAN_POSE_MAX_GAP_US, RATE_TIMEOUT_PERIODS * 1e6 / slowest)))
-            self.reached_quiet_s = max(REACHED_QUIET_S, REACHED_QUIET_PERIODS / slowest)
-            what = f"; pose timeout {self.pose_timeout_s:.2f} s, scans placed between poses <= " \
-                   f"{self.sync.max_gap_us / 1e3:.0f} ms apart"
-        elif msg.message == "DISTANCE_SENSOR" and self.cfg.link.scan_source == "distance-sensor":
-            self.scan_health.timeout_s = max(self.cfg.safety.scan_timeout_s, derived)
-            what = f"; scan timeout {self.scan_health.timeout_s:.2f} s"
+        self.sync.max_gap_us = self.rates.scan_pose_max_gap_us
+        self.scan_health.timeout_s = self.rates.scan_timeout_s
         sev = Severity.INFO if msg.granted_hz >= msg.requested_hz else Severity.WARNING
         self.events.emit("link", self.t_s, f"telemetry {msg.message}: asked {msg.requested_hz:g} Hz, granted "
                          f"{msg.granted_hz:g} Hz ({msg.result}){what}", sev, send_text=False,
@@ -834,7 +817,7 @@ class Runtime:
                 self.link.send(VehicleCommand(CommandKind.ARM))
         if self._reached_wall is not None and self.exit_on_goal and (
                 self.t_s - self._reached_t_s >= REACHED_HOLD_S
-                or now - max(self._reached_wall, self.last_pose_wall) >= self.reached_quiet_s):
+                or now - max(self._reached_wall, self.last_pose_wall) >= self.rates.reached_quiet_s):
             d = math.hypot(self.pose.x_m - self.goal_xy[0], self.pose.y_m - self.goal_xy[1])
             return Outcome(ExitCode.REACHED, f"reached goal ({self.goal_xy[0]:.2f}, {self.goal_xy[1]:.2f}) "
                            f"within {d:.2f} m at t={self.t_s:.2f} s")

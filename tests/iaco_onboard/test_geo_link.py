@@ -111,7 +111,7 @@ def test_only_full_scans_used_are_forwarded(rt):
 
 
 def test_scans_are_placed_between_poses_three_granted_periods_apart_and_no_answer_changes_nothing(rt):
-    from iaco_onboard.runtime import SCAN_POSE_MAX_GAP_US, SCAN_POSE_MAX_INTERP_US
+    from iaco_onboard.link_rates import SCAN_POSE_MAX_GAP_US, SCAN_POSE_MAX_INTERP_US
     assert rt.scan_pose_max_gap_us == SCAN_POSE_MAX_GAP_US
     rt.handle(TelemetryRate("LOCAL_POSITION_NED", 50.0, 25.0, "ACCEPTED"))
     assert rt.scan_pose_max_gap_us == 120_000            # one lost pose at 25 Hz keeps its scans

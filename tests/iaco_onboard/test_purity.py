@@ -13,7 +13,7 @@ from pathlib import Path
 
 REPO = Path(__file__).resolve().parents[2]
 PKG = REPO / "iaco_onboard"
-CORE = ["grid.py", "vehicle.py", "sync.py", "mission.py", "plans.py", "tracker.py", "scan_obstacles.py", "track_route.py", "cycle.py", "motion.py", "safety.py", "health.py", "follower.py", "evasion.py",
+CORE = ["grid.py", "vehicle.py", "sync.py", "mission.py", "plans.py", "tracker.py", "scan_obstacles.py", "track_route.py", "link_rates.py", "cycle.py", "motion.py", "safety.py", "health.py", "follower.py", "evasion.py",
         *(f"collision/{p.name}" for p in sorted((PKG / "collision").glob("*.py"))),
         *(f"planners/{p.name}" for p in sorted((PKG / "planners").glob("*.py")))]
 #: never imported by a core module (third-party: links, sim, logging/plotting, YAML).
