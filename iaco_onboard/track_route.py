@@ -31,9 +31,10 @@ map that push a guessed route end on and say how far a route-less track can go.
    on such a route (or on a live track's two-turn route: within ``max_axis_scatter_m``
    (0.5 m at least) of the segment, up to 1 m past its ends, axis parallel within ~18°)
    takes that route (pushed out to cover its centres) and both its ends as turning points.
-   **Lost routes** (``lost_route_s``, 20 s; 0 turns them off): the route of any confirmed track
-   that is dropped stays, as a :class:`LostRoute`, its guessed ends pushed on through free
-   space by ``lost_route_extend_m``, until a confirmed track is seen on it, all of it is seen
+   **Lost routes** (``lost_route_s``, 20 s; 0 turns them off; the tracker keeps them): the
+   route of any confirmed track that is dropped stays, as a
+   :class:`~iaco_onboard.tracker.LostRoute`, its guessed ends pushed on through free space
+   by ``lost_route_extend_m``, until a confirmed track is seen on it, all of it is seen
    empty in one scan, or ``lost_route_s`` passes; the executive keeps the rover out of its
    band (:func:`iaco_onboard.collision.prediction.lost_route_hypotheses`).
 """
