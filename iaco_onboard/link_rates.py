@@ -44,15 +44,16 @@ class LinkRates:
     pose_timeout_floor_s: float
     scan_timeout_floor_s: float
     scans_from_distance_sensor: bool = False
-    streams: dict[str, dict] = field(default_factory=dict)
-    pose_timeout_s: float = 0.0
-    scan_pose_max_gap_us: int = SCAN_POSE_MAX_GAP_US
-    reached_quiet_s: float = REACHED_QUIET_S
-    scan_timeout_s: float = 0.0
+    streams: dict[str, dict] = field(default_factory=dict, init=False)
+    pose_timeout_s: float = field(init=False)
+    scan_pose_max_gap_us: int = field(default=SCAN_POSE_MAX_GAP_US, init=False)
+    reached_quiet_s: float = field(default=REACHED_QUIET_S, init=False)
+    scan_timeout_s: float = field(init=False)
 
     def __post_init__(self) -> None:
-        self.pose_timeout_s = self.pose_timeout_s or self.pose_timeout_floor_s
-        self.scan_timeout_s = self.scan_timeout_s or self.scan_timeout_floor_s
+        # nothing granted yet: the configured timeouts
+        self.pose_timeout_s = self.pose_timeout_floor_s
+        self.scan_timeout_s = self.scan_timeout_floor_s
 
     def answer(self, message: str, requested_hz: float, granted_hz: float, result: str) -> str | None:
         """The vehicle's answer to a rate request (``result`` :data:`NO_ANSWER`: none yet,
