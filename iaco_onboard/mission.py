@@ -341,6 +341,16 @@ class MissionPath:
         return self.shaper.drivable(np.vstack([np.asarray([rover_xy], dtype=float),
                                                np.asarray(detour_xy, dtype=float), tail]))
 
+    def loop_refusal(self, path_xy: np.ndarray) -> str | None:
+        """Why ``path_xy`` may not become the path ahead: it is longer than any loop-free
+        path on the planning grid (:attr:`PathShaper.loop_free_length_m`), as detours that
+        keep rejoining each other's loops make it.  None: it may."""
+        length_m, bound_m = polyline_length(path_xy), self.shaper.loop_free_length_m
+        if length_m <= bound_m:
+            return None
+        return (f"refused: the path ahead would be {length_m:.0f} m, longer than any "
+                f"loop-free path on this map ({bound_m:.0f} m)")
+
     def rejoin(self, rover_xy: tuple[float, float], off_path_m: float) -> np.ndarray | None:
         """After an evasion at ``rover_xy``: the trail starts again there (backing along an
         evasion's tight arcs, pure pursuit cuts inside them); when the rover is more than

@@ -16,7 +16,8 @@ plan.  One seeded generator serves every IACO run (global and detours), in the o
   exists (IACO would spend its whole budget finding none, for every sub-goal and hypothesis
   tried in one scan), and a path IACO leaves unfinished is replaced by A*'s.
 * :func:`plan_round_hypotheses`: the livelock breaker's plan, A* with the bands of the
-  routes the motion hypotheses rest on blocked (:func:`route_bands`, :func:`plan_round_routes`).
+  routes the motion hypotheses rest on blocked (:func:`route_bands`, :func:`plan_round_routes`);
+  :func:`replan_when_stuck`: that plan as the path to follow, or why there is none.
 """
 
 from __future__ import annotations
@@ -27,7 +28,7 @@ from typing import Callable
 import numpy as np
 
 from .grid import Cell, MoveRule, OccupancyGrid, inflate, point_segment_distance
-from .collision.params import ExecutiveParams
+from .collision.params import CollisionModel
 from .collision.prediction import route_segments
 from .mission import PathShaper
 from .planners import astar, iaco
@@ -168,7 +169,7 @@ def plan_round_routes(grid: OccupancyGrid, roomy_grid: OccupancyGrid | None, rul
 
 
 def plan_round_hypotheses(grid: OccupancyGrid, roomy_grid: OccupancyGrid | None, rule: MoveRule, here, goal,
-                          hypotheses, params: ExecutiveParams) -> tuple[PlanResult | None, str, list[int]] | None:
+                          hypotheses, params: CollisionModel) -> tuple[PlanResult | None, str, list[int]] | None:
     """The livelock breaker's plan from cell ``here`` to ``goal``: round the band of every
     route the ``hypotheses`` rest on (learned, guessed, lost or a circuit:
     :func:`~iaco_onboard.collision.prediction.route_segments`), first the executive's own
@@ -185,3 +186,39 @@ def plan_round_hypotheses(grid: OccupancyGrid, roomy_grid: OccupancyGrid | None,
     ids = sorted({h.track_id for h in hypotheses if h.route is not None})
     result, why = plan_round_routes(grid, roomy_grid, rule, here, goal, bands)
     return result, why, ids
+
+
+@dataclass(frozen=True)
+class StuckReplan:
+    """The livelock breaker's answer: ``path_xy``, the path to follow from the rover (map m;
+    None: no way round the routes, wait on), ``track_ids``, the obstacles whose routes it
+    keeps off, and ``text``, the sentence that says so."""
+
+    path_xy: np.ndarray | None
+    track_ids: list[int]
+    text: str
+
+
+def replan_when_stuck(shaper: PathShaper, roomy_grid: OccupancyGrid | None, rover_xy: tuple[float, float],
+                      goal_xy: tuple[float, float], hypotheses, params: CollisionModel,
+                      stalled_s: float) -> StuckReplan | None:
+    """The livelock breaker, after ``stalled_s`` (vehicle s) without progress.  Waits and
+    back-outs leave the path left to drive as long as it was; seen on ``paper_combined``: a
+    rover waiting for minutes at a gap between two reciprocating obstacles whose joint
+    passage never opened, while a way round both routes was free.  So: A* from the rover's
+    cell on ``shaper``'s planning grid to the goal's, round the band of every route the
+    ``hypotheses`` rest on (:func:`plan_round_hypotheses`), as waypoints without shortcuts (a
+    shortcut could cut a band).  None when no hypothesis rests on a route."""
+    grid = shaper.grid
+    plan = plan_round_hypotheses(grid, roomy_grid, shaper.rule, grid.xy_to_cell(*rover_xy),
+                                 grid.xy_to_cell(*goal_xy), hypotheses, params)
+    if plan is None:
+        return None
+    result, why, ids = plan
+    names = ", ".join(map(str, ids))
+    if result is None or not result.ok:
+        return StuckReplan(None, ids, f"no progress for {stalled_s:.0f} s; no way round the routes of "
+                           f"tracks {names} ({why}): waiting on")
+    path = shaper.waypoints(result, rover_xy, goal_xy, smooth=False)
+    return StuckReplan(path, ids, f"no progress for {stalled_s:.0f} s: replanned round the routes of "
+                       f"tracks {names} ({len(result.path)} cells, {result.length:.1f} cells long)")

@@ -37,7 +37,7 @@ import logging
 import math
 import threading
 import time
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable
 
@@ -54,9 +54,9 @@ from .collision import CollisionExecutive, Decision, scan_hypotheses
 from .follower import FollowerCommand, PathFollower
 from .mission import MissionPath, PathShaper
 from .health import HoldLatch, MotionHealth, PoseHealth, ScanHealth, scan_layout
-from .grid import MoveRule, OccupancyGrid, inflate, polyline_length
+from .grid import MoveRule, OccupancyGrid, inflate
 from .planners.base import PlanResult, PlanStatus
-from .plans import MissionPlanner, plan_round_hypotheses
+from .plans import MissionPlanner, replan_when_stuck
 from .rerun_log import NullRecorder
 from .safety import Action, ActionRequest, SafetyMonitor, SafetyResult, arbitrate
 from .sync import SCAN_POSE_MAX_GAP_US, PoseScanSync
@@ -554,15 +554,9 @@ class Runtime:
             ahead = self.mission.ahead()[1:]
             if len(ahead):
                 trail = self.mission.trail.newest_first()
-                lost_routes = self.tracker.lost_routes
                 decision = self.executive.step(t_s, self.pose.x_m, self.pose.y_m, ahead, self.grid, tracks,
                                                trail_xy=trail, measured_speed_m_s=self.measured_motion()[0],
-                                               lost_routes=lost_routes)
-                gone = {lr.id: lr for lr in lost_routes}
-                if decision.track_id in gone and all(t.id != decision.track_id for t in tracks):
-                    lr = gone[decision.track_id]
-                    decision = replace(decision, reason=f"{decision.reason} [track {lr.id} was dropped at "
-                                       f"t={lr.lost_s:.1f} s; its route is kept as a hazard]")
+                                               lost_routes=self.tracker.lost_routes)
                 self._apply_decision(decision, ahead)
         t4 = time.perf_counter()
         if self.mission.active_path is not None and self.state is not State.REACHED:
@@ -589,12 +583,9 @@ class Runtime:
             return
         if d.action is Action.DETOUR and d.detour_xy:
             new_path = self.mission.detour_path(d.detour_xy, d.rejoin_index, ahead, (self.pose.x_m, self.pose.y_m))
-            length_m, bound_m = polyline_length(new_path), self.shaper.loop_free_length_m
-            if length_m > bound_m:
-                # detours that keep rejoining each other's loops: the path ahead would only grow
-                self.decision = replace(d, action=Action.STOP, detour_xy=(), rejoin_index=None, reason=(
-                    f"{d.reason}; refused: the path ahead would be {length_m:.0f} m, longer than any "
-                    f"loop-free path on this map ({bound_m:.0f} m): stop"))
+            why = self.mission.loop_refusal(new_path)
+            if why:
+                self.decision = d.refused(why)
                 if key != self._last_decision_key:
                     self.events.emit("decision", self.t_s, self.decision.text, Severity.WARNING,
                                      fields=self.decision.as_dict())
@@ -616,46 +607,36 @@ class Runtime:
         self._last_decision_key = key
 
     def _check_stuck(self, tracks, lost_routes=()) -> None:
-        """Livelock breaker.  Waits and back-outs leave the path left to drive as long as it
-        was (a retreat's resume path is the trail back plus the path from where it began), so
-        when it has not got ``STUCK_PROGRESS_M`` shorter for ``stuck_replan_s`` of vehicle time,
-        the rover is replanned (A*) from where it stands on the planning grid round the band of
-        every route the scan's hypotheses rest on (``prediction.scan_hypotheses``: the
-        confirmed tracks' learned and guessed routes, and ``lost_routes``;
-        :func:`.plans.plan_round_hypotheses`).  Seen on paper_combined: waiting at a gap between two
-        reciprocating obstacles whose joint passage never opened, for minutes, while a way
-        round both routes was free.  No such path: the timer restarts."""
+        """The livelock breaker: once the path left to drive has not got shorter for
+        ``stuck_replan_s`` of vehicle time (:class:`.mission.ProgressWatch`), the plan round
+        the routes of this scan's hypotheses (``prediction.scan_hypotheses`` of ``tracks``
+        and ``lost_routes``; :func:`.plans.replan_when_stuck`) is followed from where the
+        rover stands; no way round: the timer restarts and the rover waits on."""
         p = self.cfg.planning
         if not p.stuck_replan_s:
             return
-        stuck_s = self.mission.stuck.stalled_s(self.mission.left_m(), self.t_s, p.stuck_replan_s)
-        if stuck_s is None or self.goal_xy is None:
+        stalled_s = self.mission.stuck.stalled_s(self.mission.left_m(), self.t_s, p.stuck_replan_s)
+        if stalled_s is None or self.goal_xy is None:
             return
+        rover = (self.pose.x_m, self.pose.y_m)
         ex = self.executive.params
-        per_track, lost = scan_hypotheses(tracks, lost_routes, (self.pose.x_m, self.pose.y_m), ex)
-        here = self.grid.xy_to_cell(self.pose.x_m, self.pose.y_m)
-        goal = self.grid.xy_to_cell(*self.goal_xy)
-        plan = plan_round_hypotheses(self.grid, self.plans.roomy_grid, self.rule, here, goal,
-                                     [h for _, hs in per_track for h in hs] + lost, ex)
-        if plan is None:
+        per_track, lost = scan_hypotheses(tracks, lost_routes, rover, ex)
+        replan = replan_when_stuck(self.shaper, self.plans.roomy_grid, rover, self.goal_xy,
+                                   [h for _, hs in per_track for h in hs] + lost, ex, stalled_s)
+        if replan is None:
             return
-        result, why, ids = plan
-        names = ", ".join(map(str, ids))
-        if result is None or not result.ok:
-            self.events.emit("event", self.t_s, f"no progress for {stuck_s:.0f} s; no way round the routes of "
-                             f"tracks {names} ({why}): waiting on")
+        if replan.path_xy is None:
+            self.events.emit("event", self.t_s, replan.text)
             return
-        new_path = self.shaper.waypoints(result, (self.pose.x_m, self.pose.y_m), self.goal_xy, smooth=False)   # shortcuts could cut a band
         if self.state is State.RETREATING:
             self._end_retreat(None)
-        self.mission.follow(new_path)
+        self.mission.follow(replan.path_xy)
         self.decision = None
         self.executive.reset()
         self.state = State.DRIVING
-        self.recorder.log_plan(self.t_s, "plan/active", new_path)
-        self.events.emit("plan", self.t_s, f"no progress for {stuck_s:.0f} s: replanned round the routes of "
-                         f"tracks {names} ({len(result.path)} cells, {result.length:.1f} cells long)", Severity.WARNING,
-                         stuck_s=round(stuck_s, 1), track_ids=ids)
+        self.recorder.log_plan(self.t_s, "plan/active", replan.path_xy)
+        self.events.emit("plan", self.t_s, replan.text, Severity.WARNING, stuck_s=round(stalled_s, 1),
+                         track_ids=replan.track_ids)
 
     def _end_retreat(self, reason: str | None) -> None:
         """Back on the path after a retreat (``reason``: logged), or cancelled (None)."""

@@ -60,6 +60,11 @@ class Decision:
             return self.reason
         return f"{self.reason} [{self.rule}, over: {self.overruled}]"
 
+    def refused(self, why: str) -> "Decision":
+        """This decision refused by the runtime for ``why`` (a detour it will not follow): a
+        STOP in its place, its reason saying both."""
+        return replace(self, action=Action.STOP, detour_xy=(), rejoin_index=None, reason=f"{self.reason}; {why}: stop")
+
     @property
     def conflict_time_s(self) -> float:
         return self.t_rc_s if self.t_rc_s is not None else math.inf

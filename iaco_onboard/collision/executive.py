@@ -115,7 +115,19 @@ class CollisionExecutive:
         ``trail_xy``: (m, 2) the path already driven, the rover's position first and then
         older ones (None: no retreat possible), ``measured_speed_m_s``: the rover's
         current forward speed (None: unknown; the joint tests then assume the worst of
-        cruising and setting off from standstill)."""
+        cruising and setting off from standstill).  A decision about a track the tracker
+        has dropped (its lost route decided) says so in its reason."""
+        d = self._decide(now_s, rover_x_m, rover_y_m, path_xy, grid, tracks, rover_speed_m_s, trail_xy,
+                         measured_speed_m_s, lost_routes)
+        gone = {lr.id: lr for lr in lost_routes}
+        if d.track_id in gone and all(t.id != d.track_id for t in tracks):
+            lr = gone[d.track_id]
+            d = replace(d, reason=f"{d.reason} [track {lr.id} was dropped at t={lr.lost_s:.1f} s; "
+                        "its route is kept as a hazard]")
+        return d
+
+    def _decide(self, now_s, rover_x_m, rover_y_m, path_xy, grid, tracks, rover_speed_m_s, trail_xy,
+                measured_speed_m_s, lost_routes) -> Decision:
         p = self.params
         v_r = p.rover_speed_m_s if rover_speed_m_s is None else float(rover_speed_m_s)
         if not (v_r > 0 and math.isfinite(v_r)):

@@ -161,3 +161,23 @@ def test_the_mission_path_through_a_back_out_a_detour_an_evasion_and_a_void():
     mp.void()
     assert (mp.active_path, mp.global_path, mp.retreat_path, mp.resume_path) == (None, None, None, None)
     assert mp.trail.points == []
+
+
+def test_a_path_ahead_longer_than_any_loop_free_path_is_refused():
+    """The bound: a step of at most a diagonal per free cell of the planning grid, plus two
+    cells.  A path within it may be followed; one longer runs in loops and is refused, the
+    reason naming both lengths."""
+    from iaco_onboard.grid import MoveRule, OccupancyGrid
+    from iaco_onboard.mission import MissionPath, PathShaper
+    from iaco_onboard.onboard_config import PlanningParams
+    from iaco_onboard.vehicle import VehicleParams
+    occ = np.zeros((4, 5), dtype=bool)
+    occ[0, :] = True                                       # 15 free cells
+    grid = OccupancyGrid(occ, 1.0)
+    mp = MissionPath(PathShaper(grid, grid, MoveRule.parse("strict"), PlanningParams(), VehicleParams()))
+    bound = 15 * math.sqrt(2.0) + 2.0
+    assert mp.shaper.loop_free_length_m == pytest.approx(bound)
+    assert mp.loop_refusal(np.array([[0.5, 1.5], [0.5 + bound - 0.01, 1.5]])) is None
+    why = mp.loop_refusal(np.array([[0.5, 1.5], [0.5 + bound + 1.0, 1.5]]))
+    assert why == f"refused: the path ahead would be {bound + 1.0:.0f} m, longer than any loop-free path " \
+                  f"on this map ({bound:.0f} m)"

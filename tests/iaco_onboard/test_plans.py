@@ -80,3 +80,44 @@ def test_the_global_plan_keeps_off_walls_where_that_costs_little_and_is_seed_det
     walled = planner_on("....#....\n....#....\n....#....")
     none = walled.plan_global((0.5, 0.5), (8.5, 0.5))
     assert not none.result.ok and none.map_label == ""
+
+
+STUCK_MAP = """
+..........
+..........
+..........
+..........
+###.####..
+..........
+..........
+..........
+..........
+"""
+
+
+def test_the_stuck_replan_keeps_off_the_routes_the_hypotheses_rest_on_or_says_there_is_no_way():
+    """A wall with two gaps, a track's learned route running along under the left one: the
+    replan from above the wall to below goes through the right-hand gap, off the route's
+    band, and names the track; with no hypothesis on a route there is nothing to replan
+    round (None); with both gaps cut, no way round: no path, the rover waits on."""
+    from iaco_onboard.collision.params import CollisionModel
+    from iaco_onboard.collision.prediction import track_hypotheses
+    from iaco_onboard.grid import point_segment_distance
+    from iaco_onboard.plans import STUCK_ROUTE_MARGIN_M, replan_when_stuck
+    from iaco_onboard.tracker import Track
+    plans = planner_on(STUCK_MAP)
+    shaper = plans.shaper
+    params = CollisionModel.of(vehicle=shaper.vehicle)             # Dr 0.8 m
+    route = ((1.0, 3.5), (6.0, 3.5))
+    hyps = track_hypotheses(Track(7, 2.0, 3.5, 1.0, 0.0, 0.6, 1.0, 0.0, 10, route, True), params)
+    r = replan_when_stuck(shaper, plans.roomy_grid, (3.5, 6.5), (3.5, 1.5), hyps, params, 30.2)
+    assert r.track_ids == [7] and r.text.startswith("no progress for 30 s: replanned round the routes of tracks 7 (")
+    assert tuple(r.path_xy[0]) == (3.5, 6.5) and tuple(r.path_xy[-1]) == (3.5, 1.5)
+    assert max(x for x, _ in r.path_xy) >= 7.5                                   # the right-hand gap
+    assert point_segment_distance(r.path_xy[1:-1], *route).min() >= 0.5 * (0.8 + 0.6) + STUCK_ROUTE_MARGIN_M - 1e-9
+    parked = track_hypotheses(Track(3, 2.0, 3.5, 0.0, 0.0, 0.6, 1.0, 0.0, 10, None, True), params)
+    assert replan_when_stuck(shaper, plans.roomy_grid, (3.5, 6.5), (3.5, 1.5), parked, params, 30.0) is None
+    across = track_hypotheses(Track(8, 5.0, 3.5, 1.0, 0.0, 0.6, 1.0, 0.0, 10, ((0.5, 3.5), (9.5, 3.5)), True), params)
+    r = replan_when_stuck(shaper, plans.roomy_grid, (3.5, 6.5), (3.5, 1.5), across, params, 30.0)
+    assert r.path_xy is None and r.track_ids == [8]
+    assert r.text.startswith("no progress for 30 s; no way round the routes of tracks 8 (") and r.text.endswith("): waiting on")

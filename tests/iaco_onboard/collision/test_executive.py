@@ -96,3 +96,13 @@ def test_the_rover_is_read_from_the_vehicle_model_and_the_follower_by_reference(
     assert p.clearance_m(p.obstacle_diameter_m(0.2)) == pytest.approx(0.7)
     assert p.wait_margin_m == ExecutiveParams().wait_margin_m                                     # the [executive] keys
     assert not {"rover_diameter_m", "rover_speed_m_s", "min_obstacle_diameter_m"} & set(ExecutiveParams.__dataclass_fields__)
+
+
+def test_a_refused_detour_becomes_a_stop_that_says_why():
+    d = Decision(Action.DETOUR, 3, "frontal collision with track 2: detour via 210", 4.0, track_id=2,
+                 detour_xy=((1.5, 2.5), (2.5, 2.5)), rejoin_index=3, conflict_cells=(233, 234))
+    r = d.refused("refused: too long")
+    assert r.action is Action.STOP and r.detour_xy == () and r.rejoin_index is None
+    assert r.reason == "frontal collision with track 2: detour via 210; refused: too long: stop"
+    assert (r.case, r.track_id, r.conflict_cells, r.stamp_s) == (3, 2, (233, 234), 4.0)
+    assert d.action is Action.DETOUR                       # the decision refused is unchanged

@@ -179,6 +179,7 @@ def test_a_lost_route_keeps_the_rover_out_of_its_band():
     at = (c(191)[0] + 0.35, c(191)[1] - 0.35)             # 0.5 m on from 191 towards 212
     d = CollisionExecutive(p, planner).step(0.0, *at, path_from(191), G, [], lost_routes=[lr])
     assert d.action is Action.WAIT and d.track_id == 7 and "at cell 233" in d.reason and "before the route" in d.reason
+    assert d.reason.endswith("[track 7 was dropped at t=-3.0 s; its route is kept as a hazard]")
     assert CollisionExecutive(p, planner).step(0.0, *at, path_from(191), G, []).action is Action.CONTINUE
 
 
