@@ -17,11 +17,12 @@ compute is here:
   turning radius, a skid rover's to the arc it drives at V_R within its yaw-rate limit).
 * :func:`resume_path`: after a back-out, the way forward again.
 * The livelock breaker's clock: :class:`ProgressWatch` (no progress for a while); its plan
-  round the known routes is :func:`iaco_onboard.plans.plan_round_hypotheses`.
+  round the known routes is :func:`iaco_onboard.plans.replan_when_stuck`.
 * :class:`MissionPath`: the mission's path state: the path followed and the progress on
   it, a back-out under way and the way forward after it, the trail and the progress watch;
-  what a decision, an evasion or a replan does to them.  The runtime says what happened
-  (events, recording) and when.
+  what a decision, an evasion or a replan does to them, and which path ahead it refuses
+  (:meth:`MissionPath.loop_refusal`: one that could only run in loops).  The runtime says
+  what happened (events, recording) and when.
 """
 
 from __future__ import annotations
