@@ -902,11 +902,7 @@ class Runtime:
             self._gate(now, 0.0, 0.0, "idle")
             return
         speed, yaw_rate = cmd.speed_m_s, cmd.yaw_rate_rad_s
-        d = self.decision
-        waiting = d is not None and d.action in (Action.WAIT, Action.STOP) and \
-            (d.until_s is None or self.t_s < d.until_s or d.action is Action.STOP)
-        if d is not None and d.action is Action.STOP and self.t_s - d.stamp_s > 1.0:
-            waiting = False  # a STOP is re-issued on every scan while it applies
+        waiting = self.decision is not None and self.decision.holds_rover(self.t_s)
         state = State.WAITING if waiting else State.DRIVING
         if waiting:
             speed, yaw_rate = 0.0, 0.0

@@ -18,6 +18,9 @@ from typing import Sequence
 from ..safety import Action, ActionRequest, arbitrate
 from .geometry import XY
 
+#: A STOP keeps the rover standing this long (vehicle s) unless the next scan's decision renews it.
+STOP_HOLD_S = 1.0
+
 
 @dataclass(frozen=True)
 class Decision:
@@ -59,6 +62,14 @@ class Decision:
         if not self.rule:
             return self.reason
         return f"{self.reason} [{self.rule}, over: {self.overruled}]"
+
+    def holds_rover(self, now_s: float) -> bool:
+        """Whether this decision keeps the rover standing at ``now_s`` (vehicle s): a WAIT
+        until ``until_s`` (None: until the next decision), a STOP for ``STOP_HOLD_S`` after
+        it was made (the executive makes it again on every scan while it applies)."""
+        if self.action is Action.WAIT:
+            return self.until_s is None or now_s < self.until_s
+        return self.action is Action.STOP and now_s - self.stamp_s <= STOP_HOLD_S
 
     def refused(self, why: str) -> "Decision":
         """This decision refused by the runtime for ``why`` (a detour it will not follow): a

@@ -106,3 +106,14 @@ def test_a_refused_detour_becomes_a_stop_that_says_why():
     assert r.reason == "frontal collision with track 2: detour via 210; refused: too long: stop"
     assert (r.case, r.track_id, r.conflict_cells, r.stamp_s) == (3, 2, (233, 234), 4.0)
     assert d.action is Action.DETOUR                       # the decision refused is unchanged
+
+
+def test_a_wait_holds_the_rover_until_its_end_and_a_stop_while_it_is_renewed():
+    from iaco_onboard.collision.decision import STOP_HOLD_S
+    wait = Decision(Action.WAIT, 2, "wait", 10.0, wait_s=1.5, until_s=11.5)
+    assert wait.holds_rover(11.49) and not wait.holds_rover(11.5)
+    assert Decision(Action.WAIT, 2, "wait", 10.0).holds_rover(99.0)          # no end: until re-decided
+    stop = Decision(Action.STOP, 0, "stop", 10.0)
+    assert stop.holds_rover(10.0 + STOP_HOLD_S) and not stop.holds_rover(10.0 + STOP_HOLD_S + 0.01)
+    for action in (Action.CONTINUE, Action.DETOUR, Action.RETREAT):
+        assert not Decision(action, 1, "go", 10.0, until_s=20.0).holds_rover(10.5)
