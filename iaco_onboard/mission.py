@@ -365,7 +365,8 @@ class MissionPath:
         if float(np.hypot(*(here[0] - at))) < off_path_m:
             return None
         new = self.shaper.drivable(np.vstack([at[None, :], self.shaper.junction(at, here[0]), here]))
-        self.follow(new)
+        # the same way to the goal, with the way back onto it: no new start for the progress watch
+        self.active_path, self.progress_m = new, 0.0
         return new
 
     def void(self) -> None:
