@@ -244,8 +244,9 @@ STUCK_PROGRESS_M = 0.5
 
 class ProgressWatch:
     """The livelock timer: how long (vehicle s) the path left to drive has not got
-    ``STUCK_PROGRESS_M`` shorter.  Waits and back-outs leave it as long as it was (a
-    retreat's resume path is the trail back plus the path from where it began)."""
+    ``STUCK_PROGRESS_M`` shorter.  Waits, back-outs and evasions leave it as long as it
+    was (a retreat's resume path is the trail back plus the path from where it began; an
+    evasion's, the way back onto the path).  A new plan starts it again."""
 
     def __init__(self) -> None:
         self._best: tuple[float, float] | None = None   # (path left m, vehicle s): the last progress
@@ -356,7 +357,9 @@ class MissionPath:
         """After an evasion at ``rover_xy``: the trail starts again there (backing along an
         evasion's tight arcs, pure pursuit cuts inside them); when the rover is more than
         ``off_path_m`` from the point of the path it had got to, the way back onto it that
-        keeps the body clearance off the static map is followed and returned."""
+        keeps the body clearance off the static map is followed and returned.  The progress
+        watch runs on: it is the same way to the goal (restarted, a rover evading more often
+        than ``stuck_replan_s`` would never get the livelock breaker's replan)."""
         self.trail.restart(rover_xy)
         if self.active_path is None:
             return None
@@ -365,7 +368,6 @@ class MissionPath:
         if float(np.hypot(*(here[0] - at))) < off_path_m:
             return None
         new = self.shaper.drivable(np.vstack([at[None, :], self.shaper.junction(at, here[0]), here]))
-        # the same way to the goal, with the way back onto it: no new start for the progress watch
         self.active_path, self.progress_m = new, 0.0
         return new
 

@@ -181,3 +181,27 @@ def test_a_path_ahead_longer_than_any_loop_free_path_is_refused():
     why = mp.loop_refusal(np.array([[0.5, 1.5], [0.5 + bound + 1.0, 1.5]]))
     assert why == f"refused: the path ahead would be {bound + 1.0:.0f} m, longer than any loop-free path " \
                   f"on this map ({bound:.0f} m)"
+
+
+def test_a_rejoin_after_an_evasion_leaves_the_livelock_clock_running_and_a_new_plan_restarts_it():
+    """An evasion's way back onto the path is the same way to the goal: the progress watch
+    keeps counting across it (patrol 21890: an evasion every 15 s restarted it, and the
+    rover waited in a corridor for 150 s with no replan).  A detour or a replan starts it again."""
+    from iaco_onboard.grid import MoveRule, OccupancyGrid
+    from iaco_onboard.mission import MissionPath, PathShaper
+    from iaco_onboard.onboard_config import PlanningParams
+    from iaco_onboard.vehicle import VehicleParams
+    static = OccupancyGrid(np.zeros((10, 10), dtype=bool), 1.0)
+    mp = MissionPath(PathShaper(static, static, MoveRule.parse("strict"), PlanningParams(),
+                                VehicleParams(rover_diameter_m=0.8)))
+    mp.start(np.array([[1.5, 1.5], [8.5, 1.5]]))
+    assert mp.stuck.stalled_s(mp.left_m(), 0.0, 30.0) is None
+    mp.progress_m = 1.0
+    assert mp.rejoin((2.5, 3.0), 0.2) is not None and mp.progress_m == 0.0    # 1.5 m off: back onto it
+    assert mp.left_m() > 6.5                                                  # no shorter than before
+    assert mp.stuck.stalled_s(mp.left_m(), 29.0, 30.0) is None
+    assert mp.stuck.stalled_s(mp.left_m(), 30.0, 30.0) == pytest.approx(30.0)
+    mp.follow(np.array([[2.5, 3.0], [8.5, 3.0], [8.5, 1.5]]))                  # a new plan
+    assert mp.stuck.stalled_s(mp.left_m(), 59.0, 30.0) is None
+    assert mp.stuck.stalled_s(mp.left_m(), 88.0, 30.0) is None
+    assert mp.stuck.stalled_s(mp.left_m(), 89.0, 30.0) == pytest.approx(30.0)
