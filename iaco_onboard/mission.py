@@ -305,11 +305,14 @@ class MissionPath:
         self.global_path = global_path
         self.follow(global_path)
 
-    def follow(self, path_xy: np.ndarray) -> None:
-        """Follow ``path_xy`` from its start; progress is measured on it from now on."""
+    def follow(self, path_xy: np.ndarray, new_plan: bool = True) -> None:
+        """Follow ``path_xy`` from its start; progress is measured on it from now on.  A new
+        plan restarts the progress watch; the same way to the goal (``new_plan`` False: a
+        back-out's way forward, an evasion's way back onto the path) leaves it running."""
         self.active_path = path_xy
         self.progress_m = 0.0
-        self.stuck.reset()
+        if new_plan:
+            self.stuck.reset()
 
     def begin_retreat(self, back_xy, rover_xy: tuple[float, float]) -> None:
         """A back-out along ``back_xy`` (rover first) from ``rover_xy``: the trail gives up
@@ -326,8 +329,7 @@ class MissionPath:
         or cancelled.  Returns whether the resume path is now followed."""
         resumed = resume and self.retreating and self.resume_path is not None
         if resumed:
-            self.active_path = self.resume_path
-            self.progress_m = 0.0
+            self.follow(self.resume_path, new_plan=False)
         self.retreat_path = self.resume_path = None
         return resumed
 
@@ -368,7 +370,7 @@ class MissionPath:
         if float(np.hypot(*(here[0] - at))) < off_path_m:
             return None
         new = self.shaper.drivable(np.vstack([at[None, :], self.shaper.junction(at, here[0]), here]))
-        self.active_path, self.progress_m = new, 0.0
+        self.follow(new, new_plan=False)
         return new
 
     def void(self) -> None:
