@@ -185,7 +185,8 @@ class CollisionExecutive:
                     # ...or drive on when the joint test (this track among its hazards) says that
                     # beats standing: a stop in the band lets it run into the rover
                     best = overrule(joint, best, DRIVE_OUT_OF_BAND)
-            others = tuple((d.track_id, d.action.value, d.case, d.reason) for d in evals if d is not best)
+            # the other evaluations, each distinct one once (a lost route is many alike hypotheses)
+            others = tuple(dict.fromkeys((d.track_id, d.action.value, d.case, d.reason) for d in evals if d is not best))
             best = replace(best, others=others)
         else:
             best = Decision(Action.CONTINUE, 0, "no confirmed track", now_s)

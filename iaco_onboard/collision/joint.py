@@ -77,7 +77,7 @@ def joint_decision(sc: Scene, hazards: Sequence[Hazard], trail: Polyline | None,
         lag_now = (v_r - v_now) ** 2 / (2.0 * a * v_r)
     at = sc.at
     by_id = {h.track_id: h for h in hazards}
-    ids = ", ".join(str(h.track_id) for h in hazards)
+    ids = ", ".join(str(i) for i in dict.fromkeys(h.track_id for h in hazards))   # each track once
     c_cell = grid.xy_to_cell(*poly.point_at(s_in)[0])
     common = dict(stamp_s=now, conflict_cells=(grid.cell_number(c_cell),) if grid.in_bounds(c_cell) else (),
                   l_rc_m=s_in, t_rc_s=s_in / v_r)

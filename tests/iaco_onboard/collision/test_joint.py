@@ -23,6 +23,7 @@ from iaco_onboard.collision.retreat import retreat_drive
 from iaco_onboard.collision.rover import CORNER_PAUSE_S
 from iaco_onboard.collision.rover import drive_path
 from iaco_onboard.safety import Action
+from iaco_onboard.tracker import LostRoute
 
 from paper_grid import G, SQ2, c, track, do_s1, path_from, TRAIL_233
 
@@ -41,6 +42,19 @@ def test_inside_the_band_the_rover_backs_out_when_going_on_does_not_clear_it():
     ex.reset()
     d = ex.step(0.0, *c(233), path_from(233), G, [tr], measured_speed_m_s=0.0)
     assert d.action is Action.WAIT and any("standing is the least bad" in o[3] for o in d.others)
+
+
+
+def test_the_joint_reason_names_each_track_once_and_alike_evaluations_are_listed_once():
+    # a lost route is a dozen hypotheses of one track (one per metre, either way): the
+    # reason lists the tracks whose bands the rover is in, not the hypotheses
+    tr = track(2, c(296), (-1 / SQ2, 1 / SQ2), (c(233), c(317)))
+    lost = LostRoute(7, c(229), c(237), 1.0, 1.0, 0.0)
+    d = CollisionExecutive().step(0.0, *c(233), path_from(233), G, [tr], trail_xy=TRAIL_233,
+                                  measured_speed_m_s=0.0, lost_routes=[lost])
+    assert d.test == "retreat" and d.reason.startswith("inside the bands of tracks 2, 7: ")
+    # ...and the other evaluations are listed once each
+    assert sum(o[0] == 7 for o in d.others) >= 2 and len(set(d.others)) == len(d.others)
 
 
 def test_a_rover_standing_at_a_band_edge_sets_off_only_with_the_entry_margin():
