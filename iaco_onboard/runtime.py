@@ -201,6 +201,7 @@ class Runtime:
         self.yaw_rate_rad_s: float | None = None        # measured yaw rate (CCW)
         self._velocity_stamp_us = -1                    # vehicle stamp of the Velocity they came from
         self.safety_stop_reason = ""
+        self.gate_stop_xy: tuple[float, float] | None = None   # the return the gate holds the rover for ahead
         self._zone_memo = None
         self.state = State.WAIT_VEHICLE
         self.hold = HoldLatch(RESUME_CONFIRM_S)  # the hold on motion: its cause and reason while on (_update_hold)
@@ -556,7 +557,7 @@ class Runtime:
                 trail = self.mission.trail.newest_first()
                 decision = self.executive.step(t_s, self.pose.x_m, self.pose.y_m, ahead, self.grid, tracks,
                                                trail_xy=trail, measured_speed_m_s=self.measured_motion()[0],
-                                               lost_routes=self.tracker.lost_routes)
+                                               lost_routes=self.tracker.lost_routes, gate_stop_xy=self.gate_stop_xy)
                 self._apply_decision(decision, ahead)
         t4 = time.perf_counter()
         if self.mission.active_path is not None and self.state is not State.REACHED:
@@ -941,11 +942,13 @@ class Runtime:
                     self.events.emit("safety", self.t_s, f"safety stop: {zone.reason}", Severity.WARNING,
                                      fields=zone.as_dict())
                 self.safety_stop_reason = zone.reason
+                self.gate_stop_xy = zone.point_xy if zone.rule == "ahead" else None
                 if state is not State.RETREATING:  # a retreat stays committed, paused
                     self.state = State.HOLDING
                 speed, yaw_rate = stopped_command(zone, yaw_rate, not self.follower.ackermann)
             else:
                 self.safety_stop_reason = ""
+                self.gate_stop_xy = None
             evaded = self._evade(pose, speed, yaw_rate, self.tracker.last_scan)
             if evaded != (speed, yaw_rate):
                 speed, yaw_rate = evaded

@@ -30,8 +30,9 @@ Per motion hypothesis of a track (:class:`.prediction.Hypothesis`), against the 
 Beyond the paper: an obstacle already within the clearance ahead → STOP (re-evaluated
 every scan); a track seen for less than ``MIN_TRACK_AGE_S`` counts only for that STOP; a
 *stationary* track (slower than ``MIN_OBSTACLE_SPEED_M_S``, seen for
-``MIN_STATIONARY_AGE_S``) within the clearance of the path is a new static obstacle →
-DETOUR round it (:func:`stationary_obstacle`); a (c) conflict with a track not yet seen to
+``MIN_STATIONARY_AGE_S``) within the clearance of the path, or beyond it while the safety
+gate holds the rover for its body, is a new static obstacle → DETOUR round it
+(:func:`stationary_obstacle`); a (c) conflict with a track not yet seen to
 turn at all (no route, only its velocity), while the track is younger than
 ``detour_learn_s`` and the meeting more than ``side_act_within_s`` away, is a WAIT (a detour
 round a straight-on guess keeps off neither where the obstacle came from nor where it
@@ -283,11 +284,17 @@ def _follow_unlearned(sc: Scene, ob: Obstacle, s1: float, span: str, common: dic
                     "before the band of its line", wait_s=t_rw, test="follow", **common)
 
 def stationary_obstacle(sc: Scene, ob: Obstacle, detour: DetourFn) -> Decision:
-    """Beyond the paper: a parked obstacle near the path is a new static obstacle."""
+    """Beyond the paper: a parked obstacle near the path is a new static obstacle.  It blocks
+    the path within the clearance of it, and also beyond when the safety gate holds the
+    rover for a return on its body (``Scene.gate_stop_xy`` within Do / 2 of its centre):
+    the gate's stop corridor is wider than the clearance, and would hold the rover there
+    for as long as the obstacle stays."""
     p, now, poly, grid, v_r = sc.params, sc.now_s, sc.poly, sc.grid, sc.v_r
     hyp, motion, clr = ob.hyp, ob.motion, ob.clearance_m
     s, dist = poly.project(motion.a)
-    if dist > clr:
+    gate = sc.gate_stop_xy
+    held = gate is not None and math.dist(gate, motion.a) <= 0.5 * ob.do_m
+    if dist > clr and not held:
         return Decision(Action.CONTINUE, 1, f"stationary track {hyp.track_id} is {dist:.2f} m from the path: continue",
                         now, hyp.track_id, test="stationary")
     t = s / v_r
@@ -299,8 +306,9 @@ def stationary_obstacle(sc: Scene, ob: Obstacle, detour: DetourFn) -> Decision:
         return Decision(Action.CONTINUE, 0, f"stationary track {hyp.track_id} on the path in {t:.1f} s: continue, "
                         "re-checked every scan", test="stationary", **common)
     t_rw = p.rover_diameter_m / v_r
-    return detour_or_wait(sc, ob, detour, s, t_rw, f"stationary track {hyp.track_id} blocks the path {dist:.2f} m "
-                          "from it", 0, "stationary", common)
+    what = (f"stationary track {hyp.track_id} blocks the path {dist:.2f} m from it" if dist <= clr else
+            f"stationary track {hyp.track_id} {dist:.2f} m from the path holds the rover at the safety gate")
+    return detour_or_wait(sc, ob, detour, s, t_rw, what, 0, "stationary", common)
 
 def detour_or_wait(sc: Scene, ob: Obstacle, detour: DetourFn, s_end: float, t_rw: float, what: str, case: int,
                    test: str, common: dict, block_cells=()) -> Decision:

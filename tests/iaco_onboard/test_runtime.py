@@ -745,6 +745,32 @@ def test_a_track_about_to_run_into_the_standing_rover_is_evaded_and_the_events_s
         link.close()
 
 
+def test_the_return_the_safety_gate_stops_the_rover_for_is_what_the_executive_is_told(tmp_path):
+    """A body 1 m ahead: a command to drive on is stopped by the gate ("ahead"), and the
+    return it stopped for is kept (``Runtime.gate_stop_xy``, passed to the executive's
+    next step: a parked obstacle it lies on blocks the path); standing still clears it."""
+    from iaco_onboard.runtime import State
+    from test_tracker import raycast
+    name = f"can:virtual:gate-{uuid.uuid4().hex[:8]}"
+    link = open_link(name, "companion")
+    try:
+        rt = Runtime(link, config(), grid(), None, events_path=tmp_path / "events.jsonl")
+        rover, n = (2.0, 1.5, math.pi / 2), 72
+        body = (2.0, 2.5, 0.45)
+        stamp = 1_000_000
+        rt.handle(Pose(stamp, *rover))
+        a, r = raycast(grid(), rover, [body], n_sectors=n)
+        rt.handle(ObstacleScan(stamp, 0.0, 2 * math.pi / n, tuple(float(v) for v in r), 0.1, 10.0))
+        assert rt.gate_stop_xy is None
+        rt._drive(time.monotonic(), rt.pose, 1.0, 0.0, State.DRIVING, "follower")
+        assert rt.state is State.HOLDING and rt.gate_stop_xy is not None
+        assert math.dist(rt.gate_stop_xy, body[:2]) == pytest.approx(body[2], abs=0.1)
+        rt._drive(time.monotonic(), rt.pose, 0.0, 0.0, State.WAITING, "executive")
+        assert rt.gate_stop_xy is None
+    finally:
+        link.close()
+
+
 def test_evasion_rollouts_start_from_the_measured_yaw_rate_not_the_last_command(tmp_path):
     """The evasion layer's rollouts start from the rover's motion as the vehicle reports it
     (Velocity: forward speed and yaw rate).  Starting them from the last setpoint instead

@@ -241,6 +241,26 @@ def test_stationary_obstacle_on_the_path_is_detoured():
     assert all(math.dist(p, c(254)) > 1.0 for p in d.detour_xy)
 
 
+def test_a_parked_obstacle_beside_the_path_blocks_it_while_the_safety_gate_holds_the_rover_for_it():
+    # Dr = Do = 1: clearance 1.0 m.  Parked 1.1 m off the path it leaves the clearance, but
+    # its body is in the gate's stop corridor (0.5 + margin_m 0.2 = 0.7 m): the gate holds a
+    # rover driving past, for as long as it stays.  Held for a return on its body: a detour.
+    rover = np.asarray(c(233))
+    east = np.asarray(c(234)) - rover
+    north = np.array([-east[1], east[0]])
+    path = [c(k) for k in range(234, 240)]
+    centre = np.asarray(c(236)) + 1.1 * north
+    parked = track(6, tuple(centre), (0.0, 0.0), None)
+    on_body = tuple(centre - 0.45 * north)
+    for gate, action in ((None, Action.CONTINUE), (on_body, Action.DETOUR),
+                         (tuple(centre - 1.5 * north), Action.CONTINUE)):   # a return not on it
+        d = CollisionExecutive(detour_planner=planner).step(0.0, *rover, path, G, [parked], gate_stop_xy=gate)
+        assert (d.action, d.test) == (action, "stationary"), (gate, d.reason)
+    held = CollisionExecutive(detour_planner=planner).step(0.0, *rover, path, G, [parked], gate_stop_xy=on_body)
+    assert "holds the rover at the safety gate" in held.reason
+    assert all(math.dist(p, centre) > 1.0 for p in held.detour_xy)
+
+
 def test_unconfirmed_tracks_are_ignored():
     tr = track(1, (P1[0][0] + 4.0 - SQ2, P1[0][1]), (1.0, 0.0), P1, confirmed=False)
     d = CollisionExecutive(detour_planner=planner).step(0.0, *c(212), path_from(212), G, [tr])
