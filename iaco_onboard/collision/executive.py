@@ -130,7 +130,7 @@ class CollisionExecutive:
         return d
 
     def _decide(self, now_s, rover_x_m, rover_y_m, path_xy, grid, tracks, rover_speed_m_s, trail_xy,
-                measured_speed_m_s, lost_routes, gate_stop_xy=None) -> Decision:
+                measured_speed_m_s, lost_routes, gate_stop_xy) -> Decision:
         p = self.params
         v_r = p.rover_speed_m_s if rover_speed_m_s is None else float(rover_speed_m_s)
         if not (v_r > 0 and math.isfinite(v_r)):

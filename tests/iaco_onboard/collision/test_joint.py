@@ -44,7 +44,6 @@ def test_inside_the_band_the_rover_backs_out_when_going_on_does_not_clear_it():
     assert d.action is Action.WAIT and any("standing is the least bad" in o[3] for o in d.others)
 
 
-
 def test_the_joint_reason_names_each_track_once_and_alike_evaluations_are_listed_once():
     # a lost route is a dozen hypotheses of one track (one per metre, either way): the
     # reason lists the tracks whose bands the rover is in, not the hypotheses
