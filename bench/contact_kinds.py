@@ -8,7 +8,10 @@ episode that began with the rover moving (faster than the campaign's
 - ``leaving a band``: a "continue" inside a route's band among the last two decisions;
 - ``following the path``: anything else.
 Each episode is also marked when, in the 1.5 s before it, the executive had found the obstacle
-already inside its clearance ("... inside the ... clearance: stop").
+already inside its clearance ("... inside the ... clearance: stop"), and carries the rover's
+closing speed (``rover_closing_m_s``: its velocity toward the contact point; above
+``MOVING_CONTACT_SPEED_M_S`` the rover drove into what it touched, the campaign's
+``contacts_closing``).
 
     .venv/bin/python bench/contact_kinds.py --family loop --seeds 20267 20271
     .venv/bin/python bench/contact_kinds.py --family loop --from-results DIR/results.jsonl
@@ -33,8 +36,9 @@ from sim.campaign.families import make_case  # noqa: E402
 from sim.campaign.sil import MOVING_CONTACT_SPEED_M_S, run_sil  # noqa: E402
 
 
-def kinds(family: str, seed: int, work: Path) -> list[tuple[float, float, str, bool]]:
-    """(start s, rover speed m/s, kind, obstacle already inside the clearance) per moving contact."""
+def kinds(family: str, seed: int, work: Path) -> list[tuple[float, float, float, str, bool]]:
+    """(start s, rover speed m/s, closing speed m/s, kind, obstacle already inside the
+    clearance) per moving contact."""
     case = make_case(family, seed, work)
     res = run_sil(case.path, None)
     out = []
@@ -55,7 +59,7 @@ def kinds(family: str, seed: int, work: Path) -> list[tuple[float, float, str, b
         else:
             kind = "following the path"
         inside = any("clearance: stop" in e["reason"] for e in decisions if e["t_s"] >= t - 1.5)
-        out.append((t, v, kind, inside))
+        out.append((t, v, float(c.get("rover_closing_m_s", float("nan"))), kind, inside))
     return out
 
 
@@ -76,12 +80,15 @@ def main() -> int:
     tally: collections.Counter = collections.Counter()
     with tempfile.TemporaryDirectory() as tmp:
         for seed in seeds:
-            for t, v, kind, inside in kinds(args.family, seed, Path(tmp)):
+            for t, v, closing, kind, inside in kinds(args.family, seed, Path(tmp)):
                 tally[kind] += 1
                 tally[f"{kind}, obstacle already inside the clearance"] += inside
-                print(f"{args.family} {seed}: {t:7.2f} s  {v:+.2f} m/s  {kind}"
+                tally[f"{kind}, rover closing"] += closing > MOVING_CONTACT_SPEED_M_S
+                print(f"{args.family} {seed}: {t:7.2f} s  {v:+.2f} m/s  closing {closing:+.2f} m/s  {kind}"
                       f"{'  (obstacle already inside the clearance)' if inside else ''}")
-    print(f"{sum(v for k, v in tally.items() if ',' not in k)} moving contacts in {len(seeds)} runs:")
+    n = sum(v for k, v in tally.items() if ',' not in k)
+    closing = sum(v for k, v in tally.items() if k.endswith(", rover closing"))
+    print(f"{n} moving contacts in {len(seeds)} runs, {closing} with the rover closing on what it touched:")
     for k in sorted(tally):
         print(f"  {k}: {tally[k]}")
     if args.json:

@@ -35,7 +35,9 @@ and the lidar's origin stay true), drawn from a Generator of its own (seeded fro
 seed) so the lidar noise stream is the same with or without it.
 
 Each contact episode in the report carries ``rover_speed_m_s``, the rover's speed at its
-first step (a contact the rover drove into vs one it was standing for).
+first step (moving vs standing), and ``rover_closing_m_s``, the part of its velocity that
+pointed at the contact point then (a contact the rover drove into vs one it was backing away
+from, or crossing in front of, when the obstacle caught it).
 
 Obstacle clock: with ``obstacles_clock = "first_setpoint"`` (default) moving obstacles
 stand at their t = 0 position until the vehicle accepts its first setpoint and then move
@@ -196,7 +198,7 @@ class Simulation:
         self._place_obstacles()
         contacts = self.world.contacts()
         self.truth.update(self.t_s, (st.x_m, st.y_m), st.speed_m_s, contacts,
-                          self.world.obstacle_center_distances_m(), self.world.static_clearance_m())
+                          self.world.obstacle_center_distances_m(), self.world.static_clearance_m(), st.yaw_rad)
         stamp = self.stamp_us
         if self._pose_noise is None:
             self._send(Pose(stamp, st.x_m, st.y_m, st.yaw_rad))

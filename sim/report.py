@@ -4,7 +4,11 @@ What the sim knows and the planner cannot see, accumulated every physics step:
 
 * ``collisions``: contact *episodes* — a contact with one object that persists over
   consecutive steps is one entry ``{object, kind, t_start_s, t_end_s, position_xy_m (rover
-  centre at the first step), max_penetration_m, steps}``; every step's contact is counted.
+  centre at the first step), contact_point_xy_m, max_penetration_m, steps, rover_speed_m_s,
+  rover_closing_m_s}``; every step's contact is counted.  The last two are taken at the
+  first step: the rover's signed speed (negative: reversing), and the part of its velocity
+  that points at the contact point (m/s; positive: the rover was moving into what it
+  touched, negative: away from it, e.g. backing off an obstacle that caught it up).
 * ``min_clearance_m``: per moving obstacle, the minimum over the run of centre distance
   minus (Dr + Do)/2 (negative = overlap), the raw centre distance and when; plus
   ``min_static_clearance_m`` (rover edge to nearest box).
@@ -28,6 +32,16 @@ def _num(x: float | None, nd: int = 6):
     return round(float(x), nd)
 
 
+def closing_speed_m_s(rover_xy, rover_yaw_rad: float, speed_m_s: float, point_xy) -> float:
+    """The rover's velocity (``speed_m_s`` along its heading; negative: reversing) projected on
+    the direction from its centre to ``point_xy`` (m/s; 0 when the point is the centre)."""
+    dx, dy = float(point_xy[0]) - float(rover_xy[0]), float(point_xy[1]) - float(rover_xy[1])
+    d = math.hypot(dx, dy)
+    if d < 1e-9:
+        return 0.0
+    return float(speed_m_s) * (math.cos(rover_yaw_rad) * dx + math.sin(rover_yaw_rad) * dy) / d
+
+
 class GroundTruth:
     def __init__(self, obstacle_names: list[str], obstacle_diameters_m: list[float], rover_diameter_m: float,
                  goal_xy_m: tuple[float, float], goal_tolerance_m: float):
@@ -44,7 +58,8 @@ class GroundTruth:
         self.goal_reached_at_s: float | None = None
         self.stopped_at_goal_since_s: float | None = None
 
-    def update(self, t_s: float, rover_xy, speed_m_s: float, contacts, center_distances, static_clearance_m) -> None:
+    def update(self, t_s: float, rover_xy, speed_m_s: float, contacts, center_distances, static_clearance_m,
+               rover_yaw_rad: float = 0.0) -> None:
         # contacts -> episodes
         seen = set()
         for c in contacts:
@@ -56,7 +71,9 @@ class GroundTruth:
                       "position_xy_m": [round(float(rover_xy[0]), 4), round(float(rover_xy[1]), 4)],
                       "contact_point_xy_m": [round(c.point_xy_m[0], 4), round(c.point_xy_m[1], 4)],
                       "max_penetration_m": c.penetration_m, "steps": 0,
-                      "rover_speed_m_s": round(float(speed_m_s), 4)}   # as the contact began
+                      "rover_speed_m_s": round(float(speed_m_s), 4),   # as the contact began
+                      "rover_closing_m_s": round(closing_speed_m_s(rover_xy, rover_yaw_rad, speed_m_s,
+                                                                   c.point_xy_m), 4)}
                 self._open[c.body] = ep
                 self.collisions.append(ep)
             ep["t_end_s"] = t_s

@@ -25,6 +25,7 @@ class FamilyStats:
     runs_with_contact: int
     contacts_moving: int            # episodes
     contacts_standing: int
+    contacts_closing: int | None    # episodes the rover drove into (a part of the moving ones); None: rows predate it
     ratio_median: float | None
     ratio_p90: float | None
     wall_median_s: float | None
@@ -55,10 +56,11 @@ def family_stats(rows: list[dict]) -> list[FamilyStats]:
         feas = [r for r in rs if r["feasible"]]
         ratios = [r["time_ratio"] for r in feas if r.get("time_ratio")]
         walls = [r["wall_s"] for r in rs if r.get("wall_s") is not None]
+        closing = sum(r["contacts_closing"] for r in rs) if all("contacts_closing" in r for r in rs) else None
         out.append(FamilyStats(fam, len(rs), len(feas), sum(1 for r in feas if r["reached"]),
                                sum(1 for r in rs if r["contacts"]), sum(r["contacts_moving"] for r in rs),
-                               sum(r["contacts_standing"] for r in rs), quantile(ratios, 0.5), quantile(ratios, 0.9),
-                               statistics.median(walls) if walls else None))
+                               sum(r["contacts_standing"] for r in rs), closing, quantile(ratios, 0.5),
+                               quantile(ratios, 0.9), statistics.median(walls) if walls else None))
     return out
 
 
@@ -76,12 +78,13 @@ def _num(x, fmt: str = "{:.2f}") -> str:
 
 def stats_table(stats: list[FamilyStats]) -> str:
     lines = ["| family | n | feasible | goal rate among feasible (95 % CI) | runs with contact (95 % CI) | "
-             "contacts moving / standing | time ratio median / p90 | wall per run (median) |",
+             "contacts moving (rover closing) / standing | time ratio median / p90 | wall per run (median) |",
              "|---|---|---|---|---|---|---|---|"]
     for s in stats:
         lines.append(f"| {s.family} | {s.n} | {s.feasible} | {s.reached}/{s.feasible} = {_pct(s.goal_rate)} "
                      f"{_ci(s.goal_ci)} | {s.runs_with_contact}/{s.n} = {_pct(s.contact_rate)} {_ci(s.contact_ci)} | "
-                     f"{s.contacts_moving} / {s.contacts_standing} | {_num(s.ratio_median)} / {_num(s.ratio_p90)} | "
+                     f"{s.contacts_moving} ({_num(s.contacts_closing, '{}')}) / {s.contacts_standing} | "
+                     f"{_num(s.ratio_median)} / {_num(s.ratio_p90)} | "
                      f"{_num(s.wall_median_s, '{:.2f} s')} |")
     return "\n".join(lines)
 
@@ -164,7 +167,9 @@ def run_report(rows: list[dict], header: str, wall_s: float, jobs_note: str, rec
              stats_table(stats), "",
              "Goal rate: runs whose rover reached the goal among the feasible ones.  Contact rate: runs with at "
              "least one contact episode (moving obstacle or static) among all runs.  Contacts moving / standing: "
-             "episodes that began with the rover faster / not faster than 0.05 m/s.  Time ratio: time to goal over "
+             "episodes that began with the rover faster / not faster than 0.05 m/s; rover closing: the moving ones "
+             "where the rover's velocity toward the contact point exceeded 0.05 m/s (it drove into what it touched, "
+             "rather than backing off or crossing in front of an obstacle that caught it).  Time ratio: time to goal over "
              "the obstacle-free optimum (Dr-inflated A* length / V_R), reached feasible runs.", ""]
     dec = decisions_by_kind(rows)
     if dec:
@@ -212,7 +217,10 @@ def paired(rows_a: list[dict], rows_b: list[dict]) -> list[PairedOutcome]:
     events = {"failure (feasible and not reached, or any contact)": lambda r: (r["feasible"] and not r["reached"]) or r["contacts"] > 0,
               "any contact": lambda r: r["contacts"] > 0,
               "moving contact": lambda r: r["contacts_moving"] > 0,
+              "closing contact (the rover drove into it)": lambda r: r["contacts_closing"] > 0,
               "not reached (feasible seeds)": lambda r: r["feasible"] and not r["reached"]}
+    if not all("contacts_closing" in r for pair in pairs for r in pair):    # rows that predate the field
+        del events["closing contact (the rover drove into it)"]
     out = []
     for name, ev in events.items():
         ea = [bool(ev(a)) for a, _ in pairs]

@@ -26,7 +26,7 @@ from dataclasses import asdict, dataclass
 from pathlib import Path
 
 from .families import make_case
-from .sil import MAX_SIM_S, contacts_moving, digest, min_clearance_m
+from .sil import MAX_SIM_S, contacts_closing, contacts_moving, digest, min_clearance_m
 
 MODES = ("sil", "hil")
 BACKENDS = ("local", "ray")
@@ -82,6 +82,7 @@ def row_from(task: Task, case, report: dict, events: list[dict], exit_code, wall
         "family": task.family, "seed": task.seed, "arm": task.arm, "mode": task.mode, "config": task.config_name,
         "feasible": case.feasible, "why": case.why, "n_obstacles": case.n_obstacles,
         "reached": reached, "contacts": len(cols), "contacts_moving": moving, "contacts_standing": len(cols) - moving,
+        "contacts_closing": contacts_closing(report),
         "contacts_static": sum(1 for c in cols if c.get("kind") == "static"),
         "min_clearance_m": min_clearance_m(report), "time_to_goal_s": ttg, "optimum_s": case.optimum_s,
         "time_ratio": (ttg / case.optimum_s) if (reached and ttg and case.optimum_s and case.optimum_s > 0) else None,

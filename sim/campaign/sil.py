@@ -48,7 +48,8 @@ WALL_FIELDS_REPORT = ("wall_time_s", "real_time_factor", "lockstep_wait_wall_s",
 WALL_FIELDS_EVENTS = ("time_s", "cpu_s", "detour_time_s")
 #: A run stops after this much sim time whatever happens (s).
 MAX_SIM_S = 150.0
-#: Rover speed (m/s) above which a contact counts as one the rover drove into.
+#: Rover speed (m/s) above which a contact counts as *moving* (the issue's measure), and the
+#: closing speed above which it counts as one the rover drove into.
 MOVING_CONTACT_SPEED_M_S = 0.05
 
 
@@ -157,6 +158,16 @@ def contacts_moving(report: dict, speed_m_s: float = MOVING_CONTACT_SPEED_M_S) -
     """Contact episodes that began with the rover moving faster than ``speed_m_s`` (the sim
     records ``rover_speed_m_s`` at each episode's first step)."""
     return sum(1 for c in report.get("collisions", []) if abs(c.get("rover_speed_m_s", math.inf)) > speed_m_s)
+
+
+def contacts_closing(report: dict, speed_m_s: float = MOVING_CONTACT_SPEED_M_S) -> int:
+    """Contact episodes that began with the rover moving *into* what it touched faster than
+    ``speed_m_s`` (``rover_closing_m_s``, its velocity toward the contact point).  A subset of
+    :func:`contacts_moving`: a rover backing away from an obstacle that catches it up, or
+    crossing in front of one that hits its side, is moving but not closing.  An episode
+    recorded without the field counts as closing when it counts as moving."""
+    return sum(1 for c in report.get("collisions", [])
+               if c.get("rover_closing_m_s", abs(c.get("rover_speed_m_s", math.inf))) > speed_m_s)
 
 
 def min_clearance_m(report: dict) -> float | None:

@@ -108,6 +108,9 @@ def test_contact_with_static_box_and_moving_obstacle(tmp_path, driver_factory):
     static = [c for c in rep["collisions"] if c["kind"] == "static"]
     assert len(static) == 1 and static[0]["t_start_s"] < 5.5
     assert static[0]["position_xy_m"][0] == pytest.approx(7.5, abs=0.05)   # rover edge at the face x = 8
+    # it drove straight into the face: all of its speed points at the contact
+    assert static[0]["rover_closing_m_s"] == pytest.approx(static[0]["rover_speed_m_s"], abs=0.05)
+    assert static[0]["rover_closing_m_s"] > 0.5
     assert rep["min_static_clearance_m"] < 0
     # moving obstacle O1 sits at (2.5, 1.5), 3 m below the start: clearance 3 - 1 = 2
     assert rep["min_clearance_m"]["O1"]["center_distance_m"] == pytest.approx(3.0, abs=1e-6)

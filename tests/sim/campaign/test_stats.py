@@ -77,3 +77,25 @@ def test_paired_time_counts_the_faster_arm_on_seeds_both_reached_and_signs_tests
     # twelve seeds all faster in B: p = 2 / 2**12
     many = paired_time([row(s, 30.0) for s in range(12)], [row(s, 29.0) for s in range(12)])
     assert many.b_faster == 12 and many.test.p_value == pytest.approx(2 / 2 ** 12)
+
+
+def test_closing_contacts_are_counted_per_family_and_paired_only_when_both_arms_have_them():
+    from sim.campaign.report import family_stats, paired, stats_table
+
+    def row(seed, moving=0, closing=0, has_closing=True):
+        r = {"family": "crossing", "seed": seed, "feasible": True, "reached": True, "contacts": moving,
+             "contacts_moving": moving, "contacts_standing": 0, "time_ratio": 1.2, "wall_s": 1.0}
+        if has_closing:
+            r["contacts_closing"] = closing
+        return r
+    new = [row(1, 1, 0), row(2, 1, 1), row(3)]
+    (st,) = family_stats(new)
+    assert (st.contacts_moving, st.contacts_closing) == (2, 1)
+    assert "| 2 (1) / 0 |" in stats_table([st])
+    old = [row(1, 1, has_closing=False), row(2), row(3)]
+    assert family_stats(old)[0].contacts_closing is None and "| 1 (n/a) / 0 |" in stats_table(family_stats(old))
+    names = [p.name for p in paired(new, new)]
+    assert "closing contact (the rover drove into it)" in names
+    assert "closing contact (the rover drove into it)" not in [p.name for p in paired(old, new)]
+    res = {p.name: p for p in paired([row(1), row(2), row(3)], new)}["closing contact (the rover drove into it)"]
+    assert (res.a, res.b) == (0, 1)
