@@ -107,7 +107,8 @@ class PlanningParams:
     goal_tolerance_m: float = knob(0.3, "the goal is reached within this")
     smoothing_margin_m: float = knob(0.1, "shortened segments keep Dr/2 + this off obstacles")
     detour_subdivision: int = knob(2, "detours plan in cells this many times smaller than the map's (1..4)")
-    stuck_replan_s: float = knob(30.0, "no progress this long (vehicle s): replan round the tracks' routes (0 = never)")
+    stuck_replan_s: float = knob(30.0, "no progress this long (vehicle s): replan round the tracks' routes "
+                                       "and resting places (0 = never)")
     iaco: iaco.IacoParams = table(iaco.IacoParams, ONBOARD_IACO_KEYS)
 
     def validate(self) -> None:

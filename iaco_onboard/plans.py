@@ -29,7 +29,7 @@ import numpy as np
 
 from .grid import Cell, MoveRule, OccupancyGrid, inflate, point_segment_distance
 from .collision.params import CollisionModel
-from .collision.prediction import route_segments
+from .collision.prediction import resting_places, route_segments
 from .mission import PathShaper
 from .planners import astar, iaco
 from .planners.base import PlanResult, Termination
@@ -169,23 +169,26 @@ def plan_round_routes(grid: OccupancyGrid, roomy_grid: OccupancyGrid | None, rul
 
 
 def plan_round_hypotheses(grid: OccupancyGrid, roomy_grid: OccupancyGrid | None, rule: MoveRule, here, goal,
-                          hypotheses, params: CollisionModel) -> tuple[PlanResult | None, str, list[int]] | None:
+                          hypotheses, params: CollisionModel) -> tuple[PlanResult | None, str, list[int], bool] | None:
     """The livelock breaker's plan from cell ``here`` to ``goal``: round the band of every
     route the ``hypotheses`` rest on (learned, guessed, lost or a circuit:
-    :func:`~iaco_onboard.collision.prediction.route_segments`), first the executive's own
-    band (its clearance with its Do floor, plus ``wait_margin_m``: a path one cell off a
-    route's end is still in it), else the tighter (Dr + Do)/2 with the obstacle's own Do,
-    each + ``STUCK_ROUTE_MARGIN_M`` (:func:`plan_round_routes`).  Returns (the plan, or
-    None / a failed one; why not; the ids of the obstacles whose routes were kept off), or
-    None when no hypothesis rests on a route."""
+    :func:`~iaco_onboard.collision.prediction.route_segments`) and of every place an
+    obstacle stands (:func:`~iaco_onboard.collision.prediction.resting_places`: a band
+    round a point), first the executive's own band (its clearance with its Do floor, plus
+    ``wait_margin_m``: a path one cell off a route's end is still in it), else the tighter
+    (Dr + Do)/2 with the obstacle's own Do, each + ``STUCK_ROUTE_MARGIN_M``
+    (:func:`plan_round_routes`).  Returns (the plan, or None / a failed one; why not; the
+    ids of the obstacles kept off; whether a standing one is among them), or None when no
+    hypothesis rests on a route or stands."""
     routes = route_segments(hypotheses)
-    if not routes:
+    rests = resting_places(hypotheses)
+    if not routes and not rests:
         return None
-    bands = route_bands(grid, routes, (lambda do: params.band_m(params.clearance_m(params.obstacle_diameter_m(do))),
-                                       params.clearance_m))
-    ids = sorted({h.track_id for h in hypotheses if h.route is not None})
+    bands = route_bands(grid, routes + rests, (lambda do: params.band_m(params.clearance_m(params.obstacle_diameter_m(do))),
+                                               params.clearance_m))
+    ids = sorted({h.track_id for h in hypotheses if h.route is not None or h.motion.kind == "stationary"})
     result, why = plan_round_routes(grid, roomy_grid, rule, here, goal, bands)
-    return result, why, ids
+    return result, why, ids, bool(rests)
 
 
 @dataclass(frozen=True)
@@ -207,18 +210,21 @@ def replan_when_stuck(shaper: PathShaper, roomy_grid: OccupancyGrid | None, rove
     rover waiting for minutes at a gap between two reciprocating obstacles whose joint
     passage never opened, while a way round both routes was free.  So: A* from the rover's
     cell on ``shaper``'s planning grid to the goal's, round the band of every route the
-    ``hypotheses`` rest on (:func:`plan_round_hypotheses`), as waypoints without shortcuts (a
-    shortcut could cut a band).  None when no hypothesis rests on a route."""
+    ``hypotheses`` rest on and of every place an obstacle stands (a crosser parked beside a
+    path with no local detour round it; :func:`plan_round_hypotheses`), as waypoints without
+    shortcuts (a shortcut could cut a band).  None when no hypothesis rests on a route or
+    stands."""
     grid = shaper.grid
     plan = plan_round_hypotheses(grid, roomy_grid, shaper.rule, grid.xy_to_cell(*rover_xy),
                                  grid.xy_to_cell(*goal_xy), hypotheses, params)
     if plan is None:
         return None
-    result, why, ids = plan
+    result, why, ids, standing = plan
     names = ", ".join(map(str, ids))
+    what = "routes and resting places" if standing else "routes"
     if result is None or not result.ok:
-        return StuckReplan(None, ids, f"no progress for {stalled_s:.0f} s; no way round the routes of "
+        return StuckReplan(None, ids, f"no progress for {stalled_s:.0f} s; no way round the {what} of "
                            f"tracks {names} ({why}): waiting on")
     path = shaper.waypoints(result, rover_xy, goal_xy, smooth=False)
-    return StuckReplan(path, ids, f"no progress for {stalled_s:.0f} s: replanned round the routes of "
+    return StuckReplan(path, ids, f"no progress for {stalled_s:.0f} s: replanned round the {what} of "
                        f"tracks {names} ({len(result.path)} cells, {result.length:.1f} cells long)")

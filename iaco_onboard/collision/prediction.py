@@ -306,6 +306,19 @@ def route_segments(hypotheses) -> list[tuple[XY, XY, float]]:
     return out
 
 
+def resting_places(hypotheses) -> list[tuple[XY, XY, float]]:
+    """Where the obstacles of ``hypotheses`` stand, once each, in the form of
+    :func:`route_segments`: (P, P, the obstacle's measured diameter m) of every hypothesis
+    whose motion is standing (a route-less track at rest)."""
+    out = []
+    for h in hypotheses:
+        if h.motion.kind == "stationary":
+            rest = ((float(h.xy[0]), float(h.xy[1])), (float(h.xy[0]), float(h.xy[1])), float(h.diameter_m))
+            if rest not in out:
+                out.append(rest)
+    return out
+
+
 def lost_route_hypotheses(lost_routes, rover: XY | None, params: ExecutiveParams,
                           spacing_m: float = 1.0) -> list[Hypothesis]:
     """Hypotheses for the obstacles of the tracker's lost routes (:class:`~iaco_onboard.tracker.LostRoute`:

@@ -98,8 +98,9 @@ STUCK_MAP = """
 def test_the_stuck_replan_keeps_off_the_routes_the_hypotheses_rest_on_or_says_there_is_no_way():
     """A wall with two gaps, a track's learned route running along under the left one: the
     replan from above the wall to below goes through the right-hand gap, off the route's
-    band, and names the track; with no hypothesis on a route there is nothing to replan
-    round (None); with both gaps cut, no way round: no path, the rover waits on."""
+    band, and names the track; a track standing in the left gap is kept off the same way;
+    with no hypothesis on a route or standing there is nothing to replan round (None); with
+    both gaps cut, no way round: no path, the rover waits on."""
     from iaco_onboard.collision.params import CollisionModel
     from iaco_onboard.collision.prediction import track_hypotheses
     from iaco_onboard.grid import point_segment_distance
@@ -115,8 +116,14 @@ def test_the_stuck_replan_keeps_off_the_routes_the_hypotheses_rest_on_or_says_th
     assert tuple(r.path_xy[0]) == (3.5, 6.5) and tuple(r.path_xy[-1]) == (3.5, 1.5)
     assert max(x for x, _ in r.path_xy) >= 7.5                                   # the right-hand gap
     assert point_segment_distance(r.path_xy[1:-1], *route).min() >= 0.5 * (0.8 + 0.6) + STUCK_ROUTE_MARGIN_M - 1e-9
-    parked = track_hypotheses(Track(3, 2.0, 3.5, 0.0, 0.0, 0.6, 1.0, 0.0, 10, None, True), params)
-    assert replan_when_stuck(shaper, plans.roomy_grid, (3.5, 6.5), (3.5, 1.5), parked, params, 30.0) is None
+    parked = track_hypotheses(Track(3, 3.5, 4.5, 0.0, 0.0, 0.6, 0.0, 0.0, 10, None, True), params)
+    assert [h.motion.kind for h in parked] == ["stationary"]
+    r = replan_when_stuck(shaper, plans.roomy_grid, (3.5, 6.5), (3.5, 1.5), parked, params, 30.0)
+    assert r.track_ids == [3] and r.text.startswith("no progress for 30 s: replanned round the routes and resting "
+                                                    "places of tracks 3 (")
+    assert max(x for x, _ in r.path_xy) >= 7.5                                   # the right-hand gap
+    assert np.hypot(*(r.path_xy[1:-1] - np.array([3.5, 4.5])).T).min() >= 0.5 * (0.8 + 0.6) + STUCK_ROUTE_MARGIN_M
+    assert replan_when_stuck(shaper, plans.roomy_grid, (3.5, 6.5), (3.5, 1.5), [], params, 30.0) is None
     across = track_hypotheses(Track(8, 5.0, 3.5, 1.0, 0.0, 0.6, 1.0, 0.0, 10, ((0.5, 3.5), (9.5, 3.5)), True), params)
     r = replan_when_stuck(shaper, plans.roomy_grid, (3.5, 6.5), (3.5, 1.5), across, params, 30.0)
     assert r.path_xy is None and r.track_ids == [8]
