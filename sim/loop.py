@@ -197,8 +197,8 @@ class Simulation:
         self.world.place_rover(st.x_m, st.y_m, st.yaw_rad)
         self._place_obstacles()
         contacts = self.world.contacts()
-        self.truth.update(self.t_s, (st.x_m, st.y_m), st.speed_m_s, contacts,
-                          self.world.obstacle_center_distances_m(), self.world.static_clearance_m(), st.yaw_rad)
+        self.truth.update(self.t_s, (st.x_m, st.y_m), st.yaw_rad, st.speed_m_s, contacts,
+                          self.world.obstacle_center_distances_m(), self.world.static_clearance_m())
         stamp = self.stamp_us
         if self._pose_noise is None:
             self._send(Pose(stamp, st.x_m, st.y_m, st.yaw_rad))

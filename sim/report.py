@@ -58,8 +58,8 @@ class GroundTruth:
         self.goal_reached_at_s: float | None = None
         self.stopped_at_goal_since_s: float | None = None
 
-    def update(self, t_s: float, rover_xy, speed_m_s: float, contacts, center_distances, static_clearance_m,
-               rover_yaw_rad: float = 0.0) -> None:
+    def update(self, t_s: float, rover_xy, rover_yaw_rad: float, speed_m_s: float, contacts, center_distances,
+               static_clearance_m) -> None:
         # contacts -> episodes
         seen = set()
         for c in contacts:

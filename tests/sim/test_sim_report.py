@@ -25,11 +25,11 @@ def test_an_episode_keeps_the_speeds_of_its_first_step():
     gt = GroundTruth(["DO_1"], [1.0], 1.0, (10.0, 10.0), 0.3)
     hit = Contact("DO_1", "moving", 0.02, (0.5, 0.0))          # on the rover's front (rover at the origin, facing +x)
     # the rover backs away from an obstacle that catches it up, then stands as it is pushed
-    gt.update(1.00, (0.0, 0.0), -0.5, [hit], [1.0], 5.0, rover_yaw_rad=0.0)
-    gt.update(1.01, (0.0, 0.0), 0.0, [hit], [1.0], 5.0, rover_yaw_rad=0.0)
+    gt.update(1.00, (0.0, 0.0), 0.0, -0.5, [hit], [1.0], 5.0)
+    gt.update(1.01, (0.0, 0.0), 0.0, 0.0, [hit], [1.0], 5.0)
     # a second episode later: the rover drives into it
-    gt.update(2.00, (0.0, 0.0), 0.7, [], [2.0], 5.0, rover_yaw_rad=0.0)
-    gt.update(2.01, (0.0, 0.0), 0.7, [hit], [1.0], 5.0, rover_yaw_rad=0.0)
+    gt.update(2.00, (0.0, 0.0), 0.0, 0.7, [], [2.0], 5.0)
+    gt.update(2.01, (0.0, 0.0), 0.0, 0.7, [hit], [1.0], 5.0)
     rep = gt.to_dict()
     first, second = rep["collisions"]
     assert (first["rover_speed_m_s"], first["rover_closing_m_s"], first["steps"]) == (-0.5, -0.5, 2)
