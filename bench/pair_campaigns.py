@@ -7,11 +7,14 @@ Use it to measure a change against an earlier campaign's rows without running ar
 (the earlier rows must come from code whose runs are identical to today's arm A: same digests).
 
     .venv/bin/python bench/pair_campaigns.py A/results.jsonl B/results.jsonl
+
+Either file may be gzipped (``.jsonl.gz``, as the experiment folders keep their rows).
 """
 
 from __future__ import annotations
 
 import argparse
+import gzip
 import json
 import statistics
 import sys
@@ -24,7 +27,8 @@ from sim.campaign.report import pair_rows, paired, paired_time  # noqa: E402
 
 
 def _rows(path: Path) -> list[dict]:
-    return [json.loads(line) for line in path.read_text().splitlines() if line.strip()]
+    text = gzip.decompress(path.read_bytes()).decode() if path.suffix == ".gz" else path.read_text()
+    return [json.loads(line) for line in text.splitlines() if line.strip()]
 
 
 def _median_ratio(rows: list[dict]) -> str:
@@ -41,7 +45,7 @@ def main() -> int:
     if not pairs:
         print("no (family, seed) in both files", file=sys.stderr)
         return 2
-    print("| family | paired seeds | goal rate A → B | contact runs A → B (only A / only B, p) | "
+    print("| family | paired seeds | goal rate A → B (missed only by A / only by B, p) | contact runs A → B (only A / only B, p) | "
           "moving-contact runs A → B (only A / only B, p) | time: B faster / A faster, median B / A (sign p) | "
           "median time ratio A → B |")
     print("|---|---|---|---|---|---|---|")
@@ -51,8 +55,9 @@ def main() -> int:
         res = {p.name: p for p in paired(a, b)}
         pt = paired_time(a, b)
         feas = [(ra, rb) for ra, rb in zip(a, b) if ra["feasible"]]
+        nr = res["not reached (feasible seeds)"]          # only A / only B: seeds the arm failed on
         goal = (f"{sum(ra['reached'] for ra, _ in feas)}/{len(feas)} → "
-                f"{sum(rb['reached'] for _, rb in feas)}/{len(feas)}")
+                f"{sum(rb['reached'] for _, rb in feas)}/{len(feas)} ({nr.test.b} / {nr.test.c}, {nr.test.p_value:.3g})")
         ct, mv = res["any contact"], res["moving contact"]
         time = (f"{pt.b_faster} / {pt.a_faster}, {pt.median_ratio:.3f} ({pt.test.p_value:.2g})" if pt.n else "-")
         print(f"| {fam} | {len(a)} | {goal} | {ct.a} → {ct.b} ({ct.test.b} / {ct.test.c}, {ct.test.p_value:.3g}) | "

@@ -22,6 +22,15 @@ arc length (m) along the path already covered, which the caller passes back each
   heading error ``alpha`` to it; curvature ``2 sin(alpha) / L_d``; yaw rate ``v * kappa``.
   When ``|alpha| > turn_in_place_rad`` the rover turns in place (speed 0, yaw rate
   ``YAW_GAIN_PER_S * alpha``).
+* **The arc keeps the body off the walls** (skid steering, given the static map's
+  clearance).  The pursuit arc to the lookahead point bulges off the straight line to it by
+  up to ``L_d/2 tan(|alpha|/2)``: leaving a turn in place at ``turn_in_place_rad`` that is
+  ~0.1 m, enough to graze a wall corner the line passes with a few centimetres to spare.
+  When the arc (sampled at ``ARC_SAMPLES`` points) would bring the rover's centre within
+  ``Dr/2 + ARC_SLACK_M`` of the static map and more than ``ARC_SLACK_M`` nearer it than the
+  straight line does, the rover turns in place further instead (mode ``"turn-clear"``),
+  until the arc is as clear as that.  The same holds for the rover facing backwards
+  (``reverse``).
 * **Speed.**  ``min(max_speed, sqrt(2 max_accel d_stop), max_yaw_rate / |kappa|)``, at
   least ``min_speed_m_s`` while moving, with ``d_stop`` the path distance to the next
   corner or the goal; always within ``[0, max_speed]`` and ``|yaw rate| <= max_yaw_rate``.
@@ -62,6 +71,11 @@ YAW_GAIN_PER_S = 2.5
 CORNER_TOLERANCE_M = 0.05
 #: Progress is searched this far (m) beyond the last progress along the path.
 PROGRESS_WINDOW_M = 2.0
+#: The pursuit arc may come this much (m) nearer the static map than the straight line to its
+#: point, and must keep the body this far off it.
+ARC_SLACK_M = 0.02
+#: Points (besides the rover's) at which the arc and the line are compared.
+ARC_SAMPLES = 8
 
 
 @dataclass(frozen=True)
@@ -123,8 +137,12 @@ def _wrap(a: float) -> float:
 class PathFollower:
     """See the module docstring."""
 
-    def __init__(self, params: FollowerParams | None = None, vehicle: VehicleParams | None = None):
-        """``vehicle``: the rover model (limits, steering), held by reference."""
+    def __init__(self, params: FollowerParams | None = None, vehicle: VehicleParams | None = None,
+                 static_clearance=None):
+        """``vehicle``: the rover model (limits, steering, Dr), held by reference.
+        ``static_clearance(points (k, 2) m) -> (k,) m``: distance of map points to the static
+        map (None: the pursuit arc is not checked against it)."""
+        self.static_clearance = static_clearance
         self.params = params or FollowerParams()
         self.vehicle = vehicle or VehicleParams()
         self.params.validate()
@@ -257,6 +275,9 @@ class PathFollower:
         if abs(alpha) > p.turn_in_place_rad:
             w = max(-wmax, min(wmax, YAW_GAIN_PER_S * alpha))
             return FollowerCommand(0.0, w, progress_out, False, "turn", tgt)
+        if self.static_clearance is not None and self._arc_nearer_walls(rx, ry, yaw, alpha, ld):
+            w = max(-wmax, min(wmax, YAW_GAIN_PER_S * alpha))
+            return FollowerCommand(0.0, w, progress_out, False, "turn-clear", tgt)
         kappa = 2.0 * math.sin(alpha) / ld
         if single:
             d_stop = ld
@@ -267,6 +288,25 @@ class PathFollower:
         v = min(v, veh.max_speed_m_s)
         w = max(-wmax, min(wmax, v * kappa))
         return FollowerCommand(float(v), float(w), progress_out, False, "track", tgt)
+
+    def _arc_nearer_walls(self, rx: float, ry: float, yaw: float, alpha: float, ld: float) -> bool:
+        """Whether the pursuit arc to the point at ``ld`` m and ``alpha`` rad off the heading
+        brings the rover's centre within ``Dr/2 + ARC_SLACK_M`` of the static map and more
+        than ``ARC_SLACK_M`` nearer it than the straight line to the point (module docstring)."""
+        # every arc point lies within the sagitta of the line: a flat arc cannot be nearer
+        if 0.5 * ld * math.tan(0.5 * abs(alpha)) <= ARC_SLACK_M:
+            return False
+        kappa = 2.0 * math.sin(alpha) / ld
+        f = np.arange(1, ARC_SAMPLES + 1) / ARC_SAMPLES
+        phi = 2.0 * alpha * f                         # heading change along the arc (it ends at 2 alpha)
+        ax, ay = np.sin(phi) / kappa, (1.0 - np.cos(phi)) / kappa
+        c, s = math.cos(yaw), math.sin(yaw)
+        arc = np.column_stack([rx + c * ax - s * ay, ry + s * ax + c * ay])
+        tx, ty = rx + ld * math.cos(yaw + alpha), ry + ld * math.sin(yaw + alpha)
+        line = np.column_stack([rx + f * (tx - rx), ry + f * (ty - ry)])
+        clr = np.asarray(self.static_clearance(np.vstack([arc, line])), dtype=float)
+        arc_m, line_m = float(clr[:ARC_SAMPLES].min()), float(clr[ARC_SAMPLES:].min())
+        return arc_m < min(0.5 * self.vehicle.rover_diameter_m + ARC_SLACK_M, line_m - ARC_SLACK_M)
 
     def _toward_ackermann(self, alpha: float, ld: float, d_stop: float, progress_out: float,
                           tgt: tuple[float, float]) -> FollowerCommand:

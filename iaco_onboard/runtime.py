@@ -54,7 +54,7 @@ from .collision import CollisionExecutive, Decision, scan_hypotheses
 from .follower import FollowerCommand, PathFollower
 from .mission import MissionPath, PathShaper
 from .health import HoldLatch, MotionHealth, PoseHealth, ScanHealth, scan_layout
-from .grid import MoveRule, OccupancyGrid, inflate
+from .grid import MoveRule, OccupancyGrid, inflate, points_clearance_m
 from .planners.base import PlanResult, PlanStatus
 from .plans import MissionPlanner, replan_when_stuck
 from .rerun_log import NullRecorder
@@ -167,8 +167,10 @@ class Runtime:
         self.exit_on_goal = exit_on_goal
         self.recorder = recorder or NullRecorder()
         self.events = EventSink(events_path, self.recorder, link)
-        self.follower = PathFollower(config.follower, config.vehicle)
         self.shaper = PathShaper(self.static_grid, self.grid, self.rule, config.planning, config.vehicle)
+        search_m = self.shaper.body_clearance_m + static_grid.resolution_m
+        self.follower = PathFollower(config.follower, config.vehicle,
+                                     lambda pts: points_clearance_m(static_grid, pts, search_m))
         self.tracker = ObstacleTracker(static_grid, config.tracker)
         self.safety = SafetyMonitor(config.safety, config.vehicle)
         self.plans = MissionPlanner(self.shaper, np.random.default_rng(config.planning.seed), clock)

@@ -12,7 +12,8 @@ is first the clearance ``(Dr + Do) / 2``, then the route's band (clearance +
 it as the follower drives (:mod:`.rover`), keeps off the predicted obstacle what the joint
 passage test wants for entering a band (one beside the route would be held at the band's
 edge while the obstacle goes to and fro).  The sub-goal is the first free core path cell
-past C2 (or 2 / 4 m further on) that lies as far off the whole route as ``reach``.  It returns
+past C2 (or 2 / 4 m further on) that lies as far off the whole route as ``reach``; the
+rover's own cell is opened for the search when the grid blocks it, but is no sub-goal then.  It returns
 the detour waypoints (m, map frame), the index of the remaining path where it rejoins, the
 sub-goal and the planning time (s on the injected ``clock``, the shell's wall clock:
 reported, never decided on; None without a clock).
@@ -206,11 +207,15 @@ class Detours:
             keepout = keep_full if cells is full else keep_near
             dist = to_route if cells is full else _keepout_distance(centres, keep_near)
             area = (dist < reach).reshape(base.shape)
-            combined = base.occupied | area
+            blocked = base.occupied | area
+            # the planner starts from the rover's cell even when it is blocked (the rover may sit
+            # in the inflated margin), but a blocked cell is never a sub-goal: its centre may
+            # lie nearer a wall than the body clearance
+            combined = blocked.copy()
             combined[start] = False
             candidates = []
             for cell, s, core in base_rs:
-                if core and s > s_end and base.in_bounds(cell) and not combined[cell] and not on_band[cell]:
+                if core and s > s_end and base.in_bounds(cell) and not blocked[cell] and not on_band[cell]:
                     if not candidates or s - candidates[-1][1] >= 2.0:
                         candidates.append((cell, s))
                 if len(candidates) >= 3:

@@ -1,9 +1,10 @@
 """The campaign report: per-family statistics, ``report.md`` and PNG plots.
 
-Per family: n runs, feasible, goal rate among feasible and contact rate (runs with any
-contact / n), each with its Clopper-Pearson 95 % interval; contact episodes split into
-*moving* (the rover was moving faster than 0.05 m/s when it began) and *standing*; time to
-goal over the obstacle-free optimum among the reached feasible runs (median, p90).
+Per family: n runs, feasible, goal rate among feasible, contact rate (runs with any
+contact / n) and moving-contact rate (runs with a contact that began with the rover moving
+faster than 0.05 m/s / n: issue 25's measure), each with its Clopper-Pearson 95 % interval;
+contact episodes split into *moving* and *standing*; time to goal over the obstacle-free
+optimum among the reached feasible runs (median, p90).
 """
 
 from __future__ import annotations
@@ -23,6 +24,7 @@ class FamilyStats:
     feasible: int
     reached: int                    # among feasible
     runs_with_contact: int
+    runs_with_moving_contact: int   # runs with at least one moving episode
     contacts_moving: int            # episodes
     contacts_standing: int
     contacts_closing: int | None    # episodes the rover drove into (a part of the moving ones); None: rows predate it
@@ -58,7 +60,8 @@ def family_stats(rows: list[dict]) -> list[FamilyStats]:
         walls = [r["wall_s"] for r in rs if r.get("wall_s") is not None]
         closing = sum(r["contacts_closing"] for r in rs) if all("contacts_closing" in r for r in rs) else None
         out.append(FamilyStats(fam, len(rs), len(feas), sum(1 for r in feas if r["reached"]),
-                               sum(1 for r in rs if r["contacts"]), sum(r["contacts_moving"] for r in rs),
+                               sum(1 for r in rs if r["contacts"]), sum(1 for r in rs if r["contacts_moving"]),
+                               sum(r["contacts_moving"] for r in rs),
                                sum(r["contacts_standing"] for r in rs), closing, quantile(ratios, 0.5),
                                quantile(ratios, 0.9), statistics.median(walls) if walls else None))
     return out
@@ -72,17 +75,23 @@ def _ci(ci: tuple[float, float]) -> str:
     return f"[{100 * ci[0]:.1f}, {100 * ci[1]:.1f}] %"
 
 
+def _share(k: int, n: int) -> str:
+    """``k/n = p % [lo, hi] %`` with the Clopper-Pearson 95 % interval."""
+    return f"{k}/{n} = {_pct(k / n if n else float('nan'))} {_ci(clopper_pearson(k, n))}"
+
+
 def _num(x, fmt: str = "{:.2f}") -> str:
     return "n/a" if x is None else fmt.format(x)
 
 
 def stats_table(stats: list[FamilyStats]) -> str:
     lines = ["| family | n | feasible | goal rate among feasible (95 % CI) | runs with contact (95 % CI) | "
-             "contacts moving (rover closing) / standing | time ratio median / p90 | wall per run (median) |",
-             "|---|---|---|---|---|---|---|---|"]
+             "runs with a moving contact (95 % CI) | contact episodes moving (rover closing) / standing | "
+             "time ratio median / p90 | wall per run (median) |",
+             "|---|---|---|---|---|---|---|---|---|"]
     for s in stats:
-        lines.append(f"| {s.family} | {s.n} | {s.feasible} | {s.reached}/{s.feasible} = {_pct(s.goal_rate)} "
-                     f"{_ci(s.goal_ci)} | {s.runs_with_contact}/{s.n} = {_pct(s.contact_rate)} {_ci(s.contact_ci)} | "
+        lines.append(f"| {s.family} | {s.n} | {s.feasible} | {_share(s.reached, s.feasible)} | "
+                     f"{_share(s.runs_with_contact, s.n)} | {_share(s.runs_with_moving_contact, s.n)} | "
                      f"{s.contacts_moving} ({_num(s.contacts_closing, '{}')}) / {s.contacts_standing} | "
                      f"{_num(s.ratio_median)} / {_num(s.ratio_p90)} | "
                      f"{_num(s.wall_median_s, '{:.2f} s')} |")
@@ -166,7 +175,8 @@ def run_report(rows: list[dict], header: str, wall_s: float, jobs_note: str, rec
     lines += [
              stats_table(stats), "",
              "Goal rate: runs whose rover reached the goal among the feasible ones.  Contact rate: runs with at "
-             "least one contact episode (moving obstacle or static) among all runs.  Contacts moving / standing: "
+             "least one contact episode (moving obstacle or static) among all runs.  Runs with a moving contact: runs "
+             "with at least one episode that began with the rover moving.  Contact episodes moving / standing: "
              "episodes that began with the rover faster / not faster than 0.05 m/s; rover closing: the moving ones "
              "where the rover's velocity toward the contact point exceeded 0.05 m/s (it drove into what it touched, "
              "rather than backing off or crossing in front of an obstacle that caught it).  Time ratio: time to goal over "

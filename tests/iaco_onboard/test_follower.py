@@ -117,3 +117,50 @@ def test_the_follower_keeps_the_vehicle_model_by_reference_and_its_limits():
     cmds = [f.command(0.0, 0.0, 0.0, [(0.0, 0.0), (10.0, 0.0)], 0.0), f.command(0.0, 0.0, 3.0, [(0.0, 0.0), (10.0, 0.0)])]
     assert cmds[0].speed_m_s == pytest.approx(0.5)
     assert abs(cmds[1].yaw_rate_rad_s) == pytest.approx(0.8)
+
+
+def _corner_wall():
+    """A wall cell (x 19..20, y 11..12) with its corner at (20, 11)."""
+    from iaco_onboard.grid import OccupancyGrid, points_clearance_m
+    occ = np.zeros((14, 24), dtype=bool)
+    occ[14 - 1 - 11, 19] = True                          # row of y 11..12, column of x 19..20
+    static = OccupancyGrid(occ, 1.0)
+    return static, (lambda pts: points_clearance_m(static, pts, 1.5))
+
+
+def _drive_from(f, pose, path, t_s=3.0, dt=0.02):
+    x, y, yaw = pose
+    progress, traj = 0.0, [(x, y)]
+    for _ in range(int(t_s / dt)):
+        cmd = f.command(x, y, yaw, path, progress)
+        progress = cmd.progress_m
+        x += cmd.speed_m_s * math.cos(yaw + 0.5 * cmd.yaw_rate_rad_s * dt) * dt
+        y += cmd.speed_m_s * math.sin(yaw + 0.5 * cmd.yaw_rate_rad_s * dt) * dt
+        yaw += cmd.yaw_rate_rad_s * dt
+        traj.append((x, y))
+    return np.asarray(traj)
+
+
+def test_a_pursuit_arc_bulging_into_a_wall_corner_turns_in_place_first():
+    """Leaving a turn in place with the heading 0.55 rad off the line, toward a wall
+    corner the path passes 0.05 m beyond the radius of a 0.8 m rover: the pursuit arc
+    bulges toward the corner and the rover's centre comes 0.396 m from it, a contact (the
+    campaign's wall grazes after a detour, a back-out or an evasion).  With the static map given, it turns in place until the arc keeps
+    Dr/2 + ARC_SLACK_M; the arc bulging away from the wall, or no map given, drives on as
+    before."""
+    static, clearance = _corner_wall()
+    vehicle = VehicleParams(rover_diameter_m=0.8)
+    path = [(19.9, 10.55), (23.0, 10.55)]
+    checked = PathFollower(P, vehicle, clearance)
+    plain = PathFollower(P, vehicle)
+    toward, away = (19.9, 10.55, 0.55), (19.9, 10.55, -0.55)
+    first = checked.command(*toward, path)
+    assert first.mode == "turn-clear" and first.speed_m_s == 0.0 and first.yaw_rate_rad_s < 0
+    assert checked.command(*away, path).mode == "track"
+    assert plain.command(*toward, path).mode == "track"
+    near = lambda traj: float(clearance(traj).min())  # noqa: E731
+    assert near(_drive_from(plain, toward, path)) < 0.4      # the arc cuts into the corner
+    assert near(_drive_from(checked, toward, path)) >= 0.4 + 0.02 - 1e-3   # Dr/2 + ARC_SLACK_M
+    # reversing (the rover facing away from its path): the same arc, the same rule
+    back = checked.command(19.9, 10.55, 0.55 + math.pi, path, reverse=True)
+    assert back.mode == "turn-clear-reverse" and back.speed_m_s == 0.0

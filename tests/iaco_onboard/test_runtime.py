@@ -858,3 +858,58 @@ def test_after_an_evasion_the_way_back_onto_the_path_keeps_off_the_walls(tmp_pat
         assert rt.events.records[-1]["reason"].startswith("back-out cancelled by the evasion")
     finally:
         link.close()
+
+
+CROSSING_MAP = """
+#.....#....#........
+....##..............
+......#.............
+....#...............
+#..#................
+#....####...........
+.....#..#####.......
+.....#..##..#....#..
+......##.##.###.....
+.........##.#..#....
+.............##.....
+....##..........#...
+.............##.....
+.......#......#.#...
+..........#.......#.
+.......#............
+........#.......#...
+#.................#.
+..#.....#....#......
+#....#..#.....##....
+"""
+
+
+def test_a_detour_never_leads_to_the_rovers_own_blocked_half_cell_beside_a_wall(tmp_path):
+    """A crosser parked 1.1 m off the path holds the rover at the safety gate, the rover
+    standing 0.65 m from a wall's corner (x 13..15, y 9..10) in a half cell the roomy detour
+    grid blocks (its centre, (15.25, 8.75), lies 0.35 m from the corner).  The detour
+    planner starts from that cell, so it is opened for the search, and was then taken as
+    the sub-goal as well: "detour of 1 waypoints" to (15.25, 8.75), inside the 0.4 m radius
+    of the rover, which grazed the wall driving to it (the campaign's `crossing` family).
+    Every detour waypoint keeps the rover's body off the static map."""
+    from iaco_onboard.grid import points_clearance_m
+    from iaco_onboard.tracker import Track
+    rows = CROSSING_MAP.strip().splitlines()
+    static = OccupancyGrid(np.array([[ch == "#" for ch in r] for r in rows]), 1.0)
+    link = open_link(f"can:virtual:sub-{uuid.uuid4().hex[:8]}", "companion")
+    try:
+        rt = Runtime(link, config(), static, (18.5, 16.5), events_path=tmp_path / "events.jsonl")
+        path = [(14.5, 8.5), (13.5, 8.5), (12.5, 8.5), (11.5, 8.5), (10.5, 8.5), (9.5, 8.5), (8.5, 8.5),
+                (7.207, 8.793), (6.5, 9.5), (5.5, 10.5), (4.5, 11.5), (4.5, 15.5), (17.5, 15.5), (18.5, 16.5)]
+        trail = [(15.497, 8.545), (15.489, 8.677), (15.478, 8.881), (15.467, 9.09), (15.469, 9.306),
+                 (15.509, 9.407), (15.515, 9.203), (15.499, 8.988), (15.482, 8.88)]
+        parked = Track(3, 15.392, 7.492, -0.126, -0.002, 0.8, 0.126, 63.3, 534, None, True, 10.0, 0.495, (),
+                       False, None, 58.7, 0.0, (), 0.0)
+        d = rt.executive.step(63.3, 15.495, 8.581, path, rt.grid, [parked], trail_xy=trail,
+                              measured_speed_m_s=0.0, gate_stop_xy=(15.466, 7.886))
+        assert rt.executive.detour_plans >= 1, d.reason        # the detour planner was asked
+        radius = 0.5 * rt.cfg.vehicle.rover_diameter_m
+        for wp in d.detour_xy:
+            assert points_clearance_m(static, np.asarray([wp]), 1.0)[0] >= radius, (wp, d.reason)
+    finally:
+        link.close()

@@ -92,6 +92,10 @@ def test_closing_contacts_are_counted_per_family_and_paired_only_when_both_arms_
     (st,) = family_stats(new)
     assert (st.contacts_moving, st.contacts_closing) == (2, 1)
     assert "| 2 (1) / 0 |" in stats_table([st])
+    # the measure is runs, not episodes: a run with two moving episodes counts once
+    (twice,) = family_stats([row(1, 2, 0), row(2), row(3), row(4)])
+    assert (twice.runs_with_moving_contact, twice.contacts_moving) == (1, 2)
+    assert "| 1/4 = 25.0 % [0.6, 80.6] % | 2 (0) / 0 |" in stats_table([twice])
     old = [row(1, 1, has_closing=False), row(2), row(3)]
     assert family_stats(old)[0].contacts_closing is None and "| 1 (n/a) / 0 |" in stats_table(family_stats(old))
     names = [p.name for p in paired(new, new)]
