@@ -272,12 +272,11 @@ class PathFollower:
         wmax = veh.max_yaw_rate_rad_s
         if self.ackermann:
             return self._toward_ackermann(alpha, ld, ld if single else d_stop, progress_out, tgt)
-        if abs(alpha) > p.turn_in_place_rad:
+        turn = "turn" if abs(alpha) > p.turn_in_place_rad else \
+            "turn-clear" if self.static_clearance is not None and self._arc_nearer_walls(rx, ry, yaw, alpha, ld) else ""
+        if turn:
             w = max(-wmax, min(wmax, YAW_GAIN_PER_S * alpha))
-            return FollowerCommand(0.0, w, progress_out, False, "turn", tgt)
-        if self.static_clearance is not None and self._arc_nearer_walls(rx, ry, yaw, alpha, ld):
-            w = max(-wmax, min(wmax, YAW_GAIN_PER_S * alpha))
-            return FollowerCommand(0.0, w, progress_out, False, "turn-clear", tgt)
+            return FollowerCommand(0.0, w, progress_out, False, turn, tgt)
         kappa = 2.0 * math.sin(alpha) / ld
         if single:
             d_stop = ld

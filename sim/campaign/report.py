@@ -33,14 +33,6 @@ class FamilyStats:
     wall_median_s: float | None
 
     @property
-    def goal_rate(self) -> float:
-        return self.reached / self.feasible if self.feasible else float("nan")
-
-    @property
-    def goal_ci(self) -> tuple[float, float]:
-        return clopper_pearson(self.reached, self.feasible)
-
-    @property
     def contact_rate(self) -> float:
         return self.runs_with_contact / self.n if self.n else float("nan")
 

@@ -119,13 +119,13 @@ def test_the_follower_keeps_the_vehicle_model_by_reference_and_its_limits():
     assert abs(cmds[1].yaw_rate_rad_s) == pytest.approx(0.8)
 
 
-def _corner_wall():
-    """A wall cell (x 19..20, y 11..12) with its corner at (20, 11)."""
+def _corner_wall_clearance():
+    """Distance (m) of points to a wall cell (x 19..20, y 11..12) with its corner at (20, 11)."""
     from iaco_onboard.grid import OccupancyGrid, points_clearance_m
     occ = np.zeros((14, 24), dtype=bool)
     occ[14 - 1 - 11, 19] = True                          # row of y 11..12, column of x 19..20
     static = OccupancyGrid(occ, 1.0)
-    return static, (lambda pts: points_clearance_m(static, pts, 1.5))
+    return lambda pts: points_clearance_m(static, pts, 1.5)
 
 
 def _drive_from(f, pose, path, t_s=3.0, dt=0.02):
@@ -145,10 +145,10 @@ def test_a_pursuit_arc_bulging_into_a_wall_corner_turns_in_place_first():
     """Leaving a turn in place with the heading 0.55 rad off the line, toward a wall
     corner the path passes 0.05 m beyond the radius of a 0.8 m rover: the pursuit arc
     bulges toward the corner and the rover's centre comes 0.396 m from it, a contact (the
-    campaign's wall grazes after a detour, a back-out or an evasion).  With the static map given, it turns in place until the arc keeps
-    Dr/2 + ARC_SLACK_M; the arc bulging away from the wall, or no map given, drives on as
-    before."""
-    static, clearance = _corner_wall()
+    campaign's wall grazes after a detour, a back-out or an evasion).  With the static map
+    given, it turns in place until the arc keeps Dr/2 + ARC_SLACK_M; the arc bulging away
+    from the wall, or no map given, drives on as before."""
+    clearance = _corner_wall_clearance()
     vehicle = VehicleParams(rover_diameter_m=0.8)
     path = [(19.9, 10.55), (23.0, 10.55)]
     checked = PathFollower(P, vehicle, clearance)
