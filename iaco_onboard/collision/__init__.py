@@ -7,14 +7,16 @@ paper's cases (:mod:`.cases`: Case 1 no intersection, Case 2 a crossing and Eqs 
 a stretch and tests (a)–(c)) — waiting T_RW (Eq 5) or detouring on a local sub-goal path
 (:mod:`.detour`).  Beyond the paper: the rover's own drive as the follower drives it
 (:mod:`.rover`), a joint passage test over every track's band (:mod:`.joint`), backing out
-of a band (:mod:`.retreat`), and the executive that weighs it all each scan and holds a
-WAIT (:mod:`.executive`, :mod:`.decision`).  Units in the names (m, s, rad), map frame,
+of a band (:mod:`.retreat`), the policy's one rule over the candidate actions and its WAIT
+hold (:mod:`.policy`, :mod:`.decision`), and the executive that gathers the evidence each
+scan (:mod:`.executive`).  Units in the names (m, s, rad), map frame,
 vehicle clock (time comes in as an argument).  The parameters: :mod:`.params`.
 """
 
-from .decision import BACK_OUT_OF_BAND, DRIVE_OUT_OF_BAND, Decision, most_restrictive
+from .decision import Decision, most_restrictive
 from .executive import CollisionExecutive, DetourPlanner
 from .params import MIN_OBSTACLE_SPEED_M_S, ExecutiveParams
+from .policy import BACK_OUT_OF_BAND, DRIVE_OUT_OF_BAND
 from .prediction import (Hypothesis, ObstacleMotion, lost_route_hypotheses, measured_motion, motion_from_track,
                          route_segments, run_on_hypothesis, scan_hypotheses, track_hypotheses)
 

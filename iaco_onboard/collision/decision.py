@@ -4,9 +4,8 @@ A :class:`Decision` is one scan's verdict: CONTINUE, WAIT, DETOUR, RETREAT or ST
 paper's quantities (L_RC, T_RC, L_DOC, C_DOC, T_RW; Li & Wang 2020, Eqs 2–5) where a
 per-track test made it.  All times s (vehicle clock), distances m, map frame.  With several
 tracks (or motion hypotheses) the most restrictive wins (:func:`most_restrictive`: STOP >
-RETREAT > DETOUR > WAIT > CONTINUE, ties to the earliest predicted conflict); a less
-restrictive action may win over a clearance STOP only by one of the named rules
-(:data:`BACK_OUT_OF_BAND`, :data:`DRIVE_OUT_OF_BAND`), recorded by :func:`overrule`.
+RETREAT > DETOUR > WAIT > CONTINUE, ties to the earliest predicted conflict).  How the
+scan's decisions are weighed into one is the policy's rule (:mod:`.policy`).
 """
 
 from __future__ import annotations
@@ -53,7 +52,7 @@ class Decision:
     retreat_xy: tuple[XY, ...] = ()          # RETREAT: the trail to back along, rover first
     test: str = ""                           # "instant", "window", "(a)", "(b)", "(c)", "same-direction", ...
     others: tuple[tuple, ...] = field(default=(), compare=False)  # (track_id, action, case, reason) of the rest
-    rule: str = ""                           # the named rule by which this less restrictive action won
+    rule: str = ""                           # the policy's named exception by which this action won
     overruled: str = ""                      # ...and the reason of the decision it overruled
 
     @property
@@ -108,17 +107,6 @@ def worst_hypothesis(decisions: Sequence[Decision]) -> Decision:
     that sees none)."""
     return min(decisions, key=lambda d: (-d.action.severity, d.conflict_time_s,
                                          d.c_doc_m if d.c_doc_m is not None else math.inf))
-
-
-#: The named rules by which the executive lets a less restrictive action win over a
-#: clearance STOP (each has its own test; :func:`overrule` records which one applied).
-BACK_OUT_OF_BAND = "back_out_of_band"    # a track closing in on a rover standing in its band: back out
-DRIVE_OUT_OF_BAND = "drive_out_of_band"  # ...or drive on, when the joint test says that beats standing
-
-
-def overrule(winner: Decision, over: Decision, rule: str) -> Decision:
-    """``winner`` in place of ``over`` by the named ``rule``; both reasons are kept as they are."""
-    return replace(winner, rule=rule, overruled=over.reason)
 
 
 def most_restrictive(decisions: Sequence[Decision]) -> Decision:

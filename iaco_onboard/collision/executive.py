@@ -1,28 +1,21 @@
-"""The collision executive: one decision per scan from the per-track cases and the joint test.
+"""The collision executive: gathers one scan's evidence and applies the policy to it.
 
 Called on every scan with the rover's remaining path, the tracker's tracks and its lost
-routes, it returns
-one :class:`.decision.Decision` (CONTINUE, WAIT, DETOUR, RETREAT or STOP) with the paper's
-quantities (Li & Wang 2020, Section 3.2.2).  Map frame (m), vehicle clock (s): time comes
-in as ``now_s``.
+routes, it returns one :class:`.decision.Decision` (CONTINUE, WAIT, DETOUR, RETREAT or
+STOP) with the paper's quantities (Li & Wang 2020, Section 3.2.2).  Map frame (m), vehicle
+clock (s): time comes in as ``now_s``.
 
-* Every confirmed track's motion hypotheses (:mod:`.prediction`) each get the paper's cases
-  (:mod:`.cases`); per track the most restrictive hypothesis wins
-  (:func:`.decision.worst_hypothesis`).  Each hypothesis of a lost route (an obstacle at an
-  unknown phase of it) is judged on its own.
-* The joint passage test (:mod:`.joint`) judges the rover's passage of every band at
-  once.  Inside a band it decides between going on and backing out (no per-track WAIT
-  keeps the rover standing there); elsewhere the per-track tests win ties.
-* With several tracks the most restrictive decision wins (:func:`.decision.most_restrictive`).
-  A clearance STOP for a track closing in on a rover in a band becomes the joint test's
-  RETREAT (:data:`.decision.BACK_OUT_OF_BAND`) or, when that track is among its hazards,
-  its going on (:data:`.decision.DRIVE_OUT_OF_BAND`).
-* Decisions act only when the conflict is near (a WAIT when ``T_RC <= side_act_within_s``
-  or within stopping distance of the band, a DETOUR when the meeting is within
-  ``detour_act_within_s``); farther conflicts are CONTINUE with the prediction in the
-  reason, re-checked every scan.
-* **The WAIT hold**: a WAIT (Eq 5's T_RW) is a state held until ``until_s``; only a STOP or
-  a RETREAT overrides it, and at its end the situation is re-checked (possibly another wait).
+* The scan's motion hypotheses (:func:`.prediction.scan_hypotheses`) each get the paper's
+  cases (:mod:`.cases`).  A track's hypotheses give one verdict, its worst
+  (:func:`.decision.worst_hypothesis`); each hypothesis of a lost route (an obstacle at an
+  unknown phase of it) gives its own.
+* The joint rollout (:mod:`.joint`) judges the rover's passage of every band at once, and
+  inside a band the way out.
+* The policy (:mod:`.policy`) picks the action by its one rule, and holds a WAIT until its
+  end.  Decisions act only when the conflict is near (a WAIT when
+  ``T_RC <= side_act_within_s`` or within stopping distance of the band, a DETOUR when the
+  meeting is within ``detour_act_within_s``); farther conflicts are CONTINUE with the
+  prediction in the reason, re-checked every scan.
 """
 
 from __future__ import annotations
@@ -38,7 +31,7 @@ from ..planners.base import PlanResult
 from ..safety import Action
 from ..tracker import Track
 from .cases import evaluate_hypothesis
-from .decision import BACK_OUT_OF_BAND, DRIVE_OUT_OF_BAND, Decision, most_restrictive, overrule, worst_hypothesis
+from .decision import Decision, worst_hypothesis
 from .detour import Detours
 from .geometry import PathCellCache, Polyline
 from .hazard import hazards
@@ -46,6 +39,7 @@ from .joint import joint_decision
 from ..follower import FollowerParams
 from ..vehicle import VehicleParams
 from .params import CollisionModel, ExecutiveParams
+from .policy import Evidence, choose, hold
 from .prediction import scan_hypotheses
 from .scene import Scene
 
@@ -68,7 +62,7 @@ class _OnDetours:
 
 
 class CollisionExecutive:
-    """Stateful wrapper (the WAIT hold) around the per-track tests and the joint test.
+    """The evidence of each scan (the per-track cases and the joint rollout) and the policy's WAIT hold.
 
     ``detour_planner(grid, start_cell, goal_cell) -> PlanResult`` plans Case 3 detours;
     None disables detours (frontal conflicts then WAIT).  ``vehicle`` and ``follower`` are
@@ -142,17 +136,18 @@ class CollisionExecutive:
         confirmed = [t for t, _ in per_track]
         gate = None if gate_stop_xy is None else (float(gate_stop_xy[0]), float(gate_stop_xy[1]))
         sc = Scene(now_s, rover, poly, self._path_cells.cells(grid, poly), pts, grid, v_r, p, gate)
-        evals, every = [], []
+        verdicts, every = [], []
         for _, hyps in per_track:
             every += hyps
             # a detour planned for one hypothesis keeps off the routes of the others too
             siblings = tuple(seg for h in hyps if h.on_route for seg in h.motion.swept_segments()) \
                 if len(hyps) > 1 else ()
-            evals.append(worst_hypothesis([evaluate_hypothesis(sc, h, self.detours.plan, siblings) for h in hyps]))
+            verdicts.append(worst_hypothesis([evaluate_hypothesis(sc, h, self.detours.plan, siblings) for h in hyps]))
         for h in lost:
-            evals.append(evaluate_hypothesis(sc, h, self.detours.plan))
+            verdicts.append(evaluate_hypothesis(sc, h, self.detours.plan))
         every += lost
-        retreat = joint = hz = None
+        joint = way_back = None
+        hazard_ids: frozenset[int] = frozenset()
         if confirmed or lost:
             trail = None
             if trail_xy is not None:
@@ -160,47 +155,20 @@ class CollisionExecutive:
                 if len(tp) >= 2:
                     trail = Polyline(np.vstack([np.asarray(rover)[None, :], tp]))
             hz = hazards(every, p)
-            joint, retreat = joint_decision(sc, hz, trail, measured_speed_m_s)
-        if evals:
-            best = most_restrictive(evals)
-            if joint is not None:
-                if joint.l_rc_m == 0.0 and joint.action in (Action.CONTINUE, Action.RETREAT):
-                    # inside a band the joint test decides between going on and backing out:
-                    # no per-track WAIT keeps the rover standing in it
-                    kept = [d for d in evals if d.action is not Action.WAIT]
-                    best = most_restrictive(kept + [joint]) if kept else joint
-                    if best.action is Action.CONTINUE:
-                        # the paper's quantities when nothing was overruled, else the joint reason
-                        best = most_restrictive(kept) if len(kept) == len(evals) else joint
-                elif joint.action.severity > best.action.severity:
-                    # elsewhere the per-track tests (the paper's quantities) win ties
-                    best = joint
-                evals.append(joint)
-            if best.action is Action.STOP and best.test == "clearance":
-                tr = next(((t.x_m, t.y_m, t.vx_m_s, t.vy_m_s) for t in confirmed if t.id == best.track_id), None)
-                if tr is None:
-                    tr = next(((*h.xy, *h.velocity_m_s) for h in lost if h.track_id == best.track_id), None)
-                closing = tr is not None and (rover[0] - tr[0]) * tr[2] + (rover[1] - tr[1]) * tr[3] > 0
-                if closing and retreat is not None:
-                    # it is closing in on a rover standing in a band: back out instead of stopping
-                    best = overrule(retreat, best, BACK_OUT_OF_BAND)
-                elif (closing and joint is not None and joint.l_rc_m == 0.0 and joint.action is Action.CONTINUE
-                      and best.track_id in {h.track_id for h in hz}):
-                    # ...or drive on when the joint test (this track among its hazards) says that
-                    # beats standing: a stop in the band lets it run into the rover
-                    best = overrule(joint, best, DRIVE_OUT_OF_BAND)
-            # the other evaluations, each distinct one once (a lost route is many alike hypotheses)
-            others = tuple(dict.fromkeys((d.track_id, d.action.value, d.case, d.reason) for d in evals if d is not best))
-            best = replace(best, others=others)
-        else:
+            hazard_ids = frozenset(h.track_id for h in hz)
+            joint, way_back = joint_decision(sc, hz, trail, measured_speed_m_s)
+        best = choose(Evidence(tuple(verdicts), joint, way_back, _closing_ids(rover, confirmed, lost), hazard_ids))
+        if best is None:
             best = Decision(Action.CONTINUE, 0, "no confirmed track", now_s)
-        # the WAIT hold: only a STOP or a RETREAT overrides it; at its end the situation is re-checked
-        if self._hold is not None:
-            until = self._hold.until_s if self._hold.until_s is not None else now_s
-            if now_s < until and best.action not in (Action.STOP, Action.RETREAT):
-                return replace(self._hold, stamp_s=now_s, wait_s=until - now_s)
-            self._hold = None
-        if best.action is Action.WAIT:
-            best = replace(best, until_s=now_s + best.wait_s)
-            self._hold = best
+        best, self._hold = hold(self._hold, best, now_s)
         return best
+
+
+def _closing_ids(rover, confirmed: Sequence[Track], lost) -> frozenset[int]:
+    """The tracks whose velocity points toward the rover (a lost route's by its first hypothesis)."""
+    motion: dict[int, tuple[float, float, float, float]] = {}
+    for t in confirmed:
+        motion.setdefault(t.id, (t.x_m, t.y_m, t.vx_m_s, t.vy_m_s))
+    for h in lost:
+        motion.setdefault(h.track_id, (*h.xy, *h.velocity_m_s))
+    return frozenset(i for i, (x, y, vx, vy) in motion.items() if (rover[0] - x) * vx + (rover[1] - y) * vy > 0)

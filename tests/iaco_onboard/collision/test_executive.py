@@ -10,9 +10,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from iaco_onboard.collision.decision import Decision, BACK_OUT_OF_BAND, DRIVE_OUT_OF_BAND, most_restrictive
+from iaco_onboard.collision.decision import Decision, most_restrictive
 from iaco_onboard.collision.executive import CollisionExecutive
 from iaco_onboard.collision.params import ExecutiveParams
+from iaco_onboard.collision.policy import BACK_OUT_OF_BAND, DRIVE_OUT_OF_BAND
 from iaco_onboard.follower import FollowerParams
 from iaco_onboard.safety import Action
 from iaco_onboard.vehicle import VehicleParams
