@@ -16,11 +16,12 @@ vehicle clock (time comes in as an argument).  The parameters: :mod:`.params`.
 from .decision import Decision, most_restrictive
 from .executive import CollisionExecutive, DetourPlanner
 from .params import MIN_OBSTACLE_SPEED_M_S, ExecutiveParams
-from .policy import BACK_OUT_OF_BAND, DRIVE_OUT_OF_BAND
+from .policy import BACK_OUT_OF_BAND, DRIVE_OUT_OF_BAND, NO_WAIT_IN_BAND
 from .prediction import (Hypothesis, ObstacleMotion, lost_route_hypotheses, measured_motion, motion_from_track,
                          route_segments, run_on_hypothesis, scan_hypotheses, track_hypotheses)
 
-__all__ = ["BACK_OUT_OF_BAND", "DRIVE_OUT_OF_BAND", "CollisionExecutive", "Decision", "DetourPlanner",
-           "ExecutiveParams", "Hypothesis", "MIN_OBSTACLE_SPEED_M_S", "ObstacleMotion", "lost_route_hypotheses",
-           "measured_motion", "most_restrictive", "motion_from_track", "route_segments", "run_on_hypothesis",
+__all__ = ["BACK_OUT_OF_BAND", "DRIVE_OUT_OF_BAND", "CollisionExecutive", "Decision",
+           "DetourPlanner", "ExecutiveParams", "Hypothesis", "MIN_OBSTACLE_SPEED_M_S",
+           "NO_WAIT_IN_BAND", "ObstacleMotion", "lost_route_hypotheses", "measured_motion",
+           "most_restrictive", "motion_from_track", "route_segments", "run_on_hypothesis",
            "scan_hypotheses", "track_hypotheses"]

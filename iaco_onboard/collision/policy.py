@@ -24,7 +24,8 @@ rollout shows a track running into a rover that stands still:
 
 1. inside a band, when the joint rollout goes on or backs out, a verdict's WAIT is not
    admitted (it assumed a rover outside the band, waiting for it to clear).  It yields to
-   the joint rollout;
+   the joint rollout; when the rover goes on for it, the decision records so
+   (:data:`NO_WAIT_IN_BAND`);
 2. a clearance STOP for a track closing in on the rover is not admitted.  The way out
    replaces it: back along the trail when the joint rollout found that
    (:data:`BACK_OUT_OF_BAND`), else on through the band when the joint rollout goes on
@@ -35,7 +36,8 @@ Which evidence the decision reads as: among the evidence naming the chosen candi
 verdict with the earliest predicted conflict (the paper's quantities).  The joint rollout
 is read only when no verdict names that candidate, or when a verdict's WAIT yielded to it
 (its numbers then explain the choice).  A candidate chosen by exception 2 records the
-rule and the reason of the STOP it replaced (:func:`overrule`).
+rule and the reason of the STOP it replaced (:func:`overrule`); one that goes on past a
+WAIT by exception 1 records that WAIT's reason.
 
 **The WAIT hold** (:func:`hold`): a WAIT commits the rover until ``until_s``; only a STOP or a
 RETREAT ends it early; at its end the choice is made again.
@@ -51,7 +53,9 @@ from typing import AbstractSet, Sequence
 from ..safety import Action
 from .decision import Decision, most_restrictive
 
-#: The named exceptions by which a cheaper candidate replaces a clearance STOP (rule 2).
+#: The named exceptions by which a cheaper candidate wins: over a verdict's WAIT (exception 1)...
+NO_WAIT_IN_BAND = "no_wait_in_band"      # inside a band the joint rollout leaves: go on, no wait
+#: ...and over a clearance STOP (exception 2).
 BACK_OUT_OF_BAND = "back_out_of_band"    # a track closing in on a rover standing in its band: back out
 DRIVE_OUT_OF_BAND = "drive_out_of_band"  # ...or drive on, when the joint rollout goes on through the band
 
@@ -94,15 +98,19 @@ def choose(ev: Evidence) -> Decision | None:
     cost = max(d.action.severity for d in evidence)
     naming = [v for v in admitted if v.action.severity == cost]
     best = most_restrictive(naming) if naming and not (yielded and joint.action.severity == cost) else joint
+    rest = list(ev.verdicts) + ([joint] if joint is not None else [])
+    listed = [d for d in rest if d is not best]
+    if yielded and best.action is Action.CONTINUE:
+        best = overrule(best, most_restrictive([v for v in ev.verdicts if v.action is Action.WAIT]),
+                        NO_WAIT_IN_BAND)
     # exception 2: no clearance STOP for a track closing in, when there is a way out
     if best.action is Action.STOP and best.test == "clearance" and best.track_id in ev.closing_ids:
         if ev.way_back is not None:
-            best = overrule(ev.way_back, best, BACK_OUT_OF_BAND)
+            best, listed = overrule(ev.way_back, best, BACK_OUT_OF_BAND), rest
         elif (ev.in_band and joint.action is Action.CONTINUE and best.track_id in ev.hazard_ids):
-            best = overrule(joint, best, DRIVE_OUT_OF_BAND)
+            best, listed = overrule(joint, best, DRIVE_OUT_OF_BAND), rest
     # the rest of the evidence, each distinct one once (a lost route is many alike hypotheses)
-    rest = list(ev.verdicts) + ([joint] if joint is not None else [])
-    others = tuple(dict.fromkeys((d.track_id, d.action.value, d.case, d.reason) for d in rest if d is not best))
+    others = tuple(dict.fromkeys((d.track_id, d.action.value, d.case, d.reason) for d in listed))
     return replace(best, others=others)
 
 

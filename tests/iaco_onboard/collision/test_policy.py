@@ -5,7 +5,7 @@ from __future__ import annotations
 import pytest
 
 from iaco_onboard.collision.decision import Decision
-from iaco_onboard.collision.policy import BACK_OUT_OF_BAND, DRIVE_OUT_OF_BAND, Evidence, choose, hold
+from iaco_onboard.collision.policy import BACK_OUT_OF_BAND, DRIVE_OUT_OF_BAND, NO_WAIT_IN_BAND, Evidence, choose, hold
 from iaco_onboard.safety import Action
 
 C, W, D, R, S = Action.CONTINUE, Action.WAIT, Action.DETOUR, Action.RETREAT, Action.STOP
@@ -45,12 +45,15 @@ def test_a_verdict_reads_over_the_joint_rollout_naming_the_same_and_the_joint_on
 
 
 def test_inside_a_band_the_joint_rollout_leaves_a_verdicts_wait_yields():
-    d = choose(Evidence((verdict(W, 1), verdict(C, 2)), joint(C, in_band=True)))
+    wait = verdict(W, 1)
+    d = choose(Evidence((wait, verdict(C, 2)), joint(C, in_band=True)))
     assert (d.action, d.test) == (C, "joint")            # its numbers explain why no wait
+    assert (d.rule, d.overruled) == (NO_WAIT_IN_BAND, wait.reason) and wait.reason in d.text
+    assert {o[3] for o in d.others} == {wait.reason, "continue for track 2"}   # not the joint's own
     d = choose(Evidence((verdict(C, 1), verdict(C, 2)), joint(C, in_band=True)))
-    assert (d.action, d.track_id, d.test) == (C, 1, "")  # nothing yielded: the paper's quantities
+    assert (d.action, d.track_id, d.test, d.rule) == (C, 1, "", "")  # nothing yielded: the paper's quantities
     d = choose(Evidence((verdict(W, 1),), joint(R, in_band=True)))
-    assert d.action is R
+    assert (d.action, d.rule) == (R, "")                 # backing out is no cheaper than the wait
     # a costlier verdict still wins
     assert choose(Evidence((verdict(W, 1), verdict(D, 2)), joint(C, in_band=True))).action is D
     # outside the band, or a joint rollout that stands, the WAIT stays
