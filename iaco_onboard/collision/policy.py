@@ -48,7 +48,7 @@ Pure: no clock, no I/O.  Times s (vehicle clock), distances m, map frame.
 from __future__ import annotations
 
 from dataclasses import dataclass, replace
-from typing import AbstractSet, Sequence
+from typing import AbstractSet
 
 from ..safety import Action
 from .decision import Decision, most_restrictive
