@@ -559,8 +559,7 @@ class Runtime:
                 trail = self.mission.trail.newest_first()
                 decision = self.executive.step(t_s, self.pose.x_m, self.pose.y_m, ahead, self.grid, tracks,
                                                trail_xy=trail, measured_speed_m_s=self.measured_motion()[0],
-                                               lost_routes=self.tracker.lost_routes, gate_stop_xy=self.gate_stop_xy,
-                                               rover_yaw_rad=self.pose.yaw_rad)
+                                               lost_routes=self.tracker.lost_routes, gate_stop_xy=self.gate_stop_xy)
                 self._apply_decision(decision, ahead)
         t4 = time.perf_counter()
         if self.mission.active_path is not None and self.state is not State.REACHED:

@@ -100,7 +100,7 @@ class CollisionExecutive:
     def step(self, now_s: float, rover_x_m: float, rover_y_m: float, path_xy, grid: OccupancyGrid,
              tracks: Sequence[Track], rover_speed_m_s: float | None = None, trail_xy=None,
              measured_speed_m_s: float | None = None, lost_routes: Sequence = (),
-             gate_stop_xy: tuple[float, float] | None = None, rover_yaw_rad: float | None = None) -> Decision:
+             gate_stop_xy: tuple[float, float] | None = None) -> Decision:
         """Decide for this scan.  ``path_xy``: (n, 2) remaining waypoints ahead of the rover
         (map frame, m), ``grid``: the planning grid (static map inflated by the rover
         radius), ``tracks``: the tracker's output (unconfirmed ones are ignored),
@@ -112,11 +112,10 @@ class CollisionExecutive:
         current forward speed (None: unknown; the joint tests then assume the worst of
         cruising and setting off from standstill), ``gate_stop_xy``: the unmapped return
         (map m) the safety gate holds the rover for ahead, None when it does not (a parked
-        obstacle it lies on blocks the path), ``rover_yaw_rad``: the rover's heading (rad,
-        map frame; None: unknown; a back-out off the trail turns from it).  A decision about a track the tracker
+        obstacle it lies on blocks the path).  A decision about a track the tracker
         has dropped (its lost route decided) says so in its reason."""
         d = self._decide(now_s, rover_x_m, rover_y_m, path_xy, grid, tracks, rover_speed_m_s, trail_xy,
-                         measured_speed_m_s, lost_routes, gate_stop_xy, rover_yaw_rad)
+                         measured_speed_m_s, lost_routes, gate_stop_xy)
         gone = {lr.id: lr for lr in lost_routes}
         if d.track_id in gone and all(t.id != d.track_id for t in tracks):
             lr = gone[d.track_id]
@@ -125,7 +124,7 @@ class CollisionExecutive:
         return d
 
     def _decide(self, now_s, rover_x_m, rover_y_m, path_xy, grid, tracks, rover_speed_m_s, trail_xy,
-                measured_speed_m_s, lost_routes, gate_stop_xy, rover_yaw_rad) -> Decision:
+                measured_speed_m_s, lost_routes, gate_stop_xy) -> Decision:
         p = self.params
         v_r = p.rover_speed_m_s if rover_speed_m_s is None else float(rover_speed_m_s)
         if not (v_r > 0 and math.isfinite(v_r)):
@@ -136,8 +135,7 @@ class CollisionExecutive:
         per_track, lost = scan_hypotheses(tracks, lost_routes, rover, p)
         confirmed = [t for t, _ in per_track]
         gate = None if gate_stop_xy is None else (float(gate_stop_xy[0]), float(gate_stop_xy[1]))
-        sc = Scene(now_s, rover, poly, self._path_cells.cells(grid, poly), pts, grid, v_r, p, gate,
-                   None if rover_yaw_rad is None else float(rover_yaw_rad))
+        sc = Scene(now_s, rover, poly, self._path_cells.cells(grid, poly), pts, grid, v_r, p, gate)
         verdicts, every = [], []
         for _, hyps in per_track:
             every += hyps

@@ -16,10 +16,7 @@ follower's drive, :mod:`.rover`):
   rover (nearly, <= 0.3 V_R) standing where standing stays clear of every track for
   ``STAND_HORIZON_S`` WAITs there (test ``"stand"``); else a RETREAT along the trail
   (:mod:`.retreat`) when that is clear; else the least bad of going on, backing out and
-  standing, moving having to beat standing by ``LEAST_BAD_MOVE_PENALTY_M``.  With no
-  trail out of the bands and standing predicted to be run into (a standing margin <= 0),
-  the back-out is the best way out on the planning grid (:func:`.retreat.plan_way_out`),
-  when it beats going on.
+  standing, moving having to beat standing by ``LEAST_BAD_MOVE_PENALTY_M``.
 """
 
 from __future__ import annotations
@@ -33,7 +30,7 @@ from .decision import Decision
 from .geometry import Polyline, joint_stretch
 from .hazard import Hazard, standing_margin, worst_margin
 from .params import SIM_STEP_S
-from .retreat import plan_retreat, plan_way_out
+from .retreat import plan_retreat
 from .rover import Drive, passage_samples
 from .scene import Scene
 
@@ -136,13 +133,7 @@ def joint_decision(sc: Scene, hazards: Sequence[Hazard], trail: Polyline | None,
                             f"at {at}", track_id=cwho, test="stand", c_doc_m=calm, wait_s=t_rw, **common), None
     if fwd > p.passage_margin_m:
         return going_on, None
-    ret, way = plan_retreat(trail, hazards, p, lag_back), "along the trail"
-    if ret is None and stay <= 0.0:
-        # standing would be run into and no trail leaves the bands: a way out on the grid,
-        # when it beats going on
-        ret, way = plan_way_out(grid, rover, sc.yaw_rad, hazards, p, lag_back), "out of the bands (no trail leaves them)"
-        if ret is not None and ret[1] <= fwd:
-            ret = None
+    ret = plan_retreat(trail, hazards, p, lag_back)
     retreat = retreat_better = None
     if ret is not None:
         wps, rmargin, rwho = ret
@@ -150,7 +141,7 @@ def joint_decision(sc: Scene, hazards: Sequence[Hazard], trail: Polyline | None,
         rwho = rwho if rwho is not None else fwho
         t_rw = by_id[rwho].t_rw_s if rwho in by_id else p.rover_diameter_m / v_r
         retreat = Decision(Action.RETREAT, 2, f"inside the bands of tracks {ids}: track {fwho} would meet the rover "
-                           f"going on (margin {fwd:.2f} m): back out {back:.2f} m {way} from {at} "
+                           f"going on (margin {fwd:.2f} m): back out {back:.2f} m along the trail from {at} "
                            f"(margin {rmargin:.2f} m)", track_id=rwho, test="retreat", c_doc_m=rmargin,
                            retreat_xy=wps, wait_s=t_rw, **common)
         if rmargin > p.passage_margin_m:

@@ -4,8 +4,7 @@ Map frame (m), vehicle clock (s).  ``poly`` is the polyline ``[rover, path[0], p
 ...]`` (arc length from the rover), ``path_cells`` its R_s (:func:`.geometry.path_cells`),
 ``pts`` the remaining waypoints alone (``poly`` without the rover), ``grid`` the planning
 grid (the static map inflated by Dr/2), ``v_r`` V_R (m/s), ``gate_stop_xy`` the unmapped
-return the safety gate holds the rover for ahead (None: it does not), ``yaw_rad`` the
-rover's heading (rad; None: unknown).  :meth:`Scene.drive` is the
+return the safety gate holds the rover for ahead (None: it does not).  :meth:`Scene.drive` is the
 follower's drive along ``poly`` (:func:`.rover.drive_path`), computed once per start speed.
 """
 
@@ -37,7 +36,6 @@ class Scene:
     v_r: float
     params: CollisionModel
     gate_stop_xy: XY | None = None
-    yaw_rad: float | None = None
     _drives: dict = field(default_factory=dict, compare=False, repr=False)
 
     @property

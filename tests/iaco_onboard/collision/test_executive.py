@@ -7,8 +7,6 @@ P2 = 170, 191, 212, 233 (the diagonal the rover drives).  Dr = Do = 1, V_R = V_D
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
 import pytest
 
@@ -20,7 +18,7 @@ from iaco_onboard.follower import FollowerParams
 from iaco_onboard.safety import Action
 from iaco_onboard.vehicle import VehicleParams
 
-from paper_grid import G, P1, SQ2, c, planner, track, do_s1, path_from, TRAIL_233
+from paper_grid import G, SQ2, c, planner, track, do_s1, path_from, TRAIL_233
 
 
 def test_wait_is_held_until_until_s_then_rechecked():
@@ -52,50 +50,18 @@ def test_a_clearance_stop_becomes_a_retreat_when_the_track_closes_in():
 def test_a_clearance_stop_becomes_going_on_when_that_beats_standing():
     # rover inside a crossing track's band heading east; the track is 0.96 m off, just ahead,
     # and closing in from the side: stopping lets it run into the rover, going on gets out of
-    # its way (seed 1029); a rover that cannot reverse has no way back: the joint test's verdict stands
+    # its way (seed 1029); with no trail to back along, the joint test's verdict stands
     rover = np.asarray(c(233))
     east = np.asarray(c(234)) - rover
     side = np.array([-east[1], east[0]])
     path = [c(k) for k in range(234, 239)]
-    no_reverse = VehicleParams(max_reverse_speed_m_s=0.0)
     closing = track(2, tuple(rover + 0.1 * east - 0.95 * side), tuple(0.3 * side), None)
-    d = CollisionExecutive(vehicle=no_reverse).step(0.0, *rover, path, G, [closing], measured_speed_m_s=1.0)
+    d = CollisionExecutive().step(0.0, *rover, path, G, [closing], measured_speed_m_s=1.0)
     assert (d.action, d.test, d.rule) == (Action.CONTINUE, "joint", DRIVE_OUT_OF_BAND)
     assert "clearance" in d.overruled and d.overruled != d.reason
     leaving = track(2, tuple(rover + 0.1 * east - 0.95 * side), tuple(-0.3 * side), None)
-    d = CollisionExecutive(vehicle=no_reverse).step(0.0, *rover, path, G, [leaving], measured_speed_m_s=1.0)
+    d = CollisionExecutive().step(0.0, *rover, path, G, [leaving], measured_speed_m_s=1.0)
     assert d.action is Action.STOP
-
-
-def test_with_no_trail_out_of_the_band_the_way_out_is_found_on_the_grid():
-    # the rover stands on DO_S1's route P1 at 233 facing east, its path east along the route,
-    # and DO_S1 comes at it from 236 at 0.5 m/s: going on meets it, standing is run into.
-    # With no trail (none kept yet, or restarted after an evasion) it backs out of the band
-    # on the planning grid, turning from its heading first; the way ends off the route.
-    rover = c(233)
-    path = [c(k) for k in range(234, 238)]
-    coming = track(1, c(236), (-0.5, 0.0), P1)
-    d = CollisionExecutive().step(0.0, *rover, path, G, [coming], measured_speed_m_s=0.0, rover_yaw_rad=0.0)
-    assert (d.action, d.test) == (Action.RETREAT, "retreat")
-    assert "no trail leaves them" in d.reason and d.c_doc_m > 0
-    end = np.asarray(d.retreat_xy[-1])
-    assert tuple(d.retreat_xy[0]) == tuple(rover)
-    assert abs(end[1] - rover[1]) >= 1.5 and end[0] < rover[0]   # off the route's row, away from DO_S1
-    # facing north, its back points south: it backs out southwards, with no turn first
-    d = CollisionExecutive().step(0.0, *rover, path, G, [coming], measured_speed_m_s=0.0, rover_yaw_rad=math.pi / 2)
-    assert d.action is Action.RETREAT and d.retreat_xy[-1][1] <= rover[1] - 1.5
-    # a trail that leaves the band (it came down the diagonal) is backed along, as before
-    d = CollisionExecutive().step(0.0, *rover, path, G, [coming], trail_xy=TRAIL_233,
-                                  measured_speed_m_s=0.0, rover_yaw_rad=0.0)
-    assert d.action is Action.RETREAT and "along the trail" in d.reason
-    # a trail along the route itself never leaves the band: the grid's way out again
-    d = CollisionExecutive().step(0.0, *rover, path, G, [coming], trail_xy=[c(232), c(231), c(230), c(229)],
-                                  measured_speed_m_s=0.0, rover_yaw_rad=0.0)
-    assert d.action is Action.RETREAT and "no trail leaves them" in d.reason
-    # a rover that cannot reverse has no way out
-    d = CollisionExecutive(vehicle=VehicleParams(max_reverse_speed_m_s=0.0)).step(
-        0.0, *rover, path, G, [coming], measured_speed_m_s=0.0, rover_yaw_rad=0.0)
-    assert d.action is not Action.RETREAT
 
 
 def test_most_restrictive_decision_wins_ties_to_earliest():

@@ -24,7 +24,6 @@ from iaco_onboard.collision.rover import CORNER_PAUSE_S
 from iaco_onboard.collision.rover import drive_path
 from iaco_onboard.safety import Action
 from iaco_onboard.tracker import LostRoute
-from iaco_onboard.vehicle import VehicleParams
 
 from paper_grid import G, SQ2, c, track, do_s1, path_from, TRAIL_233
 
@@ -39,13 +38,8 @@ def test_inside_the_band_the_rover_backs_out_when_going_on_does_not_clear_it():
     back = np.asarray(d.retreat_xy[-1])
     assert math.dist(back, c(233)) == pytest.approx(1.2 + ExecutiveParams().retreat_margin_m, abs=0.06)  # band + retreat margin
     assert d.as_dict()["retreat_xy"]
-    # no trail: the way out is found on the grid (heading SE, it backs out north, off the route)
+    # no trail: no way out that is clear; standing beats driving head-on into it
     ex.reset()
-    d = ex.step(0.0, *c(233), path_from(233), G, [tr], measured_speed_m_s=0.0, rover_yaw_rad=-math.pi / 4)
-    assert d.action is Action.RETREAT and "no trail leaves them" in d.reason and d.c_doc_m > 0
-    assert d.retreat_xy[-1][1] >= c(233)[1] + 1.5
-    # a rover that cannot reverse has no way out: standing beats driving head-on into it
-    ex = CollisionExecutive(vehicle=VehicleParams(max_reverse_speed_m_s=0.0))
     d = ex.step(0.0, *c(233), path_from(233), G, [tr], measured_speed_m_s=0.0)
     assert d.action is Action.WAIT and any("standing is the least bad" in o[3] for o in d.others)
 
