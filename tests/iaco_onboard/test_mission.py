@@ -205,3 +205,40 @@ def test_a_rejoin_after_an_evasion_leaves_the_livelock_clock_running_and_a_new_p
     assert mp.stuck.stalled_s(mp.left_m(), 59.0, 30.0) is None
     assert mp.stuck.stalled_s(mp.left_m(), 88.0, 30.0) is None
     assert mp.stuck.stalled_s(mp.left_m(), 89.0, 30.0) == pytest.approx(30.0)
+
+
+def test_an_evasion_keeps_the_trail_from_before_it_joined_to_where_the_rover_is():
+    """After an evasion the trail is the one from before it plus a join to the rover, not the
+    evasion's own arcs (backing along them, pursuit cuts inside) and not nothing (then a rover
+    left inside a band has no way back: paper 58964, 58106)."""
+    from iaco_onboard.grid import MoveRule, OccupancyGrid
+    from iaco_onboard.mission import MissionPath, PathShaper
+    from iaco_onboard.onboard_config import PlanningParams
+    from iaco_onboard.vehicle import VehicleParams
+    occupied = np.zeros((10, 10), dtype=bool)
+    occupied[5:, 4] = True                      # a wall along x = 4..5 in the lower half (rows 5..9)
+    static = OccupancyGrid(occupied, 1.0)
+    mp = MissionPath(PathShaper(static, static, MoveRule.parse("strict"), PlanningParams(),
+                                VehicleParams(rover_diameter_m=0.8)))
+    mp.start(np.array([[1.5, 8.5], [8.5, 8.5]]))
+    for k in range(21):                         # driven east along y = 8.5 to x = 3.5
+        mp.trail.extend(1.5 + 0.1 * k, 8.5, 0.1 * k, mp.active_path)
+    before = list(mp.trail.points)
+    mp.trail.evasion_began()
+    for k in range(1, 8):                       # the evasion's arc: north-east, 0.7 m
+        mp.trail.extend(3.5 + 0.05 * k, 8.5 + 0.1 * k, 2.0, mp.active_path)
+    mp.rejoin((3.85, 9.2), 5.0)
+    assert mp.trail.points == before + [(3.85, 9.2)]               # the straight join is clear
+    # a second evasion ends where the straight join back would graze the wall's corner: the join goes round it
+    mp.trail.evasion_began()
+    mp.rejoin((6.0, 3.5), 5.0)
+    pts = np.asarray(mp.trail.points)
+    assert tuple(pts[-1]) == (6.0, 3.5) and len(pts) > len(before) + 2
+    from iaco_onboard.grid import segment_clearance_m
+    assert all(segment_clearance_m(static, pts[i], pts[i + 1], search_m=1.0) >= 0.4 - 1e-9
+               for i in range(len(before), len(pts) - 1))
+    # with no trail from before the evasion (none kept yet), it starts again at the rover
+    mp.trail.restart()
+    mp.trail.evasion_began()
+    mp.rejoin((7.5, 7.5), 5.0)
+    assert mp.trail.points == [(7.5, 7.5)]
