@@ -28,7 +28,8 @@ The check, on every setpoint:
   keeps the rover out of their bands.
 * **Rollouts.**  The rover is a unicycle: from its measured speed and yaw rate (the
   vehicle's Velocity), speed and yaw rate move toward the command at
-  ``ACCEL_M_S2`` / ``YAW_ACCEL_RAD_S2``.  The *nominal* rollout holds the command about to
+  ``SLEW_ACCEL_M_S2`` / ``SLEW_YAW_ACCEL_RAD_S2`` (the rover model's held-command form,
+  :func:`~iaco_onboard.collision.rover.command_rollout`).  The *nominal* rollout holds the command about to
   be sent; the *candidates* hold one of 5 × 5 (speed, yaw rate) pairs — full and half
   reverse, stand, half and full speed; full and half yaw rate either way, straight — for
   ``HOLD_SHORT_S``, ``HOLD_LONG_S`` or ``horizon_s``, then brake; every rollout runs
@@ -73,6 +74,7 @@ from .collision import (MIN_OBSTACLE_SPEED_M_S, ExecutiveParams, measured_motion
                         track_hypotheses)
 from .collision.params import CollisionModel
 from .config import knob, require
+from .collision.rover import SLEW_ACCEL_M_S2, SLEW_YAW_ACCEL_RAD_S2, command_rollout
 from .grid import OccupancyGrid, points_clearance_m
 from .safety import Action, SafetyMonitor
 from .tracker import Track
@@ -93,14 +95,9 @@ MEAN_CAP_M = 0.3
 #: Rollout time step (s), and how long past the horizon every rollout runs (braking, standing).
 STEP_S = 0.1
 TAIL_S = 1.0
-#: Up to this many commands, :func:`rollout` runs on plain floats.
-SCALAR_ROLLOUT_MAX = 4
 #: Candidates hold their command this long (s), then brake; a third set holds the whole horizon.
 HOLD_SHORT_S = 0.5
 HOLD_LONG_S = 1.0
-#: The rollouts' speed and yaw-rate change rates (the sim's rover does 2 m/s^2 and 6 rad/s^2).
-ACCEL_M_S2 = 1.5
-YAW_ACCEL_RAD_S2 = 4.0
 #: A margin later by t s counts this much (m/s) more: an imminent contact weighs more.
 DISCOUNT_M_S = 0.15
 #: A candidate must beat the nominal command (or the last choice) by this (m).
@@ -152,68 +149,6 @@ class EvasionResult:
         return {"active": self.active, "speed_m_s": f(self.speed_m_s), "yaw_rate_rad_s": f(self.yaw_rate_rad_s),
                 "nominal_score_m": f(self.nominal_score_m), "score_m": f(self.score_m), "track_id": self.track_id,
                 "contact_in_s": f(self.contact_in_s)}
-
-
-def rollout(x_m: float, y_m: float, yaw_rad: float, speed_m_s: float, yaw_rate_rad_s: float,
-            cmd_speed: np.ndarray, cmd_yaw: np.ndarray, hold_s: np.ndarray, ts: np.ndarray,
-            accel_m_s2: float, yaw_accel_rad_s2: float) -> np.ndarray:
-    """Rover centre positions (n_cmd, n_t, 2) for commands held ``hold_s`` s then zeroed,
-    the speed and yaw rate slewing toward the command at the given rates (unicycle, Euler
-    steps of ``ts``'s spacing; ``ts[0]`` is now)."""
-    n = len(cmd_speed)
-    dt = float(ts[1] - ts[0]) if len(ts) > 1 else 0.0
-    if n <= SCALAR_ROLLOUT_MAX:
-        return _rollout_scalar(float(x_m), float(y_m), float(yaw_rad), float(speed_m_s), float(yaw_rate_rad_s),
-                               np.asarray(cmd_speed, dtype=float).tolist(), np.asarray(cmd_yaw, dtype=float).tolist(),
-                               np.asarray(hold_s, dtype=float).tolist(), np.asarray(ts, dtype=float).tolist(), dt,
-                               accel_m_s2 * dt, yaw_accel_rad_s2 * dt)
-    out = np.empty((n, len(ts), 2))
-    x = np.full(n, float(x_m))
-    y = np.full(n, float(y_m))
-    th = np.full(n, float(yaw_rad))
-    v = np.full(n, float(speed_m_s))
-    w = np.full(n, float(yaw_rate_rad_s))
-    dv, dw = accel_m_s2 * dt, yaw_accel_rad_s2 * dt
-    on = np.asarray(ts)[:, None] < np.asarray(hold_s)[None, :]          # (n_t, n): command still held
-    v_ts = np.where(on, np.asarray(cmd_speed)[None, :], 0.0)
-    w_ts = np.where(on, np.asarray(cmd_yaw)[None, :], 0.0)
-    for k in range(len(ts)):
-        out[:, k, 0], out[:, k, 1] = x, y
-        x, y, th, v, w = _step(x, y, th, v, w, v_ts[k], w_ts[k], dt, dv, dw, _ARRAY_OPS)
-    return out
-
-
-#: (minimum, maximum, cos, sin) for :func:`_step` on arrays and on plain floats; the same
-#: IEEE operations either way (min(max(.)) is np.clip without its per-call overhead).
-_ARRAY_OPS = (np.minimum, np.maximum, np.cos, np.sin)
-_FLOAT_OPS = (min, max, math.cos, math.sin)
-
-
-def _step(x, y, th, v, w, v_cmd, w_cmd, dt: float, dv: float, dw: float, ops):
-    """One Euler step of the rollouts' unicycle: speed and yaw rate slew toward the
-    command by at most ``dv`` / ``dw``, the pose moves on the midpoint speeds."""
-    mn, mx, cos, sin = ops
-    v_new = v + mn(mx(v_cmd - v, -dv), dv)
-    w_new = w + mn(mx(w_cmd - w, -dw), dw)
-    vm, wm = 0.5 * (v + v_new), 0.5 * (w + w_new)
-    th_mid = th + 0.5 * wm * dt
-    return x + vm * cos(th_mid) * dt, y + vm * sin(th_mid) * dt, th + wm * dt, v_new, w_new
-
-
-def _rollout_scalar(x0: float, y0: float, th0: float, v0: float, w0: float, cmd_speed: list, cmd_yaw: list,
-                    hold_s: list, ts: list, dt: float, dv: float, dw: float) -> np.ndarray:
-    """:func:`rollout` on plain floats (the same :func:`_step`, so the same numbers): for a
-    few commands numpy's per-call overhead is most of the cost."""
-    out = np.empty((len(cmd_speed), len(ts), 2))
-    for j, (cv, cw, hold) in enumerate(zip(cmd_speed, cmd_yaw, hold_s)):
-        x, y, th, v, w = x0, y0, th0, v0, w0
-        row = []
-        for t in ts:
-            row.append((x, y))
-            on = t < hold
-            x, y, th, v, w = _step(x, y, th, v, w, cv if on else 0.0, cw if on else 0.0, dt, dv, dw, _FLOAT_OPS)
-        out[j] = row
-    return out
 
 
 class Evasion:
@@ -350,9 +285,9 @@ class Evasion:
             if float(np.min(dist - reach[None, :])) >= p.trigger_margin_m:
                 return passive("no track within reach", math.inf, None)
         # the command held, and braking now (what a WAIT or a STOP of the executive would do)
-        both = rollout(x, y, yaw, speed_m_s, yaw_rate_rad_s, np.array([cmd_speed_m_s, 0.0]),
+        both = command_rollout(x, y, yaw, speed_m_s, yaw_rate_rad_s, np.array([cmd_speed_m_s, 0.0]),
                        np.array([cmd_yaw_rate_rad_s, 0.0]), np.array([math.inf, math.inf]), ts,
-                       ACCEL_M_S2, YAW_ACCEL_RAD_S2)
+                       SLEW_ACCEL_M_S2, SLEW_YAW_ACCEL_RAD_S2)
         nominal_path = both[:1]
         lm = self._margins(both, obs, clr)
         nm = lm[0]
@@ -373,8 +308,8 @@ class Evasion:
                            math.inf, tid, contact_in)
         nominal_score = float(self._score(self._robust_margins(nominal_path, obs, clr, sweeps))[0])
         cand = self.candidates
-        paths = rollout(x, y, yaw, speed_m_s, yaw_rate_rad_s, cand[:, 0], cand[:, 1], cand[:, 2], ts,
-                        ACCEL_M_S2, YAW_ACCEL_RAD_S2)
+        paths = command_rollout(x, y, yaw, speed_m_s, yaw_rate_rad_s, cand[:, 0], cand[:, 1], cand[:, 2], ts,
+                        SLEW_ACCEL_M_S2, SLEW_YAW_ACCEL_RAD_S2)
         score = self._score(self._robust_margins(paths, obs, clr, sweeps))
         ok = self._feasible(paths, cand, x, y, yaw, self._measured_centres(tracks, tracks_stamp_s, now_s), grid,
                             points_xy, static_mask)

@@ -1,5 +1,8 @@
-"""The rover's own motion as the executive predicts it: the follower's drive along a path.
+"""The rover's own motion as the planner predicts it, in its two forms: along a path, as the
+follower drives it (the executive's tests), and under a held (speed, yaw rate) command (the
+evasion layer's manoeuvres, :func:`command_rollout`).
 
+Along a path.
 Li & Wang's Hypothesis 2 has the rover in uniform motion at V_R; the follower
 (:mod:`iaco_onboard.follower`) does not drive like that, and a passage judged on a uniform
 motion can be judged clear when it is not.  Every passage test (the per-track Case 2
@@ -10,6 +13,10 @@ again, stopping at the path's end.  A retreat along the trail is driven on the s
 (:func:`.retreat.retreat_drive`: from standstill at up to the retreat speed).  The paper's
 own tests (Eqs 2–4, Case 3 (a)–(c)) keep its uniform motion.  Times s from now, arc lengths
 m from the rover.
+
+Under a held command: a unicycle whose speed and yaw rate slew toward the command at
+``SLEW_ACCEL_M_S2`` / ``SLEW_YAW_ACCEL_RAD_S2``, from the rover's measured speed and yaw
+rate; the command is held for a time, then zeroed.  Map frame, m, rad, s.
 """
 
 from __future__ import annotations
@@ -116,3 +123,76 @@ def passage_min_distance(poly: Polyline, motion: ObstacleMotion, s_in: float, s_
     if len(ts) == 0:
         return math.inf
     return float(np.min(np.hypot(*(poly.point_at(arc) - motion.positions(ts)).T)))
+
+
+# --- under a held command (the evasion layer's manoeuvres) --------------------------------
+
+#: The speed and yaw-rate change rates of a held command's rollout (m/s², rad/s²; the sim's
+#: rover does 2 m/s² and 6 rad/s²).
+SLEW_ACCEL_M_S2 = 1.5
+SLEW_YAW_ACCEL_RAD_S2 = 4.0
+#: Up to this many commands, :func:`command_rollout` runs on plain floats.
+SCALAR_ROLLOUT_MAX = 4
+
+
+def command_rollout(x_m: float, y_m: float, yaw_rad: float, speed_m_s: float, yaw_rate_rad_s: float,
+            cmd_speed: np.ndarray, cmd_yaw: np.ndarray, hold_s: np.ndarray, ts: np.ndarray,
+            accel_m_s2: float, yaw_accel_rad_s2: float) -> np.ndarray:
+    """Rover centre positions (n_cmd, n_t, 2) for commands held ``hold_s`` s then zeroed,
+    the speed and yaw rate slewing toward the command at the given rates (unicycle, Euler
+    steps of ``ts``'s spacing; ``ts[0]`` is now).  Up to ``SCALAR_ROLLOUT_MAX`` commands
+    run on plain floats, with the same numbers."""
+    n = len(cmd_speed)
+    dt = float(ts[1] - ts[0]) if len(ts) > 1 else 0.0
+    if n <= SCALAR_ROLLOUT_MAX:
+        return _rollout_scalar(float(x_m), float(y_m), float(yaw_rad), float(speed_m_s), float(yaw_rate_rad_s),
+                               np.asarray(cmd_speed, dtype=float).tolist(), np.asarray(cmd_yaw, dtype=float).tolist(),
+                               np.asarray(hold_s, dtype=float).tolist(), np.asarray(ts, dtype=float).tolist(), dt,
+                               accel_m_s2 * dt, yaw_accel_rad_s2 * dt)
+    out = np.empty((n, len(ts), 2))
+    x = np.full(n, float(x_m))
+    y = np.full(n, float(y_m))
+    th = np.full(n, float(yaw_rad))
+    v = np.full(n, float(speed_m_s))
+    w = np.full(n, float(yaw_rate_rad_s))
+    dv, dw = accel_m_s2 * dt, yaw_accel_rad_s2 * dt
+    on = np.asarray(ts)[:, None] < np.asarray(hold_s)[None, :]          # (n_t, n): command still held
+    v_ts = np.where(on, np.asarray(cmd_speed)[None, :], 0.0)
+    w_ts = np.where(on, np.asarray(cmd_yaw)[None, :], 0.0)
+    for k in range(len(ts)):
+        out[:, k, 0], out[:, k, 1] = x, y
+        x, y, th, v, w = _step(x, y, th, v, w, v_ts[k], w_ts[k], dt, dv, dw, _ARRAY_OPS)
+    return out
+
+
+#: (minimum, maximum, cos, sin) for :func:`_step` on arrays and on plain floats; the same
+#: IEEE operations either way (min(max(.)) is np.clip without its per-call overhead).
+_ARRAY_OPS = (np.minimum, np.maximum, np.cos, np.sin)
+_FLOAT_OPS = (min, max, math.cos, math.sin)
+
+
+def _step(x, y, th, v, w, v_cmd, w_cmd, dt: float, dv: float, dw: float, ops):
+    """One Euler step of the rollouts' unicycle: speed and yaw rate slew toward the
+    command by at most ``dv`` / ``dw``, the pose moves on the midpoint speeds."""
+    mn, mx, cos, sin = ops
+    v_new = v + mn(mx(v_cmd - v, -dv), dv)
+    w_new = w + mn(mx(w_cmd - w, -dw), dw)
+    vm, wm = 0.5 * (v + v_new), 0.5 * (w + w_new)
+    th_mid = th + 0.5 * wm * dt
+    return x + vm * cos(th_mid) * dt, y + vm * sin(th_mid) * dt, th + wm * dt, v_new, w_new
+
+
+def _rollout_scalar(x0: float, y0: float, th0: float, v0: float, w0: float, cmd_speed: list, cmd_yaw: list,
+                    hold_s: list, ts: list, dt: float, dv: float, dw: float) -> np.ndarray:
+    """:func:`command_rollout` on plain floats (the same :func:`_step`, so the same numbers): for a
+    few commands numpy's per-call overhead is most of the cost."""
+    out = np.empty((len(cmd_speed), len(ts), 2))
+    for j, (cv, cw, hold) in enumerate(zip(cmd_speed, cmd_yaw, hold_s)):
+        x, y, th, v, w = x0, y0, th0, v0, w0
+        row = []
+        for t in ts:
+            row.append((x, y))
+            on = t < hold
+            x, y, th, v, w = _step(x, y, th, v, w, cv if on else 0.0, cw if on else 0.0, dt, dv, dw, _FLOAT_OPS)
+        out[j] = row
+    return out

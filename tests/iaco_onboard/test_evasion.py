@@ -7,7 +7,9 @@ import pytest
 
 from iaco_onboard.config import ConfigError
 from iaco_onboard.collision import ExecutiveParams
-from iaco_onboard.evasion import ACCEL_M_S2, YAW_ACCEL_RAD_S2, Evasion, EvasionParams, rollout
+from iaco_onboard.collision.rover import SLEW_ACCEL_M_S2 as ACCEL_M_S2, SLEW_YAW_ACCEL_RAD_S2 as YAW_ACCEL_RAD_S2
+from iaco_onboard.collision.rover import command_rollout as rollout
+from iaco_onboard.evasion import Evasion, EvasionParams
 from iaco_onboard.grid import OccupancyGrid, points_clearance_m
 from iaco_onboard.onboard_config import OnboardConfig
 from iaco_onboard.safety import SafetyMonitor
@@ -194,7 +196,7 @@ def test_the_vehicle_model_reaches_the_layer_by_reference():
 
 def test_rollout_on_floats_gives_the_numpy_numbers(monkeypatch):
     """The plain-float path for a few commands is an optimisation: bit-identical results."""
-    import iaco_onboard.evasion as ev
+    import iaco_onboard.collision.rover as ev
 
     rng = np.random.default_rng(7)
     ts = np.arange(0.0, 3.05, 0.1)
