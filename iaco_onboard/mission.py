@@ -73,39 +73,11 @@ class Trail:
         self.points: list[tuple[float, float]] = []
         # (the path it replays on, [(arc length on it (m), trail point)]): see extend()
         self._replay: tuple[np.ndarray, list] | None = None
-        # the trail when an evasion began (see evasion_began / bridge)
-        self._before_evasion: list[tuple[float, float]] | None = None
 
     def restart(self, xy: tuple[float, float] | None = None) -> None:
         """Forget the trail; start it again at ``xy`` (None: empty)."""
         self.points = [] if xy is None else [(float(xy[0]), float(xy[1]))]
         self._replay = None
-        self._before_evasion = None
-
-    def evasion_began(self) -> None:
-        """An evasion begins: the trail as it is now is what a back-out may drive along
-        afterwards (:meth:`bridge`); the positions driven while evading are not."""
-        if self._before_evasion is None:
-            self._before_evasion = list(self.points)
-
-    def newest_before_evasion(self) -> tuple[float, float] | None:
-        """The trail's newest point when the evasion under way began (None: none)."""
-        return self._before_evasion[-1] if self._before_evasion else None
-
-    def bridge(self, xy: tuple[float, float], via: np.ndarray | None) -> bool:
-        """After an evasion, at ``xy``: the trail is the one from before it, joined to ``xy``
-        through ``via`` ((k, 2) from the trail's newest point towards ``xy``; None: no way
-        that keeps the body off the static map, and the trail starts again at ``xy``).
-        Returns whether the old trail was kept."""
-        kept = self._before_evasion
-        self._before_evasion = None
-        if not kept or via is None:
-            self.restart(xy)
-            return False
-        self.points = kept + [tuple(map(float, q)) for q in np.asarray(via, dtype=float).reshape(-1, 2)] + \
-            [(float(xy[0]), float(xy[1]))]
-        self._replay = None
-        return True
 
     def newest_first(self) -> list[tuple[float, float]] | None:
         """The trail from the newest point back (None when empty), as the executive takes it."""
@@ -196,16 +168,6 @@ class PathShaper:
                     if best is None or d < best[0]:
                         best = (d, (r, c))
         return best[1] if best else cell
-
-    def way_between(self, a_xy, b_xy) -> np.ndarray | None:
-        """Waypoints (k, 2) strictly between ``a_xy`` and ``b_xy`` of a way that keeps the body
-        clearance off the static map: none when the straight line does, the planning
-        grid's way (:meth:`junction`) otherwise, None when there is no such way."""
-        clearance = self.body_clearance_m
-        if segment_clearance_m(self.static_grid, a_xy, b_xy, search_m=clearance + 0.5) >= clearance:
-            return np.zeros((0, 2))
-        via = self.junction(a_xy, b_xy)
-        return via if len(via) else None
 
     def junction(self, a_xy, b_xy) -> np.ndarray:
         """Waypoints (k, 2) to insert between a detour's sub-goal ``a_xy`` and the path
@@ -394,19 +356,13 @@ class MissionPath:
                 f"loop-free path on this map ({bound_m:.0f} m)")
 
     def rejoin(self, rover_xy: tuple[float, float], off_path_m: float) -> np.ndarray | None:
-        """After an evasion at ``rover_xy``: the trail is the one from before the evasion,
-        joined to ``rover_xy`` by a way that keeps the body off the static map (the
-        evasion's own tight arcs are left out: backing along them, pure pursuit cuts inside
-        them); with no such way it starts again there.  When the rover is more than
+        """After an evasion at ``rover_xy``: the trail starts again there (backing along an
+        evasion's tight arcs, pure pursuit cuts inside them); when the rover is more than
         ``off_path_m`` from the point of the path it had got to, the way back onto it that
         keeps the body clearance off the static map is followed and returned.  The progress
         watch runs on: it is the same way to the goal (restarted, a rover evading more often
         than ``stuck_replan_s`` would never get the livelock breaker's replan)."""
-        newest = self.trail.newest_before_evasion()
-        via = None
-        if newest is not None:
-            via = self.shaper.way_between(newest, rover_xy)
-        self.trail.bridge(rover_xy, via)
+        self.trail.restart(rover_xy)
         if self.active_path is None:
             return None
         here = self.ahead()

@@ -996,8 +996,8 @@ class Runtime:
         following (the path's point it had got to), keeping the path's body clearance off
         the static map (:meth:`.mission.PathShaper.junction`): pure pursuit from off the path cuts straight
         across to it, which can graze wall corners.  A back-out
-        under way is cancelled first, and the trail (what a later back-out drives along) is
-        the one from before the evasion, joined to here (:meth:`.mission.MissionPath.rejoin`)."""
+        under way is cancelled first, and the trail (what a later back-out drives along)
+        starts again from here."""
         if self.mission.retreating:
             # a back-out decided before the evasion rests on where the rover was then: the
             # executive re-decides from here (the old back-out can lead into the obstacle)
@@ -1020,7 +1020,6 @@ class Runtime:
                                  scan.points_xy, scan.static)
         if res.started:
             self.evasions += 1
-            self.mission.trail.evasion_began()
             self.events.emit("evasion", self.t_s, f"evasion: {res.reason}", Severity.WARNING, fields=res.as_dict())
         elif res.ended:
             self.events.emit("evasion", self.t_s, f"evasion ended: {res.reason}", fields=res.as_dict())
