@@ -29,12 +29,12 @@ The check, on every setpoint:
 * **Rollouts.**  The rover is a unicycle: from its measured speed and yaw rate (the
   vehicle's Velocity), speed and yaw rate move toward the command at
   ``SLEW_ACCEL_M_S2`` / ``SLEW_YAW_ACCEL_RAD_S2`` (the rover model's held-command form,
-  :func:`~iaco_onboard.collision.rover.command_rollout`).  The *nominal* rollout holds the command about to
-  be sent; the *candidates* hold one of 5 × 5 (speed, yaw rate) pairs — full and half
-  reverse, stand, half and full speed; full and half yaw rate either way, straight — for
-  ``HOLD_SHORT_S``, ``HOLD_LONG_S`` or ``horizon_s``, then brake; every rollout runs
-  ``TAIL_S`` past the horizon (a manoeuvre that only outruns an obstacle along its way for a
-  while is not an escape).
+  :func:`~iaco_onboard.collision.rover.command_rollout`).  The *nominal* rollout holds the
+  command about to be sent; the *candidates* hold one of 5 × 5 (speed, yaw rate) pairs —
+  full and half reverse, stand, half and full speed; full and half yaw rate either way,
+  straight — for ``HOLD_SHORT_S``, ``HOLD_LONG_S`` or ``horizon_s``, then brake; every
+  rollout runs ``TAIL_S`` past the horizon (a manoeuvre that only outruns an obstacle along
+  its way for a while is not an escape).
 * **Score.**  For a rollout, ``min over t of (margin(t) + DISCOUNT_M_S * t)`` plus half
   its mean margin capped at 0.3 m, with ``margin(t)`` the smallest distance of the rover's
   centre to a predicted obstacle centre minus that obstacle's clearance (negative: contact),
@@ -73,8 +73,8 @@ import numpy as np
 from .collision import (MIN_OBSTACLE_SPEED_M_S, ExecutiveParams, measured_motion, run_on_hypothesis,
                         track_hypotheses)
 from .collision.params import CollisionModel
-from .config import knob, require
 from .collision.rover import SLEW_ACCEL_M_S2, SLEW_YAW_ACCEL_RAD_S2, command_rollout
+from .config import knob, require
 from .grid import OccupancyGrid, points_clearance_m
 from .safety import Action, SafetyMonitor
 from .tracker import Track

@@ -136,8 +136,8 @@ SCALAR_ROLLOUT_MAX = 4
 
 
 def command_rollout(x_m: float, y_m: float, yaw_rad: float, speed_m_s: float, yaw_rate_rad_s: float,
-            cmd_speed: np.ndarray, cmd_yaw: np.ndarray, hold_s: np.ndarray, ts: np.ndarray,
-            accel_m_s2: float, yaw_accel_rad_s2: float) -> np.ndarray:
+                    cmd_speed: np.ndarray, cmd_yaw: np.ndarray, hold_s: np.ndarray, ts: np.ndarray,
+                    accel_m_s2: float, yaw_accel_rad_s2: float) -> np.ndarray:
     """Rover centre positions (n_cmd, n_t, 2) for commands held ``hold_s`` s then zeroed,
     the speed and yaw rate slewing toward the command at the given rates (unicycle, Euler
     steps of ``ts``'s spacing; ``ts[0]`` is now).  Up to ``SCALAR_ROLLOUT_MAX`` commands
@@ -184,8 +184,8 @@ def _step(x, y, th, v, w, v_cmd, w_cmd, dt: float, dv: float, dw: float, ops):
 
 def _rollout_scalar(x0: float, y0: float, th0: float, v0: float, w0: float, cmd_speed: list, cmd_yaw: list,
                     hold_s: list, ts: list, dt: float, dv: float, dw: float) -> np.ndarray:
-    """:func:`command_rollout` on plain floats (the same :func:`_step`, so the same numbers): for a
-    few commands numpy's per-call overhead is most of the cost."""
+    """:func:`command_rollout` on plain floats (the same :func:`_step`, so the same numbers):
+    for a few commands numpy's per-call overhead is most of the cost."""
     out = np.empty((len(cmd_speed), len(ts), 2))
     for j, (cv, cw, hold) in enumerate(zip(cmd_speed, cmd_yaw, hold_s)):
         x, y, th, v, w = x0, y0, th0, v0, w0
