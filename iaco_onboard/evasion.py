@@ -286,8 +286,8 @@ class Evasion:
                 return passive("no track within reach", math.inf, None)
         # the command held, and braking now (what a WAIT or a STOP of the executive would do)
         both = command_rollout(x, y, yaw, speed_m_s, yaw_rate_rad_s, np.array([cmd_speed_m_s, 0.0]),
-                       np.array([cmd_yaw_rate_rad_s, 0.0]), np.array([math.inf, math.inf]), ts,
-                       SLEW_ACCEL_M_S2, SLEW_YAW_ACCEL_RAD_S2)
+                               np.array([cmd_yaw_rate_rad_s, 0.0]), np.array([math.inf, math.inf]), ts,
+                               SLEW_ACCEL_M_S2, SLEW_YAW_ACCEL_RAD_S2)
         nominal_path = both[:1]
         lm = self._margins(both, obs, clr)
         nm = lm[0]
@@ -309,7 +309,7 @@ class Evasion:
         nominal_score = float(self._score(self._robust_margins(nominal_path, obs, clr, sweeps))[0])
         cand = self.candidates
         paths = command_rollout(x, y, yaw, speed_m_s, yaw_rate_rad_s, cand[:, 0], cand[:, 1], cand[:, 2], ts,
-                        SLEW_ACCEL_M_S2, SLEW_YAW_ACCEL_RAD_S2)
+                                SLEW_ACCEL_M_S2, SLEW_YAW_ACCEL_RAD_S2)
         score = self._score(self._robust_margins(paths, obs, clr, sweeps))
         ok = self._feasible(paths, cand, x, y, yaw, self._measured_centres(tracks, tracks_stamp_s, now_s), grid,
                             points_xy, static_mask)

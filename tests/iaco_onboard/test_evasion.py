@@ -7,8 +7,7 @@ import pytest
 
 from iaco_onboard.config import ConfigError
 from iaco_onboard.collision import ExecutiveParams
-from iaco_onboard.collision.rover import SLEW_ACCEL_M_S2 as ACCEL_M_S2, SLEW_YAW_ACCEL_RAD_S2 as YAW_ACCEL_RAD_S2
-from iaco_onboard.collision.rover import command_rollout as rollout
+from iaco_onboard.collision.rover import SLEW_ACCEL_M_S2, SLEW_YAW_ACCEL_RAD_S2, command_rollout
 from iaco_onboard.evasion import Evasion, EvasionParams
 from iaco_onboard.grid import OccupancyGrid, points_clearance_m
 from iaco_onboard.onboard_config import OnboardConfig
@@ -47,8 +46,8 @@ def worst_margin(ev, res, tr, pose=(6.0, 6.0, 0.0), speed=0.0, horizon_s=None):
     """The rover's worst centre distance minus 0.9 m to a track going straight on, holding
     ``res``'s command (what the layer would send) over the rollout."""
     ts = ev.ts if horizon_s is None else ev.ts[ev.ts <= horizon_s + 1e-9]
-    path = rollout(*pose, speed, 0.0, np.array([res.speed_m_s]), np.array([res.yaw_rate_rad_s]),
-                   np.array([ev.params.horizon_s]), ts, ACCEL_M_S2, YAW_ACCEL_RAD_S2)[0]
+    path = command_rollout(*pose, speed, 0.0, np.array([res.speed_m_s]), np.array([res.yaw_rate_rad_s]),
+                           np.array([ev.params.horizon_s]), ts, SLEW_ACCEL_M_S2, SLEW_YAW_ACCEL_RAD_S2)[0]
     obs = np.column_stack([tr.x_m + tr.vx_m_s * ts, tr.y_m + tr.vy_m_s * ts])
     return float(np.min(np.hypot(*(path - obs).T)) - 0.9)
 
@@ -122,8 +121,8 @@ def test_in_a_corridor_the_way_out_keeps_off_the_walls():
     res = ev.check(pose, 0.0, 0.0, 0.0, 0.0, 10.0, [tr], 10.0, g)
     assert res.active and res.speed_m_s < 0
     ts = ev.ts
-    path = rollout(*pose, 0.0, 0.0, np.array([res.speed_m_s]), np.array([res.yaw_rate_rad_s]),
-                   np.array([ev.params.horizon_s]), ts, ACCEL_M_S2, YAW_ACCEL_RAD_S2)
+    path = command_rollout(*pose, 0.0, 0.0, np.array([res.speed_m_s]), np.array([res.yaw_rate_rad_s]),
+                           np.array([ev.params.horizon_s]), ts, SLEW_ACCEL_M_S2, SLEW_YAW_ACCEL_RAD_S2)
     assert points_clearance_m(g, path, 1.0).min() >= 0.5 * DR - 1e-6
     assert worst_margin(ev, res, tr, pose=pose, horizon_s=ev.params.horizon_s) > 0.0
 
@@ -138,8 +137,8 @@ def test_an_unexplained_return_behind_blocks_backing_into_it():
     blocked = check(evasion(), [tr], points=[(5.3, 6.0), (7.4, 6.0)])   # the second is the track's own
     assert blocked.active and (blocked.speed_m_s, blocked.yaw_rate_rad_s) != (free.speed_m_s, free.yaw_rate_rad_s)
     ts = ev.ts
-    path = rollout(6.0, 6.0, 0.0, 0.0, 0.0, np.array([blocked.speed_m_s]), np.array([blocked.yaw_rate_rad_s]),
-                   np.array([ev.params.horizon_s]), ts, ACCEL_M_S2, YAW_ACCEL_RAD_S2)[0]
+    path = command_rollout(6.0, 6.0, 0.0, 0.0, 0.0, np.array([blocked.speed_m_s]), np.array([blocked.yaw_rate_rad_s]),
+                           np.array([ev.params.horizon_s]), ts, SLEW_ACCEL_M_S2, SLEW_YAW_ACCEL_RAD_S2)[0]
     assert np.min(np.hypot(*(path - np.array([5.3, 6.0])).T)) >= 0.5 * DR
 
 
@@ -151,8 +150,8 @@ def test_running_along_an_obstacles_line_is_no_escape():
     tr = track(7.5, 6.0, 0.8, 0.0)                       # 1.5 m ahead on the rover's line, moving away
     obs, clr, ids, sweeps = ev._obstacles([tr], 10.0, 10.0)
     hold = np.array([2.0])
-    follow = rollout(6.0, 6.0, 0.0, 0.0, 0.0, np.array([0.8]), np.array([0.0]), hold, ev.ts, 1.5, 4.0)
-    aside = rollout(6.0, 6.0, math.pi / 2, 0.0, 0.0, np.array([0.8]), np.array([0.0]), hold, ev.ts, 1.5, 4.0)
+    follow = command_rollout(6.0, 6.0, 0.0, 0.0, 0.0, np.array([0.8]), np.array([0.0]), hold, ev.ts, 1.5, 4.0)
+    aside = command_rollout(6.0, 6.0, math.pi / 2, 0.0, 0.0, np.array([0.8]), np.array([0.0]), hold, ev.ts, 1.5, 4.0)
     assert ev._margins(follow, obs, clr).min() > 0.5     # straight on, it only pulls away
     robust_follow = ev._robust_margins(follow, obs, clr, sweeps).min()
     robust_aside = ev._robust_margins(aside, obs, clr, sweeps).min()
@@ -196,18 +195,18 @@ def test_the_vehicle_model_reaches_the_layer_by_reference():
 
 def test_rollout_on_floats_gives_the_numpy_numbers(monkeypatch):
     """The plain-float path for a few commands is an optimisation: bit-identical results."""
-    import iaco_onboard.collision.rover as ev
+    import iaco_onboard.collision.rover as rover
 
     rng = np.random.default_rng(7)
     ts = np.arange(0.0, 3.05, 0.1)
     for _ in range(200):
         x, y, yaw, v, w = rng.uniform(-3.0, 3.0, 5).tolist()
-        n = int(rng.integers(1, ev.SCALAR_ROLLOUT_MAX + 1))
+        n = int(rng.integers(1, rover.SCALAR_ROLLOUT_MAX + 1))
         cmd_v, cmd_w = rng.uniform(-1.0, 1.0, n), rng.uniform(-1.5, 1.5, n)
         hold = rng.choice([0.0, 0.5, 1.0, math.inf], n)
-        floats = rollout(x, y, yaw, v, w, cmd_v, cmd_w, hold, ts, ACCEL_M_S2, YAW_ACCEL_RAD_S2)
-        monkeypatch.setattr(ev, "SCALAR_ROLLOUT_MAX", 0)
-        arrays = rollout(x, y, yaw, v, w, cmd_v, cmd_w, hold, ts, ACCEL_M_S2, YAW_ACCEL_RAD_S2)
+        floats = command_rollout(x, y, yaw, v, w, cmd_v, cmd_w, hold, ts, SLEW_ACCEL_M_S2, SLEW_YAW_ACCEL_RAD_S2)
+        monkeypatch.setattr(rover, "SCALAR_ROLLOUT_MAX", 0)
+        arrays = command_rollout(x, y, yaw, v, w, cmd_v, cmd_w, hold, ts, SLEW_ACCEL_M_S2, SLEW_YAW_ACCEL_RAD_S2)
         monkeypatch.undo()
         assert floats.shape == arrays.shape == (n, len(ts), 2)
         assert np.array_equal(floats, arrays)
